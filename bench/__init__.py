@@ -1,0 +1,1 @@
+"""Benchmarks of the rig: each module has a ``main()`` that prints its figures."""

@@ -1,0 +1,1 @@
+"""The controller process and its control laws."""

@@ -1,0 +1,53 @@
+"""The interface every control law of the controller process implements.
+
+A law sees only what the bus carries (a Measurement); it never reads the emulator's internals.
+Pure math: no bus, no clock, no logging. Time advances by the fixed sample period ``dt``.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True, slots=True)
+class Measurement:
+    """One sample as the drive reports it, already converted to SI units.
+
+    t              -- time of the sample [s] (cycle * dt)
+    position       -- measured position (encoder-quantised) [m or rad]
+    velocity       -- measured velocity [m/s or rad/s]
+    applied_torque -- force/torque the drive actually applied over the previous period, after its own
+                      limit (the lecture's "actuator output available" signal) [N or Nm]
+    saturated      -- the drive limited the previous command
+    """
+
+    t: float
+    position: float
+    velocity: float
+    applied_torque: float = 0.0
+    saturated: bool = False
+
+
+class ControlLaw(ABC):
+    """A discrete controller: one call per sample, returns the force/torque command."""
+
+    #: short name used in scenario files (``controller.law``)
+    name: str = ""
+
+    def __init__(self, dt: float) -> None:
+        if not dt > 0:
+            raise ValueError(f"dt: must be > 0, got {dt!r}")
+        self.dt = dt
+
+    @abstractmethod
+    def reset(self) -> None:
+        """Back to the initial state (integrators, filters, estimates)."""
+
+    @abstractmethod
+    def update(self, reference: float, meas: Measurement) -> float:
+        """Compute the command for this sample (output first: minimal computational delay)."""
+
+    def signals(self) -> dict[str, float]:
+        """Internal signals to log this sample (integrator state, unsaturated output v, estimates)."""
+        return {}

@@ -1,0 +1,66 @@
+"""LuGre friction observer (Canudas de Wit et al. 1995, Sec. V.B; reference B.3):
+
+    zhat' = v - sigma0 |v| zhat / g(v) - k e,   Fhat = sigma0 zhat + sigma1 zhat' + sigma2 v,
+    g(v) = Fc + (Fs - Fc) exp(-(v/vs)^2),       e = y - r (position error)
+
+It uses only the measured velocity and position and its own model; it never reads the plant's z
+(the auralius/LuGre PR #3 bug). zhat is stiff (rate sigma0 |v|/g up to 1e4 1/s), so it is advanced with
+the exact solution for v and e held over the step (the exponential integrator of reference A.9), and
+zhat' in Fhat is the mean rate over that step, which stays bounded where the instantaneous rate jumps.
+"""
+
+from __future__ import annotations
+
+import math
+
+from controller.laws.base import Measurement
+from controller.laws.checks import check_number
+from controller.laws.composite import Compensator
+
+# Table I of the 1995 paper
+STANDARD = dict(sigma0=1e5, sigma1=math.sqrt(1e5), sigma2=0.4, Fc=1.0, Fs=1.5, vs=1e-3)
+
+
+class LuGreObserver(Compensator):
+    name = "lugre_observer"
+
+    def __init__(self, dt: float, sigma0: float = STANDARD["sigma0"], sigma1: float = STANDARD["sigma1"],
+                 sigma2: float = STANDARD["sigma2"], Fc: float = STANDARD["Fc"], Fs: float = STANDARD["Fs"],
+                 vs: float = STANDARD["vs"], k: float = 0.0) -> None:
+        super().__init__(dt)
+        self.sigma0 = check_number("sigma0", sigma0, min=0.0, min_exclusive=True)
+        self.sigma1 = check_number("sigma1", sigma1, min=0.0)
+        self.sigma2 = check_number("sigma2", sigma2, min=0.0)
+        self.Fc = check_number("Fc", Fc, min=0.0, min_exclusive=True)
+        self.Fs = check_number("Fs", Fs, min=0.0)
+        if self.Fs < self.Fc:
+            raise ValueError(f"Fs: must be >= Fc = {Fc!r}, got {Fs!r}")
+        self.vs = check_number("vs", vs, min=0.0, min_exclusive=True)
+        self.k = check_number("k", k, min=0.0)
+        self.reset()
+
+    def g(self, v: float) -> float:
+        return self.Fc + (self.Fs - self.Fc) * math.exp(-((v / self.vs) ** 2))
+
+    def reset(self) -> None:
+        self.z_hat = 0.0
+        self.z_rate = 0.0
+        self.F_hat = 0.0
+
+    def update(self, reference: float, meas: Measurement, u_base: float) -> float:
+        v, e = meas.velocity, meas.position - reference
+        rate = self.sigma0 * abs(v) / self.g(v)  # decay rate of zhat
+        drive = v - self.k * e
+        z = self.z_hat
+        if rate * self.dt > 1e-12:
+            z_ss = drive / rate
+            z_next = z_ss + (z - z_ss) * math.exp(-rate * self.dt)
+        else:
+            z_next = z + self.dt * drive
+        self.z_rate = (z_next - z) / self.dt
+        self.F_hat = self.sigma0 * z + self.sigma1 * self.z_rate + self.sigma2 * v
+        self.z_hat = z_next
+        return self.F_hat
+
+    def signals(self) -> dict[str, float]:
+        return {"z_hat": self.z_hat, "z_rate": self.z_rate, "F_hat": self.F_hat}

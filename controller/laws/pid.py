@@ -1,0 +1,211 @@
+"""Discrete PID in the Åström–Hägglund form (reference C.11) with anti-windup.
+
+    v = K (b r - y) + I + D + u_ff,   u = sat(v, u_min, u_max)
+    D = ad D + bd ((c r - y) - (c r_old - y_old))            backward difference, filter N
+    I(k) = I(k-1) + bi ehat(k-1) [+ ao (u_act(k-1) - v(k-1))]  forward difference: no feedthrough
+
+Anti-windup: ``none``; ``tracking`` (back-calculation with time constant Tt, C.1); ``clamping``
+(conditional integration on the total P + I + D + u_ff, C.2). The actuator output u_act of the previous
+sample comes from the drive (``source="applied"``: Measurement.applied_torque, the lecture's case (a)) or
+from the law's own saturation model (``source="model"``, case (b), limits u_min/u_max). Because the drive
+reports the applied torque one sample late, the integrator update of sample k-1 is finished at sample k;
+with the model source that is the same arithmetic as updating at the end of sample k-1.
+
+Design choices against the known bugs of public PIDs (reference D):
+- no integral action (Ti = inf) means no tracking either, so P/PD cannot diverge;
+- tracking is parameterised by Tt (ao = h/Tt), never by 1/K, so K = 0 is fine and K < 0 (reverse acting)
+  works; clamping tests the sign of the integrator increment bi*e, which respects reverse action;
+- anti-windup acts on the saturation of the total output, not on the I term alone;
+- gain and set-point-weight changes are bumpless (set_K, set_b); limits can change at run time.
+"""
+
+from __future__ import annotations
+
+import math
+
+from controller.laws.base import ControlLaw, Measurement
+from controller.laws.checks import check_choice, check_limits, check_number, deadzone, sat, sign
+
+ANTIWINDUP = ("none", "tracking", "clamping")
+SOURCES = ("applied", "model")
+FEEDBACK = ("position", "velocity")
+DERIVATIVE = ("filter", "velocity")
+
+
+def default_Tt(Ti: float, Td: float) -> float:
+    """The DiscretePIDs.jl default sqrt(Ti Td); Ti when there is no derivative action."""
+    return math.sqrt(Ti * Td) if Td > 0 else Ti
+
+
+class PID(ControlLaw):
+    """PID on position (or velocity) with set-point weights, derivative filter and anti-windup.
+
+    ``derivative="velocity"`` uses the measured velocity as dy/dt (no filter, no quantisation noise of a
+    differenced encoder): D = K Td (c dr/dt - v_meas), with dr/dt by backward difference.
+    """
+
+    name = "pid"
+
+    def __init__(
+        self,
+        dt: float,
+        K: float,
+        Ti: float = math.inf,
+        Td: float = 0.0,
+        N: float = 10.0,
+        b: float = 1.0,
+        c: float = 0.0,
+        *,
+        antiwindup: str = "none",
+        Tt: float | None = None,
+        source: str = "applied",
+        u_min: float = -math.inf,
+        u_max: float = math.inf,
+        deadzone: float = 0.0,
+        u_ff: float = 0.0,
+        feedback: str = "position",
+        derivative: str = "filter",
+    ) -> None:
+        super().__init__(dt)
+        self.antiwindup = check_choice("antiwindup", antiwindup, ANTIWINDUP)
+        self.source = check_choice("source", source, SOURCES)
+        self.feedback = check_choice("feedback", feedback, FEEDBACK)
+        self.derivative = check_choice("derivative", derivative, DERIVATIVE)
+        self.u_min, self.u_max = check_limits(u_min, u_max)
+        if self.antiwindup != "none" and self.source == "model" and math.isinf(self.u_min) \
+                and math.isinf(self.u_max):
+            raise ValueError("u_min: source='model' needs a finite u_min or u_max (its saturation model), "
+                             f"got u_min={u_min!r}, u_max={u_max!r}")
+        self.K = check_number("K", K)
+        self.Ti = check_number("Ti", Ti, min=0.0, min_exclusive=True, allow_inf=True)
+        self.Td = check_number("Td", Td, min=0.0)
+        self.N = check_number("N", N, min=0.0, min_exclusive=True, allow_inf=True)
+        self.b = check_number("b", b)
+        self.c = check_number("c", c)
+        self.eta = check_number("deadzone", deadzone, min=0.0)
+        self.u_ff = check_number("u_ff", u_ff)
+        if Tt is None:
+            Tt = default_Tt(self.Ti, self.Td)
+        self.Tt = check_number("Tt", Tt, min=0.0, min_exclusive=True, allow_inf=True)
+        self._coefficients()
+        self.reset()
+
+    # --- parameters -------------------------------------------------------------------------------
+
+    def _coefficients(self) -> None:
+        h = self.dt
+        self.bi = self.K * h / self.Ti  # 0 for Ti = inf: no integral action
+        if math.isinf(self.N):
+            self.ad, self.bd = 0.0, self.K * self.Td / h
+        else:
+            self.ad = self.Td / (self.Td + self.N * h)
+            self.bd = self.K * self.Td * self.N / (self.Td + self.N * h)
+        # No tracking without an integrator (DiscretePIDs.jl #4): the I state would integrate u - v forever.
+        self.ao = self.dt / self.Tt if math.isfinite(self.Ti) else 0.0
+
+    @property
+    def has_integral(self) -> bool:
+        return math.isfinite(self.Ti)
+
+    def set_K(self, K: float) -> None:
+        """Change the gain without a bump in v: move the change of the P part into the integrator."""
+        K = check_number("K", K)
+        if self._last is not None:
+            r, y = self._last
+            self.I += (self.K - K) * (self.b * r - y)
+        self.K = K
+        self._coefficients()
+
+    def set_b(self, b: float) -> None:
+        b = check_number("b", b)
+        if self._last is not None:
+            self.I += self.K * (self.b - b) * self._last[0]
+        self.b = b
+
+    def set_Ti(self, Ti: float) -> None:
+        """I is kept in output units, so changing Ti is bumpless by itself."""
+        self.Ti = check_number("Ti", Ti, min=0.0, min_exclusive=True, allow_inf=True)
+        self._coefficients()
+
+    def set_Td(self, Td: float, N: float | None = None) -> None:
+        self.Td = check_number("Td", Td, min=0.0)
+        if N is not None:
+            self.N = check_number("N", N, min=0.0, min_exclusive=True, allow_inf=True)
+        self._coefficients()
+
+    def set_Tt(self, Tt: float) -> None:
+        self.Tt = check_number("Tt", Tt, min=0.0, min_exclusive=True, allow_inf=True)
+        self._coefficients()
+
+    def set_limits(self, u_min: float, u_max: float) -> None:
+        """New output limits (and saturation model), effective from the next update."""
+        self.u_min, self.u_max = check_limits(u_min, u_max)
+
+    # --- the law ----------------------------------------------------------------------------------
+
+    def reset(self) -> None:
+        self.I = 0.0
+        self.D = 0.0
+        self._last: tuple[float, float] | None = None  # (r, y) of the previous sample
+        # (integrator increment, v, sat model(v)) of the previous sample, finished at the next update
+        self._pending: tuple[float, float, float] | None = None
+        # every key from the start: the logger takes the signal names before the first sample
+        self._sig = dict.fromkeys(("e", "P", "I", "D", "u_ff", "v", "u"), 0.0)
+
+    def measured(self, meas: Measurement) -> float:
+        return meas.position if self.feedback == "position" else meas.velocity
+
+    def update(self, reference: float, meas: Measurement, u_ff: float | None = None, *,
+               u_track: float | None = None, hold: bool = False) -> float:
+        """One sample. Optional extras for composite laws:
+
+        u_ff    -- feed-forward added inside the limited sum (defaults to the constant ``u_ff``)
+        u_track -- the realised value of the previous output, overriding ``source`` (cascade tracking)
+        hold    -- do not integrate the previous sample (conditional integration driven from outside)
+        """
+        r = reference
+        y = self.measured(meas)
+        if self._pending is not None:
+            increment, v_prev, u_model = self._pending
+            if u_track is not None:
+                u_prev = u_track
+            else:
+                u_prev = meas.applied_torque if self.source == "applied" else u_model
+            if not hold:
+                self._integrate(increment, v_prev, u_prev)
+        if self._last is None:
+            self._last = (r, y)  # no derivative kick on the first sample
+        r_old, y_old = self._last
+        P = self.K * (self.b * r - y)
+        if self.derivative == "filter":
+            self.D = self.ad * self.D + self.bd * ((self.c * r - y) - (self.c * r_old - y_old))
+        else:
+            self.D = self.K * self.Td * (self.c * (r - r_old) / self.dt - meas.velocity)
+        ff = self.u_ff if u_ff is None else u_ff
+        v = P + self.I + self.D + ff
+        u = sat(v, self.u_min, self.u_max)
+        e = r - y
+        self._pending = (self.bi * deadzone(e, self.eta), v, u)
+        self._last = (r, y)
+        self._sig = {"e": e, "P": P, "I": self.I, "D": self.D, "u_ff": ff, "v": v, "u": u}
+        return u
+
+    def _integrate(self, increment: float, v: float, u: float) -> None:
+        if not self.has_integral:
+            return
+        if self.antiwindup == "tracking":
+            self.I = self.I + increment + self.ao * (u - v)
+        elif self.antiwindup == "clamping":
+            # Integrate unless saturated and the increment would push further into the limit.
+            if u == v or sign(increment) != sign(v - u):
+                self.I = self.I + increment
+        else:
+            self.I = self.I + increment
+
+    @property
+    def saturated(self) -> bool:
+        """The law's own output limit was active on the last sample."""
+        return self._sig["u"] != self._sig["v"]
+
+    def signals(self) -> dict[str, float]:
+        return dict(self._sig)

@@ -1,0 +1,248 @@
+"""The controller process: runs a control law against a drive on a CAN bus.
+
+It is the SYNC master. lockstep: SYNC k, wait for the drive's answer to k, send the command, next
+cycle — no wall clock in the loop. realtime: SYNC k at the absolute deadline t0 + k*dt; an answer
+that misses the next deadline counts as an overrun (the drive keeps the previous command).
+It measures wake-up lateness, SYNC-to-feedback round trip and command-to-feedback latency (from
+sending command c to the first status that echoes c as applied).
+
+On every exit path the drive is told Enable = 0 and Done, and trace/recording/result are written.
+"""
+
+from __future__ import annotations
+
+import time
+
+import can
+
+from controller.node import ControllerNode
+from hil.codec import FrameError
+from hil.node_io import Heartbeat, NodeOptions, make_recorder, open_node_bus, send, write_result
+from hil.protocol import DriveStatus, EncoderFb, Heartbeat as HeartbeatFrame, NodeState, RigProtocol
+from hil.rerun_log import rig_blueprint
+from hil.runtime import install_stop_handlers
+from hil.scenario import Scenario
+from hil.scheduler import PeriodicClock, TimingStats, try_realtime_priority
+from hil.signals import blueprint_groups, controller_groups, controller_row, prefixed
+from hil.trace import Trace
+
+TIMING_COLUMNS = ("wake_late_us", "rtt_us", "cmd_to_fb_us", "overrun")
+
+
+class DriveSilent(RuntimeError):
+    """The drive stopped answering."""
+
+
+class _ControllerRun:
+    def __init__(self, scn: Scenario, opts: NodeOptions) -> None:
+        self.scn, self.opts = scn, opts
+        self.proto = RigProtocol(opts.dbc)
+        self.node = ControllerNode(scn, self.proto)
+        p = self.proto
+        self.fb_id, self.st_id, self.hb_id = p.fb.frame_id, p.status.frame_id, p.drive_hb.frame_id
+        self.bus = open_node_bus(opts, [self.fb_id, self.st_id, self.hb_id])
+        realtime = opts.mode == "realtime"
+        self.groups = prefixed(opts.prefix, controller_groups(self.node.signal_names, realtime))
+        self.g = list(self.groups)
+        blueprint = None
+        if opts.send_blueprint:
+            friction_state = ()  # the plant's state names are not known here; friction force is
+            blueprint = rig_blueprint(opts.blueprint_variants or [opts.prefix],
+                                      blueprint_groups(self.node.signal_names, friction_state, realtime))
+        self.rec = make_recorder("controller", opts, self.groups, scn.dt, blueprint=blueprint)
+        self.timing = Trace(TIMING_COLUMNS, capacity=scn.cycles + 1)
+        self.hb = Heartbeat()
+        self.cycles_done = 0
+        self.overruns = 0
+        self.stale_frames = 0
+        self.drive_faults: list[str] = []
+        self.exit_reason = "running"
+        self.sent_at: dict[int, int] = {}  # command counter -> send time (ns)
+        self.last_echo = -1
+        self.priority = "SCHED_OTHER"
+
+    # -- bus helpers -------------------------------------------------------------------------------
+    def heartbeat(self, state: NodeState) -> None:
+        if self.hb.due(time.monotonic()):
+            send(self.bus, self.proto.ctrl_hb.frame_id,
+                 self.proto.encode_heartbeat("controller", state, self.hb.counter))
+
+    def wait_for_drive(self) -> None:
+        """Handshake: a drive heartbeat must be seen before SYNC 0 (frames to nobody are lost)."""
+        deadline = time.monotonic() + self.opts.startup_timeout
+        while time.monotonic() < deadline:
+            self.heartbeat(NodeState.READY)
+            msg = self.bus.recv(timeout=0.05)
+            if msg is not None and msg.arbitration_id == self.hb_id:
+                return
+        raise DriveSilent(f"no drive heartbeat (frame 0x{self.hb_id:X}) on bus {self.opts.bus!r} within "
+                          f"{self.opts.startup_timeout:g} s: is the drive (hil plant) running on this bus?")
+
+    def collect(self, cycle: int, timeout_s: float) -> tuple[EncoderFb, DriveStatus, int] | None:
+        """The drive's EncoderFb and DriveStatus answering SYNC ``cycle``; None on timeout."""
+        want = cycle & 0xFF
+        fb = st = None
+        end = time.monotonic() + timeout_s
+        while fb is None or st is None:
+            remaining = end - time.monotonic()
+            if remaining <= 0:
+                return None
+            msg = self.bus.recv(timeout=remaining)
+            if msg is None:
+                return None
+            fid = msg.arbitration_id
+            if fid == self.hb_id or msg.is_error_frame:
+                continue
+            try:
+                frame = self.proto.decode(fid, msg.data)
+            except FrameError as exc:
+                self.rec.event(f"bad frame from drive ignored: {exc}", "WARN", cycle)
+                continue
+            if isinstance(frame, EncoderFb):
+                if frame.sync == want:
+                    fb = frame
+                else:
+                    self.stale_frames += 1
+            elif isinstance(frame, DriveStatus):
+                if frame.sync == want:
+                    st = frame
+                else:
+                    self.stale_frames += 1
+        return fb, st, time.monotonic_ns()
+
+    def step(self, k: int, fb: EncoderFb, st: DriveStatus, t_sync: int, t_rx: int, late_ns: int) -> None:
+        if st.fault_watchdog and not self.drive_faults:
+            self.drive_faults.append(f"drive reports watchdog fault at cycle {k}")
+            self.rec.event(self.drive_faults[-1], "ERROR", k)
+        cmd = self.node.compute(k, fb, st)
+        send(self.bus, self.proto.cmd.frame_id, cmd)
+        t_cmd = time.monotonic_ns()
+        counter = k & 0xFF
+        self.sent_at[counter] = t_cmd
+        cmd_lat = float("nan")
+        if st.cmd_counter != self.last_echo and st.cmd_counter in self.sent_at:
+            cmd_lat = (t_rx - self.sent_at[st.cmd_counter]) / 1e3
+            self.last_echo = st.cmd_counter
+        rtt = (t_rx - t_sync) / 1e3
+        self.timing.put(k, {"wake_late_us": late_ns / 1e3, "rtt_us": rtt, "cmd_to_fb_us": cmd_lat,
+                            "overrun": 0.0})
+        values = controller_row(self.node.trace, self.timing, k, self.node.signal_names,
+                                self.opts.mode == "realtime")
+        self.rec.append(k, dict(zip(self.g, values, strict=True)))
+        self.cycles_done = k + 1
+
+    # -- loops -------------------------------------------------------------------------------------
+    def run_lockstep(self) -> None:
+        self.wait_for_drive()
+        self.rec.event("drive found: lockstep run starts", "INFO", 0)
+        sync_id = self.proto.sync.frame_id
+        for k in range(self.scn.cycles):
+            self.heartbeat(NodeState.RUNNING)
+            t_sync = time.monotonic_ns()
+            send(self.bus, sync_id, self.proto.encode_sync(k))
+            got = self.collect(k, self.opts.liveness_timeout)
+            if got is None:
+                raise DriveSilent(f"the drive did not answer SYNC {k} within {self.opts.liveness_timeout:g} s")
+            fb, st, t_rx = got
+            self.step(k, fb, st, t_sync, t_rx, 0)
+        # one more SYNC: the drive applies the last command over the final period, as offline
+        send(self.bus, sync_id, self.proto.encode_sync(self.scn.cycles))
+        self.collect(self.scn.cycles, self.opts.liveness_timeout)
+
+    def run_realtime(self) -> None:
+        if self.opts.rt_priority > 0:
+            self.priority = try_realtime_priority(self.opts.rt_priority)
+        self.wait_for_drive()
+        rt = self.scn.realtime
+        spin = rt.spin_us if rt.wait == "hybrid" else 0.0
+        clock = PeriodicClock(self.scn.dt, time.monotonic_ns() + int(rt.start_delay * 1e9), spin)
+        self.rec.event(f"drive found: realtime run at {self.scn.rate_hz:g} Hz starts ({self.priority})",
+                       "INFO", 0)
+        sync_id = self.proto.sync.frame_id
+        silent_since: int | None = None
+        for k in range(self.scn.cycles):
+            late = clock.wait(k)
+            t_sync = time.monotonic_ns()
+            send(self.bus, sync_id, self.proto.encode_sync(k))
+            self.heartbeat(NodeState.RUNNING)
+            # the answer may use the rest of this period; past the next deadline it is an overrun
+            budget = max(0.0, (clock.deadline(k + 1) - time.monotonic_ns()) / 1e9)
+            got = self.collect(k, budget)
+            if got is None:
+                self.overruns += 1
+                self.timing.put(k, {"wake_late_us": late / 1e3, "overrun": 1.0})
+                silent_since = silent_since or t_sync
+                if (t_sync - silent_since) / 1e9 > self.opts.liveness_timeout:
+                    raise DriveSilent(f"the drive did not answer for {self.opts.liveness_timeout:g} s "
+                                      f"(since cycle {k})")
+                continue
+            silent_since = None
+            fb, st, t_rx = got
+            self.step(k, fb, st, t_sync, t_rx, late)
+
+    # -- lifecycle ---------------------------------------------------------------------------------
+    def stop_drive(self) -> None:
+        """Enable = 0 (zero torque) and Done: the drive ends its run too."""
+        try:
+            send(self.bus, self.proto.cmd.frame_id, self.proto.encode_cmd(0.0, self.cycles_done, False))
+            for _ in range(3):  # a heartbeat can be lost on a busy bus; Done is idempotent
+                send(self.bus, self.proto.ctrl_hb.frame_id,
+                     self.proto.encode_heartbeat("controller", NodeState.DONE, self.hb.counter))
+                time.sleep(0.01)
+        except can.CanError as exc:
+            self.rec.event(f"could not tell the drive to stop: {exc}", "ERROR", self.cycles_done)
+
+    def result(self) -> dict:
+        stats = TimingStats()
+        tr = self.timing
+        timing = {}
+        if tr.length:
+            timing = {
+                "wake_late_us": stats.percentiles(tr.column("wake_late_us")),
+                "rtt_us": stats.percentiles(tr.column("rtt_us")),
+                "cmd_to_fb_us": stats.percentiles(tr.column("cmd_to_fb_us")),
+            }
+        return {
+            "role": "controller", "mode": self.opts.mode, "bus": self.opts.bus,
+            "exit": self.exit_reason, "cycles_planned": self.scn.cycles, "cycles_done": self.cycles_done,
+            "overruns": self.overruns, "stale_frames": self.stale_frames, "clamped": self.node.clamped,
+            "drive_faults": self.drive_faults, "priority": self.priority, "timing": timing,
+        }
+
+    def close(self) -> None:
+        try:
+            self.stop_drive()
+            self.node.trace.save(self.opts.out_dir / "controller.npz")
+            self.timing.save(self.opts.out_dir / "timing.npz")
+            write_result(self.opts, "controller", self.result())
+            self.rec.event(f"controller exits: {self.exit_reason}", "INFO", self.cycles_done)
+        finally:
+            self.rec.close()
+            self.bus.shutdown()
+
+
+def run_controller(scn: Scenario, opts: NodeOptions) -> int:
+    """Run the scenario's control law for its duration; 0 on a clean end."""
+    install_stop_handlers()
+    opts.out_dir.mkdir(parents=True, exist_ok=True)
+    run = _ControllerRun(scn, opts)
+    code = 1
+    try:
+        if opts.mode == "lockstep":
+            run.run_lockstep()
+        else:
+            run.run_realtime()
+        run.exit_reason = "completed"
+        code = 0
+    except KeyboardInterrupt as exc:
+        run.exit_reason = f"interrupted ({exc or 'Ctrl-C'})"
+        code = 130
+    except DriveSilent as exc:
+        run.exit_reason = f"error: {exc}"
+        code = 4
+    except Exception as exc:
+        run.exit_reason = f"error: {type(exc).__name__}: {exc}"
+        raise
+    finally:
+        run.close()
+    return code

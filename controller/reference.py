@@ -1,0 +1,126 @@
+"""Reference signals (and open-loop force profiles) from a scenario table.
+
+``build_reference(section)`` returns a plain scalar function t -> r(t). Keys by ``kind``:
+
+    constant   value = 0
+    step       amplitude = 1, t0 = 0, initial = 0
+    ramp       slope (required), t0 = 0, initial = 0, t1 = inf (the ramp holds its value after t1)
+    sine       amplitude = 1, frequency [Hz] or omega [rad/s] (one of them), offset = 0, phase = 0 [rad]
+    square     amplitude = 1, frequency [Hz] or omega [rad/s], offset = 0, duty = 0.5, t0 = 0
+               (starts at offset + amplitude at t0, offset - amplitude after duty of each period)
+    piecewise  times (strictly increasing), values (same length); linear in between, held outside.
+               Alias: trapezoid.
+"""
+
+from __future__ import annotations
+
+import bisect
+import itertools
+import math
+from collections.abc import Callable
+
+from hil.config import Section
+
+Reference = Callable[[float], float]
+KINDS = ("constant", "step", "ramp", "sine", "square", "piecewise", "trapezoid")
+
+
+def constant(value: float = 0.0) -> Reference:
+    return lambda t: value
+
+
+def step(amplitude: float = 1.0, t0: float = 0.0, initial: float = 0.0) -> Reference:
+    final = initial + amplitude
+    return lambda t: final if t >= t0 else initial
+
+
+def ramp(slope: float, t0: float = 0.0, initial: float = 0.0, t1: float = math.inf) -> Reference:
+    if not t1 > t0:
+        raise ValueError(f"t1: must be > t0 = {t0!r}, got {t1!r}")
+
+    def r(t: float) -> float:
+        return initial + slope * (min(t, t1) - t0) if t > t0 else initial
+
+    return r
+
+
+def sine(amplitude: float = 1.0, omega: float = 1.0, offset: float = 0.0, phase: float = 0.0) -> Reference:
+    sin = math.sin
+    return lambda t: offset + amplitude * sin(omega * t + phase)
+
+
+def square(amplitude: float = 1.0, omega: float = 1.0, offset: float = 0.0, duty: float = 0.5,
+           t0: float = 0.0) -> Reference:
+    if not 0.0 < duty < 1.0:
+        raise ValueError(f"duty: must be in (0, 1), got {duty!r}")
+    if not omega > 0:
+        raise ValueError(f"omega: must be > 0, got {omega!r}")
+    period = 2.0 * math.pi / omega
+    high, low = offset + amplitude, offset - amplitude
+
+    def r(t: float) -> float:
+        if t < t0:
+            return offset
+        return high if ((t - t0) % period) < duty * period else low
+
+    return r
+
+
+def piecewise(times: list[float], values: list[float]) -> Reference:
+    if len(times) != len(values):
+        raise ValueError(f"values: expected {len(times)} numbers (one per time), got {len(values)}")
+    if len(times) < 1:
+        raise ValueError("times: expected at least one point, got none")
+    if any(b <= a for a, b in itertools.pairwise(times)):
+        raise ValueError(f"times: must be strictly increasing, got {times!r}")
+    ts, vs = list(times), list(values)
+
+    def r(t: float) -> float:
+        if t <= ts[0]:
+            return vs[0]
+        if t >= ts[-1]:
+            return vs[-1]
+        i = bisect.bisect_right(ts, t)
+        t_a, t_b, v_a, v_b = ts[i - 1], ts[i], vs[i - 1], vs[i]
+        return v_a + (v_b - v_a) * (t - t_a) / (t_b - t_a)
+
+    return r
+
+
+def _omega(section: Section) -> float:
+    has_f, has_w = section.has("frequency"), section.has("omega")
+    section.check(not (has_f and has_w), "frequency", "give frequency [Hz] or omega [rad/s], not both")
+    if has_w:
+        return section.number("omega", min=0.0, min_exclusive=True)
+    return 2.0 * math.pi * section.number("frequency", 1.0, min=0.0, min_exclusive=True)
+
+
+def build_reference(section: Section) -> Reference:
+    """The reference t -> r(t) described by ``section`` (keys in the module docstring)."""
+    kind = section.choice("kind", KINDS)
+    if kind == "constant":
+        ref = constant(section.number("value", 0.0))
+    elif kind == "step":
+        ref = step(section.number("amplitude", 1.0), section.number("t0", 0.0),
+                   section.number("initial", 0.0))
+    elif kind == "ramp":
+        t0 = section.number("t0", 0.0)
+        t1 = section.number("t1", math.inf, allow_inf=True)
+        section.check(t1 > t0, "t1", f"must be > t0 = {t0!r}, got {t1!r}")
+        ref = ramp(section.number("slope"), t0, section.number("initial", 0.0), t1)
+    elif kind == "sine":
+        ref = sine(section.number("amplitude", 1.0), _omega(section), section.number("offset", 0.0),
+                   section.number("phase", 0.0))
+    elif kind == "square":
+        duty = section.number("duty", 0.5)
+        section.check(0.0 < duty < 1.0, "duty", f"must be in (0, 1), got {duty!r}")
+        ref = square(section.number("amplitude", 1.0), _omega(section), section.number("offset", 0.0),
+                     duty, section.number("t0", 0.0))
+    else:
+        times = section.numbers("times", min_length=1)
+        values = section.numbers("values", length=len(times))
+        section.check(all(b > a for a, b in itertools.pairwise(times)), "times",
+                      f"must be strictly increasing, got {times!r}")
+        ref = piecewise(times, values)
+    section.done()
+    return ref

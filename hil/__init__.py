@@ -1,0 +1,1 @@
+"""canhil shared infrastructure: bus specs, DBC codec, scheduler, scenarios, Rerun logging, CLI."""

@@ -1,0 +1,233 @@
+"""``hil``: the rig's command line. ``hil --help`` and ``hil COMMAND --help`` are the manual."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from hil.busspec import BusError
+from hil.codec import DbcError, FrameError
+from hil.config import ConfigError
+from hil.protocol import DEFAULT_DBC
+from hil.rerun_log import add_rerun_argument
+
+EPILOG = """\
+examples:
+  hil run scenarios/windup.toml                      lockstep over the default bus, all variants
+  hil run scenarios/windup.toml --mode realtime --variant Tt=1
+  hil run scenarios/windup.toml --mode offline --rerun serve   watch live in a Rerun viewer
+  hil plant scenarios/windup.toml --bus socketcan:vcan0 --mode realtime   emulator alone
+  hil controller scenarios/windup.toml --bus pcan:PCAN_USBBUS1 --mode realtime   against a drive
+  hil vcan exec -- pytest -m vcan                    SocketCAN even where the kernel has none
+
+bus specs: INTERFACE:CHANNEL[,key=value...], e.g. socketcan:vcan0, unixcan:rig, virtual:x,
+  pcan:PCAN_USBBUS1,bitrate=500000. Default: socketcan:vcan0 where it is up, otherwise unixcan:canhil
+  (a loopback bus between processes that needs neither kernel CAN nor root); $CANHIL_BUS overrides.
+"""
+
+
+def _common_run_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", type=Path, help="scenario file (TOML), e.g. scenarios/windup.toml")
+    p.add_argument("--bus", help="bus spec (default: socketcan:vcan0 if up, else unixcan:canhil)")
+    p.add_argument("--dbc", type=Path, default=DEFAULT_DBC, help="DBC of the drive protocol")
+    p.add_argument("--duration", type=float, help="override the scenario's duration [s]")
+    add_rerun_argument(p)
+
+
+def _node_args(p: argparse.ArgumentParser) -> None:
+    _common_run_args(p)
+    p.add_argument("--variant", help="which variant of the scenario (default: the first)")
+    p.add_argument("--mode", choices=["lockstep", "realtime"], default="realtime")
+    p.add_argument("--out", type=Path, help="folder for trace, recording and result (default: runs/...)")
+    p.add_argument("--recording-id", help="Rerun recording id shared with the other process")
+    p.add_argument("--prefix", help="entity path prefix in the recording (default: the variant name)")
+    p.add_argument("--startup-timeout", type=float, default=20.0, help="s to wait for the other side")
+    p.add_argument("--liveness-timeout", type=float, default=2.0,
+                   help="s of silence after which the other side counts as gone")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="hil", description="canhil: CAN-bus HIL rig for servo axes with friction (emulated drive + "
+        "controller over python-can, DBC frames, Rerun logging).",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("run", help="run a scenario (all its variants) and print the comparison table",
+                       description="Run every variant of a scenario: offline in this process, or as two "
+                       "processes (hil plant + hil controller) over a CAN bus in lockstep or realtime. "
+                       "Writes OUT/recording.rrd, OUT/bus.log (candump -l), OUT/summary.json.")
+    _common_run_args(p)
+    p.add_argument("--mode", choices=["offline", "lockstep", "realtime"], default="lockstep",
+                   help="offline: no bus; lockstep: bus, time advances by SYNC (deterministic); "
+                   "realtime: bus, wall clock (default: lockstep)")
+    p.add_argument("--variant", action="append", help="run only this variant (repeatable)")
+    p.add_argument("--out", type=Path, help="run folder (default: runs/SCENARIO-MODE-TIME)")
+    p.add_argument("--no-bus-log", action="store_true", help="do not write OUT/bus.log")
+    p.add_argument("--rt-priority", type=int, default=0,
+                   help="try SCHED_FIFO with this priority for the controller (needs privileges)")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("plant", help="run the emulated drive alone on a bus",
+                       description="The plant emulator (drive + mechanics + friction) as one process. "
+                       "It answers SYNC from any controller speaking the DBC protocol.")
+    _node_args(p)
+    p.set_defaults(func=cmd_node, role="plant")
+
+    p = sub.add_parser("controller", help="run the controller alone (against an emulator or a real drive)",
+                       description="The controller as one process: SYNC master, control law, torque "
+                       "commands. Point --bus at a real CAN interface to drive real hardware.")
+    _node_args(p)
+    p.add_argument("--send-blueprint", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--blueprint-variants", default="", help=argparse.SUPPRESS)
+    p.add_argument("--rt-priority", type=int, default=0, help="try SCHED_FIFO with this priority")
+    p.set_defaults(func=cmd_node, role="controller")
+
+    p = sub.add_parser("check", help="validate scenario files without running them")
+    p.add_argument("scenarios", type=Path, nargs="+")
+    p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("scenarios", help="list the scenario files with their variants")
+    p.add_argument("folder", type=Path, nargs="?", default=Path("scenarios"))
+    p.set_defaults(func=cmd_scenarios)
+
+    p = sub.add_parser("compare", help="print the comparison table of finished runs (summary.json)")
+    p.add_argument("runs", type=Path, nargs="+", help="run folders or their summary.json")
+    p.set_defaults(func=cmd_compare)
+
+    try:
+        from hil import cli_vcan
+        cli_vcan.register(sub)
+    except ImportError:  # pragma: no cover - the vcan tool is optional at import time
+        pass
+    try:
+        from hil import replay
+        replay.register(sub)
+    except ImportError:  # pragma: no cover
+        pass
+    return ap
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from hil.runner import RunRequest, format_table, run
+
+    req = RunRequest(scenario=args.scenario, mode=args.mode, bus=args.bus, variants=args.variant,
+                     out_dir=args.out, rerun=args.rerun, dbc=args.dbc, bus_log=not args.no_bus_log,
+                     rt_priority=args.rt_priority, duration=args.duration)
+    result = run(req)
+    print()
+    print(format_table(result))
+    print()
+    if result.recording:
+        print(f"recording: {result.recording}   (view: rerun {result.recording})")
+    print(f"summary:   {result.out_dir / 'summary.json'}")
+    if (result.out_dir / "bus.log").exists():
+        print(f"bus log:   {result.out_dir / 'bus.log'}   (candump -l format)")
+    if result.interrupted:
+        return 130
+    return 0 if result.ok else 1
+
+
+def cmd_node(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from hil.busspec import default_bus_spec
+    from hil.node_io import NodeOptions
+    from hil.rerun_log import new_recording_id
+    from hil.runner import default_out_dir
+    from hil.runtime import slug
+    from hil.scenario import load_scenarios
+
+    scenarios = load_scenarios(args.scenario, [args.variant] if args.variant else None)
+    scn = scenarios[0]
+    if args.duration is not None:
+        scn = replace(scn, duration=args.duration)
+    bus = args.bus
+    if not bus:
+        bus, reason = default_bus_spec()
+        print(f"bus: {bus} ({reason})", flush=True)
+    opts = NodeOptions(
+        mode=args.mode, bus=bus,
+        out_dir=args.out or default_out_dir(f"{scn.name}-{args.role}", args.mode),
+        recording_id=args.recording_id or new_recording_id(), rerun=args.rerun,
+        prefix=args.prefix if args.prefix is not None else slug(scn.variant), dbc=args.dbc,
+        startup_timeout=args.startup_timeout, liveness_timeout=args.liveness_timeout,
+    )
+    if args.role == "controller":
+        from controller.process import run_controller
+
+        opts.send_blueprint = args.send_blueprint or args.recording_id is None
+        opts.blueprint_variants = [v for v in args.blueprint_variants.split(",") if v]
+        opts.rt_priority = args.rt_priority
+        return run_controller(scn, opts)
+    from plant_emulator.process import run_plant
+
+    return run_plant(scn, opts)
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from hil.scenario import load_scenarios
+
+    for path in args.scenarios:
+        scns = load_scenarios(path)
+        print(f"{path}: ok ({len(scns)} variant(s): {', '.join(s.variant for s in scns)})")
+    return 0
+
+
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    from hil.scenario import load_scenarios
+
+    files = sorted(args.folder.glob("*.toml"))
+    if not files:
+        print(f"no scenario files in {args.folder}", file=sys.stderr)
+        return 1
+    for path in files:
+        try:
+            scns = load_scenarios(path)
+        except ConfigError as exc:
+            print(f"{path}: INVALID: {exc}")
+            continue
+        print(f"{path}  ({scns[0].duration:g} s at {scns[0].rate_hz:g} Hz)")
+        print(f"    {scns[0].raw.get('scenario', {}).get('description', '')}")
+        print(f"    variants: {', '.join(s.variant for s in scns)}")
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from hil.runner import RunOutcome, VariantOutcome, format_table
+    from hil.runtime import read_json
+
+    for path in args.runs:
+        summary = path / "summary.json" if path.is_dir() else path
+        if not summary.exists():
+            print(f"{summary}: no summary.json", file=sys.stderr)
+            return 1
+        data = read_json(summary)
+        variants = [VariantOutcome(v["name"], summary.parent, {k: (x if x is not None else float("nan"))
+                                                               for k, x in v["metrics"].items()},
+                                   v.get("plant", {}), v.get("controller", {}), v["ok"], v["problems"])
+                    for v in data["variants"]]
+        res = RunOutcome(data["scenario"], data["mode"], data["bus"], data["bus_reason"], summary.parent,
+                         None, variants, data.get("interrupted", False))
+        print(f"{data['scenario']} ({data['mode']}, bus {data['bus']}):")
+        print(format_table(res))
+        print()
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ConfigError, DbcError, FrameError, BusError) as exc:
+        print(f"hil: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("hil: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

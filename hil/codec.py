@@ -1,0 +1,261 @@
+"""DBC codec: frame layout and scaling come from the DBC, encode/decode are precompiled for the loop.
+
+cantools' own strict encode costs ~15 µs per frame on our machines; the control loop encodes and
+decodes a few frames per cycle at 1 kHz. So for every message whose signals are little-endian
+integers or IEEE floats (the rig's own protocol and ODrive's) we generate a specialised Python
+function with scaling, offsets, bit positions and range checks inlined as constants (~1 µs).
+Anything else (big-endian, multiplexed) falls back to cantools itself, strict. Both paths raise
+:class:`FrameError` subclasses that name the message, the signal and the bad value.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import cantools
+import cantools.database
+
+Number = int | float
+
+
+class FrameError(ValueError):
+    """A frame or a value does not fit the DBC."""
+
+
+class FrameIdError(FrameError):
+    """A frame id the codec does not know."""
+
+
+class FrameLengthError(FrameError):
+    """A frame whose length differs from the DBC."""
+
+
+class SignalRangeError(FrameError):
+    """A value that is NaN, infinite, or outside the DBC range of its signal."""
+
+
+class DbcError(ValueError):
+    """The DBC file cannot be loaded or lacks a message/signal the rig needs."""
+
+
+def load_dbc(path: str | Path) -> cantools.database.Database:
+    path = Path(path)
+    if not path.is_file():
+        raise DbcError(f"DBC file {path} does not exist")
+    try:
+        db = cantools.database.load_file(str(path), strict=True)
+    except Exception as exc:  # cantools raises several parser error types
+        raise DbcError(f"DBC file {path} cannot be parsed: {exc}") from exc
+    if not isinstance(db, cantools.database.can.Database):
+        raise DbcError(f"{path} is not a CAN DBC database")
+    return db
+
+
+def _physical_limits(sig: Any) -> tuple[float, float]:
+    """The physical range of a signal: the DBC [min|max] if given, else what its raw bits can hold."""
+    if sig.is_float:
+        raw_lo, raw_hi = (-3.4028234663852886e38, 3.4028234663852886e38) if sig.length == 32 else (
+            -1.7976931348623157e308, 1.7976931348623157e308)
+    elif sig.is_signed:
+        raw_lo, raw_hi = -(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1
+    else:
+        raw_lo, raw_hi = 0, (1 << sig.length) - 1
+    scale, offset = sig.scale, sig.offset
+    a, b = raw_lo * scale + offset, raw_hi * scale + offset
+    lo, hi = min(a, b), max(a, b)
+    if sig.minimum is not None:
+        lo = max(lo, sig.minimum) if not sig.is_float else sig.minimum
+    if sig.maximum is not None:
+        hi = min(hi, sig.maximum) if not sig.is_float else sig.maximum
+    return float(lo), float(hi)
+
+
+def _compilable(msg: Any) -> str | None:
+    """None if the fast path can encode this message exactly like cantools, else the reason why not."""
+    if msg.is_multiplexed():
+        return "multiplexed"
+    for sig in msg.signals:
+        if sig.byte_order != "little_endian":
+            return f"signal {sig.name} is big-endian"
+        if sig.is_float and (sig.length not in (32, 64) or sig.start % 8):
+            return f"float signal {sig.name} is not byte-aligned 32/64 bits"
+        if sig.start + sig.length > 8 * msg.length:
+            return f"signal {sig.name} extends past the frame"
+    return None
+
+
+class MessageCodec:
+    """Encode/decode one DBC message. ``signals`` fixes the positional order of values."""
+
+    def __init__(self, msg: Any) -> None:
+        self.message = msg
+        self.name: str = msg.name
+        self.frame_id: int = msg.frame_id
+        self.is_extended_id: bool = msg.is_extended_frame
+        self.length: int = msg.length
+        self.signals: tuple[str, ...] = tuple(s.name for s in msg.signals)
+        self.limits: dict[str, tuple[float, float]] = {s.name: _physical_limits(s) for s in msg.signals}
+        self.units: dict[str, str] = {s.name: s.unit or "" for s in msg.signals}
+        reason = _compilable(msg)
+        self.compiled = reason is None
+        self.fallback_reason = reason
+        if self.compiled:
+            self.encode, self.decode = _compile(msg, self.limits)
+        else:
+            self.encode, self.decode = self._cantools_encode, self._cantools_decode
+
+    # -- dict conveniences (not for the hot loop) -------------------------------------------------
+    def encode_dict(self, values: Mapping[str, Number]) -> bytes:
+        missing = [s for s in self.signals if s not in values]
+        if missing:
+            raise FrameError(f"{self.name}: missing signal value(s) {', '.join(missing)}")
+        unknown = sorted(set(values) - set(self.signals))
+        if unknown:
+            raise FrameError(f"{self.name}: unknown signal(s) {', '.join(unknown)}")
+        return self.encode(*(values[s] for s in self.signals))
+
+    def decode_dict(self, data: bytes | bytearray) -> dict[str, Number]:
+        return dict(zip(self.signals, self.decode(data), strict=True))
+
+    # -- fallback through cantools ------------------------------------------------------------------
+    def _cantools_encode(self, *values: Number) -> bytes:
+        if len(values) != len(self.signals):
+            raise FrameError(f"{self.name}: expected {len(self.signals)} values, got {len(values)}")
+        for name, value in zip(self.signals, values, strict=True):
+            _check_range(self.name, name, value, *self.limits[name])
+        return bytes(self.message.encode(dict(zip(self.signals, values, strict=True)), strict=True))
+
+    def _cantools_decode(self, data: bytes | bytearray) -> tuple[Number, ...]:
+        if len(data) != self.length:
+            raise FrameLengthError(f"{self.name}: frame of {len(data)} bytes, the DBC says {self.length}")
+        d = self.message.decode(bytes(data), decode_choices=False, scaling=True)
+        out = tuple(d[s] for s in self.signals)
+        for name, value in zip(self.signals, out, strict=True):
+            _check_range(self.name, name, value, *self.limits[name])
+        return out
+
+
+def _check_range(msg: str, sig: str, value: Number, lo: float, hi: float) -> None:
+    if isinstance(value, bool):
+        value = int(value)
+    if not isinstance(value, int | float):
+        raise SignalRangeError(f"{msg}.{sig}: expected a number, got {value!r}")
+    if not (lo <= value <= hi):  # also false for NaN
+        if isinstance(value, float) and math.isnan(value):
+            raise SignalRangeError(f"{msg}.{sig} = nan is not a number")
+        raise SignalRangeError(f"{msg}.{sig} = {value!r} is outside the DBC range [{lo:g}, {hi:g}]")
+
+
+def _compile(msg: Any, limits: Mapping[str, tuple[float, float]]) -> tuple[Callable, Callable]:
+    """Generate encode(*values) -> bytes and decode(data) -> tuple for one message."""
+    n = msg.length
+    enc_args = ", ".join(f"v{i}" for i in range(len(msg.signals)))
+    enc: list[str] = [f"def encode({enc_args}):"]
+    dec: list[str] = [
+        "def decode(data):",
+        f"    if len(data) != {n}:",
+        f"        raise FrameLengthError('{msg.name}: frame of %d bytes, the DBC says {n}' % len(data))",
+        "    raw = _from_bytes(data, 'little')",
+    ]
+    parts: list[str] = []
+    outs: list[str] = []
+    consts: dict[str, Any] = {}
+    for i, sig in enumerate(msg.signals):
+        lo, hi = limits[sig.name]
+        consts[f"LO{i}"], consts[f"HI{i}"] = lo, hi
+        mask = (1 << sig.length) - 1
+        where = f"{msg.name}.{sig.name}"
+        enc.append(f"    if not (LO{i} <= v{i} <= HI{i}): _range('{msg.name}', '{sig.name}', v{i}, LO{i}, HI{i})")
+        identity = sig.scale == 1 and sig.offset == 0
+        if sig.is_float:
+            fmt = "<f" if sig.length == 32 else "<d"
+            consts[f"PK{i}"] = struct.Struct(fmt).pack
+            consts[f"UP{i}"] = struct.Struct("<I" if sig.length == 32 else "<Q").unpack
+            consts[f"FPK{i}"] = struct.Struct("<I" if sig.length == 32 else "<Q").pack
+            consts[f"FUP{i}"] = struct.Struct(fmt).unpack
+            phys = f"v{i}" if identity else f"((v{i} - {sig.offset!r}) / {sig.scale!r})"
+            enc.append(f"    r{i} = UP{i}(PK{i}({phys}))[0]")
+            dec.append(f"    r{i} = FUP{i}(FPK{i}((raw >> {sig.start}) & {mask}))[0]")
+        else:
+            if identity:
+                enc.append(f"    r{i} = round(v{i})")
+            elif sig.offset == 0 and float(sig.scale).is_integer():
+                # cantools' LinearIntegerConversion keeps exact integer division when possible
+                enc.append(f"    r{i} = _lin_int(v{i}, {int(sig.scale)}, 0)")
+            else:
+                enc.append(f"    r{i} = round((v{i} - {sig.offset!r}) / {sig.scale!r})")
+            dec.append(f"    r{i} = (raw >> {sig.start}) & {mask}")
+            if sig.is_signed:
+                dec.append(f"    if r{i} & {1 << (sig.length - 1)}: r{i} -= {1 << sig.length}")
+        parts.append(f"((r{i} & {mask}) << {sig.start})")
+        if identity:
+            dec.append(f"    p{i} = r{i}")
+        else:
+            dec.append(f"    p{i} = r{i} * {sig.scale!r} + {sig.offset!r}")
+        dec.append(f"    if not (LO{i} <= p{i} <= HI{i}): _range('{msg.name}', '{sig.name}', p{i}, LO{i}, HI{i})")
+        outs.append(f"p{i}")
+        del where
+    enc.append(f"    return ({' | '.join(parts) or '0'}).to_bytes({n}, 'little')")
+    dec.append(f"    return ({', '.join(outs)}{',' if len(outs) == 1 else ''})")
+    src = "\n".join(enc) + "\n\n" + "\n".join(dec) + "\n"
+    namespace: dict[str, Any] = {
+        "_from_bytes": int.from_bytes,
+        "_range": _raise_range,
+        "_lin_int": _linear_int_raw,
+        "FrameLengthError": FrameLengthError,
+        **consts,
+    }
+    exec(compile(src, f"<canhil codec {msg.name}>", "exec"), namespace)
+    return namespace["encode"], namespace["decode"]
+
+
+def _raise_range(msg: str, sig: str, value: Any, lo: float, hi: float) -> None:
+    _check_range(msg, sig, value, lo, hi)
+    raise SignalRangeError(f"{msg}.{sig}: bad value {value!r}")  # e.g. a non-number that compared
+
+
+def _linear_int_raw(value: Number, scale: int, offset: int) -> int:
+    raw = value - offset
+    quotient, remainder = divmod(raw, scale)
+    return round(quotient if remainder == 0 else raw / scale)
+
+
+class DbcCodec:
+    """All messages of one DBC, by name and by frame id."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.db = load_dbc(self.path)
+        self.messages: dict[str, MessageCodec] = {m.name: MessageCodec(m) for m in self.db.messages}
+        self.by_id: dict[int, MessageCodec] = {c.frame_id: c for c in self.messages.values()}
+
+    def message(self, name: str) -> MessageCodec:
+        try:
+            return self.messages[name]
+        except KeyError:
+            raise DbcError(f"{self.path.name}: no message {name!r} (has: {', '.join(self.messages)})") from None
+
+    def require(self, name: str, signals: Iterable[str], length: int | None = None) -> MessageCodec:
+        """The message ``name`` with exactly these signals in this order of use; clear error otherwise."""
+        codec = self.message(name)
+        missing = [s for s in signals if s not in codec.signals]
+        if missing:
+            raise DbcError(f"{self.path.name}: message {name} lacks signal(s) {', '.join(missing)}")
+        if length is not None and codec.length != length:
+            raise DbcError(f"{self.path.name}: message {name} is {codec.length} bytes, the rig needs {length}")
+        return codec
+
+    def decode(self, frame_id: int, data: bytes | bytearray) -> tuple[MessageCodec, tuple[Number, ...]]:
+        codec = self.by_id.get(frame_id)
+        if codec is None:
+            raise FrameIdError(f"frame id 0x{frame_id:X} is not in {self.path.name}")
+        return codec, codec.decode(data)
+
+
+def signal_order(codec: MessageCodec, names: Sequence[str]) -> tuple[int, ...]:
+    """Positions of ``names`` in the codec's value tuple (so callers can pick fields by index)."""
+    return tuple(codec.signals.index(n) for n in names)

@@ -1,0 +1,109 @@
+"""Result figures of one run: step response, saturation, stick and limit-cycle measures.
+
+Pure numpy on the per-cycle traces; the same functions score offline, lockstep and realtime runs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def _final_step(ref: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """(start, target): where the output starts and the final reference (a step at t = 0 has
+    ref[0] equal to the target already, so the start is the output's initial value)."""
+    return float(y[0]), float(ref[-1])
+
+
+def overshoot_percent(ref: np.ndarray, y: np.ndarray) -> float:
+    """Peak beyond the final reference, in % of the step size (0 if it never passes it)."""
+    if not len(y):
+        return math.nan
+    r0, r1 = _final_step(ref, y)
+    step = r1 - r0
+    if step == 0:
+        return math.nan
+    peak = np.nanmax((y - r1) * np.sign(step))
+    return float(max(peak, 0.0) / abs(step) * 100.0)
+
+
+def settling_time(t: np.ndarray, ref: np.ndarray, y: np.ndarray, band: float = 0.02) -> float:
+    """First time after which y stays within ±band·|step| of the final reference (NaN if never)."""
+    if not len(y):
+        return math.nan
+    r0, r1 = _final_step(ref, y)
+    step = abs(r1 - r0)
+    if step == 0:
+        return math.nan
+    outside = np.abs(y - r1) > band * step
+    if not outside.any():
+        return float(t[0])
+    last = int(np.nonzero(outside)[0][-1])
+    return math.nan if last == len(t) - 1 else float(t[last + 1])
+
+
+def iae(t: np.ndarray, ref: np.ndarray, y: np.ndarray) -> float:
+    """Integral of |r - y| dt (rectangle rule on the control samples)."""
+    if len(t) < 2:
+        return math.nan
+    dt = float(np.median(np.diff(t)))
+    return float(np.nansum(np.abs(ref - y)) * dt)
+
+
+def time_fraction(flag: np.ndarray) -> float:
+    f = np.asarray(flag, dtype=float)
+    f = f[np.isfinite(f)]
+    return float(f.mean()) if f.size else math.nan
+
+
+def limit_cycle(t: np.ndarray, x: np.ndarray, window: float = 0.25,
+                min_amplitude: float = 1e-6) -> tuple[float, float]:
+    """(amplitude, period) of a sustained oscillation over the last ``window`` fraction of the run.
+
+    Amplitude is half the peak-to-peak of x about its mean there; the period is the mean spacing of
+    upward mean crossings. (0, NaN) when the motion has settled (amplitude below min_amplitude).
+    """
+    if len(t) < 4:
+        return math.nan, math.nan
+    start = int(len(t) * (1 - window))
+    tw, xw = t[start:], x[start:] - np.nanmean(x[start:])
+    amp = float((np.nanmax(xw) - np.nanmin(xw)) / 2)
+    if amp < min_amplitude:
+        return 0.0, math.nan
+    up = np.nonzero((xw[:-1] < 0) & (xw[1:] >= 0))[0]
+    if len(up) < 2:
+        return amp, math.nan
+    return amp, float(np.mean(np.diff(tw[up])))
+
+
+def summarize(controller: dict[str, np.ndarray], plant: dict[str, np.ndarray], *, signal: str = "position",
+              settle_band: float = 0.02, steady_window: float = 0.25, stuck_velocity: float = 1e-6,
+              torque_limit: float = math.inf) -> dict[str, float]:
+    """The figures of one variant from the controller trace (what the bus carried) and the plant
+    trace (the emulator's truth)."""
+    n = int(np.sum(np.isfinite(controller["t"])))
+    t = controller["t"][:n]
+    ref = controller["reference"][:n]
+    y = controller[signal][:n]
+    # saturated: the drive limited the command, or the command sat at the limit (a controller with
+    # its own actuator model never asks for more than the limit, but is just as saturated)
+    applied = plant.get("applied", np.zeros(0))
+    sat = np.where(np.isfinite(applied), (plant.get("saturated", np.zeros_like(applied)) > 0)
+                   | (np.abs(applied) >= torque_limit * (1 - 1e-9)), np.nan)
+    v_true = plant["v"][np.isfinite(plant["v"])] if "v" in plant else np.zeros(0)
+    x_true = plant["x"] if "x" in plant else np.zeros(0)
+    pt = plant["t"] if "t" in plant else np.zeros(0)
+    ok = np.isfinite(x_true) & np.isfinite(pt)
+    amp, period = limit_cycle(pt[ok], x_true[ok], steady_window) if ok.sum() > 4 else (math.nan, math.nan)
+    return {
+        "cycles": n,
+        "overshoot_pct": overshoot_percent(ref, y),
+        "settling_s": settling_time(t, ref, y, settle_band),
+        "iae": iae(t, ref, y),
+        "saturated_frac": time_fraction(sat),
+        "stuck_frac": float(np.mean(np.abs(v_true) < stuck_velocity)) if v_true.size else math.nan,
+        "final_error": float(ref[-1] - y[-1]) if n else math.nan,
+        "limit_cycle_amp": amp,
+        "limit_cycle_period_s": period,
+    }

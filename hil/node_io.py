@@ -1,0 +1,71 @@
+"""Common plumbing of the two rig processes: options, the bus, the recorder, the result file.
+
+Everything here is at the edge (bus, clock, Rerun, files); the nodes themselves stay pure.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import can
+
+from hil.busspec import open_bus
+from hil.protocol import DEFAULT_DBC
+from hil.rerun_log import LiveSpec, RigRecorder
+from hil.runtime import write_json
+
+
+@dataclass
+class NodeOptions:
+    """What ``hil plant`` / ``hil controller`` (or ``hil run`` for them) were asked to do."""
+
+    mode: str                      # "lockstep" | "realtime"
+    bus: str                       # bus spec
+    out_dir: Path                  # this variant's folder
+    recording_id: str
+    rerun: LiveSpec = field(default_factory=LiveSpec)
+    prefix: str = ""               # entity path prefix (scenario/variant)
+    dbc: Path = DEFAULT_DBC
+    startup_timeout: float = 20.0  # s to wait for the other side
+    liveness_timeout: float = 2.0  # s of silence after which the peer counts as gone
+    send_blueprint: bool = False
+    blueprint_variants: list[str] = field(default_factory=list)
+    rt_priority: int = 0           # >0: try SCHED_FIFO with this priority
+
+
+def open_node_bus(opts: NodeOptions, frame_ids: list[int]) -> can.BusABC:
+    """The bus with kernel/driver filters for exactly the frames this node consumes."""
+    filters = [{"can_id": fid, "can_mask": 0x7FF, "extended": False} for fid in frame_ids]
+    return open_bus(opts.bus, can_filters=filters)
+
+
+def make_recorder(role: str, opts: NodeOptions, groups: dict[str, list[str]], period_s: float,
+                  blueprint=None) -> RigRecorder:
+    return RigRecorder(role, opts.recording_id, opts.out_dir / f"{role}.rrd", opts.rerun, groups,
+                       period_s, blueprint=blueprint, log_prefix=opts.prefix)
+
+
+def send(bus: can.BusABC, frame_id: int, data: bytes) -> None:
+    bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
+
+
+class Heartbeat:
+    """A heartbeat due every ``period`` seconds of wall time (liveness, not control timing)."""
+
+    def __init__(self, period: float = 0.1) -> None:
+        self.period = period
+        self.next = time.monotonic()
+        self.counter = 0
+
+    def due(self, now: float) -> bool:
+        if now >= self.next:
+            self.next = now + self.period
+            self.counter = (self.counter + 1) & 0xFF
+            return True
+        return False
+
+
+def write_result(opts: NodeOptions, role: str, result: dict) -> None:
+    write_json(opts.out_dir / f"{role}.json", result)

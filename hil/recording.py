@@ -1,0 +1,197 @@
+"""Reading .rrd recordings back (for tests and ``hil`` tools), with pyarrow only.
+
+``rerun.dataframe`` is gone in rerun-sdk 0.41 and ``ChunkStore.reader`` needs datafusion, so this
+walks the chunks of ``rerun.chunk.RrdReader(path).stream()`` and converts each with
+``to_record_batch()``.  Works on files with a footer, without one (a killed process, or
+``rerun --save``), and with a torn last message (killed mid-write), which the Rerun reader
+rejects outright: such files are read through a temporary copy cut at the last whole message.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import re
+import struct
+import tempfile
+import warnings
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from hil.rerun_log import normalize_entity
+
+_SCALARS = "Scalars:scalars"
+_MAGIC = b"RRF2"
+_FILE_HEADER = 12  # magic, version, options
+_MSG_HEADER = struct.Struct("<QQ")  # kind, payload length; kind 0 = end of stream (footer follows)
+
+
+def complete_length(path: Path) -> int | None:
+    """Byte length of the whole-message prefix of an .rrd, or None if the file is complete
+    (ends cleanly or has an end marker) or is not a format we know (let the reader decide)."""
+    with open(path, "rb") as f:
+        head = f.read(_FILE_HEADER)
+        if len(head) < _FILE_HEADER or head[:4] != _MAGIC:
+            return None
+        size = f.seek(0, 2)
+        off = _FILE_HEADER
+        while off + _MSG_HEADER.size <= size:
+            f.seek(off)
+            kind, length = _MSG_HEADER.unpack(f.read(_MSG_HEADER.size))
+            if kind == 0:
+                return None
+            if off + _MSG_HEADER.size + length > size:
+                return off
+            off += _MSG_HEADER.size + length
+        return None if off == size else off
+
+
+@contextlib.contextmanager
+def readable_rrd(*paths: Path | str) -> Iterator[list[Path]]:
+    """Yield paths the Rerun reader accepts: the originals, or temporary truncated copies of
+    files whose last message is torn."""
+    with tempfile.TemporaryDirectory(prefix="canhil-rrd-") as tmp:
+        out = []
+        for i, p in enumerate(map(Path, paths)):
+            if not p.exists():
+                raise FileNotFoundError(p)
+            cut = complete_length(p)
+            if cut is None:
+                out.append(p)
+                continue
+            fixed = Path(tmp) / f"{i}-{p.name}"
+            with open(p, "rb") as src, open(fixed, "wb") as dst:
+                dst.write(src.read(cut))
+            out.append(fixed)
+        yield out
+
+
+@contextlib.contextmanager
+def _chunks(path: Path | str) -> Iterator[Iterator]:
+    from rerun.chunk import RrdReader
+
+    with readable_rrd(path) as (p,), warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*no footer.*")
+        yield iter(RrdReader(p).stream())
+
+
+def recording_ids(path: Path | str) -> list[str]:
+    """Recording ids (not blueprints) in the file, in file order."""
+    from rerun.chunk import RrdReader
+
+    with readable_rrd(path) as (p,), warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*no footer.*")
+        ids = [s.recording_id for s in RrdReader(p).recordings()]
+    return list(dict.fromkeys(ids))
+
+
+def list_entities(path: Path | str) -> list[str]:
+    """Sorted entity paths of the recording, without Rerun's internal ``/__...`` ones."""
+    with _chunks(path) as chunks:
+        ents = {ch.entity_path for ch in chunks}
+    return sorted(e for e in ents if not e.startswith("/__"))
+
+
+def _int_times(col: pa.Array) -> np.ndarray:
+    # sequence -> int64; duration/timestamp -> int64 nanoseconds
+    if pa.types.is_duration(col.type) or pa.types.is_timestamp(col.type):
+        col = col.cast(pa.int64())
+    return np.asarray(col.to_numpy(zero_copy_only=False), dtype=np.int64)
+
+
+def read_scalars(path: Path | str, entity: str, timeline: str = "cycle") -> tuple[np.ndarray, np.ndarray]:
+    """All Scalars rows of ``entity`` on ``timeline``, sorted by time (stable).
+
+    Returns ``(t, values)``: ``t`` int64 (cycle number; nanoseconds for ``sim_time``/``log_time``),
+    ``values`` float64 of shape (n, k).  Raises KeyError if the entity has no such rows."""
+    want = normalize_entity(entity)
+    ts: list[np.ndarray] = []
+    vs: list[np.ndarray] = []
+    width: int | None = None
+    with _chunks(path) as chunks:
+        seen = set()
+        for ch in chunks:
+            seen.add(ch.entity_path)
+            if ch.entity_path != want or ch.is_static:
+                continue
+            rb = ch.to_record_batch()
+            names = rb.schema.names
+            if timeline not in names or _SCALARS not in names:
+                continue
+            sc = rb.column(_SCALARS)
+            keep = pc.invert(pc.is_null(sc))
+            sc = sc.filter(keep)
+            t = _int_times(rb.column(timeline).filter(keep))
+            lengths = pc.list_value_length(sc).to_numpy(zero_copy_only=False)
+            if len(lengths) == 0:
+                continue
+            k = int(lengths[0])
+            if (lengths != k).any() or (width is not None and k != width):
+                raise ValueError(f"read_scalars: {want} has rows of different widths")
+            width = k
+            flat = np.asarray(sc.flatten().to_numpy(zero_copy_only=False), dtype=np.float64)
+            ts.append(t)
+            vs.append(flat.reshape(len(t), k))
+    if not ts:
+        known = sorted(e for e in seen if not e.startswith("/__"))
+        raise KeyError(f"read_scalars: no Scalars for {want!r} on timeline {timeline!r} in {path}; "
+                       f"entities: {known}")
+    t = np.concatenate(ts)
+    v = np.concatenate(vs)
+    order = np.argsort(t, kind="stable")
+    return t[order], v[order]
+
+
+def _glob_regex(glob: str) -> re.Pattern[str]:
+    """Entity glob: ``**`` any number of levels (a trailing ``/**`` also matches the parent),
+    ``*`` within one level.  Literal parts are normalised like entity paths."""
+    comps = [c for c in glob.strip().split("/") if c]
+    rx = ""
+    for i, c in enumerate(comps):
+        if c == "**":
+            rx += "(/.*)?" if i == len(comps) - 1 else "(/[^/]+)*"
+            continue
+        pieces = [re.escape(normalize_entity(p)[1:]) if p else "" for p in c.split("*")]
+        rx += "/" + "[^/]*".join(pieces)
+    return re.compile(rx or "/", re.DOTALL)
+
+
+def read_text_logs(path: Path | str, entity_glob: str = "/**") -> list[tuple[str, str]]:
+    """``(text, level)`` of every TextLog under ``entity_glob`` (e.g. ``"/log/**"``,
+    ``"/windup/*/log/**"``), ordered by cycle (events without one first), then by log time."""
+    rx = _glob_regex(entity_glob)
+    rows: list[tuple[float, int, int, str, str]] = []
+    with _chunks(path) as chunks:
+        for ch in chunks:
+            if not rx.fullmatch(ch.entity_path):
+                continue
+            rb = ch.to_record_batch()
+            if "TextLog:text" not in rb.schema.names:
+                continue
+            n = rb.num_rows
+            texts = rb.column("TextLog:text").to_pylist()
+            levels = (rb.column("TextLog:level").to_pylist() if "TextLog:level" in rb.schema.names
+                      else [None] * n)
+            cyc = (rb.column("cycle").to_pylist() if "cycle" in rb.schema.names else [None] * n)
+            lt = _int_times(rb.column("log_time")) if "log_time" in rb.schema.names else np.zeros(n)
+            for i in range(n):
+                if texts[i] is None:
+                    continue
+                c = -np.inf if cyc[i] is None else float(cyc[i])
+                lvl = levels[i][0] if levels[i] else ""
+                rows.append((c, int(lt[i]), len(rows), texts[i][0], lvl or ""))
+    rows.sort()
+    return [(r[3], r[4]) for r in rows]
+
+
+__all__ = [
+    "complete_length",
+    "list_entities",
+    "read_scalars",
+    "read_text_logs",
+    "readable_rrd",
+    "recording_ids",
+]

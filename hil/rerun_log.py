@@ -1,0 +1,644 @@
+"""Rerun logging for one rig process: the ``--rerun`` option, a real-time-safe recorder, a default
+blueprint and merging the per-process .rrd files of one run.
+
+Why this shape (rerun-sdk 0.41, measured on the rig box):
+
+* ``rr.log`` costs ~100 µs per call, far too slow per sample at 1 kHz.  The control loop therefore
+  only stores floats into preallocated numpy blocks; a worker thread ships each block with one
+  ``send_columns`` per signal group, with explicit ``TimeColumn`` s (``set_time`` is thread-local,
+  so the worker could not inherit the loop's time anyway).
+* ``send_columns`` chunks bypass the SDK batcher and the file sink writes them promptly, so after a
+  SIGKILL the .rrd holds every block handed over; the loss is bounded by the block age
+  (``max_latency_s``), not by the batcher.
+* Both processes of a run pass the same ``recording_id`` (there is no env var for it and a
+  subprocess gets a random one otherwise); each writes its own file; :func:`merge_recordings` joins
+  them into one recording.
+* Never ``rr.spawn()`` (blocks ~11 s headless).  A ``GrpcSink`` with nobody listening makes
+  ``disconnect`` block ~10 s, so ``connect`` probes the port first and falls back to file only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import atexit
+import os
+import queue
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+from urllib.parse import urlsplit
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+DEFAULT_CONNECT_URL = "rerun+http://127.0.0.1:9876/proxy"
+DEFAULT_SERVE_PORT = 9876
+_URL_SCHEMES = ("rerun", "rerun+http", "rerun+https")
+
+# ---------------------------------------------------------------------------------------------
+# entity paths
+
+
+def _split_unescaped(path: str) -> list[str]:
+    """Split on '/' that is not preceded by an escaping backslash."""
+    parts, cur, i = [], [], 0
+    while i < len(path):
+        ch = path[i]
+        if ch == "\\" and i + 1 < len(path):
+            cur.append(path[i : i + 2])
+            i += 2
+            continue
+        if ch == "/":
+            parts.append("".join(cur))
+            cur = []
+        else:
+            cur.append(ch)
+        i += 1
+    parts.append("".join(cur))
+    return [p for p in parts if p]
+
+
+def entity_path(*parts: str) -> str:
+    """Canonical entity path from literal components: each part is ONE component and is escaped
+    (``entity_path("windup", "Tt=1", "plant")`` -> ``/windup/Tt\\=1/plant``; a '/' inside a part
+    is escaped too, it does not start a new level)."""
+    return "/" + "/".join(rr.escape_entity_path_part(str(p)) for p in parts if str(p) != "")
+
+
+def normalize_entity(path: str) -> str:
+    """Canonical form of a user-written path with '/' separators (``"windup/Tt=1/plant/state"``).
+
+    Components without a backslash are escaped (Rerun would escape ``=`` silently and warn about
+    spaces); components that already contain a backslash are taken as escaped.  Idempotent, so
+    logging and reading back agree whatever form the caller used."""
+    comps = []
+    for part in _split_unescaped(path):
+        comps.append(part if "\\" in part else rr.escape_entity_path_part(part))
+    return "/" + "/".join(comps)
+
+
+def join_entity(*paths: str) -> str:
+    """Join user-written paths (each may contain '/') into one canonical path."""
+    return normalize_entity("/".join(normalize_entity(p) for p in paths))
+
+
+# ---------------------------------------------------------------------------------------------
+# --rerun MODE
+
+
+class RerunModeError(argparse.ArgumentTypeError, ValueError):
+    """Bad ``--rerun`` value; the message names it (argparse shows it as-is)."""
+
+
+Mode = Literal["save", "off", "connect", "serve"]
+
+
+@dataclass(frozen=True)
+class LiveSpec:
+    """What ``--rerun MODE`` asked for.
+
+    ``save`` (default): only the .rrd file.  ``off``: no logging at all, not even the file.
+    ``connect[=URL]``: also push to a running viewer/proxy.  ``serve[=PORT]``: also host a gRPC
+    server on 127.0.0.1 that a viewer can attach to while the process runs (it buffers history
+    for late viewers, up to ``server_memory_limit``).
+    """
+
+    mode: Mode = "save"
+    url: str | None = None  # connect: target; serve: the URL a viewer should open
+    port: int | None = None  # serve only
+    probe: bool = True  # connect: check the port first, drop the live sink if nobody listens
+
+    @property
+    def writes_file(self) -> bool:
+        return self.mode != "off"
+
+    @property
+    def live(self) -> bool:
+        return self.mode in ("connect", "serve")
+
+    def __str__(self) -> str:
+        """The option value that parses back to this spec (to pass on to child processes)."""
+        if self.mode == "connect":
+            return f"connect={self.url}"
+        if self.mode == "serve":
+            return f"serve={self.port}"
+        return self.mode
+
+    def for_peer(self) -> LiveSpec:
+        """Spec for the *other* process of the run: with ``serve``, only one process may bind the
+        port, so the peer pushes into that server instead (no probe: the server may start later)."""
+        if self.mode == "serve":
+            return LiveSpec("connect", url=self.url, probe=False)
+        return self
+
+
+def _port(text: str, what: str) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        raise RerunModeError(f"--rerun {what}: port must be an integer, got {text!r}") from None
+    if not 1 <= port <= 65535:
+        raise RerunModeError(f"--rerun {what}: port must be in 1..65535, got {text!r}")
+    return port
+
+
+def _connect_url(value: str) -> str:
+    """Accept a full ``rerun+http://host:port/proxy`` URL, ``host:port`` or a bare port."""
+    what = f"connect={value}"
+    if value.isdigit():
+        return f"rerun+http://127.0.0.1:{_port(value, what)}/proxy"
+    if "://" not in value:
+        host, sep, port = value.rpartition(":")
+        if not sep or not host:
+            raise RerunModeError(f"--rerun {what}: expected URL, HOST:PORT or PORT, got {value!r}")
+        return f"rerun+http://{host}:{_port(port, what)}/proxy"
+    parts = urlsplit(value)
+    if parts.scheme not in _URL_SCHEMES:
+        raise RerunModeError(
+            f"--rerun {what}: URL scheme must be one of {', '.join(_URL_SCHEMES)}, got {parts.scheme!r}"
+        )
+    try:
+        port = parts.port
+    except ValueError:
+        raise RerunModeError(f"--rerun {what}: bad port in URL {value!r}") from None
+    if not parts.hostname:
+        raise RerunModeError(f"--rerun {what}: URL has no host: {value!r}")
+    if port is None:
+        raise RerunModeError(f"--rerun {what}: URL needs an explicit port: {value!r}")
+    return value
+
+
+def parse_rerun_mode(text: str) -> LiveSpec:
+    """Parse ``save | off | connect[=URL] | serve[=PORT]``.  Usable as an argparse ``type=``."""
+    raw = text.strip()
+    mode, sep, value = raw.partition("=")
+    if mode in ("save", "off"):
+        if sep:
+            raise RerunModeError(f"--rerun {raw!r}: mode {mode!r} takes no value")
+        return LiveSpec(mode)  # type: ignore[arg-type]
+    if mode == "connect":
+        if sep and not value:
+            raise RerunModeError(f"--rerun {raw!r}: empty URL after 'connect='")
+        return LiveSpec("connect", url=_connect_url(value) if sep else DEFAULT_CONNECT_URL)
+    if mode == "serve":
+        if sep and not value:
+            raise RerunModeError(f"--rerun {raw!r}: empty port after 'serve='")
+        port = _port(value, raw) if sep else DEFAULT_SERVE_PORT
+        return LiveSpec("serve", url=f"rerun+http://127.0.0.1:{port}/proxy", port=port)
+    raise RerunModeError(
+        f"--rerun: unknown mode {raw!r} (expected save, off, connect[=URL] or serve[=PORT])"
+    )
+
+
+def add_rerun_argument(parser: argparse.ArgumentParser) -> None:
+    """Add the shared ``--rerun MODE`` option (default ``save``) to a CLI parser."""
+    parser.add_argument(
+        "--rerun", type=parse_rerun_mode, default=LiveSpec(), metavar="MODE",
+        help="save (default: .rrd only) | off | connect[=URL] (push to a running viewer, default "
+        f"{DEFAULT_CONNECT_URL}) | serve[=PORT] (host a viewer endpoint on 127.0.0.1)",
+    )
+
+
+def _listening(url: str, timeout_s: float = 0.3) -> bool:
+    parts = urlsplit(url)
+    try:
+        with socket.create_connection((parts.hostname, parts.port), timeout=timeout_s):
+            return True
+    except OSError:
+        return False
+
+
+def raise_on_sigterm() -> None:
+    """Turn SIGTERM into ``SystemExit(143)`` so ``finally:`` blocks and ``atexit`` (hence
+    :meth:`RigRecorder.close`) run; the default SIGTERM action kills the process outright."""
+
+    def _handler(signum: int, frame: Any) -> None:
+        raise SystemExit(128 + signum)
+
+    signal.signal(signal.SIGTERM, _handler)
+
+
+# ---------------------------------------------------------------------------------------------
+# recorder
+
+_BLOCK, _EVENT, _STOP = 0, 1, 2
+
+
+class _Block:
+    """One preallocated block: cycles plus a (block, width) float64 array per group."""
+
+    __slots__ = ("cycles", "values")
+
+    def __init__(self, size: int, widths: Mapping[str, int]) -> None:
+        self.cycles = np.zeros(size, dtype=np.int64)
+        self.values = {key: np.zeros((size, w), dtype=np.float64) for key, w in widths.items()}
+
+
+class RigRecorder:
+    """Logs one rig process's signals into its own .rrd (and optionally live).
+
+    ``groups`` maps an entity path (e.g. ``"windup/Tt=1/plant/state"``; see
+    :func:`normalize_entity`) to the names of its k signals; each group is one entity with a k-wide
+    ``Scalars`` row per cycle.  :meth:`append` is the only call meant for the real-time loop.
+
+    A block is handed to the worker when it is full or when its data is older than
+    ``max_latency_s`` (whichever comes first; the block is capped at ``max_latency_s/period_s``
+    cycles), which bounds what a SIGKILL can lose.
+    """
+
+    def __init__(
+        self,
+        role: str,
+        recording_id: str,
+        rrd_path: Path | None,
+        live: LiveSpec | None,
+        groups: Mapping[str, Sequence[str]],
+        period_s: float,
+        block: int = 100,
+        blueprint: rrb.BlueprintLike | None = None,
+        application_id: str = "canhil",
+        *,
+        max_latency_s: float = 0.1,
+        log_prefix: str = "",
+    ) -> None:
+        if not groups:
+            raise ValueError("RigRecorder: groups must not be empty")
+        if not period_s > 0:
+            raise ValueError(f"RigRecorder: period_s must be > 0, got {period_s!r}")
+        if block < 1:
+            raise ValueError(f"RigRecorder: block must be >= 1, got {block!r}")
+        live = live or LiveSpec()
+        self.role = role
+        self.recording_id = str(recording_id)
+        self.rrd_path = Path(rrd_path) if rrd_path is not None and live.writes_file else None
+        self.live_url: str | None = None
+        self.period_s = float(period_s)
+        self._period_ns = round(self.period_s * 1e9)
+        self._entities = {key: normalize_entity(key) for key in groups}
+        widths = {key: len(names) for key, names in groups.items()}
+        for key, w in widths.items():
+            if w < 1:
+                raise ValueError(f"RigRecorder: group {key!r} has no signal names")
+        self._widths = widths
+        self._ngroups = len(widths)
+        self.block = max(1, min(int(block), int(max_latency_s / self.period_s)))
+        self._max_age_ns = int(max_latency_s * 1e9)
+        self._log_entity = join_entity(log_prefix, "log", role)
+        self._closed = False
+        self._stop_sent = False
+        self._last_put: _Block | None = None
+        self._last_cycle: int | None = None
+        self._errors = 0
+
+        sinks = self._make_sinks(live)
+        if not sinks:
+            # "off" (or nothing to write to): no stream at all, because a RecordingStream without
+            # sinks buffers everything in memory.  append() becomes a no-op.
+            self.stream: rr.RecordingStream | None = None
+            self.append = self._append_off  # type: ignore[method-assign]
+            self.event = self._event_off  # type: ignore[method-assign]
+            self._closed = True
+            return
+
+        self.stream = rr.RecordingStream(application_id, recording_id=self.recording_id)
+        self.stream.set_sinks(*sinks, default_blueprint=blueprint)
+        # Static styling, logged once; it also pays the ~0.3 s first-call cost before the loop runs.
+        for key, names in groups.items():
+            self.stream.log(self._entities[key], rr.SeriesLines(names=list(names)), static=True)
+        self._warm_up()
+
+        self._pool: queue.SimpleQueue[_Block] = queue.SimpleQueue()
+        for _ in range(3):
+            self._pool.put(_Block(self.block, widths))
+        self._q: queue.SimpleQueue[tuple] = queue.SimpleQueue()
+        self._buf = _Block(self.block, widths)
+        self._n = 0
+        self._deadline_ns = time.perf_counter_ns() + self._max_age_ns
+        self._worker = threading.Thread(target=self._run, name=f"rerun-{role}", daemon=True)
+        self._worker.start()
+        atexit.register(self.close)
+
+    # -- setup -------------------------------------------------------------------------------
+
+    def _make_sinks(self, live: LiveSpec) -> list[Any]:
+        sinks: list[Any] = []
+        if self.rrd_path is not None:
+            self.rrd_path.parent.mkdir(parents=True, exist_ok=True)
+            sinks.append(rr.FileSink(str(self.rrd_path)))
+        if live.mode == "connect" and live.url:
+            if live.probe and not _listening(live.url):
+                warnings.warn(
+                    f"rerun: nobody listens on {live.url}; logging to the file only "
+                    "(start the viewer first, or use --rerun serve)",
+                    RuntimeWarning, stacklevel=3,
+                )
+            else:
+                sinks.append(rr.GrpcSink(live.url))
+                self.live_url = live.url
+        elif live.mode == "serve" and live.port and live.url and _listening(live.url):
+            # Port already served (typically by the other process of the run, given the same
+            # --rerun serve): push into that server; a second bind would fail with logged errors only.
+            sinks.append(rr.GrpcSink(live.url))
+            self.live_url = live.url
+            print(f"rerun: {self.role} pushing into the server already on {live.url}",
+                  file=sys.stderr, flush=True)
+        elif live.mode == "serve" and live.port:
+            sink = rr.GrpcServerSink(bind_ip="127.0.0.1", port=live.port)
+            sinks.append(sink)
+            self.live_url = sink.uri if getattr(sink, "uri", None) else live.url
+            print(f"rerun: {self.role} serving on {self.live_url}  (open with: rerun {self.live_url})",
+                  file=sys.stderr, flush=True)
+        return sinks
+
+    def _warm_up(self) -> None:
+        # Build (not send) one column batch so the worker's first send is not the slow first call.
+        t = np.zeros(2, dtype=np.int64)
+        self._time_columns(t)
+        rr.Scalars.columns(scalars=np.zeros(4)).partition(lengths=[2, 2])
+
+    def _time_columns(self, cycles: np.ndarray) -> list[rr.TimeColumn]:
+        sim_ns = (cycles * self._period_ns).astype("timedelta64[ns]")
+        return [rr.TimeColumn("cycle", sequence=cycles), rr.TimeColumn("sim_time", duration=sim_ns)]
+
+    # -- real-time side ----------------------------------------------------------------------
+
+    def append(self, cycle: int, values: Mapping[str, Sequence[float]]) -> None:
+        """Record one cycle: ``values[group]`` holds that group's k floats.  Every group must be
+        given every cycle.  Only numpy stores here; no allocation, no Rerun call, no lock."""
+        if len(values) != self._ngroups:
+            self._bad_groups(values)
+        n = self._n
+        buf = self._buf
+        vals = buf.values
+        for key, v in values.items():
+            vals[key][n] = v
+        buf.cycles[n] = cycle
+        n += 1
+        self._n = n  # last, so an interrupted append leaves no half-written row
+        if n == self.block or time.perf_counter_ns() > self._deadline_ns:
+            self._handover()
+
+    def _handover(self) -> None:
+        full = self._buf
+        self._q.put((_BLOCK, full, self._n))
+        self._last_put = full  # lets close() detect an interrupt between put and swap
+        try:
+            nxt = self._pool.get_nowait()
+        except queue.Empty:  # worker behind: allocate rather than block the loop
+            nxt = _Block(self.block, self._widths)
+        self._last_cycle = int(full.cycles[self._n - 1])
+        self._buf, self._n = nxt, 0
+        self._last_put = None
+        self._deadline_ns = time.perf_counter_ns() + self._max_age_ns
+
+    def _bad_groups(self, values: Mapping[str, Sequence[float]]) -> None:
+        missing = sorted(set(self._widths) - set(values))
+        unknown = sorted(set(values) - set(self._widths))
+        raise KeyError(f"RigRecorder.append: missing groups {missing}, unknown groups {unknown}")
+
+    def _append_off(self, cycle: int, values: Mapping[str, Sequence[float]]) -> None:
+        pass
+
+    def _event_off(self, text: str, level: str = "INFO", cycle: int | None = None,
+                   prefix: str | None = None) -> None:
+        pass
+
+    def event(self, text: str, level: str = "INFO", cycle: int | None = None,
+              prefix: str | None = None) -> None:
+        """Log a rare event as a TextLog under ``<prefix>/log/<role>`` (prefix defaults to
+        ``log_prefix``).  Without ``cycle`` it is stamped with the last appended cycle, so it lines
+        up on the ``cycle`` timeline.  Queued to the worker: cheap enough for the loop."""
+        if self._closed:
+            raise RuntimeError("RigRecorder.event after close()")
+        if cycle is None:
+            cycle = int(self._buf.cycles[self._n - 1]) if self._n else self._last_cycle
+        entity = self._log_entity if prefix is None else join_entity(prefix, "log", self.role)
+        self._q.put((_EVENT, entity, str(text), str(level).upper(), cycle))
+
+    # -- worker side -------------------------------------------------------------------------
+
+    def _run(self) -> None:
+        while True:
+            item = self._q.get()
+            if item[0] == _STOP:
+                return
+            try:
+                if item[0] == _BLOCK:
+                    self._send_block(item[1], item[2])
+                    # A fresh block, never the sent one: pyarrow may still reference its memory.
+                    self._pool.put(_Block(self.block, self._widths))
+                else:
+                    self._send_event(*item[1:])
+            except Exception as exc:  # keep the worker alive; a dead worker would lose everything
+                self._errors += 1
+                if self._errors == 1:
+                    print(f"rerun: {self.role}: logging failed: {exc!r}", file=sys.stderr, flush=True)
+
+    def _send_block(self, buf: _Block, n: int) -> None:
+        assert self.stream is not None
+        idx = self._time_columns(buf.cycles[:n])
+        for key, arr in buf.values.items():
+            w = self._widths[key]
+            cols = rr.Scalars.columns(scalars=arr[:n].ravel())
+            if w > 1:
+                cols = cols.partition(lengths=np.full(n, w, dtype=np.int32))
+            self.stream.send_columns(self._entities[key], indexes=idx, columns=cols)
+
+    def _send_event(self, entity: str, text: str, level: str, cycle: int | None) -> None:
+        assert self.stream is not None
+        # Only this thread calls set_time on this stream (it is thread-local), so this is safe.
+        if cycle is not None:
+            self.stream.set_time("cycle", sequence=cycle)
+            self.stream.set_time("sim_time", duration=np.timedelta64(cycle * self._period_ns, "ns"))
+        self.stream.log(entity, rr.TextLog(text, level=level))
+        self.stream.reset_time()
+
+    # -- shutdown ----------------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Flush everything (partial block included), write the footer, stop the worker.
+
+        Idempotent; safe from ``finally:`` after KeyboardInterrupt/SIGTERM (see
+        :func:`raise_on_sigterm`) and registered with ``atexit``.  If a second interrupt hits
+        while closing, calling it again (or atexit) finishes the job."""
+        if self._closed:
+            return
+        if not self._stop_sent:
+            if self._n and self._buf is not self._last_put:
+                self._q.put((_BLOCK, self._buf, self._n))
+                self._n = 0
+            self._q.put((_STOP,))
+            self._stop_sent = True
+        self._worker.join()
+        assert self.stream is not None
+        try:
+            self.stream.flush(timeout_sec=10.0)
+        except Exception as exc:  # a vanished live viewer must not cost us the file footer
+            print(f"rerun: {self.role}: flush: {exc}", file=sys.stderr, flush=True)
+        self.stream.disconnect()  # writes the .rrd footer
+        self._closed = True
+        atexit.unregister(self.close)
+
+    def __enter__(self) -> RigRecorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class LiveServer:
+    """The run's live endpoint hosted by a long-lived process (e.g. ``hil run`` itself), so one
+    viewer sees every variant while the node processes come and go; give the nodes
+    :attr:`peer_spec`.  Binds 127.0.0.1 only; the buffered history dies with this process."""
+
+    def __init__(self, spec: LiveSpec, recording_id: str, application_id: str = "canhil",
+                 blueprint: rrb.BlueprintLike | None = None) -> None:
+        if spec.mode != "serve" or not spec.port:
+            raise ValueError(f"LiveServer needs a serve spec, got {str(spec)!r}")
+        self.stream = rr.RecordingStream(application_id, recording_id=str(recording_id))
+        sink = rr.GrpcServerSink(bind_ip="127.0.0.1", port=spec.port)
+        self.stream.set_sinks(sink, default_blueprint=blueprint)
+        self.url: str = getattr(sink, "uri", None) or str(spec.url)
+        self.peer_spec = LiveSpec("connect", url=self.url, probe=False)
+        print(f"rerun: serving on {self.url}  (open with: rerun {self.url})", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        self.stream.disconnect()
+
+
+# ---------------------------------------------------------------------------------------------
+# blueprint
+
+
+def _is_timing(group: str) -> bool:
+    return any(p.startswith("timing") for p in _split_unescaped(group))
+
+
+def rig_blueprint(variants: Sequence[str], groups: Mapping[str, Sequence[str]]) -> rrb.Blueprint:
+    """Default layout: one TimeSeriesView per signal group with every variant overlaid
+    (entities ``<variant>/<group>``; legend entries get the variant appended when there are
+    several), timing groups (a component starting with ``timing``) in their own column with the
+    event log (``/log/**`` and ``<variant>/log/**``)."""
+    vs = [normalize_entity(v) for v in variants] or ["/"]
+    labels = list(variants) or [""]
+    signal_views, timing_views = [], []
+    for group, names in groups.items():
+        paths = [join_entity(v, group) for v in vs]
+        overrides: dict[str, Any] = {}
+        if len(vs) > 1:
+            for path, label in zip(paths, labels, strict=True):
+                overrides[path] = rr.SeriesLines(names=[f"{n} [{label}]" for n in names])
+        view = rrb.TimeSeriesView(
+            name=group, origin="/", contents=paths, overrides=overrides or None,
+            plot_legend=rrb.PlotLegend(visible=True),
+        )
+        (timing_views if _is_timing(group) else signal_views).append(view)
+    log_contents = ["/log/**"] + [f"{v}/log/**" for v in vs if v != "/"]
+    side: list[Any] = []
+    if timing_views:
+        side.append(rrb.Vertical(*timing_views, name="timing"))
+    side.append(rrb.TextLogView(name="events", origin="/", contents=log_contents))
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(*signal_views, name="signals"),
+            rrb.Vertical(*side, row_shares=[2, 1] if timing_views else None),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(state="expanded"),
+        collapse_panels=False,
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# merging
+
+
+def _rerun_cli() -> str | None:
+    exe = Path(sys.executable).with_name("rerun")
+    return str(exe) if exe.exists() else shutil.which("rerun")
+
+
+def merge_recordings(paths: Sequence[Path], out: Path) -> Path:
+    """Merge the per-process .rrd files of one run into ``out`` (one recording id).
+
+    Inputs without footer or with a torn last message (a killed process) are accepted.  All
+    inputs must carry the same recording id.  The Python API writes exactly one store, so when an
+    input carries a blueprint the ``rerun rrd merge`` CLI (which keeps it) is used instead; if
+    the CLI fails the recording is merged in Python and the blueprint is dropped with a warning."""
+    from rerun.chunk import LazyChunkStream, RrdReader
+
+    from hil.recording import readable_rrd  # local: recording.py imports this module
+
+    out = Path(out)
+    if not paths:
+        raise ValueError("merge_recordings: no input files")
+    with readable_rrd(*paths) as fixed:
+        stores = [_quiet(lambda p=p: RrdReader(p).recordings()) for p in fixed]
+        ids = {(s.application_id, s.recording_id) for ss in stores for s in ss}
+        if len(ids) != 1:
+            raise ValueError(
+                f"merge_recordings: inputs hold {len(ids)} recordings, expected one: {sorted(ids)}"
+            )
+        ((app_id, rec_id),) = ids
+        has_blueprint = any(_quiet(lambda p=p: RrdReader(p).blueprints()) for p in fixed)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_name(out.name + ".part")
+        cli = _rerun_cli() if has_blueprint else None
+        if cli:
+            res = subprocess.run([cli, "rrd", "merge", *map(str, fixed), "-o", str(tmp)],
+                                 capture_output=True, text=True, env={**os.environ, "RERUN_ANALYTICS": "0"})
+            if res.returncode == 0:
+                os.replace(tmp, out)
+                return out
+            warnings.warn(f"rerun rrd merge failed ({res.stderr.strip()[-300:]}); merging without "
+                          "the blueprint", RuntimeWarning, stacklevel=2)
+        elif has_blueprint:
+            warnings.warn("rerun CLI not found; the merged file has no blueprint", RuntimeWarning,
+                          stacklevel=2)
+        streams = [_quiet(lambda p=p: RrdReader(p).stream()) for p in fixed]
+        LazyChunkStream.merge(*streams).write_rrd(tmp, application_id=app_id, recording_id=rec_id)
+        os.replace(tmp, out)
+    return out
+
+
+def _quiet(fn: Any) -> Any:
+    # Footer-less files are expected (killed processes); the reader warns about each one.
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*no footer.*")
+        return fn()
+
+
+def new_recording_id() -> str:
+    """A fresh id for one run; pass it to both processes (argv or env)."""
+    import uuid
+
+    return str(uuid.uuid4())
+
+
+__all__ = [
+    "DEFAULT_CONNECT_URL",
+    "DEFAULT_SERVE_PORT",
+    "LiveServer",
+    "LiveSpec",
+    "RerunModeError",
+    "RigRecorder",
+    "add_rerun_argument",
+    "entity_path",
+    "join_entity",
+    "merge_recordings",
+    "new_recording_id",
+    "normalize_entity",
+    "parse_rerun_mode",
+    "raise_on_sigterm",
+    "rig_blueprint",
+]

@@ -1,0 +1,382 @@
+"""``hil run``: every variant of a scenario, offline (one process) or as two processes on a bus.
+
+For bus modes the emulator and the controller are started as two OS processes (``hil plant`` and
+``hil controller``) sharing one Rerun recording id; this process watches the bus and writes the
+frame log (can-utils ``candump -l`` format), waits for both, merges their recordings into one
+``recording.rrd`` and writes ``summary.json``. Ctrl-C stops the children cleanly (they zero the
+torque and flush), and everything up to that point is kept.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import can
+
+from hil.busspec import default_bus_spec, open_bus
+from hil.metrics import summarize
+from hil.offline import run_offline
+from hil.protocol import DEFAULT_DBC
+from hil.rerun_log import LiveSpec, RigRecorder, merge_recordings, new_recording_id, rig_blueprint
+from hil.runtime import read_json, slug, write_json
+from hil.scenario import Scenario, load_scenarios
+from hil.signals import (
+    blueprint_groups,
+    controller_groups,
+    controller_row,
+    plant_groups,
+    plant_row,
+    prefixed,
+)
+from hil.trace import load_trace
+
+MODES = ("offline", "lockstep", "realtime")
+
+
+@dataclass
+class RunRequest:
+    scenario: Path
+    mode: str = "lockstep"
+    bus: str | None = None                     # None: the default bus
+    variants: list[str] | None = None
+    out_dir: Path | None = None                # None: runs/<scenario>-<mode>-<time>
+    rerun: LiveSpec = field(default_factory=LiveSpec)
+    dbc: Path = DEFAULT_DBC
+    bus_log: bool = True
+    rt_priority: int = 0
+    duration: float | None = None              # override the scenario's duration
+
+
+@dataclass
+class VariantOutcome:
+    name: str
+    folder: Path
+    metrics: dict
+    plant: dict = field(default_factory=dict)
+    controller: dict = field(default_factory=dict)
+    ok: bool = True
+    problems: list[str] = field(default_factory=list)
+
+
+@dataclass
+class RunOutcome:
+    scenario: str
+    mode: str
+    bus: str | None
+    bus_reason: str
+    out_dir: Path
+    recording: Path | None
+    variants: list[VariantOutcome]
+    interrupted: bool = False
+
+    @property
+    def ok(self) -> bool:
+        return not self.interrupted and all(v.ok for v in self.variants)
+
+
+def default_out_dir(scn_name: str, mode: str) -> Path:
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    return Path("runs") / f"{scn_name}-{mode}-{stamp}"
+
+
+def _override_duration(scenarios: list[Scenario], duration: float | None) -> list[Scenario]:
+    if duration is None:
+        return scenarios
+    from dataclasses import replace
+
+    if not (duration > 0 and math.isfinite(duration)):
+        raise ValueError(f"--duration: must be a finite number > 0, got {duration!r}")
+    return [replace(s, duration=duration) for s in scenarios]
+
+
+def run(req: RunRequest, echo=print) -> RunOutcome:
+    if req.mode not in MODES:
+        raise ValueError(f"--mode: expected one of {', '.join(MODES)}, got {req.mode!r}")
+    scenarios = _override_duration(load_scenarios(req.scenario, req.variants), req.duration)
+    name = scenarios[0].name
+    out = Path(req.out_dir) if req.out_dir else default_out_dir(name, req.mode)
+    out.mkdir(parents=True, exist_ok=True)
+    bus, reason = (None, "offline: no bus")
+    if req.mode != "offline":
+        if req.bus:
+            bus, reason = req.bus, "given with --bus"
+        else:
+            bus, reason = default_bus_spec()
+        echo(f"bus: {bus} ({reason})")
+    recording_id = new_recording_id()
+    names = [s.variant for s in scenarios]
+    outcomes: list[VariantOutcome] = []
+    interrupted = False
+    monitor = BusMonitor(bus, out / "bus.log") if bus and req.bus_log else None
+    try:
+        if monitor:
+            monitor.start()
+        for i, scn in enumerate(scenarios):
+            folder = out / slug(scn.variant)
+            folder.mkdir(parents=True, exist_ok=True)
+            echo(f"[{i + 1}/{len(scenarios)}] {scn.label}: {req.mode}, {scn.cycles} cycles at "
+                 f"{scn.rate_hz:g} Hz")
+            if req.mode == "offline":
+                outcome = _run_offline_variant(scn, folder, recording_id, req, names, first=i == 0)
+            else:
+                outcome = _run_bus_variant(scn, folder, recording_id, req, bus, names, first=i == 0)
+            outcomes.append(outcome)
+            if not outcome.ok:
+                echo(f"    problem: {'; '.join(outcome.problems)}")
+    except KeyboardInterrupt:
+        interrupted = True
+        echo("interrupted: keeping what was recorded so far")
+    finally:
+        if monitor:
+            monitor.stop()
+        recording = _merge(out, outcomes, echo)
+        result = RunOutcome(name, req.mode, bus, reason, out, recording, outcomes, interrupted)
+        write_summary(result)
+    return result
+
+
+# -- offline ---------------------------------------------------------------------------------------
+def _run_offline_variant(scn: Scenario, folder: Path, recording_id: str, req: RunRequest,
+                         names: list[str], first: bool) -> VariantOutcome:
+    res = run_offline(scn)
+    res.plant.trace.save(folder / "plant.npz")
+    res.controller.trace.save(folder / "controller.npz")
+    prefix = slug(scn.variant)
+    fs = res.plant.friction_state_names
+    law = res.controller.signal_names
+    groups = {**prefixed(prefix, controller_groups(law)), **prefixed(prefix, plant_groups(fs))}
+    blueprint = rig_blueprint([slug(n) for n in names], blueprint_groups(law, fs)) if first else None
+    rec = RigRecorder("offline", recording_id, folder / "offline.rrd", req.rerun, groups, scn.dt,
+                      blueprint=blueprint, log_prefix=prefix)
+    try:
+        keys = list(groups)
+        ctr, ptr = res.controller.trace, res.plant.trace
+        for r in range(ctr.length):
+            values = controller_row(ctr, None, r, law, False)
+            if r < ptr.length:
+                values += plant_row(ptr, r, fs)
+            rec.append(r, dict(zip(keys, values, strict=False)))
+        for err in res.plant.errors[:20]:
+            rec.event(err, "WARN")
+    finally:
+        rec.close()
+    metrics = _metrics(scn, folder)
+    return VariantOutcome(scn.variant, folder, metrics, {"exit": "completed"}, {"exit": "completed"})
+
+
+# -- two processes on a bus ------------------------------------------------------------------------
+def node_command(role: str, scn: Scenario, req: RunRequest, bus: str, folder: Path, recording_id: str,
+                 names: list[str], first: bool) -> list[str]:
+    cmd = [sys.executable, "-m", "hil.cli", role, str(scn.source), "--variant", scn.variant,
+           "--mode", req.mode, "--bus", bus, "--out", str(folder), "--recording-id", recording_id,
+           "--prefix", slug(scn.variant), "--rerun", str(req.rerun), "--dbc", str(req.dbc)]
+    if req.duration is not None:
+        cmd += ["--duration", repr(req.duration)]
+    if role == "controller":
+        if first:
+            cmd += ["--send-blueprint", "--blueprint-variants", ",".join(slug(n) for n in names)]
+        if req.rt_priority:
+            cmd += ["--rt-priority", str(req.rt_priority)]
+    return cmd
+
+
+def _run_bus_variant(scn: Scenario, folder: Path, recording_id: str, req: RunRequest, bus: str,
+                     names: list[str], first: bool) -> VariantOutcome:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    logs = {role: open(folder / f"{role}.log", "w") for role in ("plant", "controller")}  # noqa: SIM115
+    procs: dict[str, subprocess.Popen] = {}
+    problems: list[str] = []
+    try:
+        for role in ("plant", "controller"):  # the drive first: the controller waits for its heartbeat
+            procs[role] = subprocess.Popen(
+                node_command(role, scn, req, bus, folder, recording_id, names, first),
+                stdout=logs[role], stderr=subprocess.STDOUT, env=env, start_new_session=True)
+        budget = 60.0 + (scn.duration * 3 if req.mode == "realtime" else scn.cycles * 0.05)
+        _wait_all(procs, budget, problems)
+    except KeyboardInterrupt:
+        _stop_all(procs, problems)
+        raise
+    finally:
+        for f in logs.values():
+            f.close()
+    results = {}
+    for role, proc in procs.items():
+        path = folder / f"{role}.json"
+        results[role] = read_json(path) if path.exists() else {"exit": "no result file"}
+        if proc.returncode not in (0, None):
+            tail = (folder / f"{role}.log").read_text()[-800:].strip()
+            problems.append(f"{role} exited with {proc.returncode}: {results[role].get('exit', '')}"
+                            + (f"\n{tail}" if tail and not (folder / f"{role}.json").exists() else ""))
+    metrics = _metrics(scn, folder) if (folder / "controller.npz").exists() else {}
+    ok = not problems and all(p.returncode == 0 for p in procs.values())
+    return VariantOutcome(scn.variant, folder, metrics, results.get("plant", {}),
+                          results.get("controller", {}), ok, problems)
+
+
+def _wait_all(procs: dict[str, subprocess.Popen], budget: float, problems: list[str]) -> None:
+    end = time.monotonic() + budget
+    while any(p.poll() is None for p in procs.values()):
+        if time.monotonic() > end:
+            problems.append(f"timeout: still running after {budget:.0f} s, stopped")
+            _stop_all(procs, problems)
+            return
+        time.sleep(0.05)
+
+
+def _stop_all(procs: dict[str, subprocess.Popen], problems: list[str]) -> None:
+    """SIGINT first (they flush and zero the torque), then SIGTERM, then SIGKILL."""
+    for sig, grace in ((signal.SIGINT, 5.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 2.0)):
+        alive = [p for p in procs.values() if p.poll() is None]
+        if not alive:
+            return
+        for p in alive:
+            try:
+                p.send_signal(sig)
+            except ProcessLookupError:
+                pass
+        end = time.monotonic() + grace
+        while time.monotonic() < end and any(p.poll() is None for p in alive):
+            time.sleep(0.05)
+    problems.append("a process did not stop and was killed")
+
+
+# -- results ---------------------------------------------------------------------------------------
+def _metrics(scn: Scenario, folder: Path) -> dict:
+    ctrl = load_trace(folder / "controller.npz")
+    plant = load_trace(folder / "plant.npz") if (folder / "plant.npz").exists() else {}
+    m = scn.metrics
+    out = summarize(ctrl, plant, signal=m.signal, settle_band=m.settle_band, steady_window=m.steady_window,
+                    torque_limit=scn.drive.torque_limit)
+    timing_path = folder / "timing.npz"
+    if timing_path.exists():
+        timing = load_trace(timing_path)
+        out["overruns"] = int(sum(timing.get("overrun", [])[~_nan(timing.get("overrun", []))]))
+    return out
+
+
+def _nan(a):
+    import numpy as np
+
+    return np.isnan(np.asarray(a, dtype=float))
+
+
+def _merge(out: Path, outcomes: list[VariantOutcome], echo) -> Path | None:
+    parts = sorted(p for v in outcomes for p in v.folder.glob("*.rrd"))
+    if not parts:
+        return None
+    target = out / "recording.rrd"
+    try:
+        merge_recordings(parts, target)
+    except Exception as exc:  # a merge problem must not lose the per-process files
+        echo(f"could not merge recordings ({exc}); per-process .rrd files are kept in {out}")
+        return None
+    return target
+
+
+def write_summary(result: RunOutcome) -> None:
+    data = {
+        "scenario": result.scenario, "mode": result.mode, "bus": result.bus, "bus_reason": result.bus_reason,
+        "recording": str(result.recording) if result.recording else None, "interrupted": result.interrupted,
+        "ok": result.ok,
+        "variants": [
+            {"name": v.name, "ok": v.ok, "problems": v.problems, "metrics": v.metrics,
+             "timing": v.controller.get("timing", {}), "plant": v.plant, "controller": v.controller}
+            for v in result.variants
+        ],
+    }
+    write_json(result.out_dir / "summary.json", data)
+
+
+class BusMonitor:
+    """Logs every frame on the bus to a can-utils ``candump -l`` file (replay with canplayer)."""
+
+    def __init__(self, spec: str, path: Path) -> None:
+        self.spec, self.path = spec, path
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.frames = 0
+        self.error: str | None = None
+
+    def start(self) -> None:
+        self.bus = open_bus(self.spec)
+        self.writer = can.CanutilsLogWriter(self.path, channel=self._channel())
+        self._thread = threading.Thread(target=self._run, name="bus-monitor", daemon=True)
+        self._thread.start()
+
+    def _channel(self) -> str:
+        return self.spec.split(":", 1)[-1].split(",", 1)[0] or "can0"
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.is_set():
+                msg = self.bus.recv(timeout=0.1)
+                if msg is not None:
+                    self.writer.on_message_received(msg)
+                    self.frames += 1
+        except Exception as exc:  # the log is a side product: never take the run down
+            self.error = f"{type(exc).__name__}: {exc}"
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread:
+            self._thread.join(timeout=2)
+        try:
+            self.writer.stop()
+        finally:
+            self.bus.shutdown()
+
+
+def format_table(result: RunOutcome) -> str:
+    """The comparison table printed at the end of a run."""
+    cols = [("variant", None), ("overshoot %", "overshoot_pct"), ("settling s", "settling_s"),
+            ("IAE", "iae"), ("saturated %", "saturated_frac"), ("stuck %", "stuck_frac"),
+            ("LC amp", "limit_cycle_amp"), ("LC period s", "limit_cycle_period_s")]
+    realtime = result.mode == "realtime"
+    rows = []
+    for v in result.variants:
+        m = v.metrics
+        row = [v.name + ("" if v.ok else " (!)")]
+        for _, key in cols[1:]:
+            x = m.get(key, math.nan)
+            if x is None:
+                x = math.nan
+            if key in ("saturated_frac", "stuck_frac"):
+                x = x * 100
+            row.append(_fmt(x))
+        if realtime:
+            t = v.controller.get("timing", {})
+            for key in ("wake_late_us", "rtt_us", "cmd_to_fb_us"):
+                s = t.get(key, {})
+                row.append(f"{_fmt(s.get('p50'))}/{_fmt(s.get('p99'))}/{_fmt(s.get('max'))}")
+            row.append(str(v.controller.get("overruns", "")))
+        rows.append(row)
+    header = [c[0] for c in cols]
+    if realtime:
+        header += ["late µs p50/p99/max", "RTT µs p50/p99/max", "cmd→fb µs p50/p99/max", "overruns"]
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(header)] if rows else []
+    lines = ["  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True))]
+    lines.append("  ".join("-" * w for w in widths))
+    lines += ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
+    return "\n".join(lines)
+
+
+def _fmt(x) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "-"
+    if isinstance(x, int):
+        return str(x)
+    if abs(x) >= 100:
+        return f"{x:.0f}"
+    if abs(x) >= 1:
+        return f"{x:.2f}"
+    return f"{x:.3g}"
+
+

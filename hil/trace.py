@@ -1,0 +1,69 @@
+"""Per-cycle signal traces of one process, kept in numpy columns and saved as .npz.
+
+The run's summary, the lockstep-equals-offline comparison and the tests read these files; the
+Rerun recording is for people. Appending is a few array stores, cheap enough for the loop.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+
+
+class Trace:
+    """Rows indexed by cycle; columns are float64 (NaN where a row was never written)."""
+
+    def __init__(self, columns: Iterable[str], capacity: int = 1024) -> None:
+        self.columns = tuple(columns)
+        self._index = {c: i for i, c in enumerate(self.columns)}
+        self._data = np.full((max(capacity, 1), len(self.columns)), np.nan)
+        self.length = 0
+
+    def _grow(self, need: int) -> None:
+        new = np.full((max(need, 2 * self._data.shape[0]), len(self.columns)), np.nan)
+        new[: self._data.shape[0]] = self._data
+        self._data = new
+
+    def set(self, row: int, column: str, value: float) -> None:
+        if row >= self._data.shape[0]:
+            self._grow(row + 1)
+        self._data[row, self._index[column]] = value
+        if row >= self.length:
+            self.length = row + 1
+
+    def put(self, row: int, values: dict[str, float]) -> None:
+        if row >= self._data.shape[0]:
+            self._grow(row + 1)
+        r = self._data[row]
+        idx = self._index
+        for k, v in values.items():
+            r[idx[k]] = v
+        if row >= self.length:
+            self.length = row + 1
+
+    def get(self, row: int, column: str) -> float:
+        return float(self._data[row, self._index[column]])
+
+    def column(self, name: str) -> np.ndarray:
+        return self._data[: self.length, self._index[name]].copy()
+
+    def as_dict(self) -> dict[str, np.ndarray]:
+        return {c: self.column(c) for c in self.columns}
+
+    def save(self, path: str | Path) -> None:
+        path = Path(path)
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez(tmp, **self.as_dict())
+        tmp.replace(path)  # atomic: a reader never sees half a file
+
+
+def load_trace(path: str | Path) -> dict[str, np.ndarray]:
+    with np.load(Path(path)) as data:
+        return {k: data[k] for k in data.files}
+
+
+def finite_or_nan(value: float) -> float:
+    return value if math.isfinite(value) else math.nan

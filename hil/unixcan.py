@@ -1,0 +1,527 @@
+"""``unixcan``: a broadcast CAN bus between processes on one host over AF_UNIX datagram sockets.
+
+No kernel CAN, no root, no network, no broker process. Every bus instance binds one socket file in a
+per-channel directory; sending a frame is a ``sendto`` to every other member's socket file.
+
+Layout on disk::
+
+    $CANHIL_UNIXCAN_DIR/<channel>/<pid>-<token>.sock       (if the env var is set), else
+    $XDG_RUNTIME_DIR/canhil-unixcan/<channel>/...          (if set), else
+    <tempdir>/canhil-unixcan-<uid>/<channel>/...
+
+Datagram = Linux ``struct can_frame`` (16 B) or ``struct canfd_frame`` (72 B), exactly as SocketCAN
+writes them (can_id with EFF/RTR/ERR flags, len, flags, len8_dlc, data), followed by a 16-byte trailer:
+send timestamp (float64, ``time.time()``; on vcan the kernel also stamps at send time), sender id,
+count of frames this sender had to drop for this receiver since the last delivered one, magic, flags.
+Frame kind is told by datagram length, like SocketCAN's CAN_MTU / CANFD_MTU.
+
+Semantics follow python-can's ``socketcan`` interface:
+
+- own frames are not received unless ``receive_own_messages=True`` (then with ``is_rx=False``);
+- ``fd=False`` ignores received CAN FD frames and refuses to send them;
+- ``can_filters`` are matched in software (python-can's ``_matches_filters``); error frames bypass the
+  id filters (SocketCAN routes them through the separate error mask) unless ``ignore_rx_error_frames``;
+- sending with no other member succeeds and the frame is discarded (vcan has no ACK either; a real
+  controller would retry and go error-passive, which is not useful for a test rig).
+
+Full receive queue (Linux caps an AF_UNIX datagram queue at ``net.unix.max_dgram_qlen`` frames, 10 by
+default, 512 on systemd hosts): the sender waits for that receiver to read, up to the send timeout
+(``send(msg, timeout)``, else the bus's ``peer_timeout``, 0.1 s). That keeps bursts lossless when the
+receiver is alive. After a timeout the frame is dropped *for that receiver only* and counted; the
+receiver is then marked congested and later frames to it are dropped without waiting until it reads
+again, so one stuck member (e.g. a send-only tool that never reads) cannot stall the bus. The receiver
+learns how many frames it missed from the next frame's trailer (``stats.rx_lost``), like SO_RXQ_OVFL.
+
+Member discovery: the member list is re-read when the directory's mtime changes (one ``stat`` per send)
+and on ENOENT/ECONNREFUSED. Because mtime has coarse (tick) granularity, a listing taken within
+``_RACY_NS`` of the directory's mtime is treated as unsure and repeated on the next send (the same trick
+as git's racy index). A socket file whose process died answers ECONNREFUSED; it is unlinked.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import re
+import secrets
+import select
+import socket
+import stat
+import struct
+import tempfile
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import can
+from can.bus import CanProtocol
+
+log = logging.getLogger(__name__)
+
+CAN_EFF_FLAG = 0x80000000
+CAN_RTR_FLAG = 0x40000000
+CAN_ERR_FLAG = 0x20000000
+CAN_EFF_MASK = 0x1FFFFFFF
+CAN_SFF_MASK = 0x000007FF
+CANFD_BRS = 0x01
+CANFD_ESI = 0x02
+CANFD_FDF = 0x04
+CAN_MTU = 16
+CANFD_MTU = 72
+
+_HDR = struct.Struct("=IBBBB")  # can_id, len, flags (pad for classical), res0, len8_dlc (res1 for FD)
+_TRAILER = struct.Struct("=dIHBB")  # timestamp, sender id, lost-before, magic, flags
+_MAGIC = 0xCA
+_F_ECHO = 0x01  # the frame is the sender's own echo (receive_own_messages)
+_CLASSIC_SIZE = CAN_MTU + _TRAILER.size
+_FD_SIZE = CANFD_MTU + _TRAILER.size
+_FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
+# len -> smallest valid CAN FD payload length >= len (the kernel pads FD payloads to a DLC step)
+_FD_PAD = [next(n for n in _FD_LENGTHS if n >= i) for i in range(65)]
+
+_RACY_NS = 50_000_000  # > one scheduler tick at HZ=100 (coarse mtime granularity), with margin
+_SUN_PATH_MAX = 107  # sizeof(sun_path) - 1 for the NUL
+_CHANNEL_RE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,31}")
+_SOCK_SUFFIX = ".sock"
+ENV_DIR = "CANHIL_UNIXCAN_DIR"
+# Bit timing means nothing on a loopback bus; accept and ignore it so specs written for real hardware
+# (pcan:...,bitrate=500000 -> unixcan:...,bitrate=500000) still open.
+IGNORED_OPTIONS = frozenset(
+    {"bitrate", "data_bitrate", "timing", "f_clock", "sjw", "tseg1", "tseg2", "nof_samples", "btr0",
+     "btr1", "local_loopback"}
+)
+# What a unixcan spec may set (hil.busspec checks specs against this; the bus itself ignores unknown
+# keyword arguments like every python-can interface, because python-can tools pass extras such as
+# single_handle).
+OPTIONS = frozenset({"receive_own_messages", "fd", "ignore_rx_error_frames", "peer_timeout", "socket_dir"})
+
+
+class UnixCanError(can.CanInitializationError):
+    """The unixcan bus could not be opened (bad channel, unusable socket directory)."""
+
+
+@dataclass
+class UnixCanStats:
+    """Counters of one bus instance; read them to see whether anything was lost."""
+
+    sent: int = 0  # frames passed to send()
+    delivered: int = 0  # datagrams handed to other members' sockets
+    dropped_full: int = 0  # frames not delivered to a member whose receive queue stayed full
+    received: int = 0  # frames returned from the socket (before filters)
+    rx_lost: int = 0  # frames senders reported dropped for us (our queue was full)
+    rx_ignored: int = 0  # FD frames on a non-FD bus, malformed datagrams
+    stale_removed: int = 0  # socket files of dead processes that we unlinked
+
+
+def socket_root() -> str:
+    """The directory holding one subdirectory per unixcan channel."""
+    env = os.environ.get(ENV_DIR)
+    if env:
+        return env
+    runtime = os.environ.get("XDG_RUNTIME_DIR")
+    if runtime and os.path.isdir(runtime) and os.access(runtime, os.W_OK | os.X_OK):
+        return os.path.join(runtime, "canhil-unixcan")
+    return os.path.join(tempfile.gettempdir(), f"canhil-unixcan-{os.getuid()}")
+
+
+def validate_channel(channel: object) -> str:
+    """Return the channel name as a string, or raise ValueError naming the bad value."""
+    if isinstance(channel, int) and not isinstance(channel, bool) and channel >= 0:
+        channel = str(channel)
+    if not isinstance(channel, str) or not _CHANNEL_RE.fullmatch(channel):
+        raise ValueError(
+            f"unixcan channel {channel!r} is invalid: use 1-32 characters from A-Z a-z 0-9 _ . -, "
+            "not starting with '.' or '-' (it names a directory)"
+        )
+    return channel
+
+
+def _ensure_private_dir(path: str) -> None:
+    """Create ``path`` (mode 0700) or check that an existing one is a real directory we own.
+
+    The default root lives in a shared temp dir, so refuse a symlink or another user's directory.
+    """
+    try:
+        os.makedirs(path, mode=0o700, exist_ok=True)
+        st = os.lstat(path)
+    except OSError as exc:
+        raise UnixCanError(f"unixcan: cannot create socket directory {path!r}: {exc.strerror}") from exc
+    if not stat.S_ISDIR(st.st_mode):
+        raise UnixCanError(f"unixcan: socket directory {path!r} exists but is not a directory")
+    if st.st_uid != os.getuid():
+        raise UnixCanError(
+            f"unixcan: socket directory {path!r} belongs to uid {st.st_uid}, not to us "
+            f"(uid {os.getuid()}); set {ENV_DIR} to a directory of your own"
+        )
+
+
+class _Peer:
+    __slots__ = ("congested", "lost", "path")
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+        self.lost = 0  # frames dropped for this peer since the last delivered one
+        self.congested = False  # last frame timed out: do not wait again until one gets through
+
+
+class UnixCanBus(can.BusABC):
+    """A SocketCAN-like broadcast bus between processes of one host (see the module docstring)."""
+
+    def __init__(
+        self,
+        channel: Any = "canhil",
+        can_filters: can.typechecking.CanFilters | None = None,
+        receive_own_messages: bool = False,
+        fd: bool = False,
+        ignore_rx_error_frames: bool = False,
+        peer_timeout: float = 0.1,
+        socket_dir: str | None = None,
+        **kwargs: Any,
+    ) -> None:
+        self.channel = validate_channel(channel)
+        if isinstance(peer_timeout, bool) or not isinstance(peer_timeout, int | float) or peer_timeout < 0:
+            raise ValueError(f"unixcan peer_timeout must be a number >= 0 (seconds), got {peer_timeout!r}")
+        self.channel_info = f"unixcan channel '{self.channel}'"
+        self._receive_own = bool(receive_own_messages)
+        self._fd = bool(fd)
+        self._can_protocol = CanProtocol.CAN_FD if fd else CanProtocol.CAN_20
+        self._ignore_err = bool(ignore_rx_error_frames)
+        self._peer_timeout = float(peer_timeout)
+        unknown = sorted(k for k in kwargs if k not in IGNORED_OPTIONS)
+        if unknown:
+            log.debug("unixcan: ignoring keyword arguments %s", ", ".join(unknown))
+        self.stats = UnixCanStats()
+
+        root = socket_dir or socket_root()
+        self.directory = os.path.join(root, self.channel)
+        self._id = secrets.randbits(32)
+        self.path = os.path.join(self.directory, f"{os.getpid()}-{self._id:08x}{_SOCK_SUFFIX}")
+        if len(os.fsencode(self.path)) > _SUN_PATH_MAX:
+            raise UnixCanError(
+                f"unixcan: socket path {self.path!r} is longer than AF_UNIX allows ({_SUN_PATH_MAX} bytes); "
+                f"set {ENV_DIR} (or socket_dir) to a shorter directory"
+            )
+        _ensure_private_dir(root)
+        self._rx = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self._tx = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)  # unbound; blocking + SO_SNDTIMEO
+        try:
+            self._bind()
+        except BaseException:
+            self._rx.close()
+            self._tx.close()
+            raise
+        self._tx_lock = threading.Lock()  # one sender at a time keeps per-peer order and counters sane
+        self._tx_timeout = -1.0  # SO_SNDTIMEO currently set on self._tx
+        self._peers: dict[str, _Peer] = {}
+        self._dir_mtime = -1
+        self._racy = True
+        self._prune_stale()
+        self._rescan()
+        kwargs.update(receive_own_messages=receive_own_messages, fd=fd)
+        super().__init__(channel=self.channel, can_filters=can_filters, **kwargs)
+
+    # ---- membership -------------------------------------------------------------------------------
+
+    def _bind(self) -> None:
+        # Another member's shutdown may rmdir the (empty) channel directory between our makedirs
+        # and bind: retry a few times.
+        for _ in range(5):
+            with contextlib.suppress(FileExistsError):
+                os.mkdir(self.directory, 0o700)
+            try:
+                self._rx.bind(self.path)
+                return
+            except FileNotFoundError:
+                continue
+            except OSError as exc:
+                raise UnixCanError(
+                    f"unixcan: cannot bind {self.path!r} for channel {self.channel!r}: {exc.strerror}"
+                ) from exc
+        raise UnixCanError(f"unixcan: channel directory {self.directory!r} keeps disappearing")
+
+    def _member_paths(self) -> list[str]:
+        try:
+            names = os.listdir(self.directory)
+        except FileNotFoundError:
+            return []
+        own = os.path.basename(self.path)
+        return [os.path.join(self.directory, n) for n in names if n.endswith(_SOCK_SUFFIX) and n != own]
+
+    def _prune_stale(self) -> None:
+        """At join, unlink socket files whose process is gone (connect answers ECONNREFUSED)."""
+        with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as probe:
+            for path in self._member_paths():
+                try:
+                    probe.connect(path)
+                except ConnectionRefusedError:
+                    self._remove_stale(path)
+                except OSError:
+                    pass
+
+    def _remove_stale(self, path: str) -> None:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(path)
+            self.stats.stale_removed += 1
+            log.debug("unixcan %s: removed stale member %s", self.channel, path)
+
+    def _rescan(self, mtime_ns: int | None = None) -> None:
+        if mtime_ns is None:
+            try:
+                mtime_ns = os.stat(self.directory).st_mtime_ns
+            except FileNotFoundError:
+                mtime_ns = -1
+        old = self._peers
+        self._peers = {p: old.get(p) or _Peer(p) for p in self._member_paths()}
+        self._dir_mtime = mtime_ns
+        # mtime ticks coarsely: a join in the same tick as this listing would leave it unchanged
+        self._racy = time.time_ns() - mtime_ns < _RACY_NS
+
+    def _refresh(self) -> None:
+        try:
+            mtime_ns = os.stat(self.directory).st_mtime_ns
+        except FileNotFoundError:
+            mtime_ns = -1
+        if self._racy or mtime_ns != self._dir_mtime:
+            self._rescan(mtime_ns)
+
+    @property
+    def peers(self) -> list[str]:
+        """Socket files of the other members now (re-listed if the directory changed)."""
+        with self._tx_lock:
+            self._refresh()
+            return sorted(self._peers)
+
+    # ---- sending ----------------------------------------------------------------------------------
+
+    def _pack(self, msg: can.Message) -> bytes:
+        """The Linux can_frame / canfd_frame bytes of ``msg`` (no trailer)."""
+        can_id = msg.arbitration_id
+        if msg.is_extended_id:
+            can_id |= CAN_EFF_FLAG
+        if msg.is_remote_frame:
+            can_id |= CAN_RTR_FLAG
+        if msg.is_error_frame:
+            can_id |= CAN_ERR_FLAG
+        data = bytes(msg.data) if msg.data else b""
+        n = len(data)
+        if msg.is_fd:
+            if not self._fd:
+                raise can.CanOperationError(
+                    f"{self.channel_info}: cannot send a CAN FD frame on a bus opened with fd=False"
+                )
+            if n > 64:
+                raise can.CanOperationError(f"{self.channel_info}: CAN FD payload of {n} bytes > 64")
+            fdflags = CANFD_FDF
+            if msg.bitrate_switch:
+                fdflags |= CANFD_BRS
+            if msg.error_state_indicator:
+                fdflags |= CANFD_ESI
+            size = _FD_PAD[n]
+            hdr = _HDR.pack(can_id & 0xFFFFFFFF, size, fdflags, 0, 0)
+            body = data.ljust(64, b"\x00")
+        else:
+            if n > 8:
+                raise can.CanOperationError(f"{self.channel_info}: classical CAN payload of {n} bytes > 8")
+            dlc = msg.dlc
+            if msg.is_remote_frame:
+                size, len8 = min(dlc, 8), 0
+            else:
+                size, len8 = n, (dlc if n == 8 and 8 < dlc <= 15 else 0)
+            hdr = _HDR.pack(can_id & 0xFFFFFFFF, size, 0, 0, len8)
+            body = data.ljust(8, b"\x00")
+        return hdr + body
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        """Deliver ``msg`` to every other member. Never fails for lack of listeners.
+
+        ``timeout`` bounds the total wait for full receive queues (default: ``peer_timeout``).
+        """
+        if self._is_shutdown:
+            raise can.CanOperationError(f"{self.channel_info}: bus is shut down")
+        body = self._pack(msg)
+        ts = time.time()
+        frame = body + _TRAILER.pack(ts, self._id, 0, _MAGIC, 0)
+        wait = self._peer_timeout if timeout is None else max(0.0, float(timeout))
+        with self._tx_lock:
+            self.stats.sent += 1
+            self._refresh()
+            deadline = None
+            gone: list[str] = []
+            for peer in self._peers.values():
+                data = frame
+                if peer.lost:  # tell the receiver how many frames it missed
+                    data = body + _TRAILER.pack(ts, self._id, min(peer.lost, 0xFFFF), _MAGIC, 0)
+                try:
+                    self._tx.sendto(data, socket.MSG_DONTWAIT, peer.path)
+                except BlockingIOError:
+                    if peer.congested or wait <= 0:
+                        self._drop(peer)
+                        continue
+                    if deadline is None:
+                        deadline = time.monotonic() + wait
+                    if not self._send_blocking(data, peer.path, deadline):
+                        self._drop(peer)
+                        continue
+                except (ConnectionRefusedError, FileNotFoundError) as exc:
+                    if isinstance(exc, ConnectionRefusedError):
+                        self._remove_stale(peer.path)
+                    gone.append(peer.path)
+                    continue
+                except OSError as exc:
+                    # e.g. EACCES on another user's socket: skip that member, keep the bus usable
+                    if not peer.congested:
+                        log.warning("unixcan %s: cannot send to %s: %s", self.channel, peer.path, exc)
+                    self._drop(peer)
+                    continue
+                peer.lost = 0
+                peer.congested = False
+                self.stats.delivered += 1
+            for path in gone:
+                self._peers.pop(path, None)
+                self._racy = True  # a member left: re-list on the next send
+            if self._receive_own:
+                echo = body + _TRAILER.pack(ts, self._id, 0, _MAGIC, _F_ECHO)
+                try:
+                    self._tx.sendto(echo, socket.MSG_DONTWAIT, self.path)
+                except BlockingIOError:
+                    self.stats.dropped_full += 1  # we are our own reader: waiting would only stall
+
+    def _send_blocking(self, data: bytes, path: str, deadline: float) -> bool:
+        """Wait in the kernel until ``path`` has room (woken when it reads), at most until deadline."""
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return False
+        left = max(left, 1e-4)
+        if abs(left - self._tx_timeout) > 1e-4:
+            sec = int(left)
+            self._tx.setsockopt(
+                socket.SOL_SOCKET, socket.SO_SNDTIMEO, struct.pack("@ll", sec, int((left - sec) * 1e6))
+            )
+            self._tx_timeout = left
+        try:
+            self._tx.sendto(data, path)
+        except BlockingIOError:
+            return False
+        except (ConnectionRefusedError, FileNotFoundError):
+            return False
+        return True
+
+    def _drop(self, peer: _Peer) -> None:
+        peer.lost += 1
+        if not peer.congested:
+            log.warning(
+                "unixcan %s: receive queue of %s stayed full; dropping frames for it until it reads",
+                self.channel, os.path.basename(peer.path),
+            )
+        peer.congested = True
+        self.stats.dropped_full += 1
+
+    def flush_tx_buffer(self) -> None:
+        """Nothing to flush: frames are handed to the receivers' queues inside send()."""
+
+    # ---- receiving --------------------------------------------------------------------------------
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        try:
+            data = self._rx.recv(_FD_SIZE + 1, socket.MSG_DONTWAIT)
+        except BlockingIOError:
+            if timeout is not None and timeout <= 0:
+                return None, False
+            try:
+                ready, _, _ = select.select([self._rx], [], [], timeout)
+            except (OSError, ValueError) as exc:
+                raise can.CanOperationError(f"{self.channel_info}: receive failed: {exc}") from exc
+            if not ready:
+                return None, False
+            try:
+                data = self._rx.recv(_FD_SIZE + 1, socket.MSG_DONTWAIT)
+            except BlockingIOError:
+                return None, False
+        except OSError as exc:
+            raise can.CanOperationError(f"{self.channel_info}: receive failed: {exc}", exc.errno) from exc
+        msg = self._unpack(data)
+        if msg is None:
+            return None, False
+        if msg.is_error_frame:
+            # SocketCAN delivers error frames by its error mask, not by the id filters
+            return (None, False) if self._ignore_err else (msg, True)
+        return msg, False
+
+    def _unpack(self, data: bytes) -> can.Message | None:
+        size = len(data)
+        if size == _CLASSIC_SIZE:
+            is_fd = False
+        elif size == _FD_SIZE:
+            is_fd = True
+            if not self._fd:
+                self.stats.rx_ignored += 1  # like a SocketCAN raw socket without CAN_RAW_FD_FRAMES
+                return None
+        else:
+            self.stats.rx_ignored += 1
+            return None
+        ts, _sender, lost, magic, flags = _TRAILER.unpack_from(data, size - _TRAILER.size)
+        if magic != _MAGIC:
+            self.stats.rx_ignored += 1
+            return None
+        self.stats.received += 1
+        if lost:
+            self.stats.rx_lost += lost
+            log.warning("unixcan %s: %d frame(s) lost, our receive queue was full", self.channel, lost)
+        can_id, n, fdflags, _res0, len8 = _HDR.unpack_from(data)
+        ext = bool(can_id & CAN_EFF_FLAG)
+        rtr = bool(can_id & CAN_RTR_FLAG)
+        if is_fd:
+            n = _FD_PAD[min(n, 64)]
+            dlc = n
+        else:
+            n = min(n, 8)
+            dlc = len8 if n == 8 and 8 < len8 <= 15 else n
+            fdflags = 0
+        return can.Message(
+            timestamp=ts,
+            arbitration_id=can_id & (CAN_EFF_MASK if ext else CAN_SFF_MASK),
+            is_extended_id=ext,
+            is_remote_frame=rtr,
+            is_error_frame=bool(can_id & CAN_ERR_FLAG),
+            is_fd=is_fd,
+            bitrate_switch=bool(fdflags & CANFD_BRS),
+            error_state_indicator=bool(fdflags & CANFD_ESI),
+            dlc=dlc,
+            data=None if rtr else data[8 : 8 + n],
+            channel=self.channel,
+            is_rx=not flags & _F_ECHO,
+        )
+
+    def fileno(self) -> int:
+        return self._rx.fileno()
+
+    # ---- lifecycle --------------------------------------------------------------------------------
+
+    def shutdown(self) -> None:
+        """Close the sockets, remove our socket file, and the channel directory if now empty."""
+        if self._is_shutdown:
+            return
+        super().shutdown()
+        with contextlib.suppress(OSError):
+            os.unlink(self.path)
+        self._rx.close()
+        self._tx.close()
+        with contextlib.suppress(OSError):
+            os.rmdir(self.directory)  # fails harmlessly while other members remain
+
+    @staticmethod
+    def _detect_available_configs() -> list[can.typechecking.AutoDetectedConfig]:
+        """Channels that currently have at least one socket file."""
+        root = socket_root()
+        try:
+            names = sorted(os.listdir(root))
+        except OSError:
+            return []
+        found: list[can.typechecking.AutoDetectedConfig] = []
+        for name in names:
+            with contextlib.suppress(OSError):
+                if any(f.endswith(_SOCK_SUFFIX) for f in os.listdir(os.path.join(root, name))):
+                    found.append({"interface": "unixcan", "channel": name})
+        return found

@@ -1,0 +1,1 @@
+"""The emulated servo drive and its mechanics (friction, spring, inertia)."""

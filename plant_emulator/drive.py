@@ -1,0 +1,114 @@
+"""The emulated servo drive: state machine, torque limit, encoder, watchdog.
+
+What a real drive does between the bus and the motor: it accepts commands only while enabled,
+limits them (the actuator saturation of the lecture), reports what it really applied, quantises
+position to encoder counts, and drops to zero torque with a latched fault when commands stop.
+Pure: time is passed in (simulated time in lockstep, wall time in realtime), no bus, no clock.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from hil.protocol import DriveState, TorqueCmd
+
+
+@dataclass(frozen=True, slots=True)
+class DriveParams:
+    torque_limit: float = 1.0              #: |applied torque| <= this [N or Nm]
+    encoder_counts_per_unit: float = 1e5   #: counts per m (or per rad)
+    watchdog_timeout: float = 0.05         #: s without an accepted command -> zero torque + fault
+    velocity_estimate: str = "true"        #: "true": quantised true velocity; "difference": of counts
+
+    def __post_init__(self) -> None:
+        if not (self.torque_limit > 0 and math.isfinite(self.torque_limit)):
+            raise ValueError(f"drive.torque_limit: must be a finite number > 0, got {self.torque_limit!r}")
+        if not self.encoder_counts_per_unit > 0:
+            raise ValueError(
+                f"drive.encoder_counts_per_unit: must be > 0, got {self.encoder_counts_per_unit!r}")
+        if not self.watchdog_timeout > 0:
+            raise ValueError(f"drive.watchdog_timeout: must be > 0, got {self.watchdog_timeout!r}")
+        if self.velocity_estimate not in ("true", "difference"):
+            raise ValueError(f"drive.velocity_estimate: expected 'true' or 'difference', "
+                             f"got {self.velocity_estimate!r}")
+
+
+class EmulatedDrive:
+    """Commands in, applied torque and encoder counts out."""
+
+    def __init__(self, params: DriveParams) -> None:
+        self.p = params
+        self.state = DriveState.DISABLED
+        self.command = 0.0
+        self.counter = 0
+        self.last_command_time: float | None = None
+        self.fault_watchdog = False
+        self.fault_bad_frame = False
+        self.rejected_frames = 0
+        self.watchdog_trips = 0
+        self._last_counts: int | None = None
+
+    # -- commands ----------------------------------------------------------------------------------
+    def on_command(self, cmd: TorqueCmd, now: float) -> None:
+        """An accepted (decoded, in-range) command frame: feeds the watchdog."""
+        self.last_command_time = now
+        self.counter = cmd.counter
+        if self.state == DriveState.FAULT:
+            if cmd.fault_reset or not cmd.enable:
+                self.fault_watchdog = False
+                self.state = DriveState.DISABLED
+            else:
+                return  # latched: stays at zero torque until the controller clears the fault
+        if cmd.enable:
+            self.state = DriveState.ENABLED
+            self.command = cmd.torque
+        else:
+            self.state = DriveState.DISABLED
+            self.command = 0.0
+
+    def on_bad_frame(self) -> None:
+        """A frame for the drive that did not decode: never applied, counted, flagged."""
+        self.rejected_frames += 1
+        self.fault_bad_frame = True
+
+    def check_watchdog(self, now: float) -> bool:
+        """Trip when commands stopped for longer than the timeout. Returns True on the trip itself."""
+        if self.state != DriveState.ENABLED or self.last_command_time is None:
+            return False
+        if now - self.last_command_time > self.p.watchdog_timeout:
+            self.state = DriveState.FAULT
+            self.fault_watchdog = True
+            self.command = 0.0
+            self.watchdog_trips += 1
+            return True
+        return False
+
+    # -- outputs -----------------------------------------------------------------------------------
+    def applied(self) -> tuple[float, bool]:
+        """(torque actually applied, saturated?)."""
+        if self.state != DriveState.ENABLED:
+            return 0.0, False
+        lim = self.p.torque_limit
+        u = self.command
+        if u > lim:
+            return lim, True
+        if u < -lim:
+            return -lim, True
+        return u, False
+
+    def encoder(self, x: float, v: float, dt: float) -> tuple[int, int]:
+        """Position and velocity in counts as the encoder reports them at this sample."""
+        cpu = self.p.encoder_counts_per_unit
+        counts = math.floor(x * cpu + 0.5)
+        if self.p.velocity_estimate == "difference":
+            prev = counts if self._last_counts is None else self._last_counts
+            vel = round((counts - prev) / dt)
+        else:
+            vel = round(v * cpu)
+        self._last_counts = counts
+        return counts, vel
+
+    def end_period(self) -> None:
+        """The bad-frame flag reports one period, like a status bit that is read and cleared."""
+        self.fault_bad_frame = False

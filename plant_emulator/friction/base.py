@@ -1,0 +1,56 @@
+"""The interface every friction model of the emulator implements.
+
+Sign convention: the friction force F acts against motion; the body obeys  m dv/dt = f_ext - F.
+A model owns the velocity update of the body it sits on, because stick handling (model c, Karnopp,
+Armstrong) must be able to hold v at exactly zero while |f_ext| stays below the break-away force.
+Pure math: no bus, no clock, no logging.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+
+class FrictionModel(ABC):
+    """One contact with explicit state, stepped with an explicit dt (SI units: N, m, m/s, kg;
+    or Nm, rad, rad/s, kg m^2 for a rotary axis)."""
+
+    #: short name used in scenario files (``plant.friction.model``)
+    name: str = ""
+
+    @abstractmethod
+    def reset(self, v0: float = 0.0) -> None:
+        """Forget all internal state; start at velocity v0 (steady state where the model has one)."""
+
+    @abstractmethod
+    def step(self, v: float, f_ext: float, mass: float, dt: float) -> tuple[float, float]:
+        """Advance one fixed step with f_ext held (zero-order hold).
+
+        v     -- velocity at the start of the step
+        f_ext -- net non-friction force on the body over the step (drive torque + spring + load)
+        mass  -- mass or inertia the contact acts on
+        Returns (v_next, F): the velocity at the end of the step and the friction force applied over it.
+        """
+
+    @abstractmethod
+    def steady_state_force(self, v: float) -> float:
+        """Friction force in steady sliding at constant velocity v (the Stribeck curve of the model)."""
+
+    def state(self) -> dict[str, float]:
+        """Internal state to log (e.g. {'z': ...}); empty for memoryless models."""
+        return {}
+
+
+class BatchFrictionModel(ABC):
+    """The same model over N parameter sets or initial conditions at once (numpy arrays of shape (N,))."""
+
+    name: str = ""
+
+    @abstractmethod
+    def reset(self, v0: np.ndarray | float = 0.0) -> None: ...
+
+    @abstractmethod
+    def step(self, v: np.ndarray, f_ext: np.ndarray, mass: np.ndarray | float,
+             dt: float) -> tuple[np.ndarray, np.ndarray]: ...

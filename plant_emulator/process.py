@@ -1,0 +1,223 @@
+"""The plant emulator process: an emulated servo drive on a CAN bus.
+
+lockstep: simulated time advances only on SYNC (one control period per SYNC), so the run is
+          deterministic and reproduces the offline run sample for sample.
+realtime: the physics follows the wall clock at substep granularity from the first SYNC on; a
+          command takes effect at the next substep, SYNC is answered at once with the latest sample,
+          and a watchdog on wall time drops the torque to zero when commands stop.
+
+Whatever ends the run (the controller's Done heartbeat, Ctrl-C, SIGTERM, a vanished controller),
+the torque goes to zero and the trace, the recording and the result file are written.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import can
+
+from hil.codec import FrameError
+from hil.node_io import Heartbeat, NodeOptions, make_recorder, open_node_bus, send, write_result
+from hil.protocol import DriveState, Heartbeat as HeartbeatFrame, NodeState, RigProtocol, Sync
+from hil.runtime import install_stop_handlers
+from hil.scenario import Scenario
+from hil.signals import plant_groups, plant_row, prefixed
+from plant_emulator.node import PlantNode
+
+
+class _PlantRun:
+    def __init__(self, scn: Scenario, opts: NodeOptions) -> None:
+        self.scn, self.opts = scn, opts
+        self.proto = RigProtocol(opts.dbc)
+        self.node = PlantNode(scn, self.proto)
+        p = self.proto
+        self.ids = {"cmd": p.cmd.frame_id, "sync": p.sync.frame_id, "ctrl_hb": p.ctrl_hb.frame_id}
+        self.bus = open_node_bus(opts, list(self.ids.values()))
+        self.groups = prefixed(opts.prefix, plant_groups(self.node.friction_state_names))
+        self.rec = make_recorder("plant", opts, self.groups, scn.dt)
+        self.g = list(self.groups)
+        self.hb = Heartbeat()
+        self.started = False
+        self.done = False
+        self.exit_reason = "running"
+        self.syncs = 0
+        self.last_rx = time.monotonic()
+        self.t_origin = 0.0  # realtime: wall time of SYNC 0
+        self.node.on_period_done = self.log_period
+
+    # -- shared ------------------------------------------------------------------------------------
+    def heartbeat(self, now: float) -> None:
+        if self.hb.due(now):
+            if self.node.drive.state == DriveState.FAULT:
+                state = NodeState.FAULT
+            else:
+                state = NodeState.RUNNING if self.started else NodeState.READY
+            send(self.bus, self.proto.drive_hb.frame_id,
+                 self.proto.encode_heartbeat("drive", state, self.hb.counter))
+
+    def answer_sync(self, cycle: int) -> None:
+        fb, st = self.node.sample(cycle)
+        send(self.bus, self.proto.fb.frame_id, fb)
+        send(self.bus, self.proto.status.frame_id, st)
+        self.syncs += 1
+
+    def log_period(self, row: int) -> None:
+        """A completed period goes to Rerun (truth at its start, what the drive applied over it)."""
+        values = plant_row(self.node.trace, row, self.node.friction_state_names)
+        self.rec.append(row, dict(zip(self.g, values, strict=True)))
+
+    def on_frame(self, msg: can.Message, sim_now: float) -> Sync | None:
+        """Commands go to the drive; returns a decoded SYNC for the caller's timing policy."""
+        fid = msg.arbitration_id
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+            return None
+        if fid == self.ids["cmd"]:
+            before = len(self.node.errors)
+            self.node.handle_command(msg.data, sim_now)
+            if len(self.node.errors) > before:
+                self.rec.event(f"rejected command frame: {self.node.errors[-1]}", "WARN", self.node.period)
+            return None
+        try:
+            frame = self.proto.decode(fid, msg.data)
+        except FrameError as exc:
+            self.node.reject(str(exc))
+            self.rec.event(f"rejected frame: {exc}", "WARN", self.node.period)
+            return None
+        if isinstance(frame, HeartbeatFrame):
+            if frame.state == NodeState.DONE:
+                self.done = True
+                self.exit_reason = "controller finished"
+            return None
+        return frame if isinstance(frame, Sync) else None
+
+    def safe_stop(self, why: str) -> None:
+        self.node.zero_torque()
+        self.rec.event(f"zero torque: {why}", "WARN", self.node.period)
+
+    # -- lockstep ----------------------------------------------------------------------------------
+    def run_lockstep(self) -> None:
+        t_start = time.monotonic()
+        while not self.done:
+            now = time.monotonic()
+            self.heartbeat(now)
+            msg = self.bus.recv(timeout=max(0.0, min(self.hb.next - now, 0.1)))
+            now = time.monotonic()
+            if msg is None:
+                if self._peer_gone(now, t_start):
+                    return
+                continue
+            self.last_rx = now
+            sync = self.on_frame(msg, self.node.period * self.scn.dt)
+            if sync is None:
+                continue
+            k = sync.cycle
+            if not self.started:
+                self.started = True
+                self.rec.event("SYNC 0: lockstep run started", "INFO", 0)
+            if k < self.node.period:
+                self.node.reject(f"SYNC {k} arrived after SYNC {self.node.period}: ignored")
+                continue
+            while self.node.period < k:
+                if self.node.drive.check_watchdog(self.node.period * self.scn.dt):
+                    self.rec.event("watchdog: commands stopped, torque -> 0", "ERROR", self.node.period)
+                self.node.advance_period()
+            self.answer_sync(k)
+
+    def _peer_gone(self, now: float, t_start: float) -> bool:
+        if not self.started and now - t_start > self.opts.startup_timeout:
+            self.exit_reason = f"no SYNC from a controller within {self.opts.startup_timeout:g} s"
+            return True
+        if self.started and now - self.last_rx > self.opts.liveness_timeout:
+            self.exit_reason = f"controller silent for {self.opts.liveness_timeout:g} s"
+            self.safe_stop(self.exit_reason)
+            return True
+        return False
+
+    # -- realtime ----------------------------------------------------------------------------------
+    def run_realtime(self) -> None:
+        t_start = time.monotonic()
+        h = self.node.h
+        while not self.done:
+            now = time.monotonic()
+            self.heartbeat(now)
+            if self.started:
+                self.catch_up(now)
+                next_tick = self.t_origin + (self.node.substep + 1) * h
+                timeout = max(0.0, min(next_tick - now, self.hb.next - now))
+            else:
+                timeout = max(0.0, min(self.hb.next - now, 0.1))
+            msg = self.bus.recv(timeout=timeout)
+            now = time.monotonic()
+            if msg is None:
+                if self._peer_gone(now, t_start):
+                    return
+                continue
+            self.last_rx = now
+            if self.started:
+                self.catch_up(now)
+            sim_now = now - self.t_origin if self.started else 0.0
+            sync = self.on_frame(msg, sim_now)
+            if sync is None:
+                continue
+            if not self.started:
+                self.started = True
+                self.t_origin = now
+                self.rec.event("SYNC 0: realtime run started", "INFO", 0)
+            self.answer_sync(sync.cycle)
+
+    def catch_up(self, now: float) -> None:
+        """Advance the physics to the wall clock; the watchdog runs on the same time base."""
+        target = math.floor((now - self.t_origin) / self.node.h)
+        n = target - self.node.substep
+        if n <= 0:
+            return
+        sim_now = now - self.t_origin
+        if self.node.drive.check_watchdog(sim_now):
+            self.rec.event(f"watchdog: no command for {self.scn.drive.watchdog_timeout:g} s, torque -> 0",
+                           "ERROR", self.node.period)
+        self.node.advance_substeps(n)
+
+    # -- lifecycle ---------------------------------------------------------------------------------
+    def result(self) -> dict:
+        d = self.node.drive
+        return {
+            "role": "plant", "mode": self.opts.mode, "bus": self.opts.bus, "exit": self.exit_reason,
+            "periods": self.node.period, "syncs_answered": self.syncs,
+            "rejected_frames": d.rejected_frames, "watchdog_trips": d.watchdog_trips,
+            "errors": self.node.errors[:50], "final_state": DriveState(d.state).name,
+        }
+
+    def close(self) -> None:
+        try:
+            self.node.trace.save(self.opts.out_dir / "plant.npz")
+            write_result(self.opts, "plant", self.result())
+            self.rec.event(f"plant exits: {self.exit_reason}", "INFO", self.node.period)
+        finally:
+            self.rec.close()
+            self.bus.shutdown()
+
+
+def run_plant(scn: Scenario, opts: NodeOptions) -> int:
+    """Run the emulator until the controller says Done; 0 on a clean end."""
+    install_stop_handlers()
+    opts.out_dir.mkdir(parents=True, exist_ok=True)
+    run = _PlantRun(scn, opts)
+    code = 1
+    try:
+        if opts.mode == "lockstep":
+            run.run_lockstep()
+        else:
+            run.run_realtime()
+        code = 0 if run.done else 3
+    except KeyboardInterrupt as exc:
+        run.exit_reason = f"interrupted ({exc or 'Ctrl-C'})"
+        run.safe_stop(run.exit_reason)
+        code = 130
+    except Exception as exc:
+        run.exit_reason = f"error: {type(exc).__name__}: {exc}"
+        run.safe_stop(run.exit_reason)
+        raise
+    finally:
+        run.close()
+    return code

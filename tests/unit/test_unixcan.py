@@ -1,0 +1,304 @@
+"""unixcan in one process: several bus instances on one channel behave like SocketCAN sockets on vcan."""
+
+from __future__ import annotations
+
+import os
+import select
+import shutil
+import socket
+import tempfile
+import threading
+import time
+from collections.abc import Iterator
+
+import can
+import pytest
+from can.interfaces.socketcan.socketcan import build_can_frame, dissect_can_frame
+
+from hil import unixcan
+from hil.unixcan import UnixCanBus, UnixCanError
+
+
+@pytest.fixture
+def root(monkeypatch: pytest.MonkeyPatch) -> Iterator[str]:
+    # mkdtemp, not tmp_path: AF_UNIX paths must stay under 108 bytes
+    path = tempfile.mkdtemp(prefix="cu")
+    monkeypatch.setenv(unixcan.ENV_DIR, path)
+    yield path
+    shutil.rmtree(path, ignore_errors=True)
+
+
+@pytest.fixture
+def buses(root: str) -> Iterator[list[UnixCanBus]]:
+    opened: list[UnixCanBus] = []
+    yield opened
+    for bus in opened:
+        bus.shutdown()
+
+
+def make(buses: list[UnixCanBus], channel: str = "rig", **kw) -> UnixCanBus:
+    bus = UnixCanBus(channel, **kw)
+    buses.append(bus)
+    return bus
+
+
+def test_broadcast_reaches_all_others_but_not_the_sender(buses: list[UnixCanBus]) -> None:
+    a, b, c = make(buses), make(buses), make(buses)
+    a.send(can.Message(arbitration_id=0x123, is_extended_id=False, data=b"\x01\x02"))
+    for bus in (b, c):
+        rx = bus.recv(1.0)
+        assert rx is not None
+        assert (rx.arbitration_id, bytes(rx.data), rx.is_rx, rx.channel) == (0x123, b"\x01\x02", True, "rig")
+    assert a.recv(0.05) is None
+    assert a.stats.delivered == 2
+
+
+def test_channels_are_separate(buses: list[UnixCanBus]) -> None:
+    a, other = make(buses, "rig"), make(buses, "other")
+    a.send(can.Message(arbitration_id=1, is_extended_id=False))
+    assert other.recv(0.05) is None
+
+
+def test_receive_own_messages(buses: list[UnixCanBus]) -> None:
+    a, b = make(buses, receive_own_messages=True), make(buses)
+    a.send(can.Message(arbitration_id=0x42, is_extended_id=False, data=b"x"))
+    own = a.recv(1.0)
+    assert own is not None and own.arbitration_id == 0x42 and own.is_rx is False
+    other = b.recv(1.0)
+    assert other is not None and other.is_rx is True
+    assert abs(own.timestamp - other.timestamp) < 1e-9  # one frame on the wire, one timestamp
+
+
+def test_filters_match_like_python_can(buses: list[UnixCanBus]) -> None:
+    a = make(buses)
+    b = make(buses, can_filters=[{"can_id": 0x100, "can_mask": 0x7F0, "extended": False}])
+    sent = [
+        can.Message(arbitration_id=0x105, is_extended_id=False),
+        can.Message(arbitration_id=0x205, is_extended_id=False),
+        can.Message(arbitration_id=0x105, is_extended_id=True),
+        can.Message(arbitration_id=0x10F, is_extended_id=False, data=b"z"),
+    ]
+    for m in sent:
+        a.send(m)
+    got = [(m.arbitration_id, m.is_extended_id) for m in iter(lambda: b.recv(0.05), None)]
+    assert got == [(0x105, False), (0x10F, False)]
+    b.set_filters(None)
+    a.send(can.Message(arbitration_id=0x205, is_extended_id=False))
+    assert b.recv(1.0) is not None
+
+
+def test_error_frames_bypass_id_filters_unless_ignored(buses: list[UnixCanBus]) -> None:
+    a = make(buses)
+    b = make(buses, can_filters=[{"can_id": 0x100, "can_mask": 0x7FF}])
+    c = make(buses, ignore_rx_error_frames=True)
+    a.send(can.Message(arbitration_id=0x4, is_error_frame=True, is_extended_id=False, data=bytes(8)))
+    rx = b.recv(1.0)
+    assert rx is not None and rx.is_error_frame
+    assert c.recv(0.05) is None
+
+
+FRAMES = [
+    can.Message(arbitration_id=0x7FF, is_extended_id=False, data=bytes(range(8))),
+    can.Message(arbitration_id=0x000, is_extended_id=False, data=b""),
+    can.Message(arbitration_id=0x1ABCDEF0, is_extended_id=True, data=b"\xde\xad\xbe\xef"),
+    can.Message(arbitration_id=0x321, is_extended_id=False, is_remote_frame=True, dlc=4),
+    can.Message(arbitration_id=0x1234567, is_extended_id=True, is_remote_frame=True, dlc=0),
+    can.Message(arbitration_id=0x7FF, is_extended_id=False, dlc=12, data=bytes(range(8))),  # len8_dlc
+    can.Message(arbitration_id=0x004, is_extended_id=False, is_error_frame=True, data=bytes([0, 4, 0, 0])),
+    can.Message(arbitration_id=0x100, is_extended_id=False, is_fd=True, data=bytes(range(64)),
+                bitrate_switch=True, error_state_indicator=True),
+    can.Message(arbitration_id=0x1FFFFFFF, is_extended_id=True, is_fd=True, data=bytes(range(12))),
+    can.Message(arbitration_id=0x101, is_extended_id=False, is_fd=True, data=b"\x01"),
+]
+
+
+@pytest.mark.parametrize("msg", FRAMES, ids=lambda m: str(m)[40:80].strip())
+def test_frames_round_trip_exactly(buses: list[UnixCanBus], msg: can.Message) -> None:
+    a, b = make(buses, fd=True), make(buses, fd=True)
+    before = time.time()
+    a.send(msg)
+    rx = b.recv(1.0)
+    assert rx is not None
+    assert msg.equals(rx, timestamp_delta=None, check_channel=False), f"sent {msg}\n got {rx}"
+    assert before <= rx.timestamp <= time.time()
+
+
+def test_fd_payload_is_padded_to_a_valid_length_like_socketcan(buses: list[UnixCanBus]) -> None:
+    a, b = make(buses, fd=True), make(buses, fd=True)
+    a.send(can.Message(arbitration_id=1, is_extended_id=False, is_fd=True, data=bytes([9] * 13)))
+    rx = b.recv(1.0)
+    assert rx is not None and rx.dlc == 16 and bytes(rx.data) == bytes([9] * 13) + bytes(3)
+
+
+def _raw_member(directory: str) -> socket.socket:
+    """A plain AF_UNIX socket posing as a member, to see the datagrams as any C program would."""
+    os.makedirs(directory, exist_ok=True)
+    raw = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    raw.bind(os.path.join(directory, "raw-member.sock"))
+    return raw
+
+
+@pytest.mark.parametrize("msg", FRAMES, ids=lambda m: str(m)[40:80].strip())
+def test_wire_layout_is_linux_can_frame(root: str, buses: list[UnixCanBus], msg: can.Message) -> None:
+    raw = _raw_member(os.path.join(root, "rig"))
+    try:
+        make(buses, fd=True).send(msg)
+        datagram = raw.recv(256)
+    finally:
+        raw.close()
+    frame = datagram[: len(datagram) - 16]
+    ref = build_can_frame(msg)
+    assert len(frame) == len(ref) == (72 if msg.is_fd else 16)
+    # can_id, len, flags and data as SocketCAN writes them; byte 7 is len8_dlc / reserved
+    assert frame[:7] == ref[:7] and frame[8:] == ref[8:]
+    assert dissect_can_frame(frame)[:3] == dissect_can_frame(ref)[:3]
+
+
+def test_fd_frames_are_ignored_by_a_classical_bus_and_refused_on_send(buses: list[UnixCanBus]) -> None:
+    a, b = make(buses, fd=True), make(buses)
+    a.send(can.Message(arbitration_id=1, is_fd=True, data=b"12345678"))
+    a.send(can.Message(arbitration_id=2, data=b"1"))
+    rx = b.recv(1.0)
+    assert rx is not None and rx.arbitration_id == 2 and b.recv(0.05) is None
+    assert b.stats.rx_ignored == 1
+    with pytest.raises(can.CanOperationError, match="fd=False"):
+        b.send(can.Message(arbitration_id=1, is_fd=True, data=b"1"))
+    with pytest.raises(can.CanOperationError, match="9 bytes > 8"):
+        b.send(can.Message(arbitration_id=1, data=bytes(9)))
+
+
+def test_ordering_and_no_loss_over_10k_frames(buses: list[UnixCanBus]) -> None:
+    a, b = make(buses), make(buses)
+    n = 10_000
+    got: list[int] = []
+
+    def reader() -> None:
+        while len(got) < n:
+            m = b.recv(2.0)
+            if m is None:
+                return
+            got.append(int.from_bytes(m.data[:4], "little"))
+
+    t = threading.Thread(target=reader)
+    t.start()
+    for i in range(n):
+        a.send(can.Message(arbitration_id=0x10, data=i.to_bytes(4, "little")))
+    t.join(10)
+    assert got == list(range(n))
+    assert a.stats.dropped_full == 0 and b.stats.rx_lost == 0
+
+
+def test_full_queue_drops_and_counts_then_reports_loss(buses: list[UnixCanBus]) -> None:
+    a, b = make(buses, peer_timeout=0.01), make(buses)
+    for i in range(100):  # nobody reads b: its queue (net.unix.max_dgram_qlen) fills up
+        a.send(can.Message(arbitration_id=0x10, data=i.to_bytes(4, "little")))
+    dropped = a.stats.dropped_full
+    assert dropped > 0
+    got = [int.from_bytes(m.data, "little") for m in iter(lambda: b.recv(0.05), None)]
+    assert got == list(range(len(got)))  # what was queued arrives in order
+    assert len(got) + dropped == 100
+    a.send(can.Message(arbitration_id=0x10, data=b"next"))  # b reads again: delivery resumes
+    rx = b.recv(1.0)
+    assert rx is not None and bytes(rx.data) == b"next"
+    assert b.stats.rx_lost == dropped  # the receiver learns how many it missed
+
+
+def test_sending_with_no_other_member_succeeds(buses: list[UnixCanBus]) -> None:
+    lonely = make(buses)
+    lonely.send(can.Message(arbitration_id=1))
+    assert lonely.stats.sent == 1 and lonely.stats.delivered == 0
+
+
+def test_join_is_seen_even_if_directory_mtime_did_not_change(root: str, buses: list[UnixCanBus]) -> None:
+    a = make(buses)
+    a.send(can.Message(arbitration_id=1))  # a has listed the (empty) channel
+    directory = os.path.join(root, "rig")
+    st = os.stat(directory)
+    b = make(buses)
+    # coarse mtime: a join in the same tick leaves mtime unchanged; simulate that
+    os.utime(directory, ns=(st.st_atime_ns, st.st_mtime_ns))
+    a.send(can.Message(arbitration_id=2))
+    rx = b.recv(1.0)
+    assert rx is not None and rx.arbitration_id == 2
+
+
+def test_members_that_leave_are_forgotten(buses: list[UnixCanBus]) -> None:
+    a, b = make(buses), make(buses)
+    a.send(can.Message(arbitration_id=1))
+    assert a.peers == [b.path]
+    b.shutdown()
+    a.send(can.Message(arbitration_id=2))
+    assert a.peers == []
+
+
+def test_stale_socket_of_a_dead_process_is_removed(root: str, buses: list[UnixCanBus]) -> None:
+    directory = os.path.join(root, "rig")
+    dead = _raw_member(directory)
+    dead_path = dead.getsockname()
+    dead.close()  # file stays behind, as after SIGKILL
+    a = make(buses)  # prunes at join
+    assert not os.path.exists(dead_path) and a.stats.stale_removed == 1
+    dead = _raw_member(directory)
+    dead.close()
+    a.send(can.Message(arbitration_id=1))  # and on ECONNREFUSED while sending
+    assert not os.path.exists(dead_path)
+    assert a.peers == []
+
+
+def test_shutdown_removes_socket_file_and_empty_directory(root: str) -> None:
+    a, b = UnixCanBus("rig"), UnixCanBus("rig")
+    assert os.path.exists(a.path) and os.path.exists(b.path)
+    a.shutdown()
+    assert not os.path.exists(a.path) and os.path.isdir(b.directory)
+    a.shutdown()  # idempotent
+    b.shutdown()
+    assert not os.path.exists(b.directory)
+    with pytest.raises(can.CanOperationError, match="shut down"):
+        b.send(can.Message(arbitration_id=1))
+
+
+def test_fileno_works_with_select_and_notifier(buses: list[UnixCanBus]) -> None:
+    a, b = make(buses), make(buses)
+    a.send(can.Message(arbitration_id=7))
+    ready, _, _ = select.select([b.fileno()], [], [], 1.0)
+    assert ready == [b.fileno()]
+    assert b.recv(0) is not None
+    reader = can.BufferedReader()
+    notifier = can.Notifier(b, [reader], timeout=0.05)
+    try:
+        for i in range(5):
+            a.send(can.Message(arbitration_id=i))
+        got = [reader.get_message(1.0) for _ in range(5)]
+    finally:
+        notifier.stop()
+    assert [m.arbitration_id for m in got if m] == list(range(5))
+
+
+def test_opens_through_python_can_entry_point(buses: list[UnixCanBus]) -> None:
+    a = can.Bus(interface="unixcan", channel="rig")
+    b = can.Bus(interface="unixcan", channel="rig", bitrate=500000, single_handle=True)  # ignored
+    buses += [a, b]
+    assert isinstance(a, UnixCanBus)
+    a.send(can.Message(arbitration_id=3))
+    assert b.recv(1.0) is not None
+    assert {"interface": "unixcan", "channel": "rig"} in UnixCanBus._detect_available_configs()
+
+
+@pytest.mark.parametrize("channel", ["", "a/b", "..", ".hidden", "-x", "x" * 33, "sp ace", None, 1.5, True])
+def test_bad_channel_names_the_value(root: str, channel: object) -> None:
+    with pytest.raises(ValueError, match="unixcan channel"):
+        UnixCanBus(channel)
+
+
+def test_int_channel_and_bad_peer_timeout(root: str) -> None:
+    bus = UnixCanBus(0)
+    assert bus.channel == "0"
+    bus.shutdown()
+    with pytest.raises(ValueError, match="peer_timeout"):
+        UnixCanBus("rig", peer_timeout=-1)
+
+
+def test_too_long_socket_path_is_explained(monkeypatch: pytest.MonkeyPatch, root: str) -> None:
+    monkeypatch.setenv(unixcan.ENV_DIR, os.path.join(root, "d" * 100))
+    with pytest.raises(UnixCanError, match="longer than AF_UNIX allows"):
+        UnixCanBus("rig")
