@@ -86,8 +86,7 @@ def print_accuracy(t_end: float = 20.0) -> None:
         t0 = time.perf_counter()
         x = lugre_spring_pull_explicit_euler(p, dt=dt, t_end=t_end)
         wall = time.perf_counter() - t0
-        stride = round(1e-3 / dt)
-        xe = x[::stride]
+        xe = np.interp(t_grid, np.arange(len(x)) * dt, x)   # nan propagates if it diverged
         err_x = float(np.max(np.abs(xe - ref["x"]))) if np.all(np.isfinite(xe)) else math.inf
         label = "diverged" if not math.isfinite(err_x) else f"{err_x:.3g}"
         print(f"{f'explicit Euler, {1 / dt:g} Hz':<28}{label:>20}{'-':>23}{wall:>10.3f}")

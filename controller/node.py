@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import math
 
-from controller.laws.registry import build_law
 from controller.laws.base import Measurement
+from controller.laws.registry import build_law
 from controller.reference import build_reference
 from hil.config import Section
 from hil.protocol import DriveStatus, EncoderFb, RigProtocol

@@ -18,7 +18,7 @@ import can
 from controller.node import ControllerNode
 from hil.codec import FrameError
 from hil.node_io import Heartbeat, NodeOptions, make_recorder, open_node_bus, send, write_result
-from hil.protocol import DriveStatus, EncoderFb, Heartbeat as HeartbeatFrame, NodeState, RigProtocol
+from hil.protocol import DriveStatus, EncoderFb, NodeState, RigProtocol
 from hil.rerun_log import rig_blueprint
 from hil.runtime import install_stop_handlers
 from hil.scenario import Scenario

@@ -168,7 +168,6 @@ def _compile(msg: Any, limits: Mapping[str, tuple[float, float]]) -> tuple[Calla
         lo, hi = limits[sig.name]
         consts[f"LO{i}"], consts[f"HI{i}"] = lo, hi
         mask = (1 << sig.length) - 1
-        where = f"{msg.name}.{sig.name}"
         enc.append(f"    if not (LO{i} <= v{i} <= HI{i}): _range('{msg.name}', '{sig.name}', v{i}, LO{i}, HI{i})")
         identity = sig.scale == 1 and sig.offset == 0
         if sig.is_float:
@@ -198,7 +197,6 @@ def _compile(msg: Any, limits: Mapping[str, tuple[float, float]]) -> tuple[Calla
             dec.append(f"    p{i} = r{i} * {sig.scale!r} + {sig.offset!r}")
         dec.append(f"    if not (LO{i} <= p{i} <= HI{i}): _range('{msg.name}', '{sig.name}', p{i}, LO{i}, HI{i})")
         outs.append(f"p{i}")
-        del where
     enc.append(f"    return ({' | '.join(parts) or '0'}).to_bytes({n}, 'little')")
     dec.append(f"    return ({', '.join(outs)}{',' if len(outs) == 1 else ''})")
     src = "\n".join(enc) + "\n\n" + "\n".join(dec) + "\n"

@@ -79,13 +79,14 @@ def limit_cycle(t: np.ndarray, x: np.ndarray, window: float = 0.25,
 
 def summarize(controller: dict[str, np.ndarray], plant: dict[str, np.ndarray], *, signal: str = "position",
               settle_band: float = 0.02, steady_window: float = 0.25, stuck_velocity: float = 1e-6,
-              torque_limit: float = math.inf) -> dict[str, float]:
+              torque_limit: float = math.inf, resolution: float = 1e-6) -> dict[str, float]:
     """The figures of one variant from the controller trace (what the bus carried) and the plant
     trace (the emulator's truth)."""
-    n = int(np.sum(np.isfinite(controller["t"])))
-    t = controller["t"][:n]
-    ref = controller["reference"][:n]
-    y = controller[signal][:n]
+    rows = np.isfinite(controller["t"]) & np.isfinite(controller[signal])  # realtime overruns leave holes
+    n = int(rows.sum())
+    t = controller["t"][rows]
+    ref = controller["reference"][rows]
+    y = controller[signal][rows]
     # saturated: the drive limited the command, or the command sat at the limit (a controller with
     # its own actuator model never asks for more than the limit, but is just as saturated)
     applied = plant.get("applied", np.zeros(0))
@@ -95,7 +96,8 @@ def summarize(controller: dict[str, np.ndarray], plant: dict[str, np.ndarray], *
     x_true = plant["x"] if "x" in plant else np.zeros(0)
     pt = plant["t"] if "t" in plant else np.zeros(0)
     ok = np.isfinite(x_true) & np.isfinite(pt)
-    amp, period = limit_cycle(pt[ok], x_true[ok], steady_window) if ok.sum() > 4 else (math.nan, math.nan)
+    amp, period = (limit_cycle(pt[ok], x_true[ok], steady_window, min_amplitude=2 * resolution)
+                   if ok.sum() > 4 else (math.nan, math.nan))
     return {
         "cycles": n,
         "overshoot_pct": overshoot_percent(ref, y),

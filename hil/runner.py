@@ -9,6 +9,7 @@ torque and flush), and everything up to that point is kept.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import signal
@@ -24,7 +25,7 @@ import can
 from hil.busspec import default_bus_spec, open_bus
 from hil.metrics import summarize
 from hil.offline import run_offline
-from hil.protocol import DEFAULT_DBC
+from hil.protocol import DEFAULT_DBC, RigProtocol
 from hil.rerun_log import LiveSpec, RigRecorder, merge_recordings, new_recording_id, rig_blueprint
 from hil.runtime import read_json, slug, write_json
 from hil.scenario import Scenario, load_scenarios
@@ -64,6 +65,7 @@ class VariantOutcome:
     controller: dict = field(default_factory=dict)
     ok: bool = True
     problems: list[str] = field(default_factory=list)
+    interrupted: bool = False
 
 
 @dataclass
@@ -115,10 +117,11 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
     names = [s.variant for s in scenarios]
     outcomes: list[VariantOutcome] = []
     interrupted = False
+    RigProtocol(req.dbc)  # a DBC that lacks what the rig needs fails here, before any process starts
     monitor = BusMonitor(bus, out / "bus.log") if bus and req.bus_log else None
+    if monitor:
+        monitor.start()  # also proves that the bus opens, with a clear error if it does not
     try:
-        if monitor:
-            monitor.start()
         for i, scn in enumerate(scenarios):
             folder = out / slug(scn.variant)
             folder.mkdir(parents=True, exist_ok=True)
@@ -129,6 +132,8 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
             else:
                 outcome = _run_bus_variant(scn, folder, recording_id, req, bus, names, first=i == 0)
             outcomes.append(outcome)
+            if outcome.interrupted:
+                raise KeyboardInterrupt
             if not outcome.ok:
                 echo(f"    problem: {'; '.join(outcome.problems)}")
     except KeyboardInterrupt:
@@ -146,7 +151,7 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
 # -- offline ---------------------------------------------------------------------------------------
 def _run_offline_variant(scn: Scenario, folder: Path, recording_id: str, req: RunRequest,
                          names: list[str], first: bool) -> VariantOutcome:
-    res = run_offline(scn)
+    res = run_offline(scn, RigProtocol(req.dbc))
     res.plant.trace.save(folder / "plant.npz")
     res.controller.trace.save(folder / "controller.npz")
     prefix = slug(scn.variant)
@@ -194,6 +199,7 @@ def _run_bus_variant(scn: Scenario, folder: Path, recording_id: str, req: RunReq
     logs = {role: open(folder / f"{role}.log", "w") for role in ("plant", "controller")}  # noqa: SIM115
     procs: dict[str, subprocess.Popen] = {}
     problems: list[str] = []
+    interrupted = False
     try:
         for role in ("plant", "controller"):  # the drive first: the controller waits for its heartbeat
             procs[role] = subprocess.Popen(
@@ -202,8 +208,9 @@ def _run_bus_variant(scn: Scenario, folder: Path, recording_id: str, req: RunReq
         budget = 60.0 + (scn.duration * 3 if req.mode == "realtime" else scn.cycles * 0.05)
         _wait_all(procs, budget, problems)
     except KeyboardInterrupt:
+        # Ctrl-C: the children stop cleanly (zero torque, flush); their results are still collected
+        interrupted = True
         _stop_all(procs, problems)
-        raise
     finally:
         for f in logs.values():
             f.close()
@@ -211,14 +218,14 @@ def _run_bus_variant(scn: Scenario, folder: Path, recording_id: str, req: RunReq
     for role, proc in procs.items():
         path = folder / f"{role}.json"
         results[role] = read_json(path) if path.exists() else {"exit": "no result file"}
-        if proc.returncode not in (0, None):
+        if proc.returncode not in (0, None) and not interrupted:
             tail = (folder / f"{role}.log").read_text()[-800:].strip()
             problems.append(f"{role} exited with {proc.returncode}: {results[role].get('exit', '')}"
                             + (f"\n{tail}" if tail and not (folder / f"{role}.json").exists() else ""))
     metrics = _metrics(scn, folder) if (folder / "controller.npz").exists() else {}
-    ok = not problems and all(p.returncode == 0 for p in procs.values())
+    ok = not problems and not interrupted and all(p.returncode == 0 for p in procs.values())
     return VariantOutcome(scn.variant, folder, metrics, results.get("plant", {}),
-                          results.get("controller", {}), ok, problems)
+                          results.get("controller", {}), ok, problems, interrupted)
 
 
 def _wait_all(procs: dict[str, subprocess.Popen], budget: float, problems: list[str]) -> None:
@@ -238,10 +245,8 @@ def _stop_all(procs: dict[str, subprocess.Popen], problems: list[str]) -> None:
         if not alive:
             return
         for p in alive:
-            try:
+            with contextlib.suppress(ProcessLookupError):
                 p.send_signal(sig)
-            except ProcessLookupError:
-                pass
         end = time.monotonic() + grace
         while time.monotonic() < end and any(p.poll() is None for p in alive):
             time.sleep(0.05)
@@ -254,7 +259,8 @@ def _metrics(scn: Scenario, folder: Path) -> dict:
     plant = load_trace(folder / "plant.npz") if (folder / "plant.npz").exists() else {}
     m = scn.metrics
     out = summarize(ctrl, plant, signal=m.signal, settle_band=m.settle_band, steady_window=m.steady_window,
-                    torque_limit=scn.drive.torque_limit)
+                    torque_limit=scn.drive.torque_limit,
+                    resolution=1.0 / scn.drive.encoder_counts_per_unit)
     timing_path = folder / "timing.npz"
     if timing_path.exists():
         timing = load_trace(timing_path)
@@ -307,7 +313,11 @@ class BusMonitor:
 
     def start(self) -> None:
         self.bus = open_bus(self.spec)
-        self.writer = can.CanutilsLogWriter(self.path, channel=self._channel())
+        try:
+            self.writer = can.CanutilsLogWriter(self.path, channel=self._channel())
+        except Exception:
+            self.bus.shutdown()
+            raise
         self._thread = threading.Thread(target=self._run, name="bus-monitor", daemon=True)
         self._thread.start()
 
@@ -361,7 +371,7 @@ def format_table(result: RunOutcome) -> str:
     header = [c[0] for c in cols]
     if realtime:
         header += ["late µs p50/p99/max", "RTT µs p50/p99/max", "cmd→fb µs p50/p99/max", "overruns"]
-    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(header)] if rows else []
+    widths = [max([len(h)] + [len(r[i]) for r in rows]) for i, h in enumerate(header)]
     lines = ["  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True))]
     lines.append("  ".join("-" * w for w in widths))
     lines += ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]

@@ -77,7 +77,7 @@ class Scenario:
 
     @property
     def cycles(self) -> int:
-        return int(round(self.duration * self.rate_hz))
+        return round(self.duration * self.rate_hz)
 
     @property
     def label(self) -> str:

@@ -90,7 +90,7 @@ class PeriodicClock:
     def __init__(self, period_s: float, start_ns: int, spin_us: float = 0.0) -> None:
         if not period_s > 0:
             raise ValueError(f"period must be > 0, got {period_s!r}")
-        self.period_ns = int(round(period_s * 1e9))
+        self.period_ns = round(period_s * 1e9)
         self.t0 = start_ns
         self.spin_ns = int(spin_us * 1000)
         set_timer_slack_ns(1)

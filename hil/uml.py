@@ -220,7 +220,8 @@ class _Sink:
 def _is_binary(stream: Any) -> bool:
     import io
 
-    return isinstance(stream, io.RawIOBase | io.BufferedIOBase) or "b" in getattr(stream, "mode", "")
+    # Anything that is not a text stream is taken to accept bytes (files opened "wb", BytesIO, sinks).
+    return not isinstance(stream, io.TextIOBase)
 
 
 class _Tail:

@@ -5,7 +5,7 @@ per-channel directory; sending a frame is a ``sendto`` to every other member's s
 
 Layout on disk::
 
-    $CANHIL_UNIXCAN_DIR/<channel>/<pid>-<token>.sock       (if the env var is set), else
+    $CANHIL_UNIXCAN_DIR/<channel>/<pid>-<token>.sock       (if the env var is set, or socket_dir=), else
     $XDG_RUNTIME_DIR/canhil-unixcan/<channel>/...          (if set), else
     <tempdir>/canhil-unixcan-<uid>/<channel>/...
 
@@ -26,11 +26,15 @@ Semantics follow python-can's ``socketcan`` interface:
 
 Full receive queue (Linux caps an AF_UNIX datagram queue at ``net.unix.max_dgram_qlen`` frames, 10 by
 default, 512 on systemd hosts): the sender waits for that receiver to read, up to the send timeout
-(``send(msg, timeout)``, else the bus's ``peer_timeout``, 0.1 s). That keeps bursts lossless when the
-receiver is alive. After a timeout the frame is dropped *for that receiver only* and counted; the
-receiver is then marked congested and later frames to it are dropped without waiting until it reads
-again, so one stuck member (e.g. a send-only tool that never reads) cannot stall the bus. The receiver
-learns how many frames it missed from the next frame's trailer (``stats.rx_lost``), like SO_RXQ_OVFL.
+(``send(msg, timeout)``, else the bus's ``peer_timeout``, 0.5 s: longer than the scheduling stalls of a
+busy CI host, so bursts stay lossless while the receiver is alive). After a timeout the frame is
+dropped *for that receiver only* and counted (``stats.dropped_full``); the receiver is then marked
+congested and later frames to it are dropped without waiting until it reads again, so one stuck member
+(e.g. a send-only tool that never reads) costs one timeout, not one per frame. The receiver learns how
+many frames it missed from the next frame's trailer (``stats.rx_lost``), like SO_RXQ_OVFL.
+A member opened with ``drop_when_full=True`` (a bus monitor, a logger) asks never to be waited for:
+senders drop its frames at once when its queue is full, exactly like a SocketCAN socket, so a slow
+monitor cannot stall a control loop. It says so in its socket file name (``*.drop.sock``).
 
 Member discovery: the member list is re-read when the directory's mtime changes (one ``stat`` per send)
 and on ENOENT/ECONNREFUSED. Because mtime has coarse (tick) granularity, a listing taken within
@@ -85,6 +89,7 @@ _RACY_NS = 50_000_000  # > one scheduler tick at HZ=100 (coarse mtime granularit
 _SUN_PATH_MAX = 107  # sizeof(sun_path) - 1 for the NUL
 _CHANNEL_RE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,31}")
 _SOCK_SUFFIX = ".sock"
+_DROP_SUFFIX = ".drop.sock"  # member asks senders never to wait for it
 ENV_DIR = "CANHIL_UNIXCAN_DIR"
 # Bit timing means nothing on a loopback bus; accept and ignore it so specs written for real hardware
 # (pcan:...,bitrate=500000 -> unixcan:...,bitrate=500000) still open.
@@ -95,7 +100,9 @@ IGNORED_OPTIONS = frozenset(
 # What a unixcan spec may set (hil.busspec checks specs against this; the bus itself ignores unknown
 # keyword arguments like every python-can interface, because python-can tools pass extras such as
 # single_handle).
-OPTIONS = frozenset({"receive_own_messages", "fd", "ignore_rx_error_frames", "peer_timeout", "socket_dir"})
+OPTIONS = frozenset(
+    {"receive_own_messages", "fd", "ignore_rx_error_frames", "peer_timeout", "drop_when_full", "socket_dir"}
+)
 
 
 class UnixCanError(can.CanInitializationError):
@@ -158,10 +165,11 @@ def _ensure_private_dir(path: str) -> None:
 
 
 class _Peer:
-    __slots__ = ("congested", "lost", "path")
+    __slots__ = ("congested", "lossy", "lost", "path")
 
     def __init__(self, path: str) -> None:
         self.path = path
+        self.lossy = path.endswith(_DROP_SUFFIX)  # it prefers drops to making us wait
         self.lost = 0  # frames dropped for this peer since the last delivered one
         self.congested = False  # last frame timed out: do not wait again until one gets through
 
@@ -176,7 +184,8 @@ class UnixCanBus(can.BusABC):
         receive_own_messages: bool = False,
         fd: bool = False,
         ignore_rx_error_frames: bool = False,
-        peer_timeout: float = 0.1,
+        peer_timeout: float = 0.5,
+        drop_when_full: bool = False,
         socket_dir: str | None = None,
         **kwargs: Any,
     ) -> None:
@@ -197,7 +206,9 @@ class UnixCanBus(can.BusABC):
         root = socket_dir or socket_root()
         self.directory = os.path.join(root, self.channel)
         self._id = secrets.randbits(32)
-        self.path = os.path.join(self.directory, f"{os.getpid()}-{self._id:08x}{_SOCK_SUFFIX}")
+        self._pid = os.getpid()
+        suffix = _DROP_SUFFIX if drop_when_full else _SOCK_SUFFIX
+        self.path = os.path.join(self.directory, f"{os.getpid()}-{self._id:08x}{suffix}")
         if len(os.fsencode(self.path)) > _SUN_PATH_MAX:
             raise UnixCanError(
                 f"unixcan: socket path {self.path!r} is longer than AF_UNIX allows ({_SUN_PATH_MAX} bytes); "
@@ -356,7 +367,7 @@ class UnixCanBus(can.BusABC):
                 try:
                     self._tx.sendto(data, socket.MSG_DONTWAIT, peer.path)
                 except BlockingIOError:
-                    if peer.congested or wait <= 0:
+                    if peer.congested or peer.lossy or wait <= 0:
                         self._drop(peer)
                         continue
                     if deadline is None:
@@ -410,7 +421,7 @@ class UnixCanBus(can.BusABC):
 
     def _drop(self, peer: _Peer) -> None:
         peer.lost += 1
-        if not peer.congested:
+        if not peer.congested and not peer.lossy:
             log.warning(
                 "unixcan %s: receive queue of %s stayed full; dropping frames for it until it reads",
                 self.channel, os.path.basename(peer.path),
@@ -504,12 +515,15 @@ class UnixCanBus(can.BusABC):
         if self._is_shutdown:
             return
         super().shutdown()
-        with contextlib.suppress(OSError):
-            os.unlink(self.path)
+        owner = os.getpid() == self._pid  # a forked child closing its copy must not unlink ours
+        if owner:
+            with contextlib.suppress(OSError):
+                os.unlink(self.path)
         self._rx.close()
         self._tx.close()
-        with contextlib.suppress(OSError):
-            os.rmdir(self.directory)  # fails harmlessly while other members remain
+        if owner:
+            with contextlib.suppress(OSError):
+                os.rmdir(self.directory)  # fails harmlessly while other members remain
 
     @staticmethod
     def _detect_available_configs() -> list[can.typechecking.AutoDetectedConfig]:

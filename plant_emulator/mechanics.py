@@ -32,7 +32,7 @@ class MechanicsParams:
 class Axis:
     """State (x, v, t) of one body; ``step`` advances one physics substep with the torque held."""
 
-    __slots__ = ("friction", "friction_force", "k", "m", "p", "t", "v", "x", "y0", "vy", "load")
+    __slots__ = ("friction", "friction_force", "k", "load", "m", "p", "t", "v", "vy", "x", "y0")
 
     def __init__(self, params: MechanicsParams, friction: FrictionModel) -> None:
         self.p = params

@@ -19,7 +19,7 @@ from plant_emulator.friction.registry import build_friction
 from plant_emulator.mechanics import Axis
 
 PLANT_COLUMNS = ("t", "x", "v", "x_meas", "v_meas", "friction", "f_ext", "anchor",
-                 "command", "applied", "saturated", "state", "fault_watchdog", "rejected")
+                 "command", "applied", "saturated", "state", "fault_watchdog", "rejected", "last_cmd_t")
 
 
 class PlantNode:
@@ -83,6 +83,7 @@ class PlantNode:
                     "command": d.command, "applied": torque, "saturated": float(saturated),
                     "state": float(d.state), "fault_watchdog": float(d.fault_watchdog),
                     "rejected": float(d.rejected_frames),
+                    "last_cmd_t": d.last_command_time if d.last_command_time is not None else float("nan"),
                 }
                 for name, value in self.friction.state().items():
                     row[f"fs_{name}"] = value

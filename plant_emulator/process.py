@@ -19,7 +19,8 @@ import can
 
 from hil.codec import FrameError
 from hil.node_io import Heartbeat, NodeOptions, make_recorder, open_node_bus, send, write_result
-from hil.protocol import DriveState, Heartbeat as HeartbeatFrame, NodeState, RigProtocol, Sync
+from hil.protocol import DriveState, NodeState, RigProtocol, Sync
+from hil.protocol import Heartbeat as HeartbeatFrame
 from hil.runtime import install_stop_handlers
 from hil.scenario import Scenario
 from hil.signals import plant_groups, plant_row, prefixed

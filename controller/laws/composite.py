@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
-from dataclasses import replace
 
 from controller.laws.base import ControlLaw, Measurement
 
@@ -60,7 +59,8 @@ class CompensatedLaw(ControlLaw):
         self._sig = self._collect([0.0] * len(self.compensators), 0.0)
 
     def update(self, reference: float, meas: Measurement) -> float:
-        base_meas = replace(meas, applied_torque=meas.applied_torque - self._u_comp_prev)
+        base_meas = Measurement(meas.t, meas.position, meas.velocity,
+                                meas.applied_torque - self._u_comp_prev, meas.saturated)
         u_base = self.base.update(reference, base_meas)
         parts = [comp.update(reference, meas, u_base) for comp in self.compensators]
         u_comp = sum(parts)

@@ -42,6 +42,3 @@ class Dither(Compensator):
         else:
             self._u = self.amplitude if (angle / (2.0 * math.pi)) % 1.0 < 0.5 else -self.amplitude
         return self._u
-
-    def signals(self) -> dict[str, float]:
-        return {}

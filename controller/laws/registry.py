@@ -112,8 +112,8 @@ def statespace_from_section(s: Section, dt: float) -> StateSpaceController:
     kwargs = dict(G=_array(s, "G"), C=_array(s, "C"), D=s.number("D", 0.0), H=_array(s, "H"),
                   E=s.number("E", 0.0), aw_gain=_array(s, "aw_gain"), aw_poles=_array(s, "aw_poles"),
                   aw_poly=_array(s, "aw_poly"), **_limits_and_source(s))
-    for name in ("F", "G", "C"):
-        s.check(kwargs.get(name, F) is not None, name, "required key is missing")
+    for name, value in (("F", F), ("G", kwargs["G"]), ("C", kwargs["C"])):
+        s.check(value is not None, name, "required key is missing")
     with named_errors(s):
         return StateSpaceController(dt, F, **kwargs)
 

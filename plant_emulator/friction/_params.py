@@ -51,3 +51,10 @@ def check_fields(obj: object, positive: tuple[str, ...] = (), nonnegative: tuple
 def param_table(cls: type) -> list[tuple[str, Any, str, str]]:
     """(name, default, unit, meaning) of every parameter of a params dataclass, for docs and reports."""
     return [(f.name, f.default, f.metadata.get("unit", ""), f.metadata.get("doc", "")) for f in fields(cls)]
+
+
+def step_input_error(mass: Any, dt: Any) -> ValueError:
+    """The error a model's step raises for a non-positive (or NaN) mass or step (cold path only)."""
+    if not dt > 0:
+        return ValueError(f"dt: must be > 0, got {dt!r}")
+    return ValueError(f"mass: must be > 0 (math.inf prescribes the velocity), got {mass!r}")

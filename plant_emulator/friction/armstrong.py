@@ -20,7 +20,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-from plant_emulator.friction._params import check_fields, param
+from plant_emulator.friction._params import check_fields, param, step_input_error
 from plant_emulator.friction.base import FrictionModel
 
 
@@ -94,6 +94,8 @@ class Armstrong(FrictionModel):
         return v0 + (v1 - v0) * (target - t0) / (t1 - t0)
 
     def step(self, v: float, f_ext: float, mass: float, dt: float) -> tuple[float, float]:
+        if not (dt > 0.0 and mass > 0.0):
+            raise step_input_error(mass, dt)
         p = self.params
         v_lag = self._lagged_velocity(v)
         self.t += dt

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from plant_emulator.friction._params import check_fields, param, require
+from plant_emulator.friction._params import check_fields, param, require, step_input_error
 from plant_emulator.friction.base import FrictionModel
 
 
@@ -56,6 +56,8 @@ class BlimanSorine1(FrictionModel):
         return 0.0 if v == 0.0 else math.copysign(self.params.f1, v)
 
     def step(self, v: float, f_ext: float, mass: float, dt: float) -> tuple[float, float]:
+        if not (dt > 0.0 and mass > 0.0):
+            raise step_input_error(mass, dt)
         if v != 0.0:
             ds = abs(v) * dt
             Xss = self.params.f1 if v > 0 else -self.params.f1
@@ -85,6 +87,8 @@ class BlimanSorine2(FrictionModel):
         return 0.0 if v == 0.0 else math.copysign(p.f1 - p.f2, v)
 
     def step(self, v: float, f_ext: float, mass: float, dt: float) -> tuple[float, float]:
+        if not (dt > 0.0 and mass > 0.0):
+            raise step_input_error(mass, dt)
         p = self.params
         if v != 0.0:
             ds = abs(v) * dt

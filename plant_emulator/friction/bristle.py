@@ -14,7 +14,7 @@ from __future__ import annotations
 import random
 from dataclasses import dataclass
 
-from plant_emulator.friction._params import check_fields, param, require
+from plant_emulator.friction._params import check_fields, param, require, step_input_error
 from plant_emulator.friction.base import FrictionModel
 
 
@@ -56,6 +56,8 @@ class Bristle(FrictionModel):
         return (f if v > 0 else -f) + p.sigma1 * v
 
     def step(self, v: float, f_ext: float, mass: float, dt: float) -> tuple[float, float]:
+        if not (dt > 0.0 and mass > 0.0):
+            raise step_input_error(mass, dt)
         p = self.params
         x = self.x + dt * v
         ds = p.delta_s

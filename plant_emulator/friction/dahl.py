@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plant_emulator.friction._params import check_fields, param
+from plant_emulator.friction._params import check_fields, param, step_input_error
 from plant_emulator.friction.base import BatchFrictionModel, FrictionModel
 
 
@@ -61,6 +61,8 @@ class Dahl(FrictionModel):
         return 0.0 if v == 0.0 else math.copysign(self.params.Fc, v)
 
     def step(self, v: float, f_ext: float, mass: float, dt: float) -> tuple[float, float]:
+        if not (dt > 0.0 and mass > 0.0):
+            raise step_input_error(mass, dt)
         p = self.params
         F = self.F
         if p.alpha == 1.0:  # inline fast path: F1 = Fss + (F - Fss) exp(-sigma |dx| / Fc)
@@ -92,6 +94,8 @@ class BatchDahl(BatchFrictionModel):
 
     def step(self, v: np.ndarray, f_ext: np.ndarray, mass: np.ndarray | float,
              dt: float) -> tuple[np.ndarray, np.ndarray]:
+        if not (dt > 0.0 and np.all(mass > 0.0)):
+            raise step_input_error(mass, dt)
         v = np.asarray(v, dtype=float)
         s = np.sign(v)
         beta = self.sigma * np.abs(v) * dt / self.Fc

@@ -63,6 +63,20 @@ def simulate_force(model: FrictionModel, force: Callable[[float], float], *, t_e
     return _finish(t, xs, vs, Fs, us)
 
 
+def presliding_force_profile(t: float, peak: float = 1.425) -> float:
+    """Force profile of the 1995 paper's Fig. 2: ramp 0 -> peak over 10 s, hold 5 s, ramp to -peak
+    over 20 s, hold 5 s, ramp back to +peak over 20 s (60 s in all; peak = 0.95 Fs by default)."""
+    if t < 10.0:
+        return peak * t / 10.0
+    if t < 15.0:
+        return peak
+    if t < 35.0:
+        return peak * (1.0 - (t - 15.0) / 10.0)
+    if t < 40.0:
+        return -peak
+    return peak * (-1.0 + min(t - 40.0, 20.0) / 10.0)
+
+
 def simulate_velocity(model: FrictionModel, velocity: np.ndarray, *, dt: float,
                       reset_v: float | None = 0.0) -> Trace:
     """Prescribed velocity v[k] over step k (mass = inf): frictional lag, Stribeck sweeps, Dahl paths.

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plant_emulator.friction._params import check_fields, param, require
+from plant_emulator.friction._params import check_fields, param, require, step_input_error
 from plant_emulator.friction.base import BatchFrictionModel, FrictionModel
 
 
@@ -68,6 +68,8 @@ class LuGre(FrictionModel):
         return self.params.steady_state_force(v)
 
     def step(self, v: float, f_ext: float, mass: float, dt: float) -> tuple[float, float]:
+        if not (dt > 0.0 and mass > 0.0):
+            raise step_input_error(mass, dt)
         z = self.z
         speed = v if v >= 0.0 else -v
         r = speed / self._vs
@@ -115,6 +117,8 @@ class BatchLuGre(BatchFrictionModel):
 
     def step(self, v: np.ndarray, f_ext: np.ndarray, mass: np.ndarray | float,
              dt: float) -> tuple[np.ndarray, np.ndarray]:
+        if not (dt > 0.0 and np.all(mass > 0.0)):
+            raise step_input_error(mass, dt)
         v = np.asarray(v, dtype=float)
         g = self.g(v)
         ah = self.sigma0 * np.abs(v) / g * dt

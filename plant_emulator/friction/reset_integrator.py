@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from plant_emulator.friction._params import check_fields, param
+from plant_emulator.friction._params import check_fields, param, step_input_error
 from plant_emulator.friction.base import FrictionModel
 
 
@@ -43,6 +43,8 @@ class ResetIntegrator(FrictionModel):
         return 0.0 if v == 0.0 else (p.sigma0 * p.z0 if v > 0 else -p.sigma0 * p.z0)
 
     def step(self, v: float, f_ext: float, mass: float, dt: float) -> tuple[float, float]:
+        if not (dt > 0.0 and mass > 0.0):
+            raise step_input_error(mass, dt)
         p = self.params
         z = self.z
         z1 = min(p.z0, max(-p.z0, z + dt * v))

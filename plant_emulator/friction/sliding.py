@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from plant_emulator.friction._params import step_input_error
 from plant_emulator.friction.base import BatchFrictionModel, FrictionModel
 from plant_emulator.friction.stribeck import stribeck_magnitude, stribeck_magnitude_np
 
@@ -64,6 +65,8 @@ class SlidingStickModel(FrictionModel):
         return (m if v > 0 else -m) + self._c.Fv * v
 
     def step(self, v: float, f_ext: float, mass: float, dt: float) -> tuple[float, float]:
+        if not (dt > 0.0 and mass > 0.0):
+            raise step_input_error(mass, dt)
         c = self._c
         if -c.DV <= v <= c.DV:
             if -c.F_stick <= f_ext <= c.F_stick:
@@ -111,6 +114,8 @@ class BatchSlidingStickModel(BatchFrictionModel):
 
     def step(self, v: np.ndarray, f_ext: np.ndarray, mass: np.ndarray | float,
              dt: float) -> tuple[np.ndarray, np.ndarray]:
+        if not (dt > 0.0 and np.all(mass > 0.0)):
+            raise step_input_error(mass, dt)
         v = np.asarray(v, dtype=float)
         f_ext = np.asarray(f_ext, dtype=float)
         s = np.sign(v)

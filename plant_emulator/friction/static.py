@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
-from plant_emulator.friction._params import check_fields, param, require
+from plant_emulator.friction._params import check_fields, param, require, step_input_error
 from plant_emulator.friction.base import FrictionModel
 from plant_emulator.friction.sliding import SlidingCoefficients, SlidingStickModel
 from plant_emulator.friction.stribeck import STRIBECK_FORMS
@@ -151,6 +151,8 @@ class NoFriction(FrictionModel):
         pass
 
     def step(self, v: float, f_ext: float, mass: float, dt: float) -> tuple[float, float]:
+        if not (dt > 0.0 and mass > 0.0):
+            raise step_input_error(mass, dt)
         return v + dt * f_ext / mass, 0.0
 
     def steady_state_force(self, v: float) -> float:

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import os
+import queue
+import re
 import shutil
 import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Iterator
 
@@ -36,6 +39,19 @@ for k in range(n):
     bus.send(can.Message(arbitration_id=0x200, is_extended_id=False,
                          data=k.to_bytes(4, "little") + (2 * k).to_bytes(4, "little")))
 print(f"done {k + 1} dropped={bus.stats.dropped_full} lost={bus.stats.rx_lost}", flush=True)
+bus.shutdown()
+"""
+
+# Floods 5000 numbered frames as fast as it can; the parent must see all of them, in order.
+FLOOD = r"""
+import sys, can
+from hil.unixcan import UnixCanBus
+bus = UnixCanBus("rig")
+print("ready", flush=True)
+sys.stdin.readline()  # go
+for k in range(5000):
+    bus.send(can.Message(arbitration_id=0x300, is_extended_id=False, data=k.to_bytes(4, "little")))
+print(f"dropped={bus.stats.dropped_full}", flush=True)
 bus.shutdown()
 """
 
@@ -98,6 +114,42 @@ def test_ping_pong_1000_frames_between_processes(env: dict[str, str]) -> None:
         assert bus.stats.received == n
 
 
+def test_flood_from_another_process_arrives_complete_and_in_order(env: dict[str, str]) -> None:
+    with UnixCanBus("rig") as bus:
+        child = subprocess.Popen(
+            [sys.executable, "-c", FLOOD], env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE, text=True,
+        )
+        try:
+            assert child.stdout is not None and child.stdin is not None
+            assert child.stdout.readline().strip() == "ready", child.communicate()
+            child.stdin.write("go\n")
+            child.stdin.flush()
+            got = []
+            while len(got) < 5000 and (m := bus.recv(5.0)) is not None:
+                got.append(int.from_bytes(m.data, "little"))
+            out, err = child.communicate(timeout=10)
+        finally:
+            if child.poll() is None:
+                child.kill()
+                child.wait()
+    assert got == list(range(5000)), err
+    assert out.strip() == "dropped=0" and bus.stats.rx_lost == 0
+
+
+def test_forked_child_closing_its_copy_keeps_the_parent_on_the_bus(env: dict[str, str]) -> None:
+    with UnixCanBus("rig") as bus, UnixCanBus("rig") as other:
+        pid = os.fork()
+        if pid == 0:  # child: drop the inherited bus the way garbage collection would, then leave
+            bus.shutdown()
+            os._exit(0)
+        os.waitpid(pid, 0)
+        assert os.path.exists(bus.path)
+        other.send(can.Message(arbitration_id=9))
+        rx = bus.recv(1.0)
+        assert rx is not None and rx.arbitration_id == 9
+
+
 def test_member_killed_with_sigkill_is_cleaned_up(env: dict[str, str]) -> None:
     with UnixCanBus("rig") as bus:
         child = spawn(env, "-c", SLEEPER)
@@ -116,31 +168,33 @@ def test_member_killed_with_sigkill_is_cleaned_up(env: dict[str, str]) -> None:
         assert bus.peers == [] and bus.stats.stale_removed == 1
 
 
-def test_python_can_logger_records_unixcan_traffic(env: dict[str, str]) -> None:
-    out_dir = tempfile.mkdtemp(prefix="cl")
-    log_file = os.path.join(out_dir, "traffic.log")
+def test_python_can_logger_prints_unixcan_traffic(env: dict[str, str]) -> None:
     sent = [can.Message(arbitration_id=0x100 + i, is_extended_id=False, data=bytes([i] * (i % 9)))
             for i in range(20)]
-    try:
-        with UnixCanBus("rig") as bus:
-            logger = spawn(env, "-m", "can.logger", "-i", "unixcan", "-c", "rig", "-f", log_file)
+    lines: queue.Queue[str] = queue.Queue()
+    with UnixCanBus("rig") as bus:
+        logger = spawn({**env, "PYTHONUNBUFFERED": "1"}, "-m", "can.logger", "-i", "unixcan", "-c", "rig")
+        try:
+            assert logger.stdout is not None
+            threading.Thread(target=lambda: [lines.put(x) for x in logger.stdout], daemon=True).start()
+            wait_for_members(bus, 1, logger)
+            for m in sent:
+                bus.send(m)
+            printed = []
+            while len(printed) < len(sent):
+                line = lines.get(timeout=10)  # the logger prints one line per frame it received
+                if "ID:" in line:
+                    printed.append(line)
+        finally:
+            logger.send_signal(signal.SIGINT)
             try:
-                wait_for_members(bus, 1, logger)
-                for m in sent:
-                    bus.send(m)
-                time.sleep(0.5)  # let the logger's notifier drain its socket before we stop it
-                logger.send_signal(signal.SIGINT)
-                _, err = logger.communicate(timeout=10)
-            finally:
-                if logger.poll() is None:
-                    logger.kill()
-                    logger.wait()
-        got = list(can.LogReader(log_file))
-        assert [(m.arbitration_id, bytes(m.data)) for m in got] == [
-            (m.arbitration_id, bytes(m.data)) for m in sent
-        ], err
-    finally:
-        shutil.rmtree(out_dir, ignore_errors=True)
+                logger.wait(10)
+            except subprocess.TimeoutExpired:
+                logger.kill()
+                logger.wait()
+    for m, line in zip(sent, printed, strict=True):
+        pattern = rf"ID:\s+0*{m.arbitration_id:x}\s+S Rx\s+DL:\s+{m.dlc}\s+{m.data.hex(' ')}\s"
+        assert re.search(pattern, line), (pattern, line)
 
 
 def test_python_can_player_replays_onto_unixcan(env: dict[str, str]) -> None:

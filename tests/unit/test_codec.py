@@ -68,7 +68,7 @@ def test_rig_protocol_is_fully_precompiled() -> None:
 
 def test_out_of_range_and_nan_are_rejected_with_names() -> None:
     cmd = DbcCodec(RIG_DBC).message("TorqueCmd")
-    lo, hi = cmd.limits["Torque_Cmd"]
+    _lo, hi = cmd.limits["Torque_Cmd"]
     with pytest.raises(SignalRangeError, match=r"TorqueCmd\.Torque_Cmd = nan"):
         cmd.encode(float("nan"), 0, 1, 0)
     with pytest.raises(SignalRangeError, match=r"TorqueCmd\.Torque_Cmd = .*outside"):
@@ -76,7 +76,7 @@ def test_out_of_range_and_nan_are_rejected_with_names() -> None:
     with pytest.raises(SignalRangeError, match=r"TorqueCmd\.Cmd_Counter"):
         cmd.encode(0.0, 256, 1, 0)
     # a frame whose raw bits decode beyond the DBC's physical range is refused on decode too
-    raw_too_big = int(round(hi * 1.01 / 1e-6)).to_bytes(4, "little", signed=True) + bytes(4)
+    raw_too_big = round(hi * 1.01 / 1e-6).to_bytes(4, "little", signed=True) + bytes(4)
     with pytest.raises(SignalRangeError, match=r"TorqueCmd\.Torque_Cmd"):
         cmd.decode(raw_too_big)
 
@@ -102,7 +102,7 @@ def test_missing_signal_names_message_and_signal(tmp_path: Path) -> None:
     broken = tmp_path / "broken.dbc"
     broken.write_text(text.replace('CM_ SG_ 257 Enable "0 disables the power stage (zero torque); '
                                    'a 0 also clears a latched fault.";\n', ""))
-    with pytest.raises(DbcError, match="TorqueCmd lacks signal.*Enable"):
+    with pytest.raises(DbcError, match=r"TorqueCmd lacks signal.*Enable"):
         DbcCodec(broken).require("TorqueCmd", ["Torque_Cmd", "Cmd_Counter", "Enable"])
 
 

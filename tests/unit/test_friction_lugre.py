@@ -14,6 +14,7 @@ from plant_emulator.friction.experiments import (
     breakaway_force,
     frictional_lag,
     loop_area,
+    presliding_force_profile,
     simulate_force,
     simulate_spring_pull,
     simulate_velocity,
@@ -69,6 +70,26 @@ def test_presliding_is_a_spring_of_stiffness_sigma0() -> None:
         if f <= 0.01 * P.Fs:     # well below Fs: a linear spring
             assert tr.x[-1] == pytest.approx(f / P.sigma0, rel=0.01)
         assert abs(tr.v[-1]) < 1e-6
+
+
+def test_presliding_hysteresis_creep_and_permanent_displacement() -> None:
+    tr = simulate_force(LuGre(), presliding_force_profile, t_end=60.0, dt=1e-3)
+    at = {t: round(t / 1e-3) for t in (10.0, 15.0, 25.0, 35.0, 40.0, 50.0, 60.0)}
+    x = {t: tr.x[i] for t, i in at.items()}
+    quasi_static = -(P.Fs / P.sigma0) * math.log(1.0 - 0.95)
+    assert x[10.0] == pytest.approx(quasi_static, rel=0.01)
+    assert x[15.0] > x[10.0]                    # creep while holding below Fs (known LuGre drift)
+    assert x[40.0] < x[35.0]                    # ... in both directions
+    assert x[25.0] > 0.5 * x[10.0]              # back at u = 0: a permanent displacement remains
+    assert x[50.0] < x[25.0] - 0.5 * x[10.0]    # hysteresis: u = 0 from the other side differs
+    assert np.max(np.abs(tr.v)) < 1e-3          # never slides: pre-sliding only
+
+
+def test_step_rejects_bad_mass_and_step() -> None:
+    for bad in ({"mass": 0.0, "dt": 1e-3}, {"mass": -1.0, "dt": 1e-3}, {"mass": 1.0, "dt": 0.0},
+                {"mass": math.nan, "dt": 1e-3}):
+        with pytest.raises(ValueError, match="mass" if bad["dt"] > 0 else "dt"):
+            LuGre().step(0.0, 1.0, **bad)
 
 
 def test_linearised_stuck_dynamics_frequency() -> None:

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 import pytest
-from test_laws_sim import DoubleIntegrator, simulate
+from test_laws_sim import DoubleIntegrator, LuGreMass, simulate
 
 from controller.laws.base import Measurement
 from controller.laws.composite import CompensatedLaw
@@ -161,3 +162,57 @@ def test_deadzone_integral_stops_the_hunting_of_the_paper_pid():
     still = run(1.5 * half_amplitude)
     assert np.ptp(still) < 0.01 * np.ptp(hunting)  # stopped (up to a slow final creep towards u = Fc)
     assert abs(still[-1] - 1.0) <= 1.5 * half_amplitude  # at the price of a steady error below eta
+
+
+def test_B5_velocity_control_p_plus_coulomb_estimation_beats_p():
+    """m v' = u - a sgn v (sticking), v_ref = sin t, |u| <= 10: compare P and P + estimation (C.9)."""
+    def run(law):
+        out = simulate(law, DoubleIntegrator(coulomb=1.0), math.sin, 8000, (-10.0, 10.0))
+        late = out["t"] > 4.0  # after the estimate has converged
+        return out, np.mean(out["v"][late] == 0.0), np.max(np.abs(out["r"] - out["v"])[late])
+
+    _, stuck_p, worst_p = run(PID(H, K=5.0, feedback="velocity"))
+    est = AdaptiveCoulomb(H, k=5.0, mass=1.0, v_eps=1e-3)
+    out, stuck_est, worst_est = run(CompensatedLaw(PID(H, K=5.0, feedback="velocity"), [est]))
+    assert out["sig.adaptive_coulomb.a_hat"][-1] == pytest.approx(1.0, rel=0.01)
+    assert stuck_p > 0.02 and stuck_est < stuck_p / 5
+    assert worst_est < worst_p
+
+
+def test_lugre_observer_removes_the_B1_hunting():
+    """B.1: the paper's PID hunts on a LuGre mass; adding the observer's Fhat (Sec. V.B) stops it."""
+    def run(compensators):
+        law = CompensatedLaw(PID(H, K=3.0, Ti=0.75, Td=2.0, derivative="velocity"), compensators)
+        return simulate(law, LuGreMass(), lambda t: 1.0, 40000)["x"][-15000:]  # the last 15 of 40 s
+
+    hunting = run([])
+    assert np.ptp(hunting) > 0.05
+    with_observer = run([LuGreObserver(H, k=10.0)])
+    assert np.max(np.abs(with_observer - 1.0)) < 1e-3
+
+
+def test_adaptive_coulomb_with_wrong_mass_follows_the_bias_formula():
+    """C1b: with mhat != m, e(n+1) = (1 - k h) e(n) - k (m - mhat) sgn(v) (v(n+1) - v(n))."""
+    a, k, m, mhat = 1.0, 20.0, 1.0, 1.2
+    law = CompensatedLaw(PID(H, K=3.0, feedback="velocity"), [AdaptiveCoulomb(H, k=k, mass=mhat)])
+    out = simulate(law, DoubleIntegrator(mass=m, coulomb=a, v0=0.2), lambda t: 1 + 0.5 * math.sin(t), 3000)
+    assert np.all(out["v"] > 0)
+    e, v = a - out["sig.adaptive_coulomb.a_hat"], out["v"]
+    predicted = (1 - k * H) * e[:-1] - k * (m - mhat) * np.diff(v)
+    np.testing.assert_allclose(e[1:], predicted, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("compensator", [
+    Knocker(0.002, a=0.5, tau=0.004, hk=0.02),
+    Dither(0.002, amplitude=1.0, frequency=50.0, waveform="square"),
+], ids=["knocker", "dither"])
+def test_knocker_and_dither_reduce_the_stick_slip_amplitude(compensator):
+    """K3 / C.8 on the B.1 loop with stiction (model c, Fs = 1.5 > Fc = 1)."""
+    assert stick_slip_amplitude((compensator,)) < 0.5 * stick_slip_amplitude(())
+
+
+@functools.cache
+def stick_slip_amplitude(compensators: tuple) -> float:
+    law = CompensatedLaw(PID(0.002, K=3.0, Ti=0.75, Td=2.0, derivative="velocity"), compensators)
+    x = simulate(law, DoubleIntegrator(coulomb=1.0, stiction=1.5), lambda t: 1.0, 35000)["x"]
+    return np.ptp(x[-15000:]) / 2  # over the last 30 of 70 s (the hunting period is several s)

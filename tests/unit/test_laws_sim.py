@@ -44,6 +44,28 @@ class DoubleIntegrator:
         self.v = v_new
 
 
+class LuGreMass:
+    """m x'' = u - F with LuGre friction (standard set), exp-z integration on ``substeps`` sub-steps.
+    Independent of the emulator's implementation; the laws only ever see x and v."""
+
+    def __init__(self, substeps: int = 5, sigma0: float = 1e5, sigma1: float = math.sqrt(1e5),
+                 sigma2: float = 0.4, Fc: float = 1.0, Fs: float = 1.5, vs: float = 1e-3) -> None:
+        self.n, self.s0, self.s1, self.s2 = substeps, sigma0, sigma1, sigma2
+        self.Fc, self.Fs, self.vs = Fc, Fs, vs
+        self.x = self.v = self.z = 0.0
+
+    def step(self, u: float, h: float) -> None:
+        dt = h / self.n
+        for _ in range(self.n):
+            v = self.v
+            rate = self.s0 * abs(v) / (self.Fc + (self.Fs - self.Fc) * math.exp(-((v / self.vs) ** 2)))
+            z_next = v / rate + (self.z - v / rate) * math.exp(-rate * dt) if rate > 0 else self.z
+            F = self.s0 * self.z + self.s1 * (z_next - self.z) / dt + self.s2 * v
+            self.z = z_next
+            self.v = v + dt * (u - F)
+            self.x += dt * (v + self.v) / 2
+
+
 def simulate(law: ControlLaw, plant: DoubleIntegrator, reference: Callable[[float], float], n: int,
              limits: tuple[float, float] = (-math.inf, math.inf),
              each: Callable[[int, ControlLaw], None] | None = None) -> dict[str, np.ndarray]:

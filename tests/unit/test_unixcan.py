@@ -203,6 +203,16 @@ def test_full_queue_drops_and_counts_then_reports_loss(buses: list[UnixCanBus]) 
     assert b.stats.rx_lost == dropped  # the receiver learns how many it missed
 
 
+def test_drop_when_full_member_is_never_waited_for(buses: list[UnixCanBus]) -> None:
+    # peer_timeout is huge: if the sender waited for the monitor at all, this test would hang
+    a, monitor = make(buses, peer_timeout=3600), make(buses, drop_when_full=True)
+    assert monitor.path.endswith(".drop.sock")
+    for i in range(50):
+        a.send(can.Message(arbitration_id=0x10, data=i.to_bytes(4, "little")))
+    got = [int.from_bytes(m.data, "little") for m in iter(lambda: monitor.recv(0.05), None)]
+    assert got == list(range(len(got))) and len(got) + a.stats.dropped_full == 50
+
+
 def test_sending_with_no_other_member_succeeds(buses: list[UnixCanBus]) -> None:
     lonely = make(buses)
     lonely.send(can.Message(arbitration_id=1))

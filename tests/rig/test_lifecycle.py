@@ -1,0 +1,121 @@
+"""What happens around a run: the shared recording, Ctrl-C, and a controller that dies."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hil.recording import read_scalars, read_text_logs, recording_ids
+from hil.runtime import read_json
+from hil.trace import load_trace
+from tests.rigutil import ROOT, SCENARIOS, hil
+
+pytestmark = pytest.mark.bus
+WINDUP = str(SCENARIOS / "windup.toml")
+
+
+def test_recording_holds_both_processes_on_the_same_timeline(tmp_path: Path, private_bus: str) -> None:
+    hil("run", WINDUP, "--variant", "Tt=1", "--duration", "6", "--bus", private_bus, "--out", str(tmp_path))
+    rrd = tmp_path / "recording.rrd"
+    assert len(recording_ids(rrd)) == 1  # two processes, one recording
+    ctrl = load_trace(tmp_path / "Tt=1" / "controller.npz")
+    plant = load_trace(tmp_path / "Tt=1" / "plant.npz")
+    t_c, c_pos = read_scalars(rrd, "/Tt=1/ctrl/position", "cycle")
+    t_p, p_pos = read_scalars(rrd, "/Tt=1/plant/position", "cycle")
+    n = len(ctrl["t"])
+    np.testing.assert_array_equal(t_c, np.arange(n))
+    np.testing.assert_array_equal(c_pos[:, 0], ctrl["reference"])
+    np.testing.assert_array_equal(c_pos[:, 1], ctrl["position"])
+    # the emulator logged its truth for the same cycles the controller logged what it measured
+    assert set(t_c) <= set(t_p)
+    np.testing.assert_array_equal(p_pos[: len(t_p), 0], plant["x"][t_p])
+    np.testing.assert_allclose(p_pos[t_c, 1], c_pos[:, 1])  # the encoder value is what the bus carried
+    # and both are on the simulated-time timeline too
+    t_sim, _ = read_scalars(rrd, "/Tt=1/ctrl/torque", "sim_time")
+    np.testing.assert_allclose(np.asarray(t_sim, dtype=float) / 1e9, ctrl["t"], atol=1e-9)
+    logs = [text for text, _ in read_text_logs(rrd, "/**")]
+    assert any("controller exits: completed" in t for t in logs)
+    assert any("plant exits: controller finished" in t for t in logs)
+
+
+def _start_run(tmp_path: Path, bus: str, duration: str) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen(
+        [sys.executable, "-m", "hil.cli", "run", WINDUP, "--variant", "Tt=1", "--mode", "realtime",
+         "--duration", duration, "--bus", bus, "--out", str(tmp_path)],
+        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        start_new_session=True)
+
+
+def _wait_for_cycles(folder: Path, proc: subprocess.Popen, timeout: float = 60.0) -> None:
+    """Until the controller's recording has data in it (the loop is running)."""
+    end = time.monotonic() + timeout
+    rrd = folder / "controller.rrd"
+    while time.monotonic() < end:
+        if proc.poll() is not None:
+            raise AssertionError(f"run ended early: {proc.stdout.read()}")
+        if rrd.exists() and rrd.stat().st_size > 200_000:
+            return
+        time.sleep(0.1)
+    raise AssertionError("the controller never got going")
+
+
+def _pid_of(role: str, folder: Path) -> int:
+    out = subprocess.run(["pgrep", "-f", f"hil.cli {role} .*--out {folder}"], capture_output=True, text=True)
+    pids = [int(p) for p in out.stdout.split()]
+    assert pids, f"no {role} process found"
+    return pids[0]
+
+
+def test_ctrl_c_stops_both_and_keeps_everything(tmp_path: Path, private_bus: str) -> None:
+    proc = _start_run(tmp_path, private_bus, "60")
+    _wait_for_cycles(tmp_path / "Tt=1", proc)
+    os.killpg(proc.pid, signal.SIGINT)  # what a terminal does on Ctrl-C
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 130, out
+    summary = read_json(tmp_path / "summary.json")
+    assert summary["interrupted"] is True
+    plant = read_json(tmp_path / "Tt=1" / "plant.json")
+    ctrl = read_json(tmp_path / "Tt=1" / "controller.json")
+    assert "interrupted" in ctrl["exit"] and 0 < ctrl["cycles_done"] < ctrl["cycles_planned"]
+    assert plant["final_state"] != "ENABLED"
+    trace = load_trace(tmp_path / "Tt=1" / "controller.npz")
+    done = trace["position"][: ctrl["cycles_done"]]
+    assert np.isfinite(done).sum() == ctrl["cycles_done"] - ctrl["overruns"]  # overruns leave holes
+    rrd = tmp_path / "recording.rrd"
+    t, _ = read_scalars(rrd, "/Tt=1/ctrl/position", "cycle")
+    assert len(t) > 0.9 * ctrl["cycles_done"]  # what was logged is in the merged recording
+
+
+def test_killed_controller_watchdog_zeroes_torque(tmp_path: Path, private_bus: str) -> None:
+    proc = _start_run(tmp_path, private_bus, "60")
+    folder = tmp_path / "Tt=1"
+    _wait_for_cycles(folder, proc)
+    os.kill(_pid_of("controller", folder), signal.SIGKILL)
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 1, out  # the run failed, and says why
+    summary = read_json(tmp_path / "summary.json")
+    (variant,) = summary["variants"]
+    assert not variant["ok"] and any("controller exited with -9" in p for p in variant["problems"])
+    plant_result = read_json(folder / "plant.json")
+    assert plant_result["watchdog_trips"] == 1
+    assert "controller silent" in plant_result["exit"]
+    plant = load_trace(folder / "plant.npz")
+    timeout = 0.1  # scenarios/windup.toml drive.watchdog_timeout
+    t, applied, last = plant["t"], plant["applied"], plant["last_cmd_t"]
+    ok = np.isfinite(t) & np.isfinite(last)
+    t_last_cmd = np.nanmax(last[ok])
+    late = t > t_last_cmd + timeout
+    assert late.sum() > 10  # the emulator went on after the controller died
+    assert np.all(applied[late] == 0.0), "torque applied after the watchdog timeout"
+    assert np.any(applied[(t < t_last_cmd) & np.isfinite(applied)] != 0.0)  # it was driving before
+    assert np.all(plant["fault_watchdog"][late] == 1.0)
+    logs = [text for text, _ in read_text_logs(tmp_path / "recording.rrd", "/**")]
+    assert any("watchdog" in text for text in logs)
