@@ -160,8 +160,21 @@ class _ControllerRun:
                        "INFO", 0)
         sync_id = self.proto.sync.frame_id
         silent_since: int | None = None
-        for k in range(self.scn.cycles):
+        period = clock.period_ns
+        k = 0
+        while k < self.scn.cycles:
             late = clock.wait(k)
+            if late >= period:
+                # missed whole periods (preempted, a slow answer): count them, do not try to catch
+                # up by running cycles back to back, which would only push the lateness forward
+                missed = min(late // period, self.scn.cycles - k)
+                for j in range(k, k + missed):
+                    self.timing.put(j, {"wake_late_us": (late - (j - k) * period) / 1e3, "overrun": 1.0})
+                self.overruns += missed
+                k += missed
+                late -= missed * period
+                if k >= self.scn.cycles:
+                    break
             t_sync = time.monotonic_ns()
             send(self.bus, sync_id, self.proto.encode_sync(k))
             self.heartbeat(NodeState.RUNNING)
@@ -175,10 +188,12 @@ class _ControllerRun:
                 if (t_sync - silent_since) / 1e9 > self.opts.liveness_timeout:
                     raise DriveSilent(f"the drive did not answer for {self.opts.liveness_timeout:g} s "
                                       f"(since cycle {k})")
+                k += 1
                 continue
             silent_since = None
             fb, st, t_rx = got
             self.step(k, fb, st, t_sync, t_rx, late)
+            k += 1
 
     # -- lifecycle ---------------------------------------------------------------------------------
     def stop_drive(self) -> None:

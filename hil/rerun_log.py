@@ -564,8 +564,16 @@ def rig_blueprint(variants: Sequence[str], groups: Mapping[str, Sequence[str]]) 
 
 
 def _rerun_cli() -> str | None:
-    exe = Path(sys.executable).with_name("rerun")
-    return str(exe) if exe.exists() else shutil.which("rerun")
+    # The wheel's binary itself: the `rerun` script is a Python shim that spawns it as a child.
+    try:
+        import rerun_cli
+
+        exe = Path(rerun_cli.__file__).with_name("rerun")
+        if exe.exists():
+            return str(exe)
+    except ImportError:
+        pass
+    return shutil.which("rerun")
 
 
 def merge_recordings(paths: Sequence[Path], out: Path) -> Path:

@@ -38,7 +38,7 @@ _VARIANT_NAME = re.compile(r"^[A-Za-z0-9_.=+\- ]{1,64}$")
 
 @dataclass(frozen=True)
 class RealtimeConfig:
-    wait: str = "hybrid"          #: "sleep": clock_nanosleep only; "hybrid": sleep then spin the rest
+    wait: str = "sleep"           #: "sleep": clock_nanosleep only; "hybrid": sleep then spin the rest
     spin_us: float = 200.0        #: how long before a deadline the hybrid wait starts spinning
     start_delay: float = 0.2      #: s between the handshake and cycle 0 (lets both sides settle)
 
@@ -175,7 +175,7 @@ def _build(raw: dict[str, Any], variant: str, vdesc: str, source: Path | None) -
 
     r = root.section("realtime")
     realtime = RealtimeConfig(
-        wait=r.choice("wait", ["sleep", "hybrid"], "hybrid"),
+        wait=r.choice("wait", ["sleep", "hybrid"], "sleep"),
         spin_us=r.number("spin_us", 200.0, min=0, max=5000),
         start_delay=r.number("start_delay", 0.2, min=0, max=10),
     )

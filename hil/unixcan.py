@@ -37,9 +37,12 @@ senders drop its frames at once when its queue is full, exactly like a SocketCAN
 monitor cannot stall a control loop. It says so in its socket file name (``*.drop.sock``).
 
 Member discovery: the member list is re-read when the directory's mtime changes (one ``stat`` per send)
-and on ENOENT/ECONNREFUSED. Because mtime has coarse (tick) granularity, a listing taken within
-``_RACY_NS`` of the directory's mtime is treated as unsure and repeated on the next send (the same trick
-as git's racy index). A socket file whose process died answers ECONNREFUSED; it is unlinked.
+and on ENOENT/ECONNREFUSED. Because mtime has coarse (tick) granularity, a listing taken within 50 ms
+of the directory's mtime (2 s where mtimes are whole seconds) is treated as unsure and repeated on the
+next send (git's "racy index" trick), so a member that joins is reached by every frame sent after its
+bind() returned. A socket file whose process died answers ECONNREFUSED; it is unlinked (at join by a
+connect() probe, later on the first failed send). Sockets live in a per-user 0700 directory: members
+of one channel must run as the same user.
 """
 
 from __future__ import annotations
@@ -86,6 +89,7 @@ _FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
 _FD_PAD = [next(n for n in _FD_LENGTHS if n >= i) for i in range(65)]
 
 _RACY_NS = 50_000_000  # > one scheduler tick at HZ=100 (coarse mtime granularity), with margin
+_RACY_COARSE_NS = 2_000_000_000  # file systems with whole-second mtimes (ext3, some network mounts)
 _SUN_PATH_MAX = 107  # sizeof(sun_path) - 1 for the NUL
 _CHANNEL_RE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,31}")
 _SOCK_SUFFIX = ".sock"
@@ -287,7 +291,8 @@ class UnixCanBus(can.BusABC):
         self._peers = {p: old.get(p) or _Peer(p) for p in self._member_paths()}
         self._dir_mtime = mtime_ns
         # mtime ticks coarsely: a join in the same tick as this listing would leave it unchanged
-        self._racy = time.time_ns() - mtime_ns < _RACY_NS
+        window = _RACY_COARSE_NS if mtime_ns % 1_000_000_000 == 0 else _RACY_NS
+        self._racy = time.time_ns() - mtime_ns < window
 
     def _refresh(self) -> None:
         try:

@@ -437,3 +437,15 @@ def test_connect_pushes_into_a_served_peer(tmp_path: Path) -> None:
     peer.close()
     srv.close()
     np.testing.assert_array_equal(read_scalars(tmp_path / "p.rrd", "plant/x")[1][:, 0], -np.arange(150))
+
+
+def test_serve_given_to_both_processes_does_not_double_bind(tmp_path: Path) -> None:
+    spec = parse_rerun_mode(f"serve={_free_port()}")
+    first = RigRecorder("ctrl", "rid-2s", tmp_path / "c.rrd", spec, {"ctrl/u": ["u"]}, PERIOD)
+    second = RigRecorder("plant", "rid-2s", tmp_path / "p.rrd", spec, {"plant/x": ["x"]}, PERIOD)
+    assert second.live_url == first.live_url  # pushes into the first one's server
+    assert _listeners(spec.port or 0) == {"0100007F"}
+    second.append(0, {"plant/x": (1.0,)})
+    second.close()
+    first.close()
+    assert len(read_scalars(tmp_path / "p.rrd", "plant/x")[0]) == 1
