@@ -148,7 +148,7 @@ def socketcan_problem(channel: str = "vcan0") -> str | None:
     if af_can is None:
         return "this platform has no SocketCAN (no AF_CAN in Python's socket module)"
     try:
-        socket.socket(af_can, socket.SOCK_RAW, socket.CAN_RAW).close()
+        socket.socket(af_can, socket.SOCK_RAW, getattr(socket, "CAN_RAW", 1)).close()
     except OSError as exc:
         if exc.errno == errno.EAFNOSUPPORT:
             return f"kernel has no SocketCAN (AF_CAN errno {exc.errno})"
@@ -203,7 +203,10 @@ def open_bus(
     if parsed.interface == "socketcan":
         problem = socketcan_problem(parsed.channel)
         if problem is not None:
-            raise BusError(f"cannot open bus {str(parsed)!r}: {problem}; {_VCAN_HINT} ({FALLBACK_SPEC})")
+            hint = f"{_VCAN_HINT} ({FALLBACK_SPEC})"
+            if not parsed.channel.startswith(("vcan", "vxcan")) and "no SocketCAN" not in problem:
+                hint = f"check the adapter and `ip link set {parsed.channel} up type can bitrate ...`"
+            raise BusError(f"cannot open bus {str(parsed)!r}: {problem}; {hint}")
     try:
         return can.Bus(
             interface=parsed.interface,

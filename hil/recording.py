@@ -102,47 +102,68 @@ def _int_times(col: pa.Array) -> np.ndarray:
     return np.asarray(col.to_numpy(zero_copy_only=False), dtype=np.int64)
 
 
+def _scalar_rows(rb: pa.RecordBatch, timeline: str) -> tuple[np.ndarray, np.ndarray] | None:
+    names = rb.schema.names
+    if timeline not in names or _SCALARS not in names:
+        return None
+    sc = rb.column(_SCALARS)
+    keep = pc.invert(pc.is_null(sc))
+    sc = sc.filter(keep)
+    t = _int_times(rb.column(timeline).filter(keep))
+    lengths = pc.list_value_length(sc).to_numpy(zero_copy_only=False)
+    if len(lengths) == 0:
+        return None
+    k = int(lengths[0])
+    if (lengths != k).any():
+        raise ValueError("read_scalars: rows of different widths in one chunk")
+    flat = np.asarray(sc.flatten().to_numpy(zero_copy_only=False), dtype=np.float64)
+    return t, flat.reshape(len(t), k)
+
+
+def _sorted_concat(parts: list[tuple[np.ndarray, np.ndarray]], entity: str) -> tuple[np.ndarray, np.ndarray]:
+    if len({v.shape[1] for _, v in parts}) > 1:
+        raise ValueError(f"read_scalars: {entity} has rows of different widths")
+    t = np.concatenate([p[0] for p in parts])
+    v = np.concatenate([p[1] for p in parts])
+    order = np.argsort(t, kind="stable")
+    return t[order], v[order]
+
+
+def read_all_scalars(path: Path | str, timeline: str = "cycle") -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """:func:`read_scalars` for every entity with Scalars on ``timeline``, in one pass over the
+    file (keys are canonical entity paths)."""
+    found: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    with _chunks(path) as chunks:
+        for ch in chunks:
+            if ch.is_static:
+                continue
+            rows = _scalar_rows(ch.to_record_batch(), timeline)
+            if rows is not None:
+                found.setdefault(ch.entity_path, []).append(rows)
+    return {e: _sorted_concat(parts, e) for e, parts in sorted(found.items())}
+
+
 def read_scalars(path: Path | str, entity: str, timeline: str = "cycle") -> tuple[np.ndarray, np.ndarray]:
     """All Scalars rows of ``entity`` on ``timeline``, sorted by time (stable).
 
     Returns ``(t, values)``: ``t`` int64 (cycle number; nanoseconds for ``sim_time``/``log_time``),
     ``values`` float64 of shape (n, k).  Raises KeyError if the entity has no such rows."""
     want = normalize_entity(entity)
-    ts: list[np.ndarray] = []
-    vs: list[np.ndarray] = []
-    width: int | None = None
+    parts: list[tuple[np.ndarray, np.ndarray]] = []
+    seen = set()
     with _chunks(path) as chunks:
-        seen = set()
         for ch in chunks:
             seen.add(ch.entity_path)
             if ch.entity_path != want or ch.is_static:
                 continue
-            rb = ch.to_record_batch()
-            names = rb.schema.names
-            if timeline not in names or _SCALARS not in names:
-                continue
-            sc = rb.column(_SCALARS)
-            keep = pc.invert(pc.is_null(sc))
-            sc = sc.filter(keep)
-            t = _int_times(rb.column(timeline).filter(keep))
-            lengths = pc.list_value_length(sc).to_numpy(zero_copy_only=False)
-            if len(lengths) == 0:
-                continue
-            k = int(lengths[0])
-            if (lengths != k).any() or (width is not None and k != width):
-                raise ValueError(f"read_scalars: {want} has rows of different widths")
-            width = k
-            flat = np.asarray(sc.flatten().to_numpy(zero_copy_only=False), dtype=np.float64)
-            ts.append(t)
-            vs.append(flat.reshape(len(t), k))
-    if not ts:
+            rows = _scalar_rows(ch.to_record_batch(), timeline)
+            if rows is not None:
+                parts.append(rows)
+    if not parts:
         known = sorted(e for e in seen if not e.startswith("/__"))
         raise KeyError(f"read_scalars: no Scalars for {want!r} on timeline {timeline!r} in {path}; "
                        f"entities: {known}")
-    t = np.concatenate(ts)
-    v = np.concatenate(vs)
-    order = np.argsort(t, kind="stable")
-    return t[order], v[order]
+    return _sorted_concat(parts, want)
 
 
 def _glob_regex(glob: str) -> re.Pattern[str]:
@@ -190,6 +211,7 @@ def read_text_logs(path: Path | str, entity_glob: str = "/**") -> list[tuple[str
 __all__ = [
     "complete_length",
     "list_entities",
+    "read_all_scalars",
     "read_scalars",
     "read_text_logs",
     "readable_rrd",

@@ -406,6 +406,9 @@ class RigRecorder:
         unknown = sorted(set(values) - set(self._widths))
         raise KeyError(f"RigRecorder.append: missing groups {missing}, unknown groups {unknown}")
 
+    def _append_closed(self, cycle: int, values: Mapping[str, Sequence[float]]) -> None:
+        raise RuntimeError(f"RigRecorder({self.role!r}).append after close()")
+
     def _append_off(self, cycle: int, values: Mapping[str, Sequence[float]]) -> None:
         pass
 
@@ -487,6 +490,7 @@ class RigRecorder:
             print(f"rerun: {self.role}: flush: {exc}", file=sys.stderr, flush=True)
         self.stream.disconnect()  # writes the .rrd footer
         self._closed = True
+        self.append = self._append_closed  # type: ignore[method-assign]
         atexit.unregister(self.close)
 
     def __enter__(self) -> RigRecorder:

@@ -78,6 +78,7 @@ class RunOutcome:
     recording: Path | None
     variants: list[VariantOutcome]
     interrupted: bool = False
+    bus_log: dict | None = None
 
     @property
     def ok(self) -> bool:
@@ -118,7 +119,7 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
     outcomes: list[VariantOutcome] = []
     interrupted = False
     RigProtocol(req.dbc)  # a DBC that lacks what the rig needs fails here, before any process starts
-    monitor = BusMonitor(bus, out / "bus.log") if bus and req.bus_log else None
+    monitor = BusMonitor(bus, out / "bus.log", lossless=req.mode == "lockstep") if bus and req.bus_log else None
     if monitor:
         monitor.start()  # also proves that the bus opens, with a clear error if it does not
     try:
@@ -140,10 +141,15 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
         interrupted = True
         echo("interrupted: keeping what was recorded so far")
     finally:
+        bus_log = None
         if monitor:
             monitor.stop()
+            bus_log = {"path": str(monitor.path), "frames": monitor.frames, "lost": monitor.lost,
+                       "error": monitor.error}
+            if monitor.lost:
+                echo(f"bus log: {monitor.lost} frame(s) lost (the logger fell behind; the rig did not wait)")
         recording = _merge(out, outcomes, echo)
-        result = RunOutcome(name, req.mode, bus, reason, out, recording, outcomes, interrupted)
+        result = RunOutcome(name, req.mode, bus, reason, out, recording, outcomes, interrupted, bus_log)
         write_summary(result)
     return result
 
@@ -291,6 +297,7 @@ def write_summary(result: RunOutcome) -> None:
     data = {
         "scenario": result.scenario, "mode": result.mode, "bus": result.bus, "bus_reason": result.bus_reason,
         "recording": str(result.recording) if result.recording else None, "interrupted": result.interrupted,
+        "bus_log": result.bus_log,
         "ok": result.ok,
         "variants": [
             {"name": v.name, "ok": v.ok, "problems": v.problems, "metrics": v.metrics,
@@ -304,15 +311,23 @@ def write_summary(result: RunOutcome) -> None:
 class BusMonitor:
     """Logs every frame on the bus to a can-utils ``candump -l`` file (replay with canplayer)."""
 
-    def __init__(self, spec: str, path: Path) -> None:
+    def __init__(self, spec: str, path: Path, lossless: bool = True) -> None:
         self.spec, self.path = spec, path
+        # realtime: the log must never hold up the rig. A unixcan sender waits for a full receiver;
+        # a monitor that falls behind drops (and counts) instead. SocketCAN drops on its own.
+        self.lossless = lossless
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.frames = 0
         self.error: str | None = None
 
     def start(self) -> None:
-        self.bus = open_bus(self.spec)
+        from hil.busspec import parse_bus_spec
+
+        spec = parse_bus_spec(self.spec)
+        if spec.interface == "unixcan" and not self.lossless:
+            spec = type(spec)(spec.interface, spec.channel, {**spec.options, "drop_when_full": True})
+        self.bus = open_bus(spec)
         try:
             self.writer = can.CanutilsLogWriter(self.path, channel=self._channel())
         except Exception:
@@ -333,6 +348,11 @@ class BusMonitor:
                     self.frames += 1
         except Exception as exc:  # the log is a side product: never take the run down
             self.error = f"{type(exc).__name__}: {exc}"
+
+    @property
+    def lost(self) -> int:
+        stats = getattr(self.bus, "stats", None)
+        return int(getattr(stats, "rx_lost", 0)) if stats is not None else 0
 
     def stop(self) -> None:
         self._stop.set()

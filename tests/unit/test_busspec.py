@@ -147,6 +147,14 @@ def test_socketcan_missing_is_explained_with_a_way_out(monkeypatch: pytest.Monke
         open_bus("socketcan:vcan0")
 
 
+def test_missing_hardware_channel_gets_a_hardware_hint(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(busspec, "socketcan_problem", lambda channel="vcan0": f"no {channel} interface")
+    with pytest.raises(BusError, match=r"'socketcan:can0': no can0 interface; check the adapter"):
+        open_bus("socketcan:can0")
+    with pytest.raises(BusError, match=r"'socketcan:vcan1': no vcan1 interface; .*hil vcan up"):
+        open_bus("socketcan:vcan1")
+
+
 def test_socketcan_absent_interface_on_this_machine() -> None:
     # Whatever this kernel offers, a made-up interface is never present.
     with pytest.raises(BusError, match=r"socketcan:nosuchcan9"):

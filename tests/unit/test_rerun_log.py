@@ -18,6 +18,7 @@ from rerun.chunk import RrdReader
 from hil.recording import (
     complete_length,
     list_entities,
+    read_all_scalars,
     read_scalars,
     read_text_logs,
     recording_ids,
@@ -88,6 +89,12 @@ def test_values_read_back_exactly_on_both_timelines(tmp_path: Path) -> None:
         ts, vs = read_scalars(path, group, timeline="sim_time")
         np.testing.assert_array_equal(ts, cycles * 1_000_000)  # ns
         np.testing.assert_array_equal(vs, v)
+    every = read_all_scalars(path)
+    assert set(every) == {normalize_entity(g) for g in GROUPS}
+    for group in GROUPS:
+        np.testing.assert_array_equal(every[normalize_entity(group)][1], _expected(cycles, group))
+    with pytest.raises(RuntimeError, match="after close"):
+        rec.append(0, _values(0))
 
 
 def test_entity_spellings_agree(tmp_path: Path) -> None:
