@@ -11,6 +11,7 @@ On every exit path the drive is told Enable = 0 and Done, and trace/recording/re
 
 from __future__ import annotations
 
+import sys
 import time
 
 import can
@@ -239,6 +240,8 @@ class _ControllerRun:
 def run_controller(scn: Scenario, opts: NodeOptions) -> int:
     """Run the scenario's control law for its duration; 0 on a clean end."""
     install_stop_handlers()
+    if opts.mode == "realtime":
+        sys.setswitchinterval(1e-4)  # the loop gets the GIL back quickly from the Rerun worker thread
     opts.out_dir.mkdir(parents=True, exist_ok=True)
     run = _ControllerRun(scn, opts)
     code = 1

@@ -63,13 +63,9 @@ def _exec(args: argparse.Namespace) -> int:
     if command[:1] == ["--"]:
         command = command[1:]
     if not command:
-        print(
-            "hil vcan exec: no COMMAND given (usage: hil vcan exec [OPTIONS] -- COMMAND...)", file=sys.stderr
-        )
+        print("hil vcan exec: no COMMAND given (usage: hil vcan exec [OPTIONS] -- COMMAND...)", file=sys.stderr)
         return 2
-    return vcan.vcan_exec(
-        command, ifaces=tuple(args.iface or ["vcan0"]), timeout=args.timeout, backend=args.backend
-    )
+    return vcan.vcan_exec(command, ifaces=tuple(args.iface or ["vcan0"]), timeout=args.timeout, backend=args.backend)
 
 
 def register(subparsers: Any) -> None:

@@ -77,9 +77,72 @@ def limit_cycle(t: np.ndarray, x: np.ndarray, window: float = 0.25,
     return amp, float(np.mean(np.diff(tw[up])))
 
 
+def tracking_errors(ref: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """(RMS, max) of |r - y| over the run: for references that keep moving (sines, reversals)."""
+    e = np.abs(ref - y)
+    e = e[np.isfinite(e)]
+    if not e.size:
+        return math.nan, math.nan
+    return float(np.sqrt(np.mean(e * e))), float(np.max(e))
+
+
+def reversal_times(t: np.ndarray, ref: np.ndarray, signal: str = "position") -> np.ndarray:
+    """Times at which the commanded motion reverses: sign changes of the reference itself for a
+    velocity loop, of its slope for a position loop. Zeros are skipped, so a sine that starts at 0
+    has no reversal at t = 0."""
+    w = ref if signal == "velocity" else np.diff(ref, prepend=ref[:1])
+    s = np.sign(w)
+    nz = np.nonzero(s)[0]
+    if len(nz) < 2:
+        return np.zeros(0)
+    flips = nz[1:][s[nz[1:]] != s[nz[:-1]]]
+    return t[flips]
+
+
+def reversal_error(t: np.ndarray, ref: np.ndarray, y: np.ndarray, signal: str = "position",
+                   window: float | None = None) -> float:
+    """Worst |r - y| within ``window`` seconds after a reversal (friction holds the axis while the
+    reference has already turned). Default window: a quarter of the shortest spacing between
+    reversals (an eighth of the run with only one). NaN without reversals."""
+    rev = reversal_times(t, ref, signal)
+    if not rev.size:
+        return math.nan
+    if window is None:
+        window = float(np.min(np.diff(rev))) / 4 if rev.size > 1 else float(t[-1] - t[0]) / 8
+    e = np.abs(ref - y)
+    worst = [np.nanmax(e[(t >= r) & (t <= r + window)]) for r in rev]
+    return float(max(worst))
+
+
+def last_finite(controller: dict[str, np.ndarray], suffix: str) -> float:
+    """Final value of the first law signal whose column ends with ``suffix`` (e.g. the adaptive
+    Coulomb estimate ``law_adaptive_coulomb.a_hat``); NaN if the law logs none."""
+    for key in sorted(controller):
+        if key.startswith("law_") and key.endswith(suffix):
+            x = np.asarray(controller[key], dtype=float)
+            x = x[np.isfinite(x)]
+            return float(x[-1]) if x.size else math.nan
+    return math.nan
+
+
+#: integrator state of the law, outermost first (cascade outer PID, PID, state feedback q)
+INTEGRATOR_COLUMNS = ("law_outer.I", "law_I", "law_q")
+
+
+def integrator_peak(controller: dict[str, np.ndarray]) -> float:
+    """max |I| of the law's (outer) integrator: how far it wound up. NaN if the law has none."""
+    for key in INTEGRATOR_COLUMNS:
+        if key in controller:
+            x = np.abs(np.asarray(controller[key], dtype=float))
+            x = x[np.isfinite(x)]
+            return float(x.max()) if x.size else math.nan
+    return math.nan
+
+
 def summarize(controller: dict[str, np.ndarray], plant: dict[str, np.ndarray], *, signal: str = "position",
               settle_band: float = 0.02, steady_window: float = 0.25, stuck_velocity: float = 1e-6,
-              torque_limit: float = math.inf, resolution: float = 1e-6) -> dict[str, float]:
+              torque_limit: float = math.inf, resolution: float = 1e-6,
+              reversal_window: float | None = None) -> dict[str, float]:
     """The figures of one variant from the controller trace (what the bus carried) and the plant
     trace (the emulator's truth)."""
     rows = np.isfinite(controller["t"]) & np.isfinite(controller[signal])  # realtime overruns leave holes
@@ -98,6 +161,7 @@ def summarize(controller: dict[str, np.ndarray], plant: dict[str, np.ndarray], *
     ok = np.isfinite(x_true) & np.isfinite(pt)
     amp, period = (limit_cycle(pt[ok], x_true[ok], steady_window, min_amplitude=2 * resolution)
                    if ok.sum() > 4 else (math.nan, math.nan))
+    rms, emax = tracking_errors(ref, y)
     return {
         "cycles": n,
         "overshoot_pct": overshoot_percent(ref, y),
@@ -108,4 +172,9 @@ def summarize(controller: dict[str, np.ndarray], plant: dict[str, np.ndarray], *
         "final_error": float(ref[-1] - y[-1]) if n else math.nan,
         "limit_cycle_amp": amp,
         "limit_cycle_period_s": period,
+        "rms_error": rms,
+        "max_error": emax,
+        "reversal_error": reversal_error(t, ref, y, signal, reversal_window) if n else math.nan,
+        "a_hat_final": last_finite(controller, "a_hat"),
+        "integrator_peak": integrator_peak(controller),
     }

@@ -291,8 +291,11 @@ class RigRecorder:
                 raise ValueError(f"RigRecorder: group {key!r} has no signal names")
         self._widths = widths
         self._ngroups = len(widths)
-        self.block = max(1, min(int(block), int(max_latency_s / self.period_s)))
-        self._max_age_ns = int(max_latency_s * 1e9)
+        if not max_latency_s > 0:
+            raise ValueError(f"RigRecorder: max_latency_s must be > 0, got {max_latency_s!r}")
+        cap = max_latency_s / self.period_s  # inf allowed: offline runs may prefer big blocks
+        self.block = max(1, int(min(block, cap)))
+        self._max_age_ns = int(min(max_latency_s, 1e9) * 1e9)
         self._log_entity = join_entity(log_prefix, "log", role)
         self._closed = False
         self._stop_sent = False

@@ -17,7 +17,7 @@ import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import can
@@ -26,7 +26,7 @@ from hil.busspec import default_bus_spec, open_bus
 from hil.metrics import summarize
 from hil.offline import run_offline
 from hil.protocol import DEFAULT_DBC, RigProtocol
-from hil.rerun_log import LiveSpec, RigRecorder, merge_recordings, new_recording_id, rig_blueprint
+from hil.rerun_log import LiveServer, LiveSpec, RigRecorder, merge_recordings, new_recording_id, rig_blueprint
 from hil.runtime import read_json, slug, write_json
 from hil.scenario import Scenario, load_scenarios
 from hil.signals import (
@@ -93,8 +93,6 @@ def default_out_dir(scn_name: str, mode: str) -> Path:
 def _override_duration(scenarios: list[Scenario], duration: float | None) -> list[Scenario]:
     if duration is None:
         return scenarios
-    from dataclasses import replace
-
     if not (duration > 0 and math.isfinite(duration)):
         raise ValueError(f"--duration: must be a finite number > 0, got {duration!r}")
     return [replace(s, duration=duration) for s in scenarios]
@@ -116,6 +114,11 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
         echo(f"bus: {bus} ({reason})")
     recording_id = new_recording_id()
     names = [s.variant for s in scenarios]
+    server = None
+    if req.rerun.mode == "serve":
+        # one endpoint for the whole run: node processes come and go per variant, the viewer stays
+        server = LiveServer(req.rerun, recording_id)
+        req = replace(req, rerun=server.peer_spec)
     outcomes: list[VariantOutcome] = []
     interrupted = False
     RigProtocol(req.dbc)  # a DBC that lacks what the rig needs fails here, before any process starts
@@ -149,6 +152,8 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
             if monitor.lost:
                 echo(f"bus log: {monitor.lost} frame(s) lost (the logger fell behind; the rig did not wait)")
         recording = _merge(out, outcomes, echo)
+        if server is not None:
+            _linger(server, echo)
         result = RunOutcome(name, req.mode, bus, reason, out, recording, outcomes, interrupted, bus_log)
         write_summary(result)
     return result
@@ -165,8 +170,9 @@ def _run_offline_variant(scn: Scenario, folder: Path, recording_id: str, req: Ru
     law = res.controller.signal_names
     groups = {**prefixed(prefix, controller_groups(law)), **prefixed(prefix, plant_groups(fs))}
     blueprint = rig_blueprint([slug(n) for n in names], blueprint_groups(law, fs)) if first else None
+    # after the fact, as fast as it goes: big blocks, no latency bound
     rec = RigRecorder("offline", recording_id, folder / "offline.rrd", req.rerun, groups, scn.dt,
-                      blueprint=blueprint, log_prefix=prefix)
+                      block=5000, max_latency_s=float("inf"), blueprint=blueprint, log_prefix=prefix)
     try:
         keys = list(groups)
         ctr, ptr = res.controller.trace, res.plant.trace
@@ -278,6 +284,19 @@ def _nan(a):
     import numpy as np
 
     return np.isnan(np.asarray(a, dtype=float))
+
+
+def _linger(server: LiveServer, echo) -> None:
+    """Keep the live endpoint up for the viewer after the run, until Ctrl-C (interactive only)."""
+    try:
+        if sys.stdin is not None and sys.stdin.isatty():
+            echo(f"run finished; still serving {server.url} for the viewer: Ctrl-C to stop")
+            while True:
+                time.sleep(1)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.close()
 
 
 def _merge(out: Path, outcomes: list[VariantOutcome], echo) -> Path | None:

@@ -17,9 +17,11 @@ from __future__ import annotations
 
 import codecs
 import contextlib
+import io
 import os
 import re
 import shlex
+import shutil
 import signal
 import subprocess
 import sys
@@ -132,8 +134,6 @@ def find_uml(
 
 
 def _which(name: str) -> str | None:
-    import shutil
-
     # sbin is often missing from a non-root PATH, but the guest runs as root and has it.
     return shutil.which(name, path=os.environ.get("PATH", "") + os.pathsep + _GUEST_SYSTEM_PATH)
 
@@ -145,6 +145,29 @@ def guest_env(env: Mapping[str, str]) -> dict[str, str]:
     out.setdefault("PYTHONUNBUFFERED", "1")  # output goes to a file; unbuffered keeps it live
     out["CANHIL_IN_UML"] = "1"  # tests use it to know timing inside the guest is not representative
     return out
+
+
+def _mem_bytes(mem: str) -> int:
+    m = re.fullmatch(r"(\d+)([kKmMgG]?)", mem.strip())
+    if not m:
+        raise UmlError(f"bad guest memory size {mem!r} (e.g. 2G, 1536M)")
+    return int(m.group(1)) * {"": 1, "k": 1 << 10, "m": 1 << 20, "g": 1 << 30}[m.group(2).lower()]
+
+
+def _memory_dir(mem: str, workdir: Path) -> str | None:
+    """None (UML's default, /dev/shm) when that has room for the guest's RAM, else our temp dir.
+
+    Containers often have a 64 MB /dev/shm; a guest touching more RAM than that would die of SIGBUS.
+    """
+    need = _mem_bytes(mem)
+    if os.environ.get("TMPDIR"):
+        return None  # the user chose; UML honours it
+    try:
+        if shutil.disk_usage("/dev/shm").free >= need:
+            return None
+    except OSError:
+        pass
+    return str(workdir)
 
 
 def _is_under(path: str | os.PathLike[str], top: str) -> bool:
@@ -218,8 +241,6 @@ class _Sink:
 
 
 def _is_binary(stream: Any) -> bool:
-    import io
-
     # Anything that is not a text stream is taken to accept bytes (files opened "wb", BytesIO, sinks).
     return not isinstance(stream, io.TextIOBase)
 
@@ -306,6 +327,9 @@ def run_in_uml(
         init.chmod(0o755)
 
         host_env = dict(os.environ)
+        mem_dir = _memory_dir(mem, workdir)
+        if mem_dir:
+            host_env["TMPDIR"] = mem_dir  # where linux.uml puts the (sparse) file backing guest RAM
         shim_note = ""
         if uml_shim.find_compiler():
             lib = uml_shim.build_shim(workdir)
@@ -371,9 +395,7 @@ def run_in_uml(
         status = status_path.read_text().strip() if status_path.exists() else ""
         if status.startswith("exit "):
             return int(status.split()[1])
-        setup_log = (
-            (workdir / "setup.log").read_text(errors="replace") if (workdir / "setup.log").exists() else ""
-        )
+        setup_log = (workdir / "setup.log").read_text(errors="replace") if (workdir / "setup.log").exists() else ""
         console_tail = "\n".join(console_path.read_text(errors="replace").splitlines()[-25:])
         hint = ""
         if uml_shim.FAILURE_SIGNATURE in console_tail:

@@ -102,10 +102,7 @@ def _explain_ip_failure(name: str, proc: subprocess.CompletedProcess[str], actio
     if "not permitted" in low or "permission" in low:
         why = f"{action} needs root (CAP_NET_ADMIN)"
     elif "unknown device type" in low or "not supported" in low:
-        why = (
-            "the vcan kernel module is missing (on Ubuntu: sudo apt-get install "
-            "linux-modules-extra-$(uname -r))"
-        )
+        why = "the vcan kernel module is missing (on Ubuntu: sudo apt-get install linux-modules-extra-$(uname -r))"
     else:
         why = f"{action} failed"
     return VcanError(
@@ -235,9 +232,7 @@ def _run_native(
         with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
-        raise VcanTimeout(
-            f"vcan exec: {shlex.join(command)!r} did not finish within {timeout:g} s; killed"
-        ) from None
+        raise VcanTimeout(f"vcan exec: {shlex.join(command)!r} did not finish within {timeout:g} s; killed") from None
     except BaseException:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGKILL)

@@ -13,6 +13,7 @@ the torque goes to zero and the trace, the recording and the result file are wri
 from __future__ import annotations
 
 import math
+import sys
 import time
 
 import can
@@ -202,6 +203,8 @@ class _PlantRun:
 def run_plant(scn: Scenario, opts: NodeOptions) -> int:
     """Run the emulator until the controller says Done; 0 on a clean end."""
     install_stop_handlers()
+    if opts.mode == "realtime":
+        sys.setswitchinterval(1e-4)  # the loop gets the GIL back quickly from the Rerun worker thread
     opts.out_dir.mkdir(parents=True, exist_ok=True)
     run = _PlantRun(scn, opts)
     code = 1

@@ -112,6 +112,25 @@ def test_bad_interface_name_rejected_before_boot():
         vcan.vcan_exec(["true"], ifaces=("vcan0; reboot",), backend="uml")
 
 
+def test_amx_host_without_compiler_gets_clear_error(monkeypatch):
+    monkeypatch.setattr(uml.uml_shim, "find_compiler", lambda: None)
+    monkeypatch.setattr(uml.uml_shim, "host_has_amx", lambda: True)
+    monkeypatch.setattr(socket, "socket", _no_af_can)
+    try:
+        uml.find_uml()
+    except uml.UmlError:
+        pytest.skip("no user-mode Linux here")
+    assert not vcan.vcan_status().uml
+    with pytest.raises(vcan.VcanError, match="apt-get install -y gcc"):
+        vcan.vcan_exec(["true"])
+
+
+def test_guest_memory_size_parsing():
+    assert uml._mem_bytes("2G") == 2 << 30 and uml._mem_bytes("1536M") == 1536 << 20
+    with pytest.raises(uml.UmlError):
+        uml._mem_bytes("lots")
+
+
 # --- the test runner's bookkeeping (no pytest run) ---------------------------------------------
 
 

@@ -52,9 +52,7 @@ def socketcan_bus(vcan_channel: str) -> Iterator[Callable[..., can.BusABC]]:
         bus.shutdown()
 
 
-def _recv_until(
-    bus: can.BusABC, pred: Callable[[can.Message], bool], timeout: float = RECV_TIMEOUT
-) -> can.Message:
+def _recv_until(bus: can.BusABC, pred: Callable[[can.Message], bool], timeout: float = RECV_TIMEOUT) -> can.Message:
     end = time.monotonic() + timeout
     while (left := end - time.monotonic()) > 0:
         msg = bus.recv(timeout=left)

@@ -13,9 +13,7 @@ import pytest
 
 pytestmark = [
     pytest.mark.vcan,
-    pytest.mark.skipif(
-        shutil.which("candump") is None, reason="can-utils not installed (apt-get install can-utils)"
-    ),
+    pytest.mark.skipif(shutil.which("candump") is None, reason="can-utils not installed (apt-get install can-utils)"),
 ]
 
 END = 0x7EF
@@ -43,9 +41,7 @@ def test_cansend_frames_reach_python_can(socketcan_bus, vcan_channel, recv_until
 def test_cangen_count_and_payloads(socketcan_bus, vcan_channel, recv_until):
     rx = socketcan_bus(can_filters=[{"can_id": 0x2A0, "can_mask": 0x7FF, "extended": False}])
     # -D i: incrementing payload; -L 8: 8 bytes; -n 10: exactly 10 frames; -g 1: 1 ms gap.
-    subprocess.run(
-        ["cangen", vcan_channel, "-I", "2A0", "-L", "8", "-D", "i", "-n", "10", "-g", "1"], check=True
-    )
+    subprocess.run(["cangen", vcan_channel, "-I", "2A0", "-L", "8", "-D", "i", "-n", "10", "-g", "1"], check=True)
     got = [recv_until(rx, lambda m: True) for _ in range(10)]
     assert [m.data[0] for m in got] == list(range(10))
     assert all(m.dlc == 8 for m in got)

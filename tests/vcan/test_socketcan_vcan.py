@@ -111,9 +111,7 @@ def test_error_frames_pass_through_vcan(socketcan_bus, until_end):
     tx.send(err)
     tx.send(frame(END))
     got = until_end(rx, END)
-    assert [(m.is_error_frame, m.arbitration_id, bytes(m.data)) for m in got] == [
-        (True, 0x004, bytes(err.data))
-    ]
+    assert [(m.is_error_frame, m.arbitration_id, bytes(m.data)) for m in got] == [(True, 0x004, bytes(err.data))]
     assert until_end(rx_ignoring, END) == []
 
 
