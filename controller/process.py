@@ -20,6 +20,7 @@ from controller.node import ControllerNode
 from hil.codec import FrameError
 from hil.node_io import Heartbeat, NodeOptions, make_recorder, open_node_bus, send, write_result
 from hil.protocol import DriveStatus, EncoderFb, NodeState, RigProtocol
+from hil.protocol import Heartbeat as HeartbeatFrame
 from hil.rerun_log import rig_blueprint
 from hil.runtime import install_stop_handlers
 from hil.scenario import Scenario
@@ -34,6 +35,10 @@ class DriveSilent(RuntimeError):
     """The drive stopped answering."""
 
 
+class BusBusy(RuntimeError):
+    """Another SYNC master is on the bus."""
+
+
 class _ControllerRun:
     def __init__(self, scn: Scenario, opts: NodeOptions) -> None:
         self.scn, self.opts = scn, opts
@@ -41,7 +46,9 @@ class _ControllerRun:
         self.node = ControllerNode(scn, self.proto)
         p = self.proto
         self.fb_id, self.st_id, self.hb_id = p.fb.frame_id, p.status.frame_id, p.drive_hb.frame_id
-        self.bus = open_node_bus(opts, [self.fb_id, self.st_id, self.hb_id])
+        # the other controllers' heartbeats too: two SYNC masters on one bus must never run together
+        self.other_ctrl_id = p.ctrl_hb.frame_id
+        self.bus = open_node_bus(opts, [self.fb_id, self.st_id, self.hb_id, self.other_ctrl_id])
         realtime = opts.mode == "realtime"
         self.groups = prefixed(opts.prefix, controller_groups(self.node.signal_names, realtime))
         self.g = list(self.groups)
@@ -61,6 +68,7 @@ class _ControllerRun:
         self.sent_at: dict[int, int] = {}  # command counter -> send time (ns)
         self.last_echo = -1
         self.priority = "SCHED_OTHER"
+        self.owns_drive = False  # set once the handshake succeeded; only then may we stop the drive
 
     # -- bus helpers -------------------------------------------------------------------------------
     def heartbeat(self, state: NodeState) -> None:
@@ -69,12 +77,29 @@ class _ControllerRun:
                  self.proto.encode_heartbeat("controller", state, self.hb.counter))
 
     def wait_for_drive(self) -> None:
-        """Handshake: a drive heartbeat must be seen before SYNC 0 (frames to nobody are lost)."""
-        deadline = time.monotonic() + self.opts.startup_timeout
+        """Handshake: a drive heartbeat must be seen before SYNC 0 (frames to nobody are lost), and
+        for a few heartbeat periods no other controller may be heard, nor a drive already running."""
+        start = time.monotonic()
+        deadline = start + self.opts.startup_timeout
+        listen = 3 * self.hb.period
+        drive_ready = False
         while time.monotonic() < deadline:
             self.heartbeat(NodeState.READY)
             msg = self.bus.recv(timeout=0.05)
+            if msg is not None and msg.arbitration_id == self.other_ctrl_id:
+                raise BusBusy(f"another controller is already running on bus {self.opts.bus!r} (its heartbeat "
+                              f"0x{self.other_ctrl_id:X} is on the bus); stop it or use another bus/channel")
             if msg is not None and msg.arbitration_id == self.hb_id:
+                try:
+                    hb = self.proto.decode(self.hb_id, msg.data)
+                except FrameError:
+                    continue
+                if isinstance(hb, HeartbeatFrame) and hb.state == NodeState.RUNNING:
+                    raise BusBusy(f"the drive on bus {self.opts.bus!r} is already running for another "
+                                  "controller; stop that run or use another bus/channel")
+                drive_ready = True
+            if drive_ready and time.monotonic() - start >= listen:
+                self.owns_drive = True
                 return
         raise DriveSilent(f"no drive heartbeat (frame 0x{self.hb_id:X}) on bus {self.opts.bus!r} within "
                           f"{self.opts.startup_timeout:g} s: is the drive (hil plant) running on this bus?")
@@ -92,7 +117,7 @@ class _ControllerRun:
             if msg is None:
                 return None
             fid = msg.arbitration_id
-            if fid == self.hb_id or msg.is_error_frame:
+            if fid in (self.hb_id, self.other_ctrl_id) or msg.is_error_frame:
                 continue
             try:
                 frame = self.proto.decode(fid, msg.data)
@@ -199,6 +224,8 @@ class _ControllerRun:
     # -- lifecycle ---------------------------------------------------------------------------------
     def stop_drive(self) -> None:
         """Enable = 0 (zero torque) and Done: the drive ends its run too."""
+        if not self.owns_drive:
+            return  # e.g. another controller was on the bus: its drive is none of our business
         try:
             send(self.bus, self.proto.cmd.frame_id, self.proto.encode_cmd(0.0, self.cycles_done, False))
             for _ in range(3):  # a heartbeat can be lost on a busy bus; Done is idempotent
@@ -255,8 +282,9 @@ def run_controller(scn: Scenario, opts: NodeOptions) -> int:
     except KeyboardInterrupt as exc:
         run.exit_reason = f"interrupted ({exc or 'Ctrl-C'})"
         code = 130
-    except DriveSilent as exc:
+    except (DriveSilent, BusBusy) as exc:
         run.exit_reason = f"error: {exc}"
+        print(f"hil controller: error: {exc}", file=sys.stderr)
         code = 4
     except Exception as exc:
         run.exit_reason = f"error: {type(exc).__name__}: {exc}"

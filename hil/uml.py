@@ -259,10 +259,34 @@ class _Tail:
         self.f.close()
 
 
+def _live_members(pgid: int) -> list[int]:
+    """Processes of group PGID that are not zombies yet (a zombie is dead; its reaper is not us)."""
+    pids = []
+    for entry in os.scandir("/proc"):
+        if entry.name.isdigit():
+            try:
+                with open(f"/proc/{entry.name}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+            except (OSError, IndexError):
+                continue
+            if int(fields[2]) == pgid and fields[0] not in ("Z", "X"):
+                pids.append(int(entry.name))
+    return pids
+
+
 def _kill_group(proc: subprocess.Popen[bytes]) -> None:
-    """SIGKILL linux.uml's process group: UML runs one host process per guest address space."""
-    with contextlib.suppress(ProcessLookupError, PermissionError):
-        os.killpg(proc.pid, signal.SIGKILL)
+    """SIGKILL linux.uml's process group (UML runs one host process per guest address space) and wait
+    until none of it is left running: SIGKILL is asynchronous, ptrace-stopped members die a bit later."""
+    deadline = time.monotonic() + 10
+    while True:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            break
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(timeout=0.05)
+        if (proc.returncode is not None and not _live_members(proc.pid)) or time.monotonic() > deadline:
+            break
     with contextlib.suppress(subprocess.TimeoutExpired):
         proc.wait(timeout=30)
 

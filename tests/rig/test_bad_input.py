@@ -126,3 +126,21 @@ def _msg(frame_id: int, data: bytes):
     import can
 
     return can.Message(arbitration_id=frame_id, data=data, is_extended_id=False)
+
+
+@pytest.mark.bus
+def test_second_controller_on_a_busy_bus_refuses_to_start(tmp_path: Path, private_bus: str) -> None:
+    first = subprocess.Popen(
+        [sys.executable, "-m", "hil.cli", "run", str(WINDUP), "--variant", "Tt=1", "--mode", "realtime",
+         "--duration", "30", "--bus", private_bus, "--out", str(tmp_path / "first"), "--rerun", "off"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        time.sleep(6)  # the first run is going
+        second = hil("controller", str(WINDUP), "--variant", "Tt=1", "--bus", private_bus, "--out",
+                     str(tmp_path / "second"), "--rerun", "off", check=False, timeout=60)
+        assert second.returncode == 4
+        assert "already running" in second.stderr and "another controller" in second.stderr
+        assert first.poll() is None  # and the first run was left alone
+    finally:
+        first.terminate()
+        first.wait(timeout=30)

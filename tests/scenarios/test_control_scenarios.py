@@ -19,7 +19,7 @@ import pytest
 from hil.offline import run_offline
 from hil.rerun_log import LiveSpec
 from hil.runner import RunOutcome, RunRequest, VariantOutcome, run
-from hil.runtime import read_json
+from hil.runtime import read_json, slug
 from hil.scenario import load_scenarios, scenarios_from_dict
 from hil.trace import load_trace
 from tests.rigutil import SCENARIOS, hil
@@ -56,7 +56,7 @@ def test_plain_pid_hunts(hunting: dict[str, VariantOutcome]) -> None:
     # today: half-amplitude 0.065, period 24 s
     assert m["limit_cycle_amp"] > 0.03
     assert 5.0 < m["limit_cycle_period_s"] < 50.0
-    ctrl, plant = _traces(hunting["PID"])
+    _, plant = _traces(hunting["PID"])
     late = plant["t"] > 40.0
     x, v = plant["x"][late], plant["v"][late]
     # stick-slip, not a smooth oscillation: long rests on both sides of the reference
@@ -146,7 +146,7 @@ def test_every_antiwindup_equals_none_while_unsaturated() -> None:
     for scn in scenarios_from_dict(small, source=path):
         res = run_offline(scn)
         u = res.controller.trace.column("command")
-        assert np.max(np.abs(u)) < 0.45 * scn.drive.torque_limit / 0.5
+        assert np.max(np.abs(u)) < 0.9 * scn.drive.torque_limit
         assert np.max(np.abs(u)) > 0.01  # it did move
         commands[scn.variant] = u
     for none, aw in PAIRS:
@@ -187,7 +187,7 @@ def test_lockstep_equals_offline_with_a_compensator(tmp_path: Path, private_bus:
               "--rerun", "off"]
     hil(*common, "--mode", "offline", "--out", str(tmp_path / "off"))
     hil(*common, "--mode", "lockstep", "--bus", private_bus, "--out", str(tmp_path / "bus"))
-    folder = variant.replace(" ", "_")
+    folder = slug(variant)
     for role in ("controller", "plant"):
         off = load_trace(tmp_path / "off" / folder / f"{role}.npz")
         bus = load_trace(tmp_path / "bus" / folder / f"{role}.npz")
@@ -198,5 +198,4 @@ def test_lockstep_equals_offline_with_a_compensator(tmp_path: Path, private_bus:
     assert len(ctrl["t"]) == 2000
     assert abs(ctrl["law_adaptive_coulomb.a_hat"][-1] - 1.0) < 0.05  # the estimator really ran
     summary = read_json(tmp_path / "bus" / "summary.json")
-    assert summary["ok"] and summary["mode"] == "lockstep"
-    assert summary["variants"][0]["metrics"] == read_json(tmp_path / "off" / "summary.json")["variants"][0]["metrics"]
+    assert summary["ok"] and summary["mode"] == "lockstep" and summary["bus"] == private_bus

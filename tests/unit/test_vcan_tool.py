@@ -8,7 +8,6 @@ import socket
 import subprocess
 import sys
 import tempfile
-from pathlib import Path
 
 import pytest
 
@@ -228,20 +227,6 @@ def test_uml_exit_status_of_trivial_command():
     assert vcan.vcan_exec(["sh", "-c", "exit 7"], backend="uml", stdout=Recorder(), stderr=Recorder()) == 7
 
 
-def _procs_in_group(pgid: int) -> list[int]:
-    """Live processes of process group PGID (zombies are dead already; their reaper is not ours)."""
-    pids = []
-    for p in Path("/proc").iterdir():
-        if p.name.isdigit():
-            try:
-                fields = (p / "stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if int(fields[2]) == pgid and fields[0] != "Z":
-                pids.append(int(p.name))
-    return pids
-
-
 @pytest.mark.slow
 def test_uml_hang_is_killed_at_timeout_and_cleaned_up(monkeypatch, tmp_path):
     _uml_or_skip()
@@ -260,7 +245,7 @@ def test_uml_hang_is_killed_at_timeout_and_cleaned_up(monkeypatch, tmp_path):
         vcan.vcan_exec(["sh", "-c", "echo sleeping; sleep 1000"], timeout=15, backend="uml", stdout=out,
                        stderr=Recorder())  # fmt: skip
     assert b"sleeping" in out.data  # killed while the command ran, not during boot
-    assert started and all(_procs_in_group(pid) == [] for pid in started)
+    assert started and all(uml._live_members(pid) == [] for pid in started)  # nothing of the guest runs on
     assert list(tmp_path.iterdir()) == []  # the generated init script, shim and logs are gone
 
 
