@@ -198,6 +198,7 @@ class _ControllerRun:
                     self.timing.put(j, {"wake_late_us": (late - (j - k) * period) / 1e3, "overrun": 1.0})
                 self.overruns += missed
                 k += missed
+                self.cycles_done = k
                 late -= missed * period
                 if k >= self.scn.cycles:
                     break
@@ -215,6 +216,7 @@ class _ControllerRun:
                     raise DriveSilent(f"the drive did not answer for {self.opts.liveness_timeout:g} s "
                                       f"(since cycle {k})")
                 k += 1
+                self.cycles_done = k
                 continue
             silent_since = None
             fb, st, t_rx = got

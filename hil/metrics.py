@@ -61,13 +61,19 @@ def limit_cycle(t: np.ndarray, x: np.ndarray, window: float = 0.25,
                 min_amplitude: float = 1e-6) -> tuple[float, float]:
     """(amplitude, period) of a sustained oscillation over the last ``window`` fraction of the run.
 
-    Amplitude is half the peak-to-peak of x about its mean there; the period is the mean spacing of
-    upward mean crossings. (0, NaN) when the motion has settled (amplitude below min_amplitude).
+    x is detrended by a straight line first, so a stick-slip staircase (a mass dragged along by a
+    spring) counts as an oscillation about its mean motion. Amplitude is half the peak-to-peak of
+    what remains; the period is the mean spacing of upward zero crossings. (0, NaN) when the motion
+    has settled (amplitude below min_amplitude).
     """
     if len(t) < 4:
         return math.nan, math.nan
     start = int(len(t) * (1 - window))
-    tw, xw = t[start:], x[start:] - np.nanmean(x[start:])
+    tw, xw = t[start:], x[start:]
+    if len(tw) > 2 and np.ptp(tw) > 0:
+        xw = xw - np.polyval(np.polyfit(tw, xw, 1), tw)
+    else:
+        xw = xw - np.nanmean(xw)
     amp = float((np.nanmax(xw) - np.nanmin(xw)) / 2)
     if amp < min_amplitude:
         return 0.0, math.nan

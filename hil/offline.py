@@ -36,4 +36,5 @@ def run_offline(scn: Scenario, protocol: RigProtocol | None = None) -> OfflineRe
     # the final SYNC: the last command is applied over the final period too (as in lockstep)
     plant.advance_period()
     plant.sample(scn.cycles)
+    plant.trace.trim("t")  # the closing sample has no period of its own
     return OfflineResult(plant, ctrl)

@@ -53,6 +53,12 @@ class Trace:
     def as_dict(self) -> dict[str, np.ndarray]:
         return {c: self.column(c) for c in self.columns}
 
+    def trim(self, column: str) -> None:
+        """Drop trailing rows where ``column`` was never written (e.g. a last sample with no period)."""
+        c = self._index[column]
+        while self.length and np.isnan(self._data[self.length - 1, c]):
+            self.length -= 1
+
     def save(self, path: str | Path) -> None:
         path = Path(path)
         tmp = path.with_suffix(".tmp.npz")

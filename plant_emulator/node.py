@@ -36,6 +36,7 @@ class PlantNode:
         self.substeps = scn.substeps
         self.period = 0  # control periods completed
         self.substep = 0
+        self._friction_sum = 0.0
         self.friction_state_names = tuple(self.friction.state())
         self.trace = Trace(PLANT_COLUMNS + tuple(f"fs_{n}" for n in self.friction_state_names),
                            capacity=scn.cycles + 2)
@@ -70,15 +71,16 @@ class PlantNode:
         self.advance_substeps(self.substeps - self.substep % self.substeps)
 
     def advance_substeps(self, n: int) -> None:
-        """n physics substeps. The period row (truth at the period start, what the drive applies)
-        is written when a period starts; ``on_period_done(row)`` fires when it ends. Realtime
-        catch-up calls this with however many substeps the wall clock says have passed."""
+        """n physics substeps. A period's row holds the truth at its start and what the drive
+        applied over it; its friction column is the mean friction force over the period, written
+        when the period ends, then ``on_period_done(row)`` fires. Realtime catch-up calls this with
+        however many substeps the wall clock says have passed."""
         ax, d, steps = self.axis, self.drive, self.substeps
         for _ in range(n):
             torque, saturated = d.applied()
             if self.substep % steps == 0:
                 row = {
-                    "t": ax.t, "x": ax.x, "v": ax.v, "friction": ax.friction_force,
+                    "t": ax.t, "x": ax.x, "v": ax.v,
                     "f_ext": ax.external_force(torque), "anchor": ax.anchor(),
                     "command": d.command, "applied": torque, "saturated": float(saturated),
                     "state": float(d.state), "fault_watchdog": float(d.fault_watchdog),
@@ -88,9 +90,12 @@ class PlantNode:
                 for name, value in self.friction.state().items():
                     row[f"fs_{name}"] = value
                 self.trace.put(self.period, row)
+                self._friction_sum = 0.0
             ax.step(torque, self.h)
+            self._friction_sum += ax.friction_force
             self.substep += 1
             if self.substep % steps == 0:
+                self.trace.set(self.period, "friction", self._friction_sum / steps)
                 self.period += 1
                 if self.on_period_done is not None:
                     self.on_period_done(self.period - 1)

@@ -192,6 +192,7 @@ class _PlantRun:
 
     def close(self) -> None:
         try:
+            self.node.trace.trim("t")  # the closing sample has no period of its own
             self.node.trace.save(self.opts.out_dir / "plant.npz")
             write_result(self.opts, "plant", self.result())
             self.rec.event(f"plant exits: {self.exit_reason}", "INFO", self.node.period)

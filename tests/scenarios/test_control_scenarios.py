@@ -195,7 +195,7 @@ def test_lockstep_equals_offline_with_a_compensator(tmp_path: Path, private_bus:
         for col in off:
             assert _same(off[col], bus[col]), f"{role}.{col} differs between offline and lockstep"
     ctrl = load_trace(tmp_path / "bus" / folder / "controller.npz")
-    assert len(ctrl["t"]) == 2000
+    assert len(ctrl["t"]) == 800  # 4 s at 200 Hz
     assert abs(ctrl["law_adaptive_coulomb.a_hat"][-1] - 1.0) < 0.05  # the estimator really ran
     summary = read_json(tmp_path / "bus" / "summary.json")
     assert summary["ok"] and summary["mode"] == "lockstep" and summary["bus"] == private_bus
