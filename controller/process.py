@@ -69,6 +69,7 @@ class _ControllerRun:
         self.last_echo = -1
         self.priority = "SCHED_OTHER"
         self.owns_drive = False  # set once the handshake succeeded; only then may we stop the drive
+        self.drive_heard = time.monotonic()  # last frame of any kind from the drive
 
     # -- bus helpers -------------------------------------------------------------------------------
     def heartbeat(self, state: NodeState) -> None:
@@ -117,8 +118,12 @@ class _ControllerRun:
             if msg is None:
                 return None
             fid = msg.arbitration_id
-            if fid in (self.hb_id, self.other_ctrl_id) or msg.is_error_frame:
+            if fid == self.hb_id:
+                self.drive_heard = time.monotonic()  # alive, even if its answers come late
                 continue
+            if fid == self.other_ctrl_id or msg.is_error_frame:
+                continue
+            self.drive_heard = time.monotonic()
             try:
                 frame = self.proto.decode(fid, msg.data)
             except FrameError as exc:
@@ -185,7 +190,6 @@ class _ControllerRun:
         self.rec.event(f"drive found: realtime run at {self.scn.rate_hz:g} Hz starts ({self.priority})",
                        "INFO", 0)
         sync_id = self.proto.sync.frame_id
-        silent_since: int | None = None
         period = clock.period_ns
         k = 0
         while k < self.scn.cycles:
@@ -211,14 +215,13 @@ class _ControllerRun:
             if got is None:
                 self.overruns += 1
                 self.timing.put(k, {"wake_late_us": late / 1e3, "overrun": 1.0})
-                silent_since = silent_since or t_sync
-                if (t_sync - silent_since) / 1e9 > self.opts.liveness_timeout:
-                    raise DriveSilent(f"the drive did not answer for {self.opts.liveness_timeout:g} s "
-                                      f"(since cycle {k})")
+                # late answers are overruns; only a drive that sends nothing at all is gone
+                if time.monotonic() - self.drive_heard > self.opts.liveness_timeout:
+                    raise DriveSilent(f"nothing heard from the drive for {self.opts.liveness_timeout:g} s "
+                                      f"(at cycle {k})")
                 k += 1
                 self.cycles_done = k
                 continue
-            silent_since = None
             fb, st, t_rx = got
             self.step(k, fb, st, t_sync, t_rx, late)
             k += 1
