@@ -52,8 +52,11 @@ class Cascade(ControlLaw):
         hold, track = False, None
         if self._prev is not None:
             r_v, v_in, u_in_model = self._prev
-            u_act = meas.applied_torque if self.inner.source == "applied" else u_in_model
-            inner_saturated = u_act != v_in
+            if self.inner.source == "applied":
+                # the drive's flag, not u_act != v_in: the reported torque is quantised by the wire
+                u_act, inner_saturated = meas.applied_torque, meas.saturated
+            else:
+                u_act, inner_saturated = u_in_model, u_in_model != v_in
             track = r_v  # the outer loop's own (limited) output
             if self.antiwindup == "conditional":
                 hold = inner_saturated

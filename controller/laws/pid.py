@@ -168,11 +168,15 @@ class PID(ControlLaw):
         if self._pending is not None:
             increment, v_prev, u_model = self._pending
             if u_track is not None:
-                u_prev = u_track
+                u_prev, limited = u_track, u_track != v_prev
+            elif self.source == "applied":
+                # the drive says whether it limited; comparing the reported torque with v would see
+                # the wire's torque quantisation as saturation on every sample
+                u_prev, limited = meas.applied_torque, meas.saturated
             else:
-                u_prev = meas.applied_torque if self.source == "applied" else u_model
+                u_prev, limited = u_model, u_model != v_prev
             if not hold:
-                self._integrate(increment, v_prev, u_prev)
+                self._integrate(increment, v_prev, u_prev, limited)
         if self._last is None:
             self._last = (r, y)  # no derivative kick on the first sample
         r_old, y_old = self._last
@@ -190,14 +194,14 @@ class PID(ControlLaw):
         self._sig = {"e": e, "P": P, "I": self.I, "D": self.D, "u_ff": ff, "v": v, "u": u}
         return u
 
-    def _integrate(self, increment: float, v: float, u: float) -> None:
+    def _integrate(self, increment: float, v: float, u: float, limited: bool) -> None:
         if not self.has_integral:
             return
         if self.antiwindup == "tracking":
             self.I = self.I + increment + self.ao * (u - v)
         elif self.antiwindup == "clamping":
             # Integrate unless saturated and the increment would push further into the limit.
-            if u == v or sign(increment) != sign(v - u):
+            if not limited or sign(increment) != sign(v - u):
                 self.I = self.I + increment
         else:
             self.I = self.I + increment

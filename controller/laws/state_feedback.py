@@ -82,7 +82,10 @@ class StateFeedbackObserver(ControlLaw):
         y = meas.position if self.feedback == "position" else meas.velocity
         if self._pending is not None:
             y_p, r_p, v_p, u_model = self._pending
-            u_act = meas.applied_torque if self.source == "applied" else u_model
+            if self.source == "applied":  # the drive's flag: its reported torque is quantised
+                u_act, limited = meas.applied_torque, meas.saturated
+            else:
+                u_act, limited = u_model, u_model != v_p
             u_obs = v_p if self.antiwindup == "none" else u_act
             innovation = y_p - float(self.C @ self.x_hat)
             self.x_hat = self.Phi @ self.x_hat + self.Gamma * u_obs + self.K * innovation
@@ -90,7 +93,7 @@ class StateFeedbackObserver(ControlLaw):
                 q = self.q + self.Li * self.dt * (y_p - r_p)
                 if self.antiwindup == "tracking":
                     q = q + self.dt / self.Tt * (v_p - u_act)
-                elif self.antiwindup == "hold" and u_act != v_p:
+                elif self.antiwindup == "hold" and limited:
                     q = self.q
                 self.q = q
         v = float(self.L @ (self.Nx * reference - self.x_hat)) - self.q
