@@ -209,7 +209,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
                                    v.get("plant", {}), v.get("controller", {}), v["ok"], v["problems"])
                     for v in data["variants"]]
         res = RunOutcome(data["scenario"], data["mode"], data["bus"], data["bus_reason"], summary.parent,
-                         None, variants, data.get("interrupted", False))
+                         None, variants, data.get("interrupted", False), data.get("bus_log"),
+                         tuple(data.get("columns", ())))
         print(f"{data['scenario']} ({data['mode']}, bus {data['bus']}):")
         print(format_table(res))
         print()

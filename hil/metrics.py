@@ -145,10 +145,26 @@ def integrator_peak(controller: dict[str, np.ndarray]) -> float:
     return math.nan
 
 
+def breakaway_force(plant: dict[str, np.ndarray], velocity: float) -> float:
+    """The external force on the body when |v| first exceeds ``velocity`` after a rest (NaN if never)."""
+    v, f = plant.get("v"), plant.get("f_ext")
+    if v is None or f is None:
+        return math.nan
+    moving = np.nonzero(np.abs(np.nan_to_num(v)) > velocity)[0]
+    return float(abs(f[moving[0]])) if moving.size else math.nan
+
+
+def _abs_max(a: np.ndarray | None) -> float:
+    if a is None:
+        return math.nan
+    a = np.abs(a[np.isfinite(a)])
+    return float(a.max()) if a.size else math.nan
+
+
 def summarize(controller: dict[str, np.ndarray], plant: dict[str, np.ndarray], *, signal: str = "position",
               settle_band: float = 0.02, steady_window: float = 0.25, stuck_velocity: float = 1e-6,
               torque_limit: float = math.inf, resolution: float = 1e-6,
-              reversal_window: float | None = None) -> dict[str, float]:
+              reversal_window: float | None = None, breakaway_velocity: float = 1e-3) -> dict[str, float]:
     """The figures of one variant from the controller trace (what the bus carried) and the plant
     trace (the emulator's truth)."""
     rows = np.isfinite(controller["t"]) & np.isfinite(controller[signal])  # realtime overruns leave holes
@@ -162,10 +178,11 @@ def summarize(controller: dict[str, np.ndarray], plant: dict[str, np.ndarray], *
     sat = np.where(np.isfinite(applied), (plant.get("saturated", np.zeros_like(applied)) > 0)
                    | (np.abs(applied) >= torque_limit * (1 - 1e-9)), np.nan)
     v_true = plant["v"][np.isfinite(plant["v"])] if "v" in plant else np.zeros(0)
-    x_true = plant["x"] if "x" in plant else np.zeros(0)
+    # the limit cycle of the controlled quantity, in the emulator's truth
+    truth = plant.get("x" if signal == "position" else "v", np.zeros(0))
     pt = plant["t"] if "t" in plant else np.zeros(0)
-    ok = np.isfinite(x_true) & np.isfinite(pt)
-    amp, period = (limit_cycle(pt[ok], x_true[ok], steady_window, min_amplitude=2 * resolution)
+    ok = np.isfinite(truth) & np.isfinite(pt)
+    amp, period = (limit_cycle(pt[ok], truth[ok], steady_window, min_amplitude=2 * resolution)
                    if ok.sum() > 4 else (math.nan, math.nan))
     rms, emax = tracking_errors(ref, y)
     return {
@@ -183,4 +200,34 @@ def summarize(controller: dict[str, np.ndarray], plant: dict[str, np.ndarray], *
         "reversal_error": reversal_error(t, ref, y, signal, reversal_window) if n else math.nan,
         "a_hat_final": last_finite(controller, "a_hat"),
         "integrator_peak": integrator_peak(controller),
+        "friction_peak": _abs_max(plant.get("friction")),
+        "breakaway_force": breakaway_force(plant, breakaway_velocity),
+        "x_max": _abs_max(plant.get("x")),
     }
+
+
+#: every figure of :func:`summarize` with its table heading and display scale
+METRICS: dict[str, tuple[str, float]] = {
+    "overshoot_pct": ("overshoot %", 1.0),
+    "settling_s": ("settling s", 1.0),
+    "iae": ("IAE", 1.0),
+    "rms_error": ("RMS error", 1.0),
+    "max_error": ("max error", 1.0),
+    "reversal_error": ("reversal error", 1.0),
+    "final_error": ("final error", 1.0),
+    "saturated_frac": ("saturated %", 100.0),
+    "stuck_frac": ("at rest %", 100.0),
+    "limit_cycle_amp": ("LC amp", 1.0),
+    "limit_cycle_period_s": ("LC period s", 1.0),
+    "a_hat_final": ("a_hat end", 1.0),
+    "integrator_peak": ("|I| peak", 1.0),
+    "friction_peak": ("|F| peak", 1.0),
+    "breakaway_force": ("break-away F", 1.0),
+    "x_max": ("|x| max", 1.0),
+    "cycles": ("cycles", 1.0),
+}
+
+STEP_COLUMNS = ("overshoot_pct", "settling_s", "iae", "final_error", "saturated_frac", "stuck_frac",
+                "limit_cycle_amp", "limit_cycle_period_s")
+TRACKING_COLUMNS = ("rms_error", "max_error", "reversal_error", "saturated_frac", "stuck_frac",
+                    "limit_cycle_amp", "limit_cycle_period_s")

@@ -79,6 +79,7 @@ class RunOutcome:
     variants: list[VariantOutcome]
     interrupted: bool = False
     bus_log: dict | None = None
+    columns: tuple[str, ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -154,7 +155,8 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
         recording = _merge(out, outcomes, echo)
         if server is not None:
             _linger(server, echo)
-        result = RunOutcome(name, req.mode, bus, reason, out, recording, outcomes, interrupted, bus_log)
+        result = RunOutcome(name, req.mode, bus, reason, out, recording, outcomes, interrupted, bus_log,
+                            scenarios[0].metrics.table)
         write_summary(result)
     return result
 
@@ -316,7 +318,7 @@ def write_summary(result: RunOutcome) -> None:
     data = {
         "scenario": result.scenario, "mode": result.mode, "bus": result.bus, "bus_reason": result.bus_reason,
         "recording": str(result.recording) if result.recording else None, "interrupted": result.interrupted,
-        "bus_log": result.bus_log,
+        "bus_log": result.bus_log, "columns": list(result.columns),
         "ok": result.ok,
         "variants": [
             {"name": v.name, "ok": v.ok, "problems": v.problems, "metrics": v.metrics,
@@ -385,21 +387,17 @@ class BusMonitor:
 
 def format_table(result: RunOutcome) -> str:
     """The comparison table printed at the end of a run."""
-    cols = [("variant", None), ("overshoot %", "overshoot_pct"), ("settling s", "settling_s"),
-            ("IAE", "iae"), ("saturated %", "saturated_frac"), ("stuck %", "stuck_frac"),
-            ("LC amp", "limit_cycle_amp"), ("LC period s", "limit_cycle_period_s")]
+    from hil.metrics import METRICS, STEP_COLUMNS
+
+    cols = [("variant", None, 1.0)] + [(METRICS[k][0], k, METRICS[k][1]) for k in result.columns or STEP_COLUMNS]
     realtime = result.mode == "realtime"
     rows = []
     for v in result.variants:
         m = v.metrics
         row = [v.name + ("" if v.ok else " (!)")]
-        for _, key in cols[1:]:
+        for _, key, scale in cols[1:]:
             x = m.get(key, math.nan)
-            if x is None:
-                x = math.nan
-            if key in ("saturated_frac", "stuck_frac"):
-                x = x * 100
-            row.append(_fmt(x))
+            row.append(_fmt(math.nan if x is None else x * scale))
         if realtime:
             t = v.controller.get("timing", {})
             for key in ("wake_late_us", "rtt_us", "cmd_to_fb_us"):

@@ -48,6 +48,7 @@ class MetricsConfig:
     signal: str = "position"      #: which measured signal the step metrics are computed on
     settle_band: float = 0.02     #: settling band, relative to the step size
     steady_window: float = 0.25   #: fraction of the run (at the end) used for limit-cycle figures
+    table: tuple[str, ...] = ()   #: figures printed in the comparison table (default: by reference kind)
 
 
 @dataclass(frozen=True)
@@ -170,6 +171,7 @@ def _build(raw: dict[str, Any], variant: str, vdesc: str, source: Path | None) -
         signal=m.choice("signal", ["position", "velocity"], "position"),
         settle_band=m.number("settle_band", 0.02, min=0, min_exclusive=True, max=1),
         steady_window=m.number("steady_window", 0.25, min=0, min_exclusive=True, max=1),
+        table=_table_columns(m, reference),
     )
     m.done()
 
@@ -191,6 +193,22 @@ def _build(raw: dict[str, Any], variant: str, vdesc: str, source: Path | None) -
     )
     _check_buildable(scn)
     return scn
+
+
+def _table_columns(m: Section, reference: dict[str, Any]) -> tuple[str, ...]:
+    from hil.metrics import METRICS, STEP_COLUMNS, TRACKING_COLUMNS
+
+    if not m.has("table"):
+        # step metrics mean nothing for a sine; tracking errors say little about a step
+        return STEP_COLUMNS if reference.get("kind", "step") in ("step", "constant") else TRACKING_COLUMNS
+    value = m.raw("table")
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+        raise ConfigError(f"metrics.table: expected a list of figure names, got {value!r}")
+    unknown = [v for v in value if v not in METRICS]
+    if unknown:
+        raise ConfigError(f"metrics.table: unknown figure(s) {', '.join(map(repr, unknown))} "
+                          f"(known: {', '.join(METRICS)})")
+    return tuple(value)
 
 
 def _check_buildable(scn: Scenario) -> None:
