@@ -96,23 +96,28 @@ def main(argv: list[str] | None = None) -> None:
               f"(=> {1e6 / max(1.0, rtt.get('p50', 1e9)):.0f} cycles/s in the loop itself); "
               f"offline baseline {cyc:.0f} cycles/s")
 
-        # realtime
+        # realtime: the rig as users run it (Rerun file + bus log), and bare (no logging at all)
         base = bare_loop_lateness(min(args.seconds, 5.0))
-        res = run(RunRequest(SCENARIO, mode="realtime", bus=bus, out_dir=Path(tmp) / "realtime",
-                             rerun=LiveSpec("save"), bus_log=True, duration=args.seconds),
-                  echo=lambda *_: None)
-        v = res.variants[0]
-        timing = np.load(Path(tmp) / "realtime" / "base" / "timing.npz")
+        rows = {}
+        for label, rerun_mode, bus_log in (("rig, logging on", "save", True), ("rig, no logging", "off", False)):
+            folder = Path(tmp) / f"realtime-{rerun_mode}"
+            res = run(RunRequest(SCENARIO, mode="realtime", bus=bus, out_dir=folder, rerun=LiveSpec(rerun_mode),
+                                 bus_log=bus_log, duration=args.seconds), echo=lambda *_: None)
+            rows[label] = (res, dict(np.load(folder / "base" / "timing.npz")))
         print(f"\nrealtime at {scn.rate_hz:g} Hz for {args.seconds:g} s over {bus} "
-              f"(Rerun file logging and bus log on):")
-        print(f"  {'figure [µs]':34s} {'p50':>8s} {'p99':>9s} {'max':>9s}")
-        print(f"  {'baseline: bare loop lateness':34s} {_pct(base)}")
-        print(f"  {'rig: controller wake-up lateness':34s} {_pct(timing['wake_late_us'])}")
-        print(f"  {'rig: SYNC -> feedback (RTT)':34s} {_pct(timing['rtt_us'])}")
-        print(f"  {'rig: command -> feedback echo':34s} {_pct(timing['cmd_to_fb_us'])}")
-        over = int(np.nansum(timing["overrun"]))
-        print(f"  overruns: {over} of {scn.rate_hz * args.seconds:.0f} cycles; "
-              f"stale frames dropped: {v.controller.get('stale_frames')}; ok={v.ok}")
+              "('logging on': Rerun .rrd of both processes and the candump -l bus log):")
+        print(f"  {'figure [µs]':44s} {'p50':>8s} {'p99':>9s} {'max':>9s}")
+        print(f"  {'baseline: bare loop lateness, no bus':44s} {_pct(base)}")
+        for label, (_, timing) in rows.items():
+            print(f"  {label + ': controller wake-up lateness':44s} {_pct(timing['wake_late_us'])}")
+            print(f"  {label + ': SYNC -> feedback (RTT)':44s} {_pct(timing['rtt_us'])}")
+            print(f"  {label + ': command -> feedback echo':44s} {_pct(timing['cmd_to_fb_us'])}")
+        for label, (res, timing) in rows.items():
+            v = res.variants[0]
+            over = int(np.nansum(timing["overrun"]))
+            lost = (res.bus_log or {}).get("lost", 0)
+            print(f"  {label}: overruns {over} of {scn.rate_hz * args.seconds:.0f} cycles; stale frames "
+                  f"dropped {v.controller.get('stale_frames')}; bus-log frames lost {lost}; ok={v.ok}")
         print("  (command -> feedback includes one control period: the echo rides on the next SYNC's answer)")
 
 

@@ -10,6 +10,7 @@ torque and flush), and everything up to that point is kept.
 from __future__ import annotations
 
 import contextlib
+import logging
 import math
 import os
 import signal
@@ -348,6 +349,8 @@ class BusMonitor:
         spec = parse_bus_spec(self.spec)
         if spec.interface == "unixcan" and not self.lossless:
             spec = type(spec)(spec.interface, spec.channel, {**spec.options, "drop_when_full": True})
+            # losses are counted and reported once in the summary, not warned about per frame
+            logging.getLogger("hil.unixcan").setLevel(logging.ERROR)
         self.bus = open_bus(spec)
         try:
             self.writer = can.CanutilsLogWriter(self.path, channel=self._channel())
