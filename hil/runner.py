@@ -274,6 +274,7 @@ def _metrics(scn: Scenario, folder: Path) -> dict:
     plant = load_trace(folder / "plant.npz") if (folder / "plant.npz").exists() else {}
     m = scn.metrics
     out = summarize(ctrl, plant, signal=m.signal, settle_band=m.settle_band, steady_window=m.steady_window,
+                    stuck_velocity=m.rest_velocity,
                     torque_limit=scn.drive.torque_limit,
                     resolution=1.0 / scn.drive.encoder_counts_per_unit)
     timing_path = folder / "timing.npz"

@@ -13,7 +13,8 @@ Layout::
     [drive]      torque_limit, encoder_counts_per_unit, watchdog_timeout, velocity_estimate
     [controller] law = "...", law parameters (see controller.laws)
     [reference]  kind = "step" | ..., its parameters (see controller.reference)
-    [metrics]    signal ("position" | "velocity"), settle_band, steady_window
+    [metrics]    signal ("position" | "velocity"), settle_band, steady_window, rest_velocity,
+                 table (the figures of the comparison table, names as in hil.metrics.METRICS)
     [realtime]   wait ("sleep" | "hybrid"), spin_us, start_delay
     [[variant]]  name = "...", then any of the tables above, overriding the base
 """
@@ -49,6 +50,7 @@ class MetricsConfig:
     settle_band: float = 0.02     #: settling band, relative to the step size
     steady_window: float = 0.25   #: fraction of the run (at the end) used for limit-cycle figures
     table: tuple[str, ...] = ()   #: figures printed in the comparison table (default: by reference kind)
+    rest_velocity: float = 1e-6   #: |v| below this counts as at rest (LuGre creeps: use ~1e-4 there)
 
 
 @dataclass(frozen=True)
@@ -172,6 +174,7 @@ def _build(raw: dict[str, Any], variant: str, vdesc: str, source: Path | None) -
         settle_band=m.number("settle_band", 0.02, min=0, min_exclusive=True, max=1),
         steady_window=m.number("steady_window", 0.25, min=0, min_exclusive=True, max=1),
         table=_table_columns(m, reference),
+        rest_velocity=m.number("rest_velocity", 1e-6, min=0, min_exclusive=True),
     )
     m.done()
 
