@@ -81,6 +81,7 @@ class RunOutcome:
     interrupted: bool = False
     bus_log: dict | None = None
     columns: tuple[str, ...] = ()
+    units: dict = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -131,8 +132,9 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
         for i, scn in enumerate(scenarios):
             folder = out / slug(scn.variant)
             folder.mkdir(parents=True, exist_ok=True)
+            u = scn.units
             echo(f"[{i + 1}/{len(scenarios)}] {scn.label}: {req.mode}, {scn.cycles} cycles at "
-                 f"{scn.rate_hz:g} Hz")
+                 f"{scn.rate_hz:g} Hz ({u['position']}, {u['velocity']}, {u['force']})")
             if req.mode == "offline":
                 outcome = _run_offline_variant(scn, folder, recording_id, req, names, first=i == 0)
             else:
@@ -157,7 +159,7 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
         if server is not None:
             _linger(server, echo)
         result = RunOutcome(name, req.mode, bus, reason, out, recording, outcomes, interrupted, bus_log,
-                            scenarios[0].metrics.table)
+                            scenarios[0].metrics.table, scenarios[0].units)
         write_summary(result)
     return result
 
@@ -320,7 +322,7 @@ def write_summary(result: RunOutcome) -> None:
     data = {
         "scenario": result.scenario, "mode": result.mode, "bus": result.bus, "bus_reason": result.bus_reason,
         "recording": str(result.recording) if result.recording else None, "interrupted": result.interrupted,
-        "bus_log": result.bus_log, "columns": list(result.columns),
+        "bus_log": result.bus_log, "columns": list(result.columns), "units": result.units,
         "ok": result.ok,
         "variants": [
             {"name": v.name, "ok": v.ok, "problems": v.problems, "metrics": v.metrics,

@@ -83,6 +83,13 @@ class Scenario:
         return round(self.duration * self.rate_hz)
 
     @property
+    def units(self) -> dict[str, str]:
+        """SI units of the axis: a linear one in m, m/s, N; a rotary one in rad, rad/s, Nm."""
+        if self.position_unit == "rad":
+            return {"position": "rad", "velocity": "rad/s", "force": "Nm", "inertia": "kg m^2"}
+        return {"position": "m", "velocity": "m/s", "force": "N", "inertia": "kg"}
+
+    @property
     def label(self) -> str:
         return f"{self.name}/{self.variant}"
 
