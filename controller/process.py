@@ -16,9 +16,9 @@ import time
 
 import can
 
-from controller.node import ControllerNode
+from controller.node import ControlError, ControllerNode
 from hil.codec import FrameError
-from hil.node_io import Heartbeat, NodeOptions, make_recorder, open_node_bus, send, write_result
+from hil.node_io import BusBusy, Heartbeat, NodeOptions, make_recorder, open_node_bus, run_all, send, write_result
 from hil.protocol import DriveStatus, EncoderFb, NodeState, RigProtocol
 from hil.protocol import Heartbeat as HeartbeatFrame
 from hil.rerun_log import rig_blueprint
@@ -35,10 +35,6 @@ class DriveSilent(RuntimeError):
     """The drive stopped answering."""
 
 
-class BusBusy(RuntimeError):
-    """Another SYNC master is on the bus."""
-
-
 class _ControllerRun:
     def __init__(self, scn: Scenario, opts: NodeOptions) -> None:
         self.scn, self.opts = scn, opts
@@ -48,7 +44,7 @@ class _ControllerRun:
         self.fb_id, self.st_id, self.hb_id = p.fb.frame_id, p.status.frame_id, p.drive_hb.frame_id
         # the other controllers' heartbeats too: two SYNC masters on one bus must never run together
         self.other_ctrl_id = p.ctrl_hb.frame_id
-        self.bus = open_node_bus(opts, [self.fb_id, self.st_id, self.hb_id, self.other_ctrl_id])
+        self._bus_ids = [self.fb_id, self.st_id, self.hb_id, self.other_ctrl_id]
         realtime = opts.mode == "realtime"
         self.groups = prefixed(opts.prefix, controller_groups(self.node.signal_names, realtime))
         self.g = list(self.groups)
@@ -58,6 +54,11 @@ class _ControllerRun:
             blueprint = rig_blueprint(opts.blueprint_variants or [opts.prefix],
                                       blueprint_groups(self.node.signal_names, friction_state, realtime))
         self.rec = make_recorder("controller", opts, self.groups, scn.dt, blueprint=blueprint)
+        try:
+            self.bus = open_node_bus(opts, self._bus_ids)
+        except BaseException:
+            self.rec.close()
+            raise
         self.timing = Trace(TIMING_COLUMNS, capacity=scn.cycles + 1)
         self.hb = Heartbeat()
         self.cycles_done = 0
@@ -258,15 +259,16 @@ class _ControllerRun:
         }
 
     def close(self) -> None:
-        try:
-            self.stop_drive()
-            self.node.trace.save(self.opts.out_dir / "controller.npz")
-            self.timing.save(self.opts.out_dir / "timing.npz")
-            write_result(self.opts, "controller", self.result())
-            self.rec.event(f"controller exits: {self.exit_reason}", "INFO", self.cycles_done)
-        finally:
-            self.rec.close()
-            self.bus.shutdown()
+        """Every step on its own: one that fails must not cost the others (the drive's stop first)."""
+        run_all((
+            self.stop_drive,
+            lambda: self.node.trace.save(self.opts.out_dir / "controller.npz"),
+            lambda: self.timing.save(self.opts.out_dir / "timing.npz"),
+            lambda: write_result(self.opts, "controller", self.result()),
+            lambda: self.rec.event(f"controller exits: {self.exit_reason}", "INFO", self.cycles_done),
+            self.rec.close,
+            self.bus.shutdown,
+        ))
 
 
 def run_controller(scn: Scenario, opts: NodeOptions) -> int:
@@ -287,7 +289,7 @@ def run_controller(scn: Scenario, opts: NodeOptions) -> int:
     except KeyboardInterrupt as exc:
         run.exit_reason = f"interrupted ({exc or 'Ctrl-C'})"
         code = 130
-    except (DriveSilent, BusBusy) as exc:
+    except (DriveSilent, BusBusy, ControlError) as exc:
         run.exit_reason = f"error: {exc}"
         print(f"hil controller: error: {exc}", file=sys.stderr)
         code = 4

@@ -57,7 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="run a scenario (all its variants) and print the comparison table",
                        description="Run every variant of a scenario: offline in this process, or as two "
                        "processes (hil plant + hil controller) over a CAN bus in lockstep or realtime. "
-                       "Writes OUT/recording.rrd, OUT/bus.log (candump -l), OUT/summary.json.")
+                       "Writes OUT/summary.json, OUT/recording.rrd (unless --rerun off) and, on a bus, "
+                       "OUT/bus.log (candump -l; unless --no-bus-log).")
     _common_run_args(p)
     p.add_argument("--mode", choices=["offline", "lockstep", "realtime"], default="lockstep",
                    help="offline: no bus; lockstep: bus, time advances by SYNC (deterministic); "
@@ -111,7 +112,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from hil.runner import RunRequest, format_table, run
+    from hil.runtime import install_stop_handlers
 
+    install_stop_handlers()  # SIGTERM stops the children and keeps the results, like Ctrl-C
     req = RunRequest(scenario=args.scenario, mode=args.mode, bus=args.bus, variants=args.variant,
                      out_dir=args.out, rerun=args.rerun, dbc=args.dbc, bus_log=not args.no_bus_log,
                      rt_priority=args.rt_priority, duration=args.duration)
@@ -135,13 +138,14 @@ def cmd_node(args: argparse.Namespace) -> int:
     from hil.busspec import default_bus_spec
     from hil.node_io import NodeOptions
     from hil.rerun_log import new_recording_id
-    from hil.runner import default_out_dir
+    from hil.runner import check_duration, default_out_dir
     from hil.runtime import slug
     from hil.scenario import load_scenarios
 
     scenarios = load_scenarios(args.scenario, [args.variant] if args.variant else None)
     scn = scenarios[0]
     if args.duration is not None:
+        check_duration(args.duration)
         scn = replace(scn, duration=args.duration)
     bus = args.bus
     if not bus:
@@ -225,6 +229,13 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, DbcError, FrameError, BusError) as exc:
         print(f"hil: error: {exc}", file=sys.stderr)
         return 2
+    except RuntimeError as exc:
+        from controller.node import ControlError
+
+        if not isinstance(exc, ControlError):
+            raise
+        print(f"hil: error: {exc}", file=sys.stderr)
+        return 4
     except KeyboardInterrupt:
         print("hil: interrupted", file=sys.stderr)
         return 130

@@ -154,6 +154,22 @@ def breakaway_force(plant: dict[str, np.ndarray], velocity: float) -> float:
     return float(abs(f[moving[0]])) if moving.size else math.nan
 
 
+def windup_area(controller: dict[str, np.ndarray], plant: dict[str, np.ndarray]) -> float:
+    """How much the controller's unsaturated output wound up past what the actuator delivered:
+    the integral of |v - u| dt, from the drive (command vs applied over the same period) or, for a
+    law with its own actuator model (which never commands past its limit), from the law's v and u."""
+    t = plant.get("t")
+    if t is None or np.sum(np.isfinite(t)) < 2:
+        return math.nan
+    dt = float(np.nanmedian(np.diff(t)))
+    areas = []
+    if "command" in plant and "applied" in plant:
+        areas.append(np.nansum(np.abs(plant["command"] - plant["applied"])) * dt)
+    if "law_v" in controller and "law_u" in controller:
+        areas.append(np.nansum(np.abs(controller["law_v"] - controller["law_u"])) * dt)
+    return float(max(areas)) if areas else math.nan
+
+
 def _abs_max(a: np.ndarray | None) -> float:
     if a is None:
         return math.nan
@@ -200,6 +216,7 @@ def summarize(controller: dict[str, np.ndarray], plant: dict[str, np.ndarray], *
         "reversal_error": reversal_error(t, ref, y, signal, reversal_window) if n else math.nan,
         "a_hat_final": last_finite(controller, "a_hat"),
         "integrator_peak": integrator_peak(controller),
+        "windup_area": windup_area(controller, plant),
         "friction_peak": _abs_max(plant.get("friction")),
         "breakaway_force": breakaway_force(plant, breakaway_velocity),
         "x_max": _abs_max(plant.get("x")),
@@ -221,6 +238,7 @@ METRICS: dict[str, tuple[str, float]] = {
     "limit_cycle_period_s": ("LC period s", 1.0),
     "a_hat_final": ("a_hat end", 1.0),
     "integrator_peak": ("|I| peak", 1.0),
+    "windup_area": ("∫|v-u|dt", 1.0),
     "friction_peak": ("|F| peak", 1.0),
     "breakaway_force": ("break-away F", 1.0),
     "x_max": ("|x| max", 1.0),

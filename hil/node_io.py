@@ -69,3 +69,19 @@ class Heartbeat:
 
 def write_result(opts: NodeOptions, role: str, result: dict) -> None:
     write_json(opts.out_dir / f"{role}.json", result)
+
+
+class BusBusy(RuntimeError):
+    """Another node of the same role (a SYNC master, a drive) is already on the bus."""
+
+
+def run_all(steps) -> None:
+    """Run every shutdown step even if earlier ones fail; re-raise the first failure at the end."""
+    first: BaseException | None = None
+    for step in steps:
+        try:
+            step()
+        except BaseException as exc:
+            first = first or exc
+    if first is not None:
+        raise first

@@ -7,72 +7,19 @@ changes a scale changes the wire format without touching code.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from enum import IntEnum
 from pathlib import Path
 
 from hil.codec import DbcCodec, FrameError, FrameIdError, MessageCodec
 
+# The frame types live in the pure hil.frames; re-exported so `from hil.protocol import ...` keeps working.
+from hil.frames import DriveState, DriveStatus, EncoderFb, Frame, Heartbeat, NodeState, Sync, TorqueCmd
+
+__all__ = [
+    "DEFAULT_DBC", "DriveState", "DriveStatus", "EncoderFb", "Frame", "Heartbeat", "NodeState", "RigProtocol",
+    "Sync", "TorqueCmd",
+]
+
 DEFAULT_DBC = Path(__file__).resolve().parent.parent / "dbc" / "canhil.dbc"
-
-
-class DriveState(IntEnum):
-    INIT = 0
-    DISABLED = 1
-    ENABLED = 2
-    FAULT = 3
-
-
-class NodeState(IntEnum):
-    """Heartbeat states of both nodes."""
-
-    BOOT = 0
-    READY = 1
-    RUNNING = 2
-    DONE = 3
-    FAULT = 4
-
-
-@dataclass(frozen=True, slots=True)
-class Sync:
-    cycle: int
-
-
-@dataclass(frozen=True, slots=True)
-class TorqueCmd:
-    torque: float
-    counter: int
-    enable: bool
-    fault_reset: bool = False
-
-
-@dataclass(frozen=True, slots=True)
-class EncoderFb:
-    position_cnt: int
-    velocity_cnt: int
-    sync: int
-
-
-@dataclass(frozen=True, slots=True)
-class DriveStatus:
-    applied_torque: float
-    cmd_counter: int
-    state: int
-    saturated: bool
-    fault_watchdog: bool
-    fault_bad_frame: bool
-    sync: int
-    rejected_frames: int
-
-
-@dataclass(frozen=True, slots=True)
-class Heartbeat:
-    sender: str  # "drive" or "controller"
-    state: int
-    counter: int
-
-
-Frame = Sync | TorqueCmd | EncoderFb | DriveStatus | Heartbeat
 
 # message -> the signals the rig reads/writes, in the order of the dataclass fields
 _LAYOUT: dict[str, tuple[str, ...]] = {

@@ -23,7 +23,8 @@ from pathlib import Path
 
 import can
 
-from hil.busspec import default_bus_spec, open_bus
+from hil.busspec import FALLBACK_SPEC, default_bus_spec, open_bus
+from hil.config import ConfigError
 from hil.metrics import summarize
 from hil.offline import run_offline
 from hil.protocol import DEFAULT_DBC, RigProtocol
@@ -96,26 +97,34 @@ def default_out_dir(scn_name: str, mode: str) -> Path:
 def _override_duration(scenarios: list[Scenario], duration: float | None) -> list[Scenario]:
     if duration is None:
         return scenarios
-    if not (duration > 0 and math.isfinite(duration)):
-        raise ValueError(f"--duration: must be a finite number > 0, got {duration!r}")
+    check_duration(duration)
     return [replace(s, duration=duration) for s in scenarios]
+
+
+def check_duration(duration: float) -> None:
+    if not (duration > 0 and math.isfinite(duration)):
+        raise ConfigError(f"--duration: must be a finite number > 0, got {duration!r}")
 
 
 def run(req: RunRequest, echo=print) -> RunOutcome:
     if req.mode not in MODES:
-        raise ValueError(f"--mode: expected one of {', '.join(MODES)}, got {req.mode!r}")
+        raise ConfigError(f"--mode: expected one of {', '.join(MODES)}, got {req.mode!r}")
     scenarios = _override_duration(load_scenarios(req.scenario, req.variants), req.duration)
     name = scenarios[0].name
     out = Path(req.out_dir) if req.out_dir else default_out_dir(name, req.mode)
     out.mkdir(parents=True, exist_ok=True)
+    recording_id = new_recording_id()
     bus, reason = (None, "offline: no bus")
     if req.mode != "offline":
         if req.bus:
             bus, reason = req.bus, "given with --bus"
         else:
             bus, reason = default_bus_spec()
+            if bus == FALLBACK_SPEC:
+                # a channel of this run alone: another run on the same host cannot mix in
+                bus = f"{FALLBACK_SPEC}-{recording_id[:8]}"
+                reason += "; a unixcan channel of this run alone"
         echo(f"bus: {bus} ({reason})")
-    recording_id = new_recording_id()
     names = [s.variant for s in scenarios]
     server = None
     if req.rerun.mode == "serve":
@@ -224,10 +233,13 @@ def _run_bus_variant(scn: Scenario, folder: Path, recording_id: str, req: RunReq
                 stdout=logs[role], stderr=subprocess.STDOUT, env=env, start_new_session=True)
         budget = 60.0 + (scn.duration * 3 if req.mode == "realtime" else scn.cycles * 0.05)
         _wait_all(procs, budget, problems)
-    except KeyboardInterrupt:
-        # Ctrl-C: the children stop cleanly (zero torque, flush); their results are still collected
-        interrupted = True
+    except BaseException as exc:
+        # Ctrl-C / SIGTERM (or anything else): the children stop cleanly (zero torque, flush) and
+        # their results are still collected; nothing is left running
         _stop_all(procs, problems)
+        if not isinstance(exc, KeyboardInterrupt):
+            raise
+        interrupted = True
     finally:
         for f in logs.values():
             f.close()
@@ -239,6 +251,11 @@ def _run_bus_variant(scn: Scenario, folder: Path, recording_id: str, req: RunReq
             tail = (folder / f"{role}.log").read_text()[-800:].strip()
             problems.append(f"{role} exited with {proc.returncode}: {results[role].get('exit', '')}"
                             + (f"\n{tail}" if tail and not (folder / f"{role}.json").exists() else ""))
+    if not interrupted:
+        trips = results.get("plant", {}).get("watchdog_trips", 0)
+        if trips and not problems:
+            problems.append(f"the drive's watchdog tripped {trips} time(s): torque was zero after that")
+        problems += [f for f in results.get("controller", {}).get("drive_faults", []) if not trips]
     metrics = _metrics(scn, folder) if (folder / "controller.npz").exists() else {}
     ok = not problems and not interrupted and all(p.returncode == 0 for p in procs.values())
     return VariantOutcome(scn.variant, folder, metrics, results.get("plant", {}),
@@ -377,9 +394,10 @@ class BusMonitor:
             self.error = f"{type(exc).__name__}: {exc}"
 
     @property
-    def lost(self) -> int:
+    def lost(self) -> int | None:
+        """Frames the logger missed; None where the interface cannot tell (SocketCAN drops silently)."""
         stats = getattr(self.bus, "stats", None)
-        return int(getattr(stats, "rx_lost", 0)) if stats is not None else 0
+        return int(stats.rx_lost) if stats is not None and hasattr(stats, "rx_lost") else None
 
     def stop(self) -> None:
         self._stop.set()

@@ -21,6 +21,8 @@ def install_stop_handlers() -> None:
         raise Stopped(f"signal {signum}")
 
     signal.signal(signal.SIGTERM, _term)
+    # a process started in the background by a shell inherits SIGINT ignored: restore Ctrl-C
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def slug(text: str) -> str:

@@ -167,6 +167,9 @@ def _build(raw: dict[str, Any], variant: str, vdesc: str, source: Path | None) -
         watchdog_timeout=d.number("watchdog_timeout", 0.05, min=0, min_exclusive=True),
         velocity_estimate=d.choice("velocity_estimate", ["true", "difference"], "true"),
     )
+    d.check(drive.watchdog_timeout >= 2 / rate_hz, "watchdog_timeout",
+            f"must be at least two control periods (2 / scenario.rate_hz = {2 / rate_hz:g} s), "
+            f"got {drive.watchdog_timeout!r}: the watchdog would trip between two commands")
     d.done()
 
     controller = root.raw("controller", {"law": "open_loop"})

@@ -11,7 +11,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from hil.protocol import DriveState, TorqueCmd
+from hil.frames import DriveState, TorqueCmd  # not hil.protocol: that pulls in cantools and python-can
+
+# Slack on the watchdog comparison: in lockstep both times are period * dt, and float rounding of
+# (p * dt - k * dt) must not decide whether "exactly the timeout" trips (it did for ~40% of k).
+_TIME_EPS = 1e-9  # s
 
 
 @dataclass(frozen=True, slots=True)
@@ -48,6 +52,8 @@ class EmulatedDrive:
         self.rejected_frames = 0
         self.watchdog_trips = 0
         self._last_counts: int | None = None
+        self._last_t: float | None = None
+        self._last_vel = 0
 
     # -- commands ----------------------------------------------------------------------------------
     def on_command(self, cmd: TorqueCmd, now: float) -> None:
@@ -55,11 +61,14 @@ class EmulatedDrive:
         self.last_command_time = now
         self.counter = cmd.counter
         if self.state == DriveState.FAULT:
+            # latched: zero torque until the controller clears the fault (Fault_Reset or Enable=0).
+            # Clearing leads to DISABLED, as a CiA 402 fault reset does: torque needs a later enabled
+            # command, never the clearing frame itself (Fault_Reset + Enable used to re-enable at once).
             if cmd.fault_reset or not cmd.enable:
                 self.fault_watchdog = False
                 self.state = DriveState.DISABLED
-            else:
-                return  # latched: stays at zero torque until the controller clears the fault
+                self.command = 0.0
+            return
         if cmd.enable:
             self.state = DriveState.ENABLED
             self.command = cmd.torque
@@ -76,7 +85,7 @@ class EmulatedDrive:
         """Trip when commands stopped for longer than the timeout. Returns True on the trip itself."""
         if self.state != DriveState.ENABLED or self.last_command_time is None:
             return False
-        if now - self.last_command_time > self.p.watchdog_timeout:
+        if now - self.last_command_time > self.p.watchdog_timeout + _TIME_EPS:
             self.state = DriveState.FAULT
             self.fault_watchdog = True
             self.command = 0.0
@@ -97,16 +106,25 @@ class EmulatedDrive:
             return -lim, True
         return u, False
 
-    def encoder(self, x: float, v: float, dt: float) -> tuple[int, int]:
-        """Position and velocity in counts as the encoder reports them at this sample."""
+    def encoder(self, x: float, v: float, t: float) -> tuple[int, int]:
+        """Position and velocity in counts as the encoder reports them at this sample (time t).
+
+        "difference" divides by the time since the previous sample, not by a nominal period: in
+        realtime samples can be further apart. The first sample reports 0."""
         cpu = self.p.encoder_counts_per_unit
         counts = math.floor(x * cpu + 0.5)
         if self.p.velocity_estimate == "difference":
-            prev = counts if self._last_counts is None else self._last_counts
-            vel = round((counts - prev) / dt)
+            if self._last_counts is None or self._last_t is None:
+                vel = 0
+            elif t > self._last_t:
+                vel = round((counts - self._last_counts) / (t - self._last_t))
+            else:
+                vel = self._last_vel  # same instant sampled again (repeated SYNC): nothing new
         else:
             vel = round(v * cpu)
         self._last_counts = counts
+        self._last_t = t
+        self._last_vel = vel
         return counts, vel
 
     def end_period(self) -> None:

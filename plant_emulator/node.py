@@ -104,7 +104,7 @@ class PlantNode:
     def sample(self, sync: int) -> tuple[bytes, bytes]:
         """EncoderFb and DriveStatus payloads for this SYNC; records what the encoder reported."""
         ax, d = self.axis, self.drive
-        counts, vel = d.encoder(ax.x, ax.v, self.dt)
+        counts, vel = d.encoder(ax.x, ax.v, ax.t)
         counts = _wrap(counts, *self._pos_range)  # a real encoder counter wraps
         vel = min(max(vel, self._vel_range[0]), self._vel_range[1])
         status = DriveStatus(
@@ -113,7 +113,8 @@ class PlantNode:
             fault_bad_frame=d.fault_bad_frame, sync=sync, rejected_frames=d.rejected_frames,
         )
         cpu = self.scn.drive.encoder_counts_per_unit
-        self.trace.put(self.period, {"x_meas": counts / cpu, "v_meas": vel / cpu})
+        # row of the SYNC's cycle: in realtime the plant's own period may lag or lead it by one
+        self.trace.put(sync, {"x_meas": counts / cpu, "v_meas": vel / cpu})
         d.end_period()
         return self.proto.encode_fb(counts, vel, sync), self.proto.encode_status(status)
 

@@ -19,7 +19,7 @@ import time
 import can
 
 from hil.codec import FrameError
-from hil.node_io import Heartbeat, NodeOptions, make_recorder, open_node_bus, send, write_result
+from hil.node_io import BusBusy, Heartbeat, NodeOptions, make_recorder, open_node_bus, run_all, send, write_result
 from hil.protocol import DriveState, NodeState, RigProtocol, Sync
 from hil.protocol import Heartbeat as HeartbeatFrame
 from hil.runtime import install_stop_handlers
@@ -34,10 +34,16 @@ class _PlantRun:
         self.proto = RigProtocol(opts.dbc)
         self.node = PlantNode(scn, self.proto)
         p = self.proto
-        self.ids = {"cmd": p.cmd.frame_id, "sync": p.sync.frame_id, "ctrl_hb": p.ctrl_hb.frame_id}
-        self.bus = open_node_bus(opts, list(self.ids.values()))
+        # drive heartbeats too: a second drive answering the same SYNCs would corrupt both runs
+        self.ids = {"cmd": p.cmd.frame_id, "sync": p.sync.frame_id, "ctrl_hb": p.ctrl_hb.frame_id,
+                    "drive_hb": p.drive_hb.frame_id}
         self.groups = prefixed(opts.prefix, plant_groups(self.node.friction_state_names))
         self.rec = make_recorder("plant", opts, self.groups, scn.dt)
+        try:
+            self.bus = open_node_bus(opts, list(self.ids.values()))
+        except BaseException:
+            self.rec.close()
+            raise
         self.g = list(self.groups)
         self.hb = Heartbeat()
         self.started = False
@@ -87,6 +93,11 @@ class _PlantRun:
             self.rec.event(f"rejected frame: {exc}", "WARN", self.node.period)
             return None
         if isinstance(frame, HeartbeatFrame):
+            if frame.sender == "drive":
+                if not self.started:
+                    raise BusBusy(f"another drive is already on bus {self.opts.bus!r} (its heartbeat "
+                                  f"0x{fid:X} is on the bus); stop it or use another bus/channel")
+                return None
             if frame.state == NodeState.DONE:
                 self.done = True
                 self.exit_reason = "controller finished"
@@ -114,12 +125,16 @@ class _PlantRun:
             if sync is None:
                 continue
             k = sync.cycle
+            # lockstep time is the SYNC count: exactly SYNC 0, 1, 2, ...; anything else (a stray
+            # frame, a second controller) must not move the plant
+            expected = self.node.period + 1 if self.started else 0
+            if k != expected:
+                self.node.reject(f"SYNC {k} out of sequence (expected {expected}): ignored")
+                self.rec.event(self.node.errors[-1], "WARN", self.node.period)
+                continue
             if not self.started:
                 self.started = True
                 self.rec.event("SYNC 0: lockstep run started", "INFO", 0)
-            if k < self.node.period:
-                self.node.reject(f"SYNC {k} arrived after SYNC {self.node.period}: ignored")
-                continue
             while self.node.period < k:
                 if self.node.drive.check_watchdog(self.node.period * self.scn.dt):
                     self.rec.event("watchdog: commands stopped, torque -> 0", "ERROR", self.node.period)
@@ -169,16 +184,21 @@ class _PlantRun:
             self.answer_sync(sync.cycle)
 
     def catch_up(self, now: float) -> None:
-        """Advance the physics to the wall clock; the watchdog runs on the same time base."""
-        target = math.floor((now - self.t_origin) / self.node.h)
-        n = target - self.node.substep
-        if n <= 0:
+        """Advance the physics to the wall clock; the watchdog runs on the same time base. After a
+        stall the old command is applied only up to the watchdog's deadline, not over the whole gap."""
+        node, drive = self.node, self.node.drive
+        target = math.floor((now - self.t_origin) / node.h)
+        if target <= node.substep:
             return
-        sim_now = now - self.t_origin
-        if self.node.drive.check_watchdog(sim_now):
-            self.rec.event(f"watchdog: no command for {self.scn.drive.watchdog_timeout:g} s, torque -> 0",
-                           "ERROR", self.node.period)
-        self.node.advance_substeps(n)
+        if drive.state == DriveState.ENABLED and drive.last_command_time is not None:
+            trip_at = drive.last_command_time + self.scn.drive.watchdog_timeout
+            trip_step = math.floor(trip_at / node.h) + 1  # the first substep that starts after it
+            if trip_step < target:
+                node.advance_substeps(max(0, trip_step - node.substep))
+                if drive.check_watchdog(trip_step * node.h):
+                    self.rec.event(f"watchdog: no command for {self.scn.drive.watchdog_timeout:g} s, "
+                                   "torque -> 0", "ERROR", node.period)
+        node.advance_substeps(target - node.substep)
 
     # -- lifecycle ---------------------------------------------------------------------------------
     def result(self) -> dict:
@@ -191,14 +211,16 @@ class _PlantRun:
         }
 
     def close(self) -> None:
-        try:
-            self.node.trace.trim("t")  # the closing sample has no period of its own
-            self.node.trace.save(self.opts.out_dir / "plant.npz")
-            write_result(self.opts, "plant", self.result())
-            self.rec.event(f"plant exits: {self.exit_reason}", "INFO", self.node.period)
-        finally:
-            self.rec.close()
-            self.bus.shutdown()
+        """Every step on its own: one that fails must not cost the others (trace, result, recording)."""
+        steps = (
+            lambda: self.node.trace.trim("t"),  # the closing sample has no period of its own
+            lambda: self.node.trace.save(self.opts.out_dir / "plant.npz"),
+            lambda: write_result(self.opts, "plant", self.result()),
+            lambda: self.rec.event(f"plant exits: {self.exit_reason}", "INFO", self.node.period),
+            self.rec.close,
+            self.bus.shutdown,
+        )
+        run_all(steps)
 
 
 def run_plant(scn: Scenario, opts: NodeOptions) -> int:
@@ -219,6 +241,10 @@ def run_plant(scn: Scenario, opts: NodeOptions) -> int:
         run.exit_reason = f"interrupted ({exc or 'Ctrl-C'})"
         run.safe_stop(run.exit_reason)
         code = 130
+    except BusBusy as exc:
+        run.exit_reason = f"error: {exc}"
+        print(f"hil plant: error: {exc}", file=sys.stderr)
+        code = 4
     except Exception as exc:
         run.exit_reason = f"error: {type(exc).__name__}: {exc}"
         run.safe_stop(run.exit_reason)

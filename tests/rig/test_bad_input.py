@@ -109,6 +109,9 @@ def test_drive_rejects_bad_frames_and_never_applies_them(tmp_path: Path, private
         exchange(2)
         st3 = exchange(3)
         assert st3.applied_torque == pytest.approx(0.05) and st3.cmd_counter == 1
+        bus.send(_msg(proto.sync.frame_id, proto.encode_sync(4_000_000_000)))  # a stray SYNC far ahead
+        st4 = exchange(4)  # lockstep time did not jump: the next SYNC is still 4
+        assert st4.rejected_frames == 3 and st4.sync == 4
         bus.send(_msg(proto.ctrl_hb.frame_id, proto.encode_heartbeat("controller", 3, 0)))  # Done
         assert plant.wait(timeout=30) == 0
         del st0
@@ -117,7 +120,8 @@ def test_drive_rejects_bad_frames_and_never_applies_them(tmp_path: Path, private
         if plant.poll() is None:
             plant.kill()
     result = read_json(tmp_path / "plant.json")
-    assert result["rejected_frames"] == 2
+    assert result["rejected_frames"] == 3 and result["periods"] == 4
+    assert any("SYNC 4000000000 out of sequence (expected 4)" in e for e in result["errors"])
     assert any("TorqueCmd: frame of 7 bytes, the DBC says 8" in e for e in result["errors"])
     assert any("TorqueCmd.Torque_Cmd = 2100" in e and "outside the DBC range" in e for e in result["errors"])
 

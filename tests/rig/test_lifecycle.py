@@ -119,3 +119,35 @@ def test_killed_controller_watchdog_zeroes_torque(tmp_path: Path, private_bus: s
     assert np.all(plant["fault_watchdog"][late] == 1.0)
     logs = [text for text, _ in read_text_logs(tmp_path / "recording.rrd", "/**")]
     assert any("watchdog" in text for text in logs)
+
+
+def test_sigterm_to_the_runner_stops_both_processes_and_keeps_the_results(tmp_path: Path,
+                                                                        private_bus: str) -> None:
+    proc = _start_run(tmp_path, private_bus, "60")
+    folder = tmp_path / "Tt=1"
+    _wait_for_cycles(folder, proc)
+    proc.terminate()  # SIGTERM to the runner alone (a service manager, a CI timeout)
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 130, out
+    assert read_json(tmp_path / "summary.json")["interrupted"] is True
+    for role in ("plant", "controller"):
+        assert "interrupted" in read_json(folder / f"{role}.json")["exit"]
+        left = subprocess.run(["pgrep", "-f", f"hil.cli {role} .*--out {folder}"], capture_output=True)
+        assert left.returncode == 1, f"{role} still running"
+    assert (tmp_path / "recording.rrd").exists()
+
+
+def test_a_law_that_yields_nan_or_inf_never_reaches_the_drive(tmp_path: Path, private_bus: str) -> None:
+    text = (SCENARIOS / "windup.toml").read_text().replace("K = 0.75", "K = 1e308")
+    scenario = tmp_path / "inf.toml"
+    scenario.write_text(text.replace("amplitude = 1.0", "amplitude = 10.0"))  # K * 10 overflows: inf - inf = nan
+    res = hil("run", str(scenario), "--variant", "Tt=1", "--duration", "2", "--bus", private_bus, "--out",
+              str(tmp_path / "bus"), "--rerun", "off", check=False)
+    assert res.returncode == 1
+    ctrl = read_json(tmp_path / "bus" / "Tt=1" / "controller.json")
+    assert "returned nan at cycle 0" in ctrl["exit"] and "not sent to the drive" in ctrl["exit"]
+    plant = load_trace(tmp_path / "bus" / "Tt=1" / "plant.npz")
+    assert np.all(np.nan_to_num(plant["applied"]) == 0.0)  # nothing was ever applied
+    off = hil("run", str(scenario), "--variant", "Tt=1", "--mode", "offline", "--out", str(tmp_path / "off"),
+              "--rerun", "off", check=False)
+    assert off.returncode == 4 and "returned nan" in off.stderr and "Traceback" not in off.stderr
