@@ -11,20 +11,28 @@ On every exit path the drive is told Enable = 0 and Done, and trace/recording/re
 
 from __future__ import annotations
 
-import sys
 import time
 
 import can
 
 from controller.node import ControlError, ControllerNode
 from hil.codec import FrameError
-from hil.node_io import BusBusy, Heartbeat, NodeOptions, make_recorder, open_node_bus, run_all, send, write_result
+from hil.node_io import (
+    BusBusy,
+    Heartbeat,
+    NodeOptions,
+    make_recorder,
+    open_node_bus,
+    run_all,
+    run_node,
+    send,
+    write_result,
+)
 from hil.protocol import DriveStatus, EncoderFb, NodeState, RigProtocol
 from hil.protocol import Heartbeat as HeartbeatFrame
 from hil.rerun_log import rig_blueprint
-from hil.runtime import install_stop_handlers
 from hil.scenario import Scenario
-from hil.scheduler import PeriodicClock, TimingStats, try_realtime_priority
+from hil.scheduler import PeriodicClock, percentiles, try_realtime_priority
 from hil.signals import blueprint_groups, controller_groups, controller_row, prefixed
 from hil.trace import Trace
 
@@ -241,16 +249,18 @@ class _ControllerRun:
         except can.CanError as exc:
             self.rec.event(f"could not tell the drive to stop: {exc}", "ERROR", self.cycles_done)
 
+    def stop(self, reason: str) -> None:
+        self.exit_reason = reason  # close() tells the drive Enable = 0 and Done
+
+    def finished(self) -> int:
+        self.exit_reason = "completed"
+        return 0
+
     def result(self) -> dict:
-        stats = TimingStats()
         tr = self.timing
         timing = {}
         if tr.length:
-            timing = {
-                "wake_late_us": stats.percentiles(tr.column("wake_late_us")),
-                "rtt_us": stats.percentiles(tr.column("rtt_us")),
-                "cmd_to_fb_us": stats.percentiles(tr.column("cmd_to_fb_us")),
-            }
+            timing = {key: percentiles(tr.column(key)) for key in ("wake_late_us", "rtt_us", "cmd_to_fb_us")}
         return {
             "role": "controller", "mode": self.opts.mode, "bus": self.opts.bus,
             "exit": self.exit_reason, "cycles_planned": self.scn.cycles, "cycles_done": self.cycles_done,
@@ -273,29 +283,5 @@ class _ControllerRun:
 
 def run_controller(scn: Scenario, opts: NodeOptions) -> int:
     """Run the scenario's control law for its duration; 0 on a clean end."""
-    install_stop_handlers()
-    if opts.mode == "realtime":
-        sys.setswitchinterval(1e-4)  # the loop gets the GIL back quickly from the Rerun worker thread
-    opts.out_dir.mkdir(parents=True, exist_ok=True)
-    run = _ControllerRun(scn, opts)
-    code = 1
-    try:
-        if opts.mode == "lockstep":
-            run.run_lockstep()
-        else:
-            run.run_realtime()
-        run.exit_reason = "completed"
-        code = 0
-    except KeyboardInterrupt as exc:
-        run.exit_reason = f"interrupted ({exc or 'Ctrl-C'})"
-        code = 130
-    except (DriveSilent, BusBusy, ControlError) as exc:
-        run.exit_reason = f"error: {exc}"
-        print(f"hil controller: error: {exc}", file=sys.stderr)
-        code = 4
-    except Exception as exc:
-        run.exit_reason = f"error: {type(exc).__name__}: {exc}"
-        raise
-    finally:
-        run.close()
-    return code
+    return run_node("controller", opts, lambda: _ControllerRun(scn, opts),
+                    expected=(DriveSilent, BusBusy, ControlError))

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -252,8 +252,3 @@ class DbcCodec:
         if codec is None:
             raise FrameIdError(f"frame id 0x{frame_id:X} is not in {self.path.name}")
         return codec, codec.decode(data)
-
-
-def signal_order(codec: MessageCodec, names: Sequence[str]) -> tuple[int, ...]:
-    """Positions of ``names`` in the codec's value tuple (so callers can pick fields by index)."""
-    return tuple(codec.signals.index(n) for n in names)

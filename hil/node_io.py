@@ -85,3 +85,42 @@ def run_all(steps) -> None:
             first = first or exc
     if first is not None:
         raise first
+
+
+def run_node(role: str, opts: NodeOptions, make_run, expected: tuple[type[BaseException], ...] = ()) -> int:
+    """The life of one rig process: signals, the loop of its mode, and a clean end on every path.
+
+    ``make_run()`` builds the process's run object, which has ``run_lockstep()``, ``run_realtime()``,
+    ``finished() -> int`` (exit code after a normal end), ``stop(reason)`` (safe state, e.g. zero
+    torque) and ``close()`` (flush everything). Exit codes: 0 clean, 3 peer gone, 4 an ``expected``
+    error (printed as one line), 130 Ctrl-C/SIGTERM; anything else is a bug and propagates.
+    """
+    import sys
+
+    from hil.runtime import install_stop_handlers
+
+    install_stop_handlers()
+    if opts.mode == "realtime":
+        sys.setswitchinterval(1e-4)  # the loop gets the GIL back quickly from the Rerun worker thread
+    opts.out_dir.mkdir(parents=True, exist_ok=True)
+    run = make_run()
+    code = 1
+    try:
+        if opts.mode == "lockstep":
+            run.run_lockstep()
+        else:
+            run.run_realtime()
+        code = run.finished()
+    except KeyboardInterrupt as exc:
+        run.stop(f"interrupted ({exc or 'Ctrl-C'})")
+        code = 130
+    except expected as exc:
+        run.stop(f"error: {exc}")
+        print(f"hil {role}: error: {exc}", file=sys.stderr)
+        code = 4
+    except Exception as exc:
+        run.stop(f"error: {type(exc).__name__}: {exc}")
+        raise
+    finally:
+        run.close()
+    return code

@@ -13,7 +13,6 @@ import ctypes.util
 import os
 import sys
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -47,10 +46,6 @@ def set_timer_slack_ns(ns: int = 1) -> bool:
     return _LIBC.prctl(_PR_SET_TIMERSLACK, ns, 0, 0, 0) == 0
 
 
-def now_ns() -> int:
-    return time.monotonic_ns()
-
-
 def sleep_until_ns(deadline_ns: int, spin_ns: int = 0) -> None:
     """Sleep until an absolute CLOCK_MONOTONIC deadline; spin the last ``spin_ns`` for precision."""
     target = deadline_ns - spin_ns
@@ -68,20 +63,14 @@ def sleep_until_ns(deadline_ns: int, spin_ns: int = 0) -> None:
             pass
 
 
-@dataclass
-class TimingStats:
-    """Per-cycle timing samples in microseconds (NaN where not measured)."""
-
-    lateness_us: list[float] = field(default_factory=list)
-    overruns: int = 0
-
-    def percentiles(self, values: list[float] | np.ndarray) -> dict[str, float]:
-        a = np.asarray(values, dtype=float)
-        a = a[np.isfinite(a)]
-        if not a.size:
-            return {"p50": float("nan"), "p99": float("nan"), "max": float("nan"), "n": 0}
-        return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
-                "max": float(a.max()), "n": int(a.size)}
+def percentiles(values: list[float] | np.ndarray) -> dict[str, float]:
+    """p50, p99, max and count of the finite samples (NaN where a cycle was not measured)."""
+    a = np.asarray(values, dtype=float)
+    a = a[np.isfinite(a)]
+    if not a.size:
+        return {"p50": float("nan"), "p99": float("nan"), "max": float("nan"), "n": 0}
+    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
+            "max": float(a.max()), "n": int(a.size)}
 
 
 class PeriodicClock:

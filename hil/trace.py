@@ -6,7 +6,6 @@ Rerun recording is for people. Appending is a few array stores, cheap enough for
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -70,6 +69,3 @@ def load_trace(path: str | Path) -> dict[str, np.ndarray]:
     with np.load(Path(path)) as data:
         return {k: data[k] for k in data.files}
 
-
-def finite_or_nan(value: float) -> float:
-    return value if math.isfinite(value) else math.nan

@@ -13,16 +13,24 @@ the torque goes to zero and the trace, the recording and the result file are wri
 from __future__ import annotations
 
 import math
-import sys
 import time
 
 import can
 
 from hil.codec import FrameError
-from hil.node_io import BusBusy, Heartbeat, NodeOptions, make_recorder, open_node_bus, run_all, send, write_result
+from hil.node_io import (
+    BusBusy,
+    Heartbeat,
+    NodeOptions,
+    make_recorder,
+    open_node_bus,
+    run_all,
+    run_node,
+    send,
+    write_result,
+)
 from hil.protocol import DriveState, NodeState, RigProtocol, Sync
 from hil.protocol import Heartbeat as HeartbeatFrame
-from hil.runtime import install_stop_handlers
 from hil.scenario import Scenario
 from hil.signals import plant_groups, plant_row, prefixed
 from plant_emulator.node import PlantNode
@@ -107,6 +115,13 @@ class _PlantRun:
     def safe_stop(self, why: str) -> None:
         self.node.zero_torque()
         self.rec.event(f"zero torque: {why}", "WARN", self.node.period)
+
+    def stop(self, reason: str) -> None:
+        self.exit_reason = reason
+        self.safe_stop(reason)
+
+    def finished(self) -> int:
+        return 0 if self.done else 3
 
     # -- lockstep ----------------------------------------------------------------------------------
     def run_lockstep(self) -> None:
@@ -224,31 +239,5 @@ class _PlantRun:
 
 
 def run_plant(scn: Scenario, opts: NodeOptions) -> int:
-    """Run the emulator until the controller says Done; 0 on a clean end."""
-    install_stop_handlers()
-    if opts.mode == "realtime":
-        sys.setswitchinterval(1e-4)  # the loop gets the GIL back quickly from the Rerun worker thread
-    opts.out_dir.mkdir(parents=True, exist_ok=True)
-    run = _PlantRun(scn, opts)
-    code = 1
-    try:
-        if opts.mode == "lockstep":
-            run.run_lockstep()
-        else:
-            run.run_realtime()
-        code = 0 if run.done else 3
-    except KeyboardInterrupt as exc:
-        run.exit_reason = f"interrupted ({exc or 'Ctrl-C'})"
-        run.safe_stop(run.exit_reason)
-        code = 130
-    except BusBusy as exc:
-        run.exit_reason = f"error: {exc}"
-        print(f"hil plant: error: {exc}", file=sys.stderr)
-        code = 4
-    except Exception as exc:
-        run.exit_reason = f"error: {type(exc).__name__}: {exc}"
-        run.safe_stop(run.exit_reason)
-        raise
-    finally:
-        run.close()
-    return code
+    """Run the emulator until the controller says Done; 0 on a clean end, 3 if it vanished."""
+    return run_node("plant", opts, lambda: _PlantRun(scn, opts), expected=(BusBusy,))

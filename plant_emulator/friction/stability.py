@@ -124,7 +124,7 @@ def check_step(model: FrictionModel, mass: float, h: float, substeps: int | None
     if h <= h_max:
         return None
     head = (f"{key} ({model.name}): physics step h = {h:.3g} s is too large for inertia {mass:.3g} "
-            f"(stable below ~{h_max:.2g} s; ")
+            f"(stable below ~{h_max:.3g} s = {SAFETY:g} x the linear limit {h_max / SAFETY:.3g} s; ")
     if substeps is not None:
         n = min_substeps(model, mass, h * substeps)
         return head + f"raise scenario.substeps to at least {n})"
