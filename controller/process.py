@@ -28,7 +28,7 @@ from hil.node_io import (
     send,
     write_result,
 )
-from hil.protocol import DriveStatus, EncoderFb, NodeState, RigProtocol
+from hil.protocol import DriveStatus, EncoderFb, Mode, NodeState, RigProtocol
 from hil.protocol import Heartbeat as HeartbeatFrame
 from hil.rerun_log import rig_blueprint
 from hil.scenario import Scenario
@@ -84,7 +84,7 @@ class _ControllerRun:
     def heartbeat(self, state: NodeState) -> None:
         if self.hb.due(time.monotonic()):
             send(self.bus, self.proto.ctrl_hb.frame_id,
-                 self.proto.encode_heartbeat("controller", state, self.hb.counter))
+                 self.proto.encode_heartbeat("controller", state, self.hb.counter, Mode.of(self.opts.mode)))
 
     def wait_for_drive(self) -> None:
         """Handshake: a drive heartbeat must be seen before SYNC 0 (frames to nobody are lost), and
@@ -107,6 +107,9 @@ class _ControllerRun:
                 if isinstance(hb, HeartbeatFrame) and hb.state == NodeState.RUNNING:
                     raise BusBusy(f"the drive on bus {self.opts.bus!r} is already running for another "
                                   "controller; stop that run or use another bus/channel")
+                if isinstance(hb, HeartbeatFrame) and hb.mode != Mode.of(self.opts.mode):
+                    raise BusBusy(f"the drive on bus {self.opts.bus!r} runs in {Mode(hb.mode).name.lower()} "
+                                  f"mode, this controller in {self.opts.mode}: start both with the same --mode")
                 drive_ready = True
             if drive_ready and time.monotonic() - start >= listen:
                 self.owns_drive = True
@@ -244,7 +247,8 @@ class _ControllerRun:
             send(self.bus, self.proto.cmd.frame_id, self.proto.encode_cmd(0.0, self.cycles_done, False))
             for _ in range(3):  # a heartbeat can be lost on a busy bus; Done is idempotent
                 send(self.bus, self.proto.ctrl_hb.frame_id,
-                     self.proto.encode_heartbeat("controller", NodeState.DONE, self.hb.counter))
+                     self.proto.encode_heartbeat("controller", NodeState.DONE, self.hb.counter,
+                                                 Mode.of(self.opts.mode)))
                 time.sleep(0.01)
         except can.CanError as exc:
             self.rec.event(f"could not tell the drive to stop: {exc}", "ERROR", self.cycles_done)

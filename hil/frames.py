@@ -18,6 +18,17 @@ class DriveState(IntEnum):
     FAULT = 3
 
 
+class Mode(IntEnum):
+    """How a node keeps time; drive and controller must agree (heartbeats carry it)."""
+
+    LOCKSTEP = 0
+    REALTIME = 1
+
+    @classmethod
+    def of(cls, name: str) -> Mode:
+        return cls.REALTIME if name == "realtime" else cls.LOCKSTEP
+
+
 class NodeState(IntEnum):
     """Heartbeat states of both nodes."""
 
@@ -65,6 +76,7 @@ class Heartbeat:
     sender: str  # "drive" or "controller"
     state: int
     counter: int
+    mode: int = 0  # a Mode value: how the sender keeps time
 
 
 Frame = Sync | TorqueCmd | EncoderFb | DriveStatus | Heartbeat

@@ -12,10 +12,10 @@ from pathlib import Path
 from hil.codec import DbcCodec, FrameError, FrameIdError, MessageCodec
 
 # The frame types live in the pure hil.frames; re-exported so `from hil.protocol import ...` keeps working.
-from hil.frames import DriveState, DriveStatus, EncoderFb, Frame, Heartbeat, NodeState, Sync, TorqueCmd
+from hil.frames import DriveState, DriveStatus, EncoderFb, Frame, Heartbeat, Mode, NodeState, Sync, TorqueCmd
 
 __all__ = [
-    "DEFAULT_DBC", "DriveState", "DriveStatus", "EncoderFb", "Frame", "Heartbeat", "NodeState", "RigProtocol",
+    "DEFAULT_DBC", "DriveState", "DriveStatus", "EncoderFb", "Frame", "Heartbeat", "Mode", "NodeState", "RigProtocol",
     "Sync", "TorqueCmd",
 ]
 
@@ -28,8 +28,8 @@ _LAYOUT: dict[str, tuple[str, ...]] = {
     "EncoderFb": ("Position_Cnt", "Velocity_Cnt", "Fb_Sync"),
     "DriveStatus": ("Applied_Torque", "Cmd_Counter_Echo", "Drive_State", "Saturated", "Fault_Watchdog",
                     "Fault_Bad_Frame", "Status_Sync", "Rejected_Frames"),
-    "Drive_Heartbeat": ("Drive_Hb_State", "Drive_Hb_Counter"),
-    "Controller_Heartbeat": ("Ctrl_Hb_State", "Ctrl_Hb_Counter"),
+    "Drive_Heartbeat": ("Drive_Hb_State", "Drive_Hb_Counter", "Drive_Hb_Mode"),
+    "Controller_Heartbeat": ("Ctrl_Hb_State", "Ctrl_Hb_Counter", "Ctrl_Hb_Mode"),
 }
 
 
@@ -101,9 +101,9 @@ class RigProtocol:
                                   int(s.fault_watchdog), int(s.fault_bad_frame), s.sync & 0xFF,
                                   min(s.rejected_frames, 255))
 
-    def encode_heartbeat(self, sender: str, state: int, counter: int) -> bytes:
+    def encode_heartbeat(self, sender: str, state: int, counter: int, mode: int = 0) -> bytes:
         port = self.drive_hb if sender == "drive" else self.ctrl_hb
-        return port.encode(int(state), counter & 0xFF)
+        return port.encode(int(state), counter & 0xFF, int(mode))
 
     # -- decode ----------------------------------------------------------------------------------
     def decode(self, frame_id: int, data: bytes | bytearray) -> Frame:

@@ -229,8 +229,13 @@ def _check_buildable(scn: Scenario) -> None:
     from controller.laws.registry import build_law
     from controller.reference import build_reference
     from plant_emulator.friction.registry import build_friction
+    from plant_emulator.friction.stability import check_step
 
-    build_friction(Section(scn.friction, "plant.friction"))
+    model = build_friction(Section(scn.friction, "plant.friction"))
+    # a stiff contact stepped too coarsely rings or diverges: refuse it before anything runs
+    problem = check_step(model, scn.mechanics.inertia, scn.dt / scn.substeps, substeps=scn.substeps)
+    if problem:
+        raise ConfigError(problem)
     build_law(Section(scn.controller, "controller"), scn.dt)
     ref = build_reference(Section(scn.reference, "reference"))
     value = ref(0.0)

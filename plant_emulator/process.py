@@ -29,7 +29,7 @@ from hil.node_io import (
     send,
     write_result,
 )
-from hil.protocol import DriveState, NodeState, RigProtocol, Sync
+from hil.protocol import DriveState, Mode, NodeState, RigProtocol, Sync
 from hil.protocol import Heartbeat as HeartbeatFrame
 from hil.scenario import Scenario
 from hil.signals import plant_groups, plant_row, prefixed
@@ -61,6 +61,8 @@ class _PlantRun:
         self.last_rx = time.monotonic()
         self.t_origin = 0.0  # realtime: wall time of SYNC 0
         self.node.on_period_done = self.log_period
+        self.mode = Mode.of(opts.mode)
+        self.warned_mode = False
 
     # -- shared ------------------------------------------------------------------------------------
     def heartbeat(self, now: float) -> None:
@@ -70,7 +72,7 @@ class _PlantRun:
             else:
                 state = NodeState.RUNNING if self.started else NodeState.READY
             send(self.bus, self.proto.drive_hb.frame_id,
-                 self.proto.encode_heartbeat("drive", state, self.hb.counter))
+                 self.proto.encode_heartbeat("drive", state, self.hb.counter, self.mode))
 
     def answer_sync(self, cycle: int) -> None:
         fb, st = self.node.sample(cycle)
@@ -105,6 +107,13 @@ class _PlantRun:
                 if not self.started:
                     raise BusBusy(f"another drive is already on bus {self.opts.bus!r} (its heartbeat "
                                   f"0x{fid:X} is on the bus); stop it or use another bus/channel")
+                return None
+            if frame.state != NodeState.DONE and frame.mode != self.mode:
+                # the controller refuses by itself when it sees our heartbeat; the drive stays up
+                if not self.warned_mode:
+                    self.warned_mode = True
+                    self.rec.event(f"a controller in {Mode(frame.mode).name.lower()} mode is on the bus; "
+                                   f"this drive runs {self.opts.mode}", "WARN", self.node.period)
                 return None
             if frame.state == NodeState.DONE:
                 self.done = True

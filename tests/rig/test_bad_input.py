@@ -32,6 +32,9 @@ def _scenario(tmp_path: Path, old: str, new: str) -> Path:
     ("rate_hz = 100", "rate_hz = nan", "scenario.rate_hz: expected a finite number, got nan"),
     ('friction = { model = "none" }', 'friction = { model = "lugree" }', "plant.friction.model"),
     ('name = "Tt=2"', 'name = "Tt=1"', "duplicate variant name 'Tt=1'"),
+    ('inertia = 1.0\nfriction = { model = "none" }', 'inertia = 0.01\nfriction = { model = "lugre" }',
+     "plant.friction (lugre): physics step h = 0.001 s is too large for inertia 0.01"),
+    ("watchdog_timeout = 0.1", "watchdog_timeout = 0.015", "drive.watchdog_timeout: must be at least two"),
 ])
 def test_malformed_scenario_is_rejected_naming_key_and_value(tmp_path: Path, old: str, new: str,
                                                              message: str) -> None:
@@ -148,3 +151,19 @@ def test_second_controller_on_a_busy_bus_refuses_to_start(tmp_path: Path, privat
     finally:
         first.terminate()
         first.wait(timeout=30)
+
+
+@pytest.mark.bus
+def test_drive_and_controller_in_different_modes_refuse(tmp_path: Path, private_bus: str) -> None:
+    plant = subprocess.Popen(
+        [sys.executable, "-m", "hil.cli", "plant", str(WINDUP), "--variant", "Tt=1", "--mode", "realtime",
+         "--bus", private_bus, "--out", str(tmp_path / "plant"), "--rerun", "off"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        res = hil("controller", str(WINDUP), "--variant", "Tt=1", "--mode", "lockstep", "--bus", private_bus,
+                  "--out", str(tmp_path / "ctrl"), "--rerun", "off", check=False, timeout=60)
+        assert res.returncode == 4
+        assert "runs in realtime mode, this controller in lockstep" in res.stderr, res.stderr
+    finally:
+        plant.terminate()
+        plant.wait(timeout=30)

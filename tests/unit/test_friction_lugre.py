@@ -25,6 +25,7 @@ from plant_emulator.friction.reference import (
     lugre_spring_pull_explicit_euler,
     lugre_spring_pull_reference,
 )
+from plant_emulator.friction.stability import check_step, max_stable_step
 
 P = LuGreParams()   # Table I of the 1995 paper
 
@@ -176,14 +177,35 @@ def test_stick_slip_matches_radau_reference(radau, dt: float, time_tol: float, x
     assert np.max(tr.v) == pytest.approx(np.max(radau["v"]), rel=0.01)
 
 
-def test_explicit_euler_diverges_at_1khz_where_exp_z_does_not() -> None:
+def _sign_changes_after(tr, t0: float = 1.0) -> int:
+    v = tr.v[tr.t > t0]
+    v = v[np.abs(v) > 1e-5]
+    return int(np.sum(np.diff(np.sign(v)) != 0))
+
+
+def test_explicit_euler_diverges_at_1khz_where_exp_z_does_not(radau) -> None:
     x_euler = lugre_spring_pull_explicit_euler(P, dt=1e-3, t_end=T_END)
     assert not np.all(np.isfinite(x_euler))
     tr = simulate_spring_pull(LuGre(), dt=1e-3, t_end=T_END)
-    assert np.all(np.isfinite(tr.x)) and np.max(np.abs(tr.v)) < 1.0
+    # not just bounded: the same motion as the reference (a fake oscillation would also stay < 1 m/s)
+    assert len(slip_onsets(tr.t, tr.v, 0.01)) == len(slip_onsets(radau["t"], radau["v"], 0.01))
+    assert tr.v.min() > -7e-4
+    assert _sign_changes_after(tr) <= 2 * max(1, _sign_changes_after_ref(radau))
+    assert check_step(LuGre(), 1.0, 1e-3) is None
 
 
-def test_exp_z_stays_stable_at_4ms() -> None:
-    tr = simulate_spring_pull(LuGre(), dt=4e-3, t_end=T_END)
-    assert np.all(np.isfinite(tr.x)) and np.max(np.abs(tr.v)) < 1.0
-    assert len(slip_onsets(tr.t, tr.v, 0.01)) >= 2
+def _sign_changes_after_ref(radau) -> int:
+    v = radau["v"][radau["t"] > 1.0]
+    v = v[np.abs(v) > 1e-5]
+    return int(np.sum(np.diff(np.sign(v)) != 0))
+
+
+def test_exp_z_stays_right_up_to_its_stable_step(radau) -> None:
+    h = max_stable_step(LuGre(), 1.0)  # ~2 ms: the scheme's limit on a unit mass, with margin
+    tr = simulate_spring_pull(LuGre(), dt=h, t_end=T_END)
+    assert len(slip_onsets(tr.t, tr.v, 0.01)) == len(slip_onsets(radau["t"], radau["v"], 0.01))
+    assert tr.v.min() > -7e-4
+    assert _sign_changes_after(tr) <= 2 * max(1, _sign_changes_after_ref(radau))
+    bad = simulate_spring_pull(LuGre(), dt=3 * h, t_end=T_END)  # past the limit: it rings
+    assert _sign_changes_after(bad) > 10 * max(1, _sign_changes_after_ref(radau))
+
