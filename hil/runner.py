@@ -194,7 +194,7 @@ def _run_offline_variant(scn: Scenario, folder: Path, recording_id: str, req: Ru
             values = controller_row(ctr, None, r, law, False)
             if r < ptr.length:
                 values += plant_row(ptr, r, fs)
-            rec.append(r, dict(zip(keys, values, strict=False)))
+            rec.append(r, dict(zip(keys, values, strict=True)))
         for err in res.plant.errors[:20]:
             rec.event(err, "WARN")
     finally:

@@ -1,37 +1,55 @@
 """Which signals each rig process logs to Rerun, grouped into one entity (one plot) per group.
 
-Both processes and the default blueprint take their entity paths from here, so a plot of the
-controller's view (measured position) and one of the emulator's truth (true position, friction)
-line up on the same ``cycle`` and ``sim_time`` timelines.
+One table per process says, for every group, its series labels and the trace column each comes
+from; the group names, the legend labels and the per-cycle values are all derived from it, so
+they cannot drift apart. Both processes and the default blueprint take their entity paths from
+here, so the controller's view (measured position) and the emulator's truth (true position,
+friction) line up on the same ``cycle`` and ``sim_time`` timelines.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
+
+# group -> [(series label, source)]; a source is a column of the process's trace, "timing:<col>"
+# for the controller's timing trace, or None for a constant 0 (a placeholder series)
+Layout = dict[str, list[tuple[str, str | None]]]
+
+
+def plant_layout(friction_state: Sequence[str] = ()) -> Layout:
+    return {
+        "plant/position": [("true", "x"), ("measured", "x_meas"), ("anchor", "anchor")],
+        "plant/velocity": [("true", "v"), ("measured", "v_meas")],
+        "plant/torque": [("command", "command"), ("applied", "applied")],
+        "plant/friction": [("force", "friction"), ("external", "f_ext"),
+                           *[(f"state {n}", f"fs_{n}") for n in friction_state]],
+        "plant/drive": [("state", "state"), ("saturated", "saturated"), ("fault_watchdog", "fault_watchdog"),
+                        ("rejected", "rejected")],
+    }
+
+
+def controller_layout(law_signals: Sequence[str] = (), realtime: bool = False) -> Layout:
+    timing = ["wake_late_us", "rtt_us", "cmd_to_fb_us"] if realtime else ["rtt_us"]
+    return {
+        "ctrl/position": [("reference", "reference"), ("measured", "position")],
+        "ctrl/velocity": [("measured", "velocity")],
+        "ctrl/torque": [("command", "command"), ("applied", "applied")],
+        "ctrl/law": [(n, f"law_{n}") for n in law_signals] or [("none", None)],
+        "timing/controller": [(n, f"timing:{n}") for n in timing],
+    }
+
+
+def labels(layout: Layout) -> dict[str, list[str]]:
+    return {group: [label for label, _ in series] for group, series in layout.items()}
 
 
 def plant_groups(friction_state: Sequence[str] = ()) -> dict[str, list[str]]:
-    return {
-        "plant/position": ["true", "measured", "anchor"],
-        "plant/velocity": ["true", "measured"],
-        "plant/torque": ["command", "applied"],
-        "plant/friction": ["force", "external", *[f"state {n}" for n in friction_state]],
-        "plant/drive": ["state", "saturated", "fault_watchdog", "rejected"],
-    }
+    return labels(plant_layout(friction_state))
 
 
 def controller_groups(law_signals: Sequence[str] = (), realtime: bool = False) -> dict[str, list[str]]:
-    groups = {
-        "ctrl/position": ["reference", "measured"],
-        "ctrl/velocity": ["measured"],
-        "ctrl/torque": ["command", "applied"],
-        "ctrl/law": list(law_signals) or ["none"],
-    }
-    if realtime:
-        groups["timing/controller"] = ["wake_late_us", "rtt_us", "cmd_to_fb_us"]
-    else:
-        groups["timing/controller"] = ["rtt_us"]
-    return groups
+    return labels(controller_layout(law_signals, realtime))
 
 
 def prefixed(prefix: str, groups: dict[str, list[str]]) -> dict[str, list[str]]:
@@ -44,34 +62,21 @@ def blueprint_groups(law_signals: Sequence[str] = (), friction_state: Sequence[s
     return {**controller_groups(law_signals, realtime), **plant_groups(friction_state)}
 
 
+def row_values(layout: Layout, trace, r: int, timing=None) -> list[tuple[float, ...]]:
+    """The values of row r, one tuple per group in the layout's order."""
+    def value(source: str | None) -> float:
+        if source is None:
+            return 0.0
+        if source.startswith("timing:"):
+            return timing.get(r, source[7:]) if timing is not None else math.nan
+        return trace.get(r, source)
+
+    return [tuple(value(src) for _, src in series) for series in layout.values()]
+
+
 def plant_row(tr, r: int, friction_state: Sequence[str]) -> list[tuple[float, ...]]:
-    """The values of row r of a plant trace, in the order of :func:`plant_groups`."""
-    g = tr.get
-    return [
-        (g(r, "x"), g(r, "x_meas"), g(r, "anchor")),
-        (g(r, "v"), g(r, "v_meas")),
-        (g(r, "command"), g(r, "applied")),
-        (g(r, "friction"), g(r, "f_ext"), *[g(r, f"fs_{n}") for n in friction_state]),
-        (g(r, "state"), g(r, "saturated"), g(r, "fault_watchdog"), g(r, "rejected")),
-    ]
+    return row_values(plant_layout(friction_state), tr, r)
 
 
-def controller_row(tr, timing, r: int, law_signals: Sequence[str], realtime: bool
-                   ) -> list[tuple[float, ...]]:
-    """The values of row r of a controller trace (+ timing trace), in the order of
-    :func:`controller_groups`."""
-    g = tr.get
-    law = tuple(g(r, f"law_{n}") for n in law_signals) or (0.0,)
-    if timing is None:
-        t = (float("nan"),) * (3 if realtime else 1)
-    elif realtime:
-        t = (timing.get(r, "wake_late_us"), timing.get(r, "rtt_us"), timing.get(r, "cmd_to_fb_us"))
-    else:
-        t = (timing.get(r, "rtt_us"),)
-    return [
-        (g(r, "reference"), g(r, "position")),
-        (g(r, "velocity"),),
-        (g(r, "command"), g(r, "applied")),
-        law,
-        t,
-    ]
+def controller_row(tr, timing, r: int, law_signals: Sequence[str], realtime: bool) -> list[tuple[float, ...]]:
+    return row_values(controller_layout(law_signals, realtime), tr, r, timing)
