@@ -9,13 +9,9 @@ import pytest
 
 from hil.runtime import read_json
 from hil.trace import load_trace
-from tests.rigutil import SCENARIOS, hil
+from tests.rigutil import SCENARIOS, assert_same_traces, hil
 
 pytestmark = pytest.mark.bus
-
-
-def _same(a: np.ndarray, b: np.ndarray) -> bool:
-    return a.shape == b.shape and bool(np.all((a == b) | (np.isnan(a) & np.isnan(b))))
 
 
 @pytest.mark.parametrize("variant", ["no anti-windup", "Tt=1"])
@@ -25,12 +21,7 @@ def test_lockstep_over_bus_equals_offline_sample_for_sample(tmp_path: Path, priv
     hil(*common, "--mode", "offline", "--out", str(tmp_path / "off"))
     hil(*common, "--mode", "lockstep", "--bus", private_bus, "--out", str(tmp_path / "bus"))
     folder = variant.replace(" ", "_")
-    for role in ("controller", "plant"):
-        off = load_trace(tmp_path / "off" / folder / f"{role}.npz")
-        bus = load_trace(tmp_path / "bus" / folder / f"{role}.npz")
-        assert off.keys() == bus.keys()
-        for col in off:
-            assert _same(off[col], bus[col]), f"{role}.{col} differs between offline and lockstep"
+    assert_same_traces(tmp_path / "off", tmp_path / "bus", variant)
     ctrl = load_trace(tmp_path / "bus" / folder / "controller.npz")
     assert len(ctrl["t"]) == 1200 and np.all(np.isfinite(ctrl["position"]))
     # the run really moved and really saturated: the comparison is not between two flat lines

@@ -22,7 +22,7 @@ from hil.runner import RunOutcome, RunRequest, VariantOutcome, run
 from hil.runtime import read_json, slug
 from hil.scenario import load_scenarios, scenarios_from_dict
 from hil.trace import load_trace
-from tests.rigutil import SCENARIOS, hil
+from tests.rigutil import SCENARIOS, assert_same_traces, hil
 
 FILES = ("control_hunting", "control_velocity", "control_statespace", "control_cascade")
 
@@ -176,10 +176,6 @@ def test_cascade_outer_integrator_stays_bounded(cascade: dict[str, VariantOutcom
 
 
 # -- lockstep over a real bus equals offline --------------------------------------------------------
-def _same(a: np.ndarray, b: np.ndarray) -> bool:
-    return a.shape == b.shape and bool(np.all((a == b) | (np.isnan(a) & np.isnan(b))))
-
-
 @pytest.mark.bus
 def test_lockstep_equals_offline_with_a_compensator(tmp_path: Path, private_bus: str) -> None:
     variant = "P + estimation"
@@ -188,12 +184,7 @@ def test_lockstep_equals_offline_with_a_compensator(tmp_path: Path, private_bus:
     hil(*common, "--mode", "offline", "--out", str(tmp_path / "off"))
     hil(*common, "--mode", "lockstep", "--bus", private_bus, "--out", str(tmp_path / "bus"))
     folder = slug(variant)
-    for role in ("controller", "plant"):
-        off = load_trace(tmp_path / "off" / folder / f"{role}.npz")
-        bus = load_trace(tmp_path / "bus" / folder / f"{role}.npz")
-        assert off.keys() == bus.keys()
-        for col in off:
-            assert _same(off[col], bus[col]), f"{role}.{col} differs between offline and lockstep"
+    assert_same_traces(tmp_path / "off", tmp_path / "bus", variant)
     ctrl = load_trace(tmp_path / "bus" / folder / "controller.npz")
     assert len(ctrl["t"]) == 800  # 4 s at 200 Hz
     assert abs(ctrl["law_adaptive_coulomb.a_hat"][-1] - 1.0) < 0.05  # the estimator really ran

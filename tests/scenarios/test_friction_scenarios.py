@@ -24,7 +24,7 @@ from hil.scenario import Scenario, load_scenarios
 from hil.trace import load_trace
 from plant_emulator.friction.experiments import breakaway_force, frictional_lag, loop_area, slip_onsets
 from plant_emulator.friction.registry import build_friction, make_friction
-from tests.rigutil import SCENARIOS, hil
+from tests.rigutil import SCENARIOS, assert_same_traces, hil
 
 
 def _offline(scenario: str, variants: list[str], out: Path, duration: float | None = None
@@ -259,10 +259,6 @@ def test_scenario_files_parse_and_say_what_they_are() -> None:
 
 
 # -- lockstep over a real bus equals offline --------------------------------------------------------
-def _same(a: np.ndarray, b: np.ndarray) -> bool:
-    return a.shape == b.shape and bool(np.all((a == b) | (np.isnan(a) & np.isnan(b))))
-
-
 @pytest.mark.bus
 def test_stickslip_lockstep_over_bus_equals_offline(tmp_path: Path, private_bus: str) -> None:
     common = ["run", str(SCENARIOS / STICKSLIP), "--variant", "lugre short", "--duration", "3",
@@ -270,12 +266,7 @@ def test_stickslip_lockstep_over_bus_equals_offline(tmp_path: Path, private_bus:
     hil(*common, "--mode", "offline", "--out", str(tmp_path / "off"))
     hil(*common, "--mode", "lockstep", "--bus", private_bus, "--out", str(tmp_path / "bus"), "--no-bus-log")
     folder = slug("lugre short")
-    for role in ("controller", "plant"):
-        off = load_trace(tmp_path / "off" / folder / f"{role}.npz")
-        bus = load_trace(tmp_path / "bus" / folder / f"{role}.npz")
-        assert off.keys() == bus.keys()
-        for col in off:
-            assert _same(off[col], bus[col]), f"{role}.{col} differs between offline and lockstep"
+    assert_same_traces(tmp_path / "off", tmp_path / "bus", "lugre short")
     plant = load_trace(tmp_path / "bus" / folder / "plant.npz")
     ok = np.isfinite(plant["t"])
     # the compared run really stick-slips: two slips at the stiffer spring's ~1.45 s period

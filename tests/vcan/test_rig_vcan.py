@@ -19,26 +19,18 @@ import pytest
 from hil.protocol import RigProtocol
 from hil.runtime import read_json
 from hil.trace import load_trace
-from tests.rigutil import ROOT, SCENARIOS, hil
+from tests.rigutil import ROOT, SCENARIOS, assert_same_traces, hil
 
 pytestmark = pytest.mark.vcan
 WINDUP = str(SCENARIOS / "windup.toml")
 DBC = ROOT / "dbc" / "canhil.dbc"
 
 
-def _same(a: np.ndarray, b: np.ndarray) -> bool:
-    return a.shape == b.shape and bool(np.all((a == b) | (np.isnan(a) & np.isnan(b))))
-
-
 def test_lockstep_on_vcan_equals_offline(tmp_path: Path, vcan_channel: str) -> None:
     common = ["run", WINDUP, "--variant", "Tt=1", "--duration", "4", "--rerun", "off"]
     hil(*common, "--mode", "offline", "--out", str(tmp_path / "off"))
     hil(*common, "--mode", "lockstep", "--bus", f"socketcan:{vcan_channel}", "--out", str(tmp_path / "bus"))
-    for role in ("controller", "plant"):
-        off = load_trace(tmp_path / "off" / "Tt=1" / f"{role}.npz")
-        bus = load_trace(tmp_path / "bus" / "Tt=1" / f"{role}.npz")
-        for col in off:
-            assert _same(off[col], bus[col]), f"{role}.{col} differs over SocketCAN"
+    assert_same_traces(tmp_path / "off", tmp_path / "bus", "Tt=1", "offline and lockstep over SocketCAN")
     summary = read_json(tmp_path / "bus" / "summary.json")
     assert summary["bus"] == f"socketcan:{vcan_channel}" and summary["ok"]
 
