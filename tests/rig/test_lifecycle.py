@@ -151,3 +151,20 @@ def test_a_law_that_yields_nan_or_inf_never_reaches_the_drive(tmp_path: Path, pr
     off = hil("run", str(scenario), "--variant", "Tt=1", "--mode", "offline", "--out", str(tmp_path / "off"),
               "--rerun", "off", check=False)
     assert off.returncode == 4 and "returned nan" in off.stderr and "Traceback" not in off.stderr
+
+
+def test_default_blueprint_plots_entities_that_the_recording_has(tmp_path: Path) -> None:
+    from hil.recording import list_entities
+    from hil.rerun_log import rig_blueprint
+    from hil.signals import blueprint_groups
+
+    hil("run", WINDUP, "--mode", "offline", "--variant", "Tt=1", "--variant", "no anti-windup",
+        "--duration", "2", "--out", str(tmp_path))
+    entities = set(list_entities(tmp_path / "recording.rrd"))
+    law = [k[4:] for k in load_trace(tmp_path / "Tt=1" / "controller.npz") if k.startswith("law_")]
+    blueprint = rig_blueprint(["Tt=1", "no_anti-windup"], blueprint_groups(law))
+    views = [v for c in blueprint.root_container.contents for v in c.contents if hasattr(v, "origin")]
+    plotted = [p for v in views if type(v).__name__ == "TimeSeriesView" for p in v.contents]
+    assert len(plotted) >= 18
+    missing = sorted(set(plotted) - entities)
+    assert not missing, f"blueprint plots entities the recording lacks: {missing}"
