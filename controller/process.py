@@ -33,7 +33,7 @@ from hil.protocol import Heartbeat as HeartbeatFrame
 from hil.rerun_log import rig_blueprint
 from hil.scenario import Scenario
 from hil.scheduler import PeriodicClock, percentiles, try_realtime_priority
-from hil.signals import blueprint_groups, controller_groups, controller_row, prefixed
+from hil.signals import blueprint_groups, controller_layout, labels, prefixed, row_values
 from hil.trace import Trace
 
 TIMING_COLUMNS = ("wake_late_us", "rtt_us", "cmd_to_fb_us", "overrun")
@@ -54,7 +54,8 @@ class _ControllerRun:
         self.other_ctrl_id = p.ctrl_hb.frame_id
         self._bus_ids = [self.fb_id, self.st_id, self.hb_id, self.other_ctrl_id]
         realtime = opts.mode == "realtime"
-        self.groups = prefixed(opts.prefix, controller_groups(self.node.signal_names, realtime))
+        self.layout = controller_layout(self.node.signal_names, realtime)  # built once, used every cycle
+        self.groups = prefixed(opts.prefix, labels(self.layout))
         self.g = list(self.groups)
         blueprint = None
         if opts.send_blueprint:
@@ -169,8 +170,7 @@ class _ControllerRun:
         rtt = (t_rx - t_sync) / 1e3
         self.timing.put(k, {"wake_late_us": late_ns / 1e3, "rtt_us": rtt, "cmd_to_fb_us": cmd_lat,
                             "overrun": 0.0})
-        values = controller_row(self.node.trace, self.timing, k, self.node.signal_names,
-                                self.opts.mode == "realtime")
+        values = row_values(self.layout, self.node.trace, k, self.timing)
         self.rec.append(k, dict(zip(self.g, values, strict=True)))
         self.cycles_done = k + 1
 

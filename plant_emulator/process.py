@@ -32,7 +32,7 @@ from hil.node_io import (
 from hil.protocol import DriveState, Mode, NodeState, RigProtocol, Sync
 from hil.protocol import Heartbeat as HeartbeatFrame
 from hil.scenario import Scenario
-from hil.signals import plant_groups, plant_row, prefixed
+from hil.signals import labels, plant_layout, prefixed, row_values
 from plant_emulator.node import PlantNode
 
 
@@ -45,7 +45,8 @@ class _PlantRun:
         # drive heartbeats too: a second drive answering the same SYNCs would corrupt both runs
         self.ids = {"cmd": p.cmd.frame_id, "sync": p.sync.frame_id, "ctrl_hb": p.ctrl_hb.frame_id,
                     "drive_hb": p.drive_hb.frame_id}
-        self.groups = prefixed(opts.prefix, plant_groups(self.node.friction_state_names))
+        self.layout = plant_layout(self.node.friction_state_names)  # built once, used every period
+        self.groups = prefixed(opts.prefix, labels(self.layout))
         self.rec = make_recorder("plant", opts, self.groups, scn.dt)
         try:
             self.bus = open_node_bus(opts, list(self.ids.values()))
@@ -82,7 +83,7 @@ class _PlantRun:
 
     def log_period(self, row: int) -> None:
         """A completed period goes to Rerun (truth at its start, what the drive applied over it)."""
-        values = plant_row(self.node.trace, row, self.node.friction_state_names)
+        values = row_values(self.layout, self.node.trace, row)
         self.rec.append(row, dict(zip(self.g, values, strict=True)))
 
     def on_frame(self, msg: can.Message, sim_now: float) -> Sync | None:
