@@ -179,13 +179,14 @@ class _PlantRun:
     # -- realtime ----------------------------------------------------------------------------------
     def run_realtime(self) -> None:
         t_start = time.monotonic()
-        h = self.node.h
         while not self.done:
             now = time.monotonic()
             self.heartbeat(now)
             if self.started:
                 self.catch_up(now)
-                next_tick = self.t_origin + (self.node.substep + 1) * h
+                # wake once per control period (watchdog, logging); frames wake it in between and
+                # catch the physics up to their arrival at substep resolution
+                next_tick = self.t_origin + (self.node.period + 1) * self.scn.dt
                 timeout = max(0.0, min(next_tick - now, self.hb.next - now))
             else:
                 timeout = max(0.0, min(self.hb.next - now, 0.1))

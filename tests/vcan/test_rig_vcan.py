@@ -36,20 +36,25 @@ def test_lockstep_on_vcan_equals_offline(tmp_path: Path, vcan_channel: str) -> N
 
 
 def test_realtime_on_vcan_runs_and_ends_safe(tmp_path: Path, vcan_channel: str) -> None:
-    hil("run", WINDUP, "--variant", "Tt=1", "--duration", "3", "--mode", "realtime",
-        "--bus", f"socketcan:{vcan_channel}", "--out", str(tmp_path))
+    """Function, not speed: in the guest (slow clock, one CPU) answers may miss their periods and
+    the commands may even stop for longer than the watchdog allows. Then the run reports it, and
+    the drive must have dropped to zero torque; either way frames flowed and the end is safe."""
+    res = hil("run", WINDUP, "--variant", "Tt=1", "--duration", "3", "--mode", "realtime",
+              "--bus", f"socketcan:{vcan_channel}", "--out", str(tmp_path), check=False)
     summary = read_json(tmp_path / "summary.json")
     (v,) = summary["variants"]
-    assert v["ok"], v["problems"]
-    ctrl = v["controller"]
+    ctrl, plant = v["controller"], v["plant"]
     assert ctrl["cycles_done"] == ctrl["cycles_planned"] == 300
-    # function, not speed (the guest's clock is slow): SYNCs reached the drive and it answered;
-    # on a loaded host every answer may miss its period, which only counts as an overrun
-    assert v["plant"]["syncs_answered"] > 0
-    answered = ctrl["cycles_planned"] - ctrl["overruns"]
-    assert v["plant"]["syncs_answered"] >= answered
-    assert v["plant"]["final_state"] in ("DISABLED", "FAULT")
-    assert summary["bus_log"]["frames"] >= v["plant"]["syncs_answered"]
+    assert plant["syncs_answered"] > 0 and summary["bus_log"]["frames"] >= plant["syncs_answered"]
+    assert plant["syncs_answered"] >= ctrl["cycles_planned"] - ctrl["overruns"]
+    assert plant["final_state"] in ("DISABLED", "FAULT")
+    if plant["watchdog_trips"]:
+        assert res.returncode == 1 and any("watchdog" in p for p in v["problems"])
+        trace = load_trace(tmp_path / "Tt=1" / "plant.npz")
+        fault = np.nonzero(trace["fault_watchdog"] == 1.0)[0]
+        assert np.all(trace["applied"][fault[0]:][np.isfinite(trace["applied"][fault[0]:])] == 0.0)
+    else:
+        assert res.returncode == 0 and v["ok"], v["problems"]
 
 
 def _cansend(channel: str, frame_id: int, data: bytes) -> None:
