@@ -22,6 +22,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import can
+import numpy as np
 
 from hil.busspec import FALLBACK_SPEC, default_bus_spec, open_bus
 from hil.config import ConfigError
@@ -299,14 +300,8 @@ def _metrics(scn: Scenario, folder: Path) -> dict:
     timing_path = folder / "timing.npz"
     if timing_path.exists():
         timing = load_trace(timing_path)
-        out["overruns"] = int(sum(timing.get("overrun", [])[~_nan(timing.get("overrun", []))]))
+        out["overruns"] = int(np.nansum(timing["overrun"])) if "overrun" in timing else 0
     return out
-
-
-def _nan(a):
-    import numpy as np
-
-    return np.isnan(np.asarray(a, dtype=float))
 
 
 def _linger(server: LiveServer, echo) -> None:
