@@ -150,64 +150,89 @@ def _check_range(msg: str, sig: str, value: Number, lo: float, hi: float) -> Non
         raise SignalRangeError(f"{msg}.{sig} = {value!r} is outside the DBC range [{lo:g}, {hi:g}]")
 
 
+def _int_literal(value: Any, what: str) -> str:
+    """A DBC integer (bit position, length) as source text; anything but a plain int is refused."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise DbcError(f"{what} is {value!r}, not an integer")
+    return repr(int(value))
+
+
+def _float_literal(value: Any, what: str) -> str:
+    """A DBC scale or offset as source text: a finite int or float, rendered by repr of the number."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise DbcError(f"{what} is {value!r}, not a finite number")
+    return repr(int(value)) if isinstance(value, int) else repr(float(value))
+
+
 def _compile(msg: Any, limits: Mapping[str, tuple[float, float]]) -> tuple[Callable, Callable]:
-    """Generate encode(*values) -> bytes and decode(data) -> tuple for one message."""
-    n = msg.length
+    """Generate encode(*values) -> bytes and decode(data) -> tuple for one message.
+
+    The generated source holds only identifiers of our own and numbers rendered by ``repr`` of an
+    int or float. Names from the DBC (message, signal) reach the code as values in its namespace,
+    never as source text: a hostile DBC or KCD file cannot inject code.
+    """
+    n = _int_literal(msg.length, f"message {msg.name!r} length")
     enc_args = ", ".join(f"v{i}" for i in range(len(msg.signals)))
     enc: list[str] = [f"def encode({enc_args}):"]
     dec: list[str] = [
         "def decode(data):",
         f"    if len(data) != {n}:",
-        f"        raise FrameLengthError('{msg.name}: frame of %d bytes, the DBC says {n}' % len(data))",
+        f"        raise FrameLengthError(MSG + ': frame of %d bytes, the DBC says {n}' % len(data))",
         "    raw = _from_bytes(data, 'little')",
     ]
     parts: list[str] = []
     outs: list[str] = []
-    consts: dict[str, Any] = {}
+    consts: dict[str, Any] = {"MSG": str(msg.name)}
     for i, sig in enumerate(msg.signals):
+        what = f"signal {sig.name!r} of {msg.name!r}"
+        start = _int_literal(sig.start, f"{what} start bit")
+        length = int(_int_literal(sig.length, f"{what} length"))
+        scale = _float_literal(sig.scale, f"{what} scale")
+        offset = _float_literal(sig.offset, f"{what} offset")
         lo, hi = limits[sig.name]
-        consts[f"LO{i}"], consts[f"HI{i}"] = lo, hi
-        mask = (1 << sig.length) - 1
-        enc.append(f"    if not (LO{i} <= v{i} <= HI{i}): _range('{msg.name}', '{sig.name}', v{i}, LO{i}, HI{i})")
+        consts[f"LO{i}"], consts[f"HI{i}"], consts[f"SIG{i}"] = lo, hi, str(sig.name)
+        mask = (1 << length) - 1
+        enc.append(f"    if not (LO{i} <= v{i} <= HI{i}): _range(MSG, SIG{i}, v{i}, LO{i}, HI{i})")
         identity = sig.scale == 1 and sig.offset == 0
         if sig.is_float:
-            fmt = "<f" if sig.length == 32 else "<d"
+            fmt = "<f" if length == 32 else "<d"
             consts[f"PK{i}"] = struct.Struct(fmt).pack
-            consts[f"UP{i}"] = struct.Struct("<I" if sig.length == 32 else "<Q").unpack
-            consts[f"FPK{i}"] = struct.Struct("<I" if sig.length == 32 else "<Q").pack
+            consts[f"UP{i}"] = struct.Struct("<I" if length == 32 else "<Q").unpack
+            consts[f"FPK{i}"] = struct.Struct("<I" if length == 32 else "<Q").pack
             consts[f"FUP{i}"] = struct.Struct(fmt).unpack
-            phys = f"v{i}" if identity else f"((v{i} - {sig.offset!r}) / {sig.scale!r})"
+            phys = f"v{i}" if identity else f"((v{i} - {offset}) / {scale})"
             enc.append(f"    r{i} = UP{i}(PK{i}({phys}))[0]")
-            dec.append(f"    r{i} = FUP{i}(FPK{i}((raw >> {sig.start}) & {mask}))[0]")
+            dec.append(f"    r{i} = FUP{i}(FPK{i}((raw >> {start}) & {mask}))[0]")
         else:
             if identity:
                 enc.append(f"    r{i} = round(v{i})")
             elif sig.offset == 0 and float(sig.scale).is_integer():
                 # cantools' LinearIntegerConversion keeps exact integer division when possible
-                enc.append(f"    r{i} = _lin_int(v{i}, {int(sig.scale)}, 0)")
+                enc.append(f"    r{i} = _lin_int(v{i}, {int(sig.scale)!r}, 0)")
             else:
-                enc.append(f"    r{i} = round((v{i} - {sig.offset!r}) / {sig.scale!r})")
-            dec.append(f"    r{i} = (raw >> {sig.start}) & {mask}")
+                enc.append(f"    r{i} = round((v{i} - {offset}) / {scale})")
+            dec.append(f"    r{i} = (raw >> {start}) & {mask}")
             if sig.is_signed:
-                dec.append(f"    if r{i} & {1 << (sig.length - 1)}: r{i} -= {1 << sig.length}")
-        parts.append(f"((r{i} & {mask}) << {sig.start})")
+                dec.append(f"    if r{i} & {1 << (length - 1)}: r{i} -= {1 << length}")
+        parts.append(f"((r{i} & {mask}) << {start})")
         if identity:
             dec.append(f"    p{i} = r{i}")
         else:
-            dec.append(f"    p{i} = r{i} * {sig.scale!r} + {sig.offset!r}")
-        dec.append(f"    if not (LO{i} <= p{i} <= HI{i}): _range('{msg.name}', '{sig.name}', p{i}, LO{i}, HI{i})")
+            dec.append(f"    p{i} = r{i} * {scale} + {offset}")
+        dec.append(f"    if not (LO{i} <= p{i} <= HI{i}): _range(MSG, SIG{i}, p{i}, LO{i}, HI{i})")
         outs.append(f"p{i}")
     enc.append(f"    return ({' | '.join(parts) or '0'}).to_bytes({n}, 'little')")
     dec.append(f"    return ({', '.join(outs)}{',' if len(outs) == 1 else ''})")
     src = "\n".join(enc) + "\n\n" + "\n".join(dec) + "\n"
     namespace: dict[str, Any] = {
+        "__builtins__": {"round": round, "len": len},
         "_from_bytes": int.from_bytes,
         "_range": _raise_range,
         "_lin_int": _linear_int_raw,
         "FrameLengthError": FrameLengthError,
         **consts,
     }
-    exec(compile(src, f"<canhil codec {msg.name}>", "exec"), namespace)
+    exec(compile(src, "<canhil codec>", "exec"), namespace)
     return namespace["encode"], namespace["decode"]
 
 
