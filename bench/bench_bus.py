@@ -23,7 +23,7 @@ import time
 import can
 import numpy as np
 
-from hil.busspec import open_bus, socketcan_problem
+from hil.bus.spec import open_bus, socketcan_problem
 
 PING, PONG, STOP = 0x100, 0x200, 0x7FF
 WARMUP = 200

@@ -21,12 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.busspec import default_bus_spec
-from hil.offline import run_offline
-from hil.rerun_log import LiveSpec
-from hil.runner import RunRequest, run
+from hil.bus.spec import default_bus_spec
+from hil.clock import PeriodicClock
+from hil.log.rerun_log import LiveSpec
+from hil.run.offline import run_offline
+from hil.run.runner import RunRequest, run
 from hil.scenario import load_scenarios
-from hil.scheduler import PeriodicClock
 
 SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "bench_1khz.toml"
 

@@ -12,9 +12,9 @@ from controller.laws.base import Measurement
 from controller.laws.registry import build_law
 from controller.reference import build_reference
 from hil.config import Section
-from hil.protocol import DriveStatus, EncoderFb, RigProtocol
+from hil.log.trace import Trace
 from hil.scenario import Scenario
-from hil.trace import Trace
+from hil.wire.protocol import DriveStatus, EncoderFb, RigProtocol
 
 CONTROLLER_COLUMNS = ("t", "reference", "position", "velocity", "command", "applied", "saturated",
                       "drive_state", "fault_watchdog", "rejected", "clamped")

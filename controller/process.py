@@ -16,8 +16,11 @@ import time
 import can
 
 from controller.node import ControlError, ControllerNode
-from hil.codec import FrameError
-from hil.node_io import (
+from hil.clock import PeriodicClock, percentiles, try_realtime_priority
+from hil.log.layout import blueprint_groups, controller_layout, labels, prefixed, row_values
+from hil.log.rerun_log import rig_blueprint
+from hil.log.trace import Trace
+from hil.process.node_io import (
     BusBusy,
     Heartbeat,
     NodeOptions,
@@ -28,13 +31,10 @@ from hil.node_io import (
     send,
     write_result,
 )
-from hil.protocol import DriveStatus, EncoderFb, Mode, NodeState, RigProtocol
-from hil.protocol import Heartbeat as HeartbeatFrame
-from hil.rerun_log import rig_blueprint
 from hil.scenario import Scenario
-from hil.scheduler import PeriodicClock, percentiles, try_realtime_priority
-from hil.signals import blueprint_groups, controller_layout, labels, prefixed, row_values
-from hil.trace import Trace
+from hil.wire.codec import FrameError
+from hil.wire.protocol import DriveStatus, EncoderFb, Mode, NodeState, RigProtocol
+from hil.wire.protocol import Heartbeat as HeartbeatFrame
 
 TIMING_COLUMNS = ("wake_late_us", "rtt_us", "cmd_to_fb_us", "overrun")
 

@@ -6,11 +6,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from hil.busspec import BusError
-from hil.codec import DbcError, FrameError
+from hil.bus.spec import BusError
 from hil.config import ConfigError
-from hil.protocol import DEFAULT_DBC
-from hil.rerun_log import add_rerun_argument
+from hil.log.rerun_log import add_rerun_argument
+from hil.wire.codec import DbcError, FrameError
+from hil.wire.protocol import DEFAULT_DBC
 
 EPILOG = """\
 examples:
@@ -98,12 +98,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_compare)
 
     try:
-        from hil import cli_vcan
+        from hil.vcan import cli as cli_vcan
         cli_vcan.register(sub)
     except ImportError:  # pragma: no cover - the vcan tool is optional at import time
         pass
     try:
-        from hil import replay
+        from hil.log import replay
         replay.register(sub)
     except ImportError:  # pragma: no cover
         pass
@@ -111,8 +111,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from hil.runner import RunRequest, format_table, run
-    from hil.runtime import install_stop_handlers
+    from hil.process.runtime import install_stop_handlers
+    from hil.run.runner import RunRequest, format_table, run
 
     install_stop_handlers()  # SIGTERM stops the children and keeps the results, like Ctrl-C
     req = RunRequest(scenario=args.scenario, mode=args.mode, bus=args.bus, variants=args.variant,
@@ -135,11 +135,11 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_node(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from hil.busspec import default_bus_spec
-    from hil.node_io import NodeOptions
-    from hil.rerun_log import new_recording_id
-    from hil.runner import check_duration, default_out_dir
-    from hil.runtime import slug
+    from hil.bus.spec import default_bus_spec
+    from hil.log.rerun_log import new_recording_id
+    from hil.process.node_io import NodeOptions
+    from hil.process.runtime import slug
+    from hil.run.runner import check_duration, default_out_dir
     from hil.scenario import load_scenarios
 
     scenarios = load_scenarios(args.scenario, [args.variant] if args.variant else None)
@@ -199,8 +199,8 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from hil.runner import RunOutcome, VariantOutcome, format_table
-    from hil.runtime import read_json
+    from hil.process.runtime import read_json
+    from hil.run.runner import RunOutcome, VariantOutcome, format_table
 
     for path in args.runs:
         summary = path / "summary.json" if path.is_dir() else path

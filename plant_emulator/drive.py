@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from hil.frames import DriveState, TorqueCmd  # not hil.protocol: that pulls in cantools and python-can
+from hil.wire.frames import DriveState, TorqueCmd  # not hil.wire.protocol: that pulls in cantools and python-can
 
 # Slack on the watchdog comparison: in lockstep both times are period * dt, and float rounding of
 # (p * dt - k * dt) must not decide whether "exactly the timeout" trips (it did for ~40% of k).

@@ -9,11 +9,11 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from hil.codec import FrameError
 from hil.config import Section
-from hil.protocol import DriveState, DriveStatus, RigProtocol, TorqueCmd
+from hil.log.trace import Trace
 from hil.scenario import Scenario
-from hil.trace import Trace
+from hil.wire.codec import FrameError
+from hil.wire.protocol import DriveState, DriveStatus, RigProtocol, TorqueCmd
 from plant_emulator.drive import EmulatedDrive
 from plant_emulator.friction.registry import build_friction
 from plant_emulator.mechanics import Axis

@@ -17,8 +17,8 @@ import time
 
 import can
 
-from hil.codec import FrameError
-from hil.node_io import (
+from hil.log.layout import labels, plant_layout, prefixed, row_values
+from hil.process.node_io import (
     BusBusy,
     Heartbeat,
     NodeOptions,
@@ -29,10 +29,10 @@ from hil.node_io import (
     send,
     write_result,
 )
-from hil.protocol import DriveState, Mode, NodeState, RigProtocol, Sync
-from hil.protocol import Heartbeat as HeartbeatFrame
 from hil.scenario import Scenario
-from hil.signals import labels, plant_layout, prefixed, row_values
+from hil.wire.codec import FrameError
+from hil.wire.protocol import DriveState, Mode, NodeState, RigProtocol, Sync
+from hil.wire.protocol import Heartbeat as HeartbeatFrame
 from plant_emulator.node import PlantNode
 
 

@@ -27,8 +27,8 @@ def assert_same_traces(run_a: Path, run_b: Path, variant: str, what: str = "offl
     (NaN equal to NaN): the check that the bus path changes nothing."""
     import numpy as np
 
-    from hil.runtime import slug
-    from hil.trace import load_trace
+    from hil.log.trace import load_trace
+    from hil.process.runtime import slug
 
     for role in ("controller", "plant"):
         a = load_trace(run_a / slug(variant) / f"{role}.npz")

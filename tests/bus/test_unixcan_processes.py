@@ -17,15 +17,15 @@ from collections.abc import Iterator
 import can
 import pytest
 
-from hil import unixcan
-from hil.unixcan import UnixCanBus
+from hil.bus import unixcan
+from hil.bus.unixcan import UnixCanBus
 
 pytestmark = pytest.mark.bus
 
 # Echo server: answers ping k (id 0x100) with pong (id 0x200) carrying k and 2k; checks the order.
 ECHO = r"""
 import sys, can
-from hil.unixcan import UnixCanBus
+from hil.bus.unixcan import UnixCanBus
 n, channel = int(sys.argv[1]), sys.argv[2]
 bus = UnixCanBus(channel)
 print("ready", flush=True)
@@ -45,7 +45,7 @@ bus.shutdown()
 # Floods 5000 numbered frames as fast as it can; the parent must see all of them, in order.
 FLOOD = r"""
 import sys, can
-from hil.unixcan import UnixCanBus
+from hil.bus.unixcan import UnixCanBus
 bus = UnixCanBus("rig")
 print("ready", flush=True)
 sys.stdin.readline()  # go
@@ -57,7 +57,7 @@ bus.shutdown()
 
 SLEEPER = r"""
 import time
-from hil.unixcan import UnixCanBus
+from hil.bus.unixcan import UnixCanBus
 bus = UnixCanBus("rig")
 print("ready", flush=True)
 time.sleep(60)

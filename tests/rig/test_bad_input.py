@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from hil.busspec import open_bus
-from hil.protocol import RigProtocol
-from hil.runtime import read_json
+from hil.bus.spec import open_bus
+from hil.process.runtime import read_json
+from hil.wire.protocol import RigProtocol
 from tests.rigutil import ROOT, SCENARIOS, hil
 
 WINDUP = SCENARIOS / "windup.toml"

@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil.recording import read_scalars, read_text_logs, recording_ids
-from hil.runtime import read_json
-from hil.trace import load_trace
+from hil.log.recording import read_scalars, read_text_logs, recording_ids
+from hil.log.trace import load_trace
+from hil.process.runtime import read_json
 from tests.rigutil import ROOT, SCENARIOS, hil
 
 pytestmark = pytest.mark.bus
@@ -154,9 +154,9 @@ def test_a_law_that_yields_nan_or_inf_never_reaches_the_drive(tmp_path: Path, pr
 
 
 def test_default_blueprint_plots_entities_that_the_recording_has(tmp_path: Path) -> None:
-    from hil.recording import list_entities
-    from hil.rerun_log import rig_blueprint
-    from hil.signals import blueprint_groups
+    from hil.log.layout import blueprint_groups
+    from hil.log.recording import list_entities
+    from hil.log.rerun_log import rig_blueprint
 
     hil("run", WINDUP, "--mode", "offline", "--variant", "Tt=1", "--variant", "no anti-windup",
         "--duration", "2", "--out", str(tmp_path))

@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil.recording import read_scalars, recording_ids
-from hil.rerun_log import _rerun_cli
-from hil.trace import load_trace
+from hil.log.recording import read_scalars, recording_ids
+from hil.log.rerun_log import _rerun_cli
+from hil.log.trace import load_trace
 from tests.rigutil import SCENARIOS, hil
 
 pytestmark = pytest.mark.bus

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil.runtime import read_json
-from hil.trace import load_trace
+from hil.log.trace import load_trace
+from hil.process.runtime import read_json
 from tests.rigutil import SCENARIOS, assert_same_traces, hil
 
 pytestmark = pytest.mark.bus

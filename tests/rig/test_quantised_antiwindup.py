@@ -9,7 +9,7 @@ import tomllib
 
 import numpy as np
 
-from hil.offline import run_offline
+from hil.run.offline import run_offline
 from hil.scenario import scenarios_from_dict
 from tests.rigutil import SCENARIOS
 

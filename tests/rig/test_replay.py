@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil.recording import read_scalars, read_text_logs
-from hil.trace import load_trace
+from hil.log.recording import read_scalars, read_text_logs
+from hil.log.trace import load_trace
 from tests.rigutil import SCENARIOS, hil
 
 pytestmark = pytest.mark.bus

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil.offline import run_offline
-from hil.runtime import read_json
+from hil.process.runtime import read_json
+from hil.run.offline import run_offline
 from hil.scenario import load_scenarios
 from tests.rigutil import SCENARIOS, assert_same_traces, hil
 

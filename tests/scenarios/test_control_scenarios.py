@@ -1,6 +1,6 @@
 """The lecture's controller experiments as scenarios: each runs offline and shows its effect.
 
-Offline runs go through ``hil.runner.run`` in-process (traces, summary and the metrics the table
+Offline runs go through ``hil.run.runner.run`` in-process (traces, summary and the metrics the table
 prints); one short scenario also runs in lockstep over a private bus and must equal offline bit for
 bit. Thresholds are loose against the figures the scenarios give today (see each test) but tight
 enough that the effect the lecture describes has to be there.
@@ -16,12 +16,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil.offline import run_offline
-from hil.rerun_log import LiveSpec
-from hil.runner import RunOutcome, RunRequest, VariantOutcome, run
-from hil.runtime import read_json, slug
+from hil.log.rerun_log import LiveSpec
+from hil.log.trace import load_trace
+from hil.process.runtime import read_json, slug
+from hil.run.offline import run_offline
+from hil.run.runner import RunOutcome, RunRequest, VariantOutcome, run
 from hil.scenario import load_scenarios, scenarios_from_dict
-from hil.trace import load_trace
 from tests.rigutil import SCENARIOS, assert_same_traces, hil
 
 FILES = ("control_hunting", "control_velocity", "control_statespace", "control_cascade")

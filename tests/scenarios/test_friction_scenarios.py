@@ -1,6 +1,6 @@
 """The lecture's friction experiments as scenario files: run them like a user and check the physics.
 
-Each scenario runs offline through ``hil.runner.run`` (frames still go through the DBC codec, so the
+Each scenario runs offline through ``hil.run.runner.run`` (frames still go through the DBC codec, so the
 traces are what the bus would carry); the assertions read the traces the run wrote. One short
 stick-slip variant also runs in lockstep over a private bus and must equal its offline run exactly.
 Durations are cut (``RunRequest.duration``) to what each check needs.
@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 
 from hil.config import Section
-from hil.rerun_log import LiveSpec
-from hil.runner import RunRequest, run
-from hil.runtime import read_json, slug
+from hil.log.rerun_log import LiveSpec
+from hil.log.trace import load_trace
+from hil.process.runtime import read_json, slug
+from hil.run.runner import RunRequest, run
 from hil.scenario import Scenario, load_scenarios
-from hil.trace import load_trace
 from plant_emulator.friction.experiments import breakaway_force, frictional_lag, loop_area, slip_onsets
 from plant_emulator.friction.registry import build_friction, make_friction
 from tests.rigutil import SCENARIOS, assert_same_traces, hil

@@ -10,8 +10,9 @@ from collections.abc import Iterator
 import can
 import pytest
 
-from hil import busspec, unixcan
-from hil.busspec import BusError, BusSpec, BusSpecError, default_bus_spec, open_bus, parse_bus_spec
+from hil.bus import spec as busspec
+from hil.bus import unixcan
+from hil.bus.spec import BusError, BusSpec, BusSpecError, default_bus_spec, open_bus, parse_bus_spec
 
 NO_AF_CAN = "kernel has no SocketCAN (AF_CAN errno 97)"
 MISSING = r"driver or Python module .* missing"

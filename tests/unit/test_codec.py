@@ -9,7 +9,7 @@ from pathlib import Path
 import cantools
 import pytest
 
-from hil.codec import DbcCodec, DbcError, FrameIdError, FrameLengthError, SignalRangeError
+from hil.wire.codec import DbcCodec, DbcError, FrameIdError, FrameLengthError, SignalRangeError
 
 ROOT = Path(__file__).resolve().parents[2]
 RIG_DBC = ROOT / "dbc" / "canhil.dbc"

@@ -15,7 +15,7 @@ from pathlib import Path
 import cantools
 import pytest
 
-from hil.codec import DbcCodec, FrameLengthError, SignalRangeError
+from hil.wire.codec import DbcCodec, FrameLengthError, SignalRangeError
 
 HOSTILE = Path(__file__).resolve().parents[1] / "data" / "hostile"
 

@@ -8,9 +8,9 @@ from typing import Any
 
 import pytest
 
-from hil.frames import DriveState, TorqueCmd
-from hil.protocol import RigProtocol
 from hil.scenario import scenarios_from_dict
+from hil.wire.frames import DriveState, TorqueCmd
+from hil.wire.protocol import RigProtocol
 from plant_emulator.drive import DriveParams, EmulatedDrive
 from plant_emulator.node import PlantNode
 

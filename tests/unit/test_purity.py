@@ -10,7 +10,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 
 PURE = (
-    "hil.frames",
+    "hil.wire.frames",
     "plant_emulator.drive",
     "plant_emulator.mechanics",
     "plant_emulator.friction",
@@ -20,7 +20,7 @@ PURE = (
     "hil.config",
 )
 # third-party bus/logging packages, and the rig's own bus, codec and clock modules
-FORBIDDEN = ("can", "cantools", "rerun", "hil.protocol", "hil.codec", "hil.unixcan", "hil.scheduler")
+FORBIDDEN = ("can", "cantools", "rerun", "hil.wire.protocol", "hil.wire.codec", "hil.bus.unixcan", "hil.clock")
 
 # For each pure module, which forbidden modules appeared in sys.modules after importing it (so a
 # failure names the culprit, not just the symptom).

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from hil.recording import (
+from hil.log.recording import (
     complete_length,
     list_entities,
     read_all_scalars,
@@ -23,7 +23,7 @@ from hil.recording import (
     read_text_logs,
     recording_ids,
 )
-from hil.rerun_log import (
+from hil.log.rerun_log import (
     DEFAULT_CONNECT_URL,
     LiveSpec,
     RerunModeError,
@@ -302,7 +302,7 @@ def test_blueprint_is_written(tmp_path: Path) -> None:
 CHILD = r"""
 import sys, time, numpy as np
 from pathlib import Path
-from hil.rerun_log import RigRecorder, rig_blueprint, raise_on_sigterm
+from hil.log.rerun_log import RigRecorder, rig_blueprint, raise_on_sigterm
 role, rid, out, n, how = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5]
 groups = {f"exp/v 1/{role}/state": ["a", "b"], f"exp/v 1/{role}/timing": ["jit"]}
 bp = rig_blueprint(["exp/v 1"], {"ctrl/state": ["a", "b"]}) if role == "ctrl" else None

@@ -15,8 +15,8 @@ import can
 import pytest
 from can.interfaces.socketcan.socketcan import build_can_frame, dissect_can_frame
 
-from hil import unixcan
-from hil.unixcan import UnixCanBus, UnixCanError
+from hil.bus import unixcan
+from hil.bus.unixcan import UnixCanBus, UnixCanError
 
 
 @pytest.fixture

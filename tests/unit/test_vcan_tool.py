@@ -1,4 +1,4 @@
-"""Host side of hil.vcan / hil.uml: detection, error messages, real UML boots (status, output, timeout)."""
+"""Host side of hil.vcan.iface / hil.vcan.uml: detection, error messages, real UML boots (status, output, timeout)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,9 @@ import tempfile
 
 import pytest
 
-from hil import cli_vcan, testrun, uml, vcan
+from hil.vcan import cli as cli_vcan
+from hil.vcan import iface as vcan
+from hil.vcan import testrun, uml
 
 PACKAGES = "user-mode-linux can-utils kmod iproute2"
 

@@ -16,9 +16,9 @@ import cantools
 import numpy as np
 import pytest
 
-from hil.protocol import RigProtocol
-from hil.runtime import read_json
-from hil.trace import load_trace
+from hil.log.trace import load_trace
+from hil.process.runtime import read_json
+from hil.wire.protocol import RigProtocol
 from tests.rigutil import ROOT, SCENARIOS, assert_same_traces, hil
 
 pytestmark = pytest.mark.vcan

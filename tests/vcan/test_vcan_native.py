@@ -1,4 +1,4 @@
-"""hil.vcan's native path, on a kernel that has CAN (the UML guest, or a developer's machine as root)."""
+"""hil.vcan.iface's native path, on a kernel that has CAN (the UML guest, or a developer's machine as root)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,8 @@ import os
 
 import pytest
 
-from hil import cli_vcan, vcan
+from hil.vcan import cli as cli_vcan
+from hil.vcan import iface as vcan
 
 pytestmark = [
     pytest.mark.vcan,

@@ -9,17 +9,17 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from hil.codec import DbcCodec, FrameError, FrameIdError, MessageCodec
+from hil.wire.codec import DbcCodec, FrameError, FrameIdError, MessageCodec
 
-# The frame types live in the pure hil.frames; re-exported so `from hil.protocol import ...` keeps working.
-from hil.frames import DriveState, DriveStatus, EncoderFb, Frame, Heartbeat, Mode, NodeState, Sync, TorqueCmd
+# The frame types live in the pure hil.wire.frames; re-exported so `from hil.wire.protocol import ...` keeps working.
+from hil.wire.frames import DriveState, DriveStatus, EncoderFb, Frame, Heartbeat, Mode, NodeState, Sync, TorqueCmd
 
 __all__ = [
     "DEFAULT_DBC", "DriveState", "DriveStatus", "EncoderFb", "Frame", "Heartbeat", "Mode", "NodeState", "RigProtocol",
     "Sync", "TorqueCmd",
 ]
 
-DEFAULT_DBC = Path(__file__).resolve().parent.parent / "dbc" / "canhil.dbc"
+DEFAULT_DBC = Path(__file__).resolve().parents[2] / "dbc" / "canhil.dbc"
 
 # message -> the signals the rig reads/writes, in the order of the dataclass fields
 _LAYOUT: dict[str, tuple[str, ...]] = {

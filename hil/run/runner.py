@@ -24,15 +24,9 @@ from pathlib import Path
 import can
 import numpy as np
 
-from hil.busspec import FALLBACK_SPEC, default_bus_spec, open_bus
+from hil.bus.spec import FALLBACK_SPEC, default_bus_spec, open_bus
 from hil.config import ConfigError
-from hil.metrics import summarize
-from hil.offline import run_offline
-from hil.protocol import DEFAULT_DBC, RigProtocol
-from hil.rerun_log import LiveServer, LiveSpec, RigRecorder, merge_recordings, new_recording_id, rig_blueprint
-from hil.runtime import read_json, slug, write_json
-from hil.scenario import Scenario, load_scenarios
-from hil.signals import (
+from hil.log.layout import (
     blueprint_groups,
     controller_groups,
     controller_row,
@@ -40,7 +34,13 @@ from hil.signals import (
     plant_row,
     prefixed,
 )
-from hil.trace import load_trace
+from hil.log.rerun_log import LiveServer, LiveSpec, RigRecorder, merge_recordings, new_recording_id, rig_blueprint
+from hil.log.trace import load_trace
+from hil.metrics import summarize
+from hil.process.runtime import read_json, slug, write_json
+from hil.run.offline import run_offline
+from hil.scenario import Scenario, load_scenarios
+from hil.wire.protocol import DEFAULT_DBC, RigProtocol
 
 MODES = ("offline", "lockstep", "realtime")
 
@@ -359,13 +359,13 @@ class BusMonitor:
         self.error: str | None = None
 
     def start(self) -> None:
-        from hil.busspec import parse_bus_spec
+        from hil.bus.spec import parse_bus_spec
 
         spec = parse_bus_spec(self.spec)
         if spec.interface == "unixcan" and not self.lossless:
             spec = type(spec)(spec.interface, spec.channel, {**spec.options, "drop_when_full": True})
             # losses are counted and reported once in the summary, not warned about per frame
-            logging.getLogger("hil.unixcan").setLevel(logging.ERROR)
+            logging.getLogger("hil.bus.unixcan").setLevel(logging.ERROR)
         self.bus = open_bus(spec)
         try:
             self.writer = can.CanutilsLogWriter(self.path, channel=self._channel())

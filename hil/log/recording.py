@@ -21,7 +21,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from hil.rerun_log import normalize_entity
+from hil.log.entity import normalize_entity
 
 _SCALARS = "Scalars:scalars"
 _MAGIC = b"RRF2"

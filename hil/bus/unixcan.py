@@ -101,7 +101,7 @@ IGNORED_OPTIONS = frozenset(
     {"bitrate", "data_bitrate", "timing", "f_clock", "sjw", "tseg1", "tseg2", "nof_samples", "btr0",
      "btr1", "local_loopback"}
 )
-# What a unixcan spec may set (hil.busspec checks specs against this; the bus itself ignores unknown
+# What a unixcan spec may set (hil.bus.spec checks specs against this; the bus itself ignores unknown
 # keyword arguments like every python-can interface, because python-can tools pass extras such as
 # single_handle).
 OPTIONS = frozenset(

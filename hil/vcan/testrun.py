@@ -1,10 +1,10 @@
 """The test runner behind `./dev test`: the host tier, then the vcan tier on real SocketCAN.
 
-    python -m hil.testrun [--tier all|host|vcan] [--allow-no-vcan] [--vcan-timeout S] [PYTEST ARGS...]
+    python -m hil.vcan.testrun [--tier all|host|vcan] [--allow-no-vcan] [--vcan-timeout S] [PYTEST ARGS...]
 
 1. host tier: ``pytest -m "not vcan"`` on this machine.
 2. vcan tier: ``pytest -m vcan`` natively when vcan0 exists or can be created, else inside a user-mode
-   Linux guest through :func:`hil.vcan.vcan_exec` (same files, same venv).
+   Linux guest through :func:`hil.vcan.iface.vcan_exec` (same files, same venv).
 
 One summary line per tier. The exit status is non-zero when a tier failed, when a tier collected no
 tests (pytest exit 5), or when the vcan tier could not run at all: always under CI=true, otherwise
@@ -24,7 +24,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from hil import vcan
+from hil.vcan import iface as vcan
 
 TIERS = ("all", "host", "vcan")
 NO_TESTS = 5  # pytest's "no tests collected"
@@ -66,7 +66,7 @@ def parse_args(argv: Sequence[str]) -> tuple[Options, list[str]]:
             return a.split("=", 1)[1] if a.startswith(flag + "=") else a[2:]
         i += 1
         if i >= len(args):
-            raise SystemExit(f"hil.testrun: {flag} needs a value")
+            raise SystemExit(f"hil.vcan.testrun: {flag} needs a value")
         return args[i]
 
     while i < len(args):
@@ -79,7 +79,7 @@ def parse_args(argv: Sequence[str]) -> tuple[Options, list[str]]:
         elif a == "--tier" or a.startswith("--tier="):
             opts.tier = value("--tier")
             if opts.tier not in TIERS:
-                raise SystemExit(f"hil.testrun: --tier must be one of {', '.join(TIERS)}")
+                raise SystemExit(f"hil.vcan.testrun: --tier must be one of {', '.join(TIERS)}")
         elif a == "--vcan-timeout" or a.startswith("--vcan-timeout="):
             opts.vcan_timeout = float(value("--vcan-timeout"))
         elif a == "-m" or (a.startswith("-m") and not a.startswith("--")):

@@ -41,59 +41,15 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from hil.log.entity import _split_unescaped, entity_path, join_entity, normalize_entity
+from hil.log.recording import readable_rrd
+
 DEFAULT_CONNECT_URL = "rerun+http://127.0.0.1:9876/proxy"
 DEFAULT_SERVE_PORT = 9876
 _URL_SCHEMES = ("rerun", "rerun+http", "rerun+https")
 
 # ---------------------------------------------------------------------------------------------
-# entity paths
-
-
-def _split_unescaped(path: str) -> list[str]:
-    """Split on '/' that is not preceded by an escaping backslash."""
-    parts, cur, i = [], [], 0
-    while i < len(path):
-        ch = path[i]
-        if ch == "\\" and i + 1 < len(path):
-            cur.append(path[i : i + 2])
-            i += 2
-            continue
-        if ch == "/":
-            parts.append("".join(cur))
-            cur = []
-        else:
-            cur.append(ch)
-        i += 1
-    parts.append("".join(cur))
-    return [p for p in parts if p]
-
-
-def entity_path(*parts: str) -> str:
-    """Canonical entity path from literal components: each part is ONE component and is escaped
-    (``entity_path("windup", "Tt=1", "plant")`` -> ``/windup/Tt\\=1/plant``; a '/' inside a part
-    is escaped too, it does not start a new level)."""
-    return "/" + "/".join(rr.escape_entity_path_part(str(p)) for p in parts if str(p) != "")
-
-
-def normalize_entity(path: str) -> str:
-    """Canonical form of a user-written path with '/' separators (``"windup/Tt=1/plant/state"``).
-
-    Components without a backslash are escaped (Rerun would escape ``=`` silently and warn about
-    spaces); components that already contain a backslash are taken as escaped.  Idempotent, so
-    logging and reading back agree whatever form the caller used."""
-    comps = []
-    for part in _split_unescaped(path):
-        comps.append(part if "\\" in part else rr.escape_entity_path_part(part))
-    return "/" + "/".join(comps)
-
-
-def join_entity(*paths: str) -> str:
-    """Join user-written paths (each may contain '/') into one canonical path."""
-    return normalize_entity("/".join(normalize_entity(p) for p in paths))
-
-
-# ---------------------------------------------------------------------------------------------
-# --rerun MODE
+# (entity paths: hil.log.entity)
 
 
 class RerunModeError(argparse.ArgumentTypeError, ValueError):
@@ -592,7 +548,6 @@ def merge_recordings(paths: Sequence[Path], out: Path) -> Path:
     the CLI fails the recording is merged in Python and the blueprint is dropped with a warning."""
     from rerun.chunk import LazyChunkStream, RrdReader
 
-    from hil.recording import readable_rrd  # local: recording.py imports this module
 
     out = Path(out)
     if not paths:

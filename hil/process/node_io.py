@@ -11,10 +11,10 @@ from pathlib import Path
 
 import can
 
-from hil.busspec import open_bus
-from hil.protocol import DEFAULT_DBC
-from hil.rerun_log import LiveSpec, RigRecorder
-from hil.runtime import write_json
+from hil.bus.spec import open_bus
+from hil.log.rerun_log import LiveSpec, RigRecorder
+from hil.process.runtime import write_json
+from hil.wire.protocol import DEFAULT_DBC
 
 
 @dataclass
@@ -97,7 +97,7 @@ def run_node(role: str, opts: NodeOptions, make_run, expected: tuple[type[BaseEx
     """
     import sys
 
-    from hil.runtime import install_stop_handlers
+    from hil.process.runtime import install_stop_handlers
 
     install_stop_handlers()
     if opts.mode == "realtime":

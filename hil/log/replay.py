@@ -17,8 +17,8 @@ from pathlib import Path
 import can
 import numpy as np
 
-from hil.codec import DbcCodec, FrameError
-from hil.protocol import DEFAULT_DBC
+from hil.wire.codec import DbcCodec, FrameError
+from hil.wire.protocol import DEFAULT_DBC
 
 
 class ReplayError(ValueError):

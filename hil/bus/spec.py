@@ -192,7 +192,7 @@ def open_bus(
         kwargs["receive_own_messages"] = True
     if parsed.interface == "unixcan":
         # python-can interfaces swallow unknown keywords; for our own bus, catch typos in the spec
-        from hil.unixcan import IGNORED_OPTIONS, OPTIONS
+        from hil.bus.unixcan import IGNORED_OPTIONS, OPTIONS
 
         unknown = sorted(set(parsed.options) - OPTIONS - IGNORED_OPTIONS)
         if unknown:

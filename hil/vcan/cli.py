@@ -7,7 +7,7 @@
 
 `register(subparsers)` adds the group to the main `hil` parser; each command stores its handler in
 `args.func`: call `args.func(args)`, it prints its own errors and returns the exit status.
-`python -m hil.cli_vcan ...` runs the group on its own.
+`python -m hil.vcan.cli ...` runs the group on its own.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from hil import vcan
+from hil.vcan import iface as vcan
 
 
 def _guarded(func: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
@@ -125,5 +125,5 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    # Standalone: `python -m hil.cli_vcan exec -- true` works like `hil vcan exec -- true`.
+    # Standalone: `python -m hil.vcan.cli exec -- true` works like `hil vcan exec -- true`.
     sys.exit(main(["vcan", *sys.argv[1:]]))

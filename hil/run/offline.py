@@ -9,8 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from controller.node import ControllerNode
-from hil.protocol import DriveStatus, EncoderFb, RigProtocol
 from hil.scenario import Scenario
+from hil.wire.protocol import DriveStatus, EncoderFb, RigProtocol
 from plant_emulator.node import PlantNode
 
 

@@ -17,8 +17,8 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, BinaryIO
 
-from hil import uml, uml_shim
-from hil.uml import DEBIAN_PACKAGES, INSTALL_HINT, UmlError, UmlSetup, UmlTimeout, find_uml
+from hil.vcan import uml, uml_shim
+from hil.vcan.uml import DEBIAN_PACKAGES, INSTALL_HINT, UmlError, UmlSetup, UmlTimeout, find_uml
 
 __all__ = [
     "DEBIAN_PACKAGES",

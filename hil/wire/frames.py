@@ -1,7 +1,7 @@
 """The rig's frames as plain values: drive and node states, one dataclass per message.
 
 Stdlib only, so pure logic (the emulated drive, control laws) can use the frame types without
-importing the DBC codec, cantools or python-can. ``hil.protocol`` re-exports everything here and
+importing the DBC codec, cantools or python-can. ``hil.wire.protocol`` re-exports everything here and
 adds the wire encoding.
 """
 

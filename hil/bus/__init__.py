@@ -1,0 +1,1 @@
+"""python-can plumbing: bus specs and the unixcan interface."""

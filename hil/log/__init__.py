@@ -1,0 +1,1 @@
+"""Traces, Rerun recordings, log layouts and bus-log replay."""

@@ -1,0 +1,1 @@
+"""What each rig process needs at its edges: bus and recorder set-up, stop signals, result files."""

@@ -1,0 +1,1 @@
+"""Running a scenario: offline, and as two processes over a bus (lockstep, realtime)."""

@@ -1,0 +1,1 @@
+"""SocketCAN vcan, natively or in a user-mode Linux guest, and the test runner."""

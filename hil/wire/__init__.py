@@ -1,0 +1,1 @@
+"""The protocol edge: DBC codec, frame values, the drive protocol(s)."""
