@@ -57,6 +57,7 @@ class RunRequest:
     bus_log: bool = True
     rt_priority: int = 0
     duration: float | None = None              # override the scenario's duration
+    report: bool = True                        # OUT/report.html and PNG figures at the end
 
 
 @dataclass
@@ -84,6 +85,8 @@ class RunOutcome:
     bus_log: dict | None = None
     columns: tuple[str, ...] = ()
     units: dict = field(default_factory=dict)
+    signal: str = "position"                   # the controlled quantity (the figures' y)
+    report: Path | None = None
 
     @property
     def ok(self) -> bool:
@@ -169,9 +172,21 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
         if server is not None:
             _linger(server, echo)
         result = RunOutcome(name, req.mode, bus, reason, out, recording, outcomes, interrupted, bus_log,
-                            scenarios[0].metrics.table, scenarios[0].units)
+                            scenarios[0].metrics.table, scenarios[0].units, scenarios[0].metrics.signal)
         write_summary(result)
+        if req.report and outcomes:
+            result.report = _report(out, echo)
     return result
+
+
+def _report(out: Path, echo) -> Path | None:
+    from hil.run.report import write_report
+
+    try:
+        return write_report(out)
+    except Exception as exc:  # the figures are a side product: never lose the run over them
+        echo(f"could not draw the report ({type(exc).__name__}: {exc})")
+        return None
 
 
 # -- offline ---------------------------------------------------------------------------------------
@@ -335,7 +350,7 @@ def write_summary(result: RunOutcome) -> None:
         "scenario": result.scenario, "mode": result.mode, "bus": result.bus, "bus_reason": result.bus_reason,
         "recording": str(result.recording) if result.recording else None, "interrupted": result.interrupted,
         "bus_log": result.bus_log, "columns": list(result.columns), "units": result.units,
-        "ok": result.ok,
+        "ok": result.ok, "signal": result.signal,
         "variants": [
             {"name": v.name, "ok": v.ok, "problems": v.problems, "metrics": v.metrics,
              "timing": v.controller.get("timing", {}), "plant": v.plant, "controller": v.controller}
