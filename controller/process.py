@@ -61,7 +61,8 @@ class _ControllerRun:
         if opts.send_blueprint:
             friction_state = ()  # the plant's state names are not known here; friction force is
             blueprint = rig_blueprint(opts.blueprint_variants or [opts.prefix],
-                                      blueprint_groups(self.node.signal_names, friction_state, realtime))
+                                      blueprint_groups(self.node.signal_names, friction_state, realtime),
+                                      scn.name, scn.metrics.signal, scn.duration)
         self.rec = make_recorder("controller", opts, self.groups, scn.dt, blueprint=blueprint)
         try:
             self.bus = open_node_bus(opts, self._bus_ids)

@@ -27,6 +27,28 @@ bus specs: INTERFACE:CHANNEL[,key=value...], e.g. socketcan:vcan0, unixcan:rig, 
 """
 
 
+class DefaultsHelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Every option's default in ``--help`` (argparse's own formatter also prints "default: None"
+    for options that have none, and would reflow the descriptions)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if "default" in text or action.default in (None, False, argparse.SUPPRESS, []):
+            return text
+        if action.option_strings or action.nargs in ("?", "*"):
+            return f"{text} (default: %(default)s)"
+        return text
+
+
+DEFAULTS = DefaultsHelpFormatter
+
+
+class _SubcommandParser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", DEFAULTS)
+        super().__init__(*args, **kwargs)
+
+
 def _common_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", type=Path, help="scenario file (TOML), e.g. scenarios/windup.toml")
     p.add_argument("--bus", help="bus spec (default: socketcan:vcan0 if up, else unixcan:canhil)")
@@ -38,7 +60,9 @@ def _common_run_args(p: argparse.ArgumentParser) -> None:
 def _node_args(p: argparse.ArgumentParser) -> None:
     _common_run_args(p)
     p.add_argument("--variant", help="which variant of the scenario (default: the first)")
-    p.add_argument("--mode", choices=["lockstep", "realtime"], default="realtime")
+    p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep",
+                   help="lockstep: time advances by SYNC, as in `hil run`; realtime: the wall clock; both "
+                   "sides must use the same")
     p.add_argument("--out", type=Path, help="folder for trace, recording and result (default: runs/...)")
     p.add_argument("--recording-id", help="Rerun recording id shared with the other process")
     p.add_argument("--prefix", help="entity path prefix in the recording (default: the variant name)")
@@ -52,7 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="hil", description="canhil: CAN-bus HIL rig for servo axes with friction (emulated drive + "
         "controller over python-can, DBC frames, Rerun logging).",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_SubcommandParser)
 
     p = sub.add_parser("run", help="run a scenario (all its variants) and print the comparison table",
                        description="Run every variant of a scenario: offline in this process, or as two "
@@ -93,8 +117,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("folder", type=Path, nargs="?", default=Path("scenarios"))
     p.set_defaults(func=cmd_scenarios)
 
-    p = sub.add_parser("compare", help="print the comparison table of finished runs (summary.json)")
+    p = sub.add_parser("compare", help="finished runs side by side: one table, a row per run and variant",
+                       description="Put finished runs side by side (their summary.json). A folder without "
+                       "one (a failed or empty run) gets a row that says so.", formatter_class=DEFAULTS)
     p.add_argument("runs", type=Path, nargs="+", help="run folders or their summary.json")
+    p.add_argument("--check", action="store_true",
+                   help="exit 1 when a run failed, is empty or has a variant that is not ok")
     p.set_defaults(func=cmd_compare)
 
     try:
@@ -107,6 +135,9 @@ def build_parser() -> argparse.ArgumentParser:
         replay.register(sub)
     except ImportError:  # pragma: no cover
         pass
+    from hil.run import commands
+
+    commands.register(sub)
     return ap
 
 
@@ -122,8 +153,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     print()
     print(format_table(result))
     print()
+    from hil.run.commands import view_hint
+
     if result.recording:
-        print(f"recording: {result.recording}   (view: rerun {result.recording})")
+        print(f"recording: {result.recording}   (view: {view_hint(result.out_dir)})")
+    if result.report:
+        figures = ", ".join(p.name for p in sorted(result.out_dir.glob("*.png")))
+        print(f"report:    {result.report}   (figures: {figures})")
     print(f"summary:   {result.out_dir / 'summary.json'}")
     if (result.out_dir / "bus.log").exists():
         print(f"bus log:   {result.out_dir / 'bus.log'}   (candump -l format)")
@@ -199,26 +235,9 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from hil.process.runtime import read_json
-    from hil.run.runner import RunOutcome, VariantOutcome, format_table
+    from hil.run.compare import compare
 
-    for path in args.runs:
-        summary = path / "summary.json" if path.is_dir() else path
-        if not summary.exists():
-            print(f"{summary}: no summary.json", file=sys.stderr)
-            return 1
-        data = read_json(summary)
-        variants = [VariantOutcome(v["name"], summary.parent, {k: (x if x is not None else float("nan"))
-                                                               for k, x in v["metrics"].items()},
-                                   v.get("plant", {}), v.get("controller", {}), v["ok"], v["problems"])
-                    for v in data["variants"]]
-        res = RunOutcome(data["scenario"], data["mode"], data["bus"], data["bus_reason"], summary.parent,
-                         None, variants, data.get("interrupted", False), data.get("bus_log"),
-                         tuple(data.get("columns", ())))
-        print(f"{data['scenario']} ({data['mode']}, bus {data['bus']}):")
-        print(format_table(res))
-        print()
-    return 0
+    return compare(args.runs, check=args.check)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 # group -> [(series label, source)]; a source is a column of the process's trace, "timing:<col>"
 # for the controller's timing trace, or None for a constant 0 (a placeholder series)
@@ -80,3 +81,49 @@ def plant_row(tr, r: int, friction_state: Sequence[str]) -> list[tuple[float, ..
 
 def controller_row(tr, timing, r: int, law_signals: Sequence[str], realtime: bool) -> list[tuple[float, ...]]:
     return row_values(controller_layout(law_signals, realtime), tr, r, timing)
+
+
+# -- what one sees first: the lecture's figures of each experiment ---------------------------------
+@dataclass(frozen=True)
+class LectureView:
+    """One plot of the viewer's first tab: ``series`` of ``group`` for every variant overlaid, and
+    ``reference`` (a series of the same group) once, from the first variant, as every variant
+    follows the same one. ``legend``: the corner where the legend covers the least data."""
+
+    title: str
+    group: str
+    series: tuple[str, ...]
+    reference: str | None = None
+    legend: str = "RightBottom"
+    reference_group: str | None = None   # where ``reference`` lives, when not in ``group``
+
+
+def lecture_views(experiment: str | None, signal: str = "position") -> list[LectureView]:
+    """The few plots that matter first, per experiment (Åström and Hägglund 1995 for windup; Canudas
+    de Wit et al. 1995 for stick-slip and the Stribeck curve; Olsson and Åström 1996 for hunting)."""
+    step = [
+        LectureView("output y and reference r", "ctrl/position", ("measured",), "reference"),
+        LectureView("controller output v", "ctrl/torque", ("command",), legend="RightTop"),
+        LectureView("actuator output u", "ctrl/torque", ("applied",), legend="RightTop"),
+    ]
+    if experiment == "control_hunting":
+        return [
+            LectureView("position y and reference r", "ctrl/position", ("measured",), "reference"),
+            LectureView("control signal u", "ctrl/torque", ("command",), legend="RightTop"),
+            LectureView("friction force", "plant/friction", ("force",), legend="RightTop"),
+        ]
+    if experiment == "friction_stickslip":
+        return [
+            LectureView("velocity", "plant/velocity", ("true",), legend="RightTop"),
+            LectureView("spring force", "plant/friction", ("external",), legend="RightBottom"),
+            LectureView("friction force", "plant/friction", ("force",), legend="RightBottom"),
+        ]
+    if signal == "velocity":
+        return [
+            # the controller logs its reference with the position group, whatever it controls
+            LectureView("velocity and reference", "ctrl/velocity", ("measured",), "reference", "RightTop",
+                        reference_group="ctrl/position"),
+            LectureView("applied force", "ctrl/torque", ("applied",), legend="RightTop"),
+            LectureView("friction force", "plant/friction", ("force",), legend="RightTop"),
+        ]
+    return step

@@ -42,6 +42,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from hil.log.entity import _split_unescaped, entity_path, join_entity, normalize_entity
+from hil.log.layout import LectureView, lecture_views
 from hil.log.recording import readable_rrd
 
 DEFAULT_CONNECT_URL = "rerun+http://127.0.0.1:9876/proxy"
@@ -487,37 +488,115 @@ def _is_timing(group: str) -> bool:
     return any(p.startswith("timing") for p in _split_unescaped(group))
 
 
-def rig_blueprint(variants: Sequence[str], groups: Mapping[str, Sequence[str]]) -> rrb.Blueprint:
-    """Default layout: one TimeSeriesView per signal group with every variant overlaid
-    (entities ``<variant>/<group>``; legend entries get the variant appended when there are
-    several), timing groups (a component starting with ``timing``) in their own column with the
-    event log (``/log/**`` and ``<variant>/log/**``)."""
+def _tab_of(group: str) -> str:
+    parts = _split_unescaped(group)
+    if _is_timing(group) or group.endswith("plant/drive"):
+        return "drive & timing"
+    if parts and parts[-1] == "law":
+        return "law"
+    return "plant" if parts and parts[0] == "plant" else "controller"
+
+
+def _readable(variant: str) -> str:
+    return variant.replace("_", " ") or "run"
+
+
+def _lecture_view(view: LectureView, vs: list[str], labels: list[str], groups: Mapping[str, Sequence[str]],
+                  duration: float | None) -> rrb.TimeSeriesView | None:
+    """Variants overlaid, one legend entry each (the variant's name), the reference once.
+
+    A group's other series stay hidden; series of one name share one legend entry (and toggle),
+    so each hidden signal, and the reference every variant follows, takes one entry, not one per
+    variant."""
+    names = list(groups.get(view.group, ()))
+    shown = [n for n in view.series if n in names]
+    if not shown:
+        return None
+    ref_group = view.reference_group or view.group
+    ref_names = list(groups.get(ref_group, ()))
+    paths = [join_entity(v, view.group) for v in vs]
+    overrides: dict[str, Any] = {}
+    for path, label in zip(paths, labels, strict=True):
+        legend = [(label if len(shown) == 1 else f"{n} {label}") if n in shown else n for n in names]
+        visible = [n in shown for n in names]
+        if view.reference in names and ref_group == view.group:
+            legend[names.index(view.reference)] = "reference"
+            visible[names.index(view.reference)] = True
+        overrides[path] = rr.SeriesLines(names=legend, visible_series=visible)
+    contents = list(paths)
+    if view.reference in ref_names and ref_group != view.group:
+        ref_path = join_entity(vs[0], ref_group)
+        contents.append(ref_path)
+        overrides[ref_path] = rr.SeriesLines(names=["reference" if n == view.reference else n for n in ref_names],
+                                             visible_series=[n == view.reference for n in ref_names])
+    return rrb.TimeSeriesView(name=view.title, origin="/", contents=contents, overrides=overrides,
+                              plot_legend=rrb.PlotLegend(getattr(rrb.Corner2D, view.legend), visible=True),
+                              time_ranges=_WHOLE_RUN, axis_x=_time_axis(duration))
+
+
+def _time_axis(duration: float | None) -> rrb.TimeAxis:
+    """The whole run on the time axis (sim_time, in seconds), not a window around the time cursor."""
+    from rerun.encodings import TimeRange
+
+    if duration is None:
+        return rrb.TimeAxis()
+    whole = TimeRange(start=rrb.TimeRangeBoundary.absolute(seconds=0.0),
+                      end=rrb.TimeRangeBoundary.absolute(seconds=float(duration)))
+    return rrb.TimeAxis(view_range=whole)
+
+
+# the whole run, wherever the time cursor is (the default window follows the cursor)
+_WHOLE_RUN = [rrb.VisibleTimeRange(tl, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite())
+              for tl in ("sim_time", "cycle")]
+
+
+def rig_blueprint(variants: Sequence[str], groups: Mapping[str, Sequence[str]], experiment: str | None = None,
+                  signal: str = "position", duration: float | None = None) -> rrb.Blueprint:
+    """Default layout, in tabs. First the lecture's figures of the experiment (``lecture_views``):
+    the few plots that matter, variants overlaid with one readable legend entry each, in the corner
+    that covers the least data. Then every signal group (entities ``<variant>/<group>``, every
+    variant overlaid, the variant appended to each legend entry) in a "controller" and a "plant"
+    tab, the control law's internals one plot per variant (a law logs many signals), and the drive
+    state, timing groups (a component starting with ``timing``) and the event log (``/log/**`` and
+    ``<variant>/log/**``) in a tab of their own."""
     vs = [normalize_entity(v) for v in variants] or ["/"]
-    labels = list(variants) or [""]
-    signal_views, timing_views = [], []
+    labels = [_readable(v) for v in variants] or [""]
+    tabs: dict[str, list[Any]] = {"controller": [], "plant": [], "law": [], "drive & timing": []}
     for group, names in groups.items():
+        tab = _tab_of(group)
+        if tab == "law" and len(vs) > 1:
+            for v, label in zip(vs, labels, strict=True):
+                tabs[tab].append(rrb.TimeSeriesView(name=f"{group} [{label}]", origin="/",
+                                                    contents=[join_entity(v, group)], time_ranges=_WHOLE_RUN,
+                                                    axis_x=_time_axis(duration),
+                                                    plot_legend=rrb.PlotLegend(rrb.Corner2D.RightTop, visible=True)))
+            continue
         paths = [join_entity(v, group) for v in vs]
         overrides: dict[str, Any] = {}
         if len(vs) > 1:
             for path, label in zip(paths, labels, strict=True):
                 overrides[path] = rr.SeriesLines(names=[f"{n} [{label}]" for n in names])
-        view = rrb.TimeSeriesView(
+        tabs[tab].append(rrb.TimeSeriesView(
             name=group, origin="/", contents=paths, overrides=overrides or None,
-            plot_legend=rrb.PlotLegend(visible=True),
-        )
-        (timing_views if _is_timing(group) else signal_views).append(view)
+            plot_legend=rrb.PlotLegend(rrb.Corner2D.RightTop, visible=True), time_ranges=_WHOLE_RUN,
+            axis_x=_time_axis(duration),
+        ))
     log_contents = ["/log/**"] + [f"{v}/log/**" for v in vs if v != "/"]
-    side: list[Any] = []
-    if timing_views:
-        side.append(rrb.Vertical(*timing_views, name="timing"))
-    side.append(rrb.TextLogView(name="events", origin="/", contents=log_contents))
+    tabs["drive & timing"].append(rrb.TextLogView(name="events", origin="/", contents=log_contents))
+    first = [v for lv in lecture_views(experiment, signal) if (v := _lecture_view(lv, vs, labels, groups, duration))]
+    containers: list[Any] = []
+    if first:
+        containers.append(rrb.Vertical(*first, name=experiment or "lecture"))
+    for name, views in tabs.items():
+        if not views:
+            continue
+        grid = name == "law" and len(views) > 2
+        containers.append(rrb.Grid(*views, name=name) if grid else rrb.Vertical(*views, name=name))
     return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Vertical(*signal_views, name="signals"),
-            rrb.Vertical(*side, row_shares=[2, 1] if timing_views else None),
-            column_shares=[3, 2],
-        ),
-        rrb.TimePanel(state="expanded"),
+        rrb.Tabs(*containers, active_tab=0),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline="sim_time", play_state="paused"),
         collapse_panels=False,
     )
 

@@ -104,6 +104,10 @@ def run_node(role: str, opts: NodeOptions, make_run, expected: tuple[type[BaseEx
         sys.setswitchinterval(1e-4)  # the loop gets the GIL back quickly from the Rerun worker thread
     opts.out_dir.mkdir(parents=True, exist_ok=True)
     run = make_run()
+    from hil.process.talk import node_talk
+
+    talk = node_talk(role, opts, run)  # bus, profile, what it waits for, progress, how it ended
+    talk.start()
     code = 1
     try:
         if opts.mode == "lockstep":
@@ -123,4 +127,5 @@ def run_node(role: str, opts: NodeOptions, make_run, expected: tuple[type[BaseEx
         raise
     finally:
         run.close()
+        talk.end(code)
     return code

@@ -199,7 +199,9 @@ def _run_offline_variant(scn: Scenario, folder: Path, recording_id: str, req: Ru
     fs = res.plant.friction_state_names
     law = res.controller.signal_names
     groups = {**prefixed(prefix, controller_groups(law)), **prefixed(prefix, plant_groups(fs))}
-    blueprint = rig_blueprint([slug(n) for n in names], blueprint_groups(law, fs)) if first else None
+    blueprint = (rig_blueprint([slug(n) for n in names], blueprint_groups(law, fs), scn.name, scn.metrics.signal,
+                               scn.duration)
+                 if first else None)
     # after the fact, as fast as it goes: big blocks, no latency bound
     rec = RigRecorder("offline", recording_id, folder / "offline.rrd", req.rerun, groups, scn.dt,
                       block=5000, max_latency_s=float("inf"), blueprint=blueprint, log_prefix=prefix)
@@ -248,7 +250,13 @@ def _run_bus_variant(scn: Scenario, folder: Path, recording_id: str, req: RunReq
                 node_command(role, scn, req, bus, folder, recording_id, names, first),
                 stdout=logs[role], stderr=subprocess.STDOUT, env=env, start_new_session=True)
         budget = 60.0 + (scn.duration * 3 if req.mode == "realtime" else scn.cycles * 0.05)
-        _wait_all(procs, budget, problems)
+        from hil.process.talk import VariantProgress
+
+        progress = VariantProgress(folder / "controller.log", scn.cycles, scn.variant)
+        try:
+            _wait_all(procs, budget, problems, progress.update)
+        finally:
+            progress.close()
     except BaseException as exc:
         # Ctrl-C / SIGTERM (or anything else): the children stop cleanly (zero torque, flush) and
         # their results are still collected; nothing is left running
@@ -278,9 +286,11 @@ def _run_bus_variant(scn: Scenario, folder: Path, recording_id: str, req: RunReq
                           results.get("controller", {}), ok, problems, interrupted)
 
 
-def _wait_all(procs: dict[str, subprocess.Popen], budget: float, problems: list[str]) -> None:
+def _wait_all(procs: dict[str, subprocess.Popen], budget: float, problems: list[str], tick=None) -> None:
     end = time.monotonic() + budget
     while any(p.poll() is None for p in procs.values()):
+        if tick is not None:
+            tick(time.monotonic())
         if time.monotonic() > end:
             problems.append(f"timeout: still running after {budget:.0f} s, stopped")
             _stop_all(procs, problems)

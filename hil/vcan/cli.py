@@ -73,7 +73,7 @@ def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "vcan",
         help="SocketCAN vcan: native, or in a user-mode Linux guest",
-        description=__doc__,
+        description=__doc__.split("\n\n`register")[0],  # the usage part; the rest is for developers
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     sub = p.add_subparsers(dest="vcan_command", metavar="{status,up,down,exec}", required=True)
