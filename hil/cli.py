@@ -218,7 +218,9 @@ def cmd_check(args: argparse.Namespace) -> int:
 def cmd_scenarios(args: argparse.Namespace) -> int:
     from hil.scenario import load_scenarios
 
-    files = sorted(args.folder.glob("*.toml"))
+    if not args.folder.exists():
+        raise ConfigError(f"scenario folder {args.folder} does not exist")
+    files = [args.folder] if args.folder.is_file() else sorted(args.folder.glob("*.toml"))
     if not files:
         print(f"no scenario files in {args.folder}", file=sys.stderr)
         return 1

@@ -115,6 +115,11 @@ def _variant_tables(raw: dict[str, Any], where: str) -> list[tuple[str, str, dic
         if not isinstance(v, dict):
             raise ConfigError(f"{where}: {key}: expected a table, got {v!r}")
         v = dict(v)
+        # unknown keys first: a misspelled "name" is a typo, not a missing name
+        unknown = sorted(set(v) - set(_TOP_LEVEL) - {"variant", "name", "description"})
+        if unknown:
+            raise ConfigError(f"{where}: unknown key(s) in {key}: {', '.join(unknown)}"
+                              + ("" if "name" in v else " (and no name = \"...\")"))
         name = v.pop("name", None)
         if not isinstance(name, str) or not _VARIANT_NAME.match(name):
             raise ConfigError(f"{where}: {key}.name: expected 1-64 characters of letters, digits, "
@@ -123,9 +128,6 @@ def _variant_tables(raw: dict[str, Any], where: str) -> list[tuple[str, str, dic
             raise ConfigError(f"{where}: {key}.name: duplicate variant name {name!r}")
         seen.add(name)
         description = v.pop("description", "")
-        unknown = sorted(set(v) - set(_TOP_LEVEL) - {"variant"})
-        if unknown:
-            raise ConfigError(f"{where}: unknown key(s) in {key}: {', '.join(unknown)}")
         if "scenario" in v and "name" in v["scenario"]:
             raise ConfigError(f"{where}: {key}.scenario.name: a variant cannot rename the scenario")
         out.append((name, str(description), v))
@@ -278,5 +280,16 @@ def scenarios_from_dict(raw: dict[str, Any], variants: list[str] | None = None,
         try:
             out.append(_build(_deep_merge(base, over), name, desc, source))
         except (ConfigError, ValueError) as exc:
-            raise ConfigError(f"{where} [variant {name!r}]: {exc}") from exc
+            raise ConfigError(f"{where} {_culprit(base, name, exc, source)}: {exc}") from exc
     return out
+
+
+def _culprit(base: dict[str, Any], variant: str, exc: Exception, source: Path | None) -> str:
+    """Where an error is: in the base tables when the base alone fails the same way, else the variant."""
+    if variant != "base":
+        try:
+            _build(base, "base", "", source)
+        except (ConfigError, ValueError) as base_exc:
+            if str(base_exc) == str(exc):
+                return "(base tables, every variant)"
+    return f"[variant {variant!r}]"
