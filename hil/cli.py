@@ -110,11 +110,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_node, role="controller")
 
     p = sub.add_parser("check", help="validate scenario files without running them")
-    p.add_argument("scenarios", type=Path, nargs="+")
+    p.add_argument("scenarios", type=Path, nargs="+", help="scenario files (TOML)")
     p.set_defaults(func=cmd_check)
 
     p = sub.add_parser("scenarios", help="list the scenario files with their variants")
-    p.add_argument("folder", type=Path, nargs="?", default=Path("scenarios"))
+    p.add_argument("folder", type=Path, nargs="?", default=Path("scenarios"), help="folder (or one file) of scenarios")
     p.set_defaults(func=cmd_scenarios)
 
     p = sub.add_parser("compare", help="finished runs side by side: one table, a row per run and variant",
