@@ -14,6 +14,7 @@ unless --allow-no-vcan is given (and then it still says so loudly). PYTEST ARGS 
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
@@ -27,6 +28,22 @@ from pathlib import Path
 from hil.vcan import iface as vcan
 
 TIERS = ("all", "host", "vcan")
+USAGE = """\
+usage: ./dev test [--tier all|host|vcan] [--allow-no-vcan] [--vcan-timeout S] [PYTEST ARGS...]
+
+The host tier (pytest -m "not vcan") on this machine, then the vcan tier (pytest -m vcan) on real
+SocketCAN: natively where vcan0 exists or can be made, else in a user-mode Linux guest.
+
+  --tier all|host|vcan  which tiers to run (default: all)
+  --allow-no-vcan       outside CI, accept that the vcan tier cannot run here (it still says so)
+  --vcan-timeout S      give the guest's test run this long (default: 600)
+  PYTEST ARGS           go to pytest in both tiers (e.g. -x, -k NAME, tests/unit); a -m EXPR is
+                        combined with the tier's marker; `python -m pytest --help` for pytest's own
+
+As root on Debian/Ubuntu the vcan tier's system packages are installed first when missing
+(user-mode-linux can-utils kmod iproute2, gcc on CPUs with AMX); as a normal user the command to
+install them is printed. Exit status: non-zero when a tier failed, collected no tests, or could
+not run (always under CI=true; otherwise unless --allow-no-vcan)."""
 NO_TESTS = 5  # pytest's "no tests collected"
 
 
@@ -74,6 +91,10 @@ def parse_args(argv: Sequence[str]) -> tuple[Options, list[str]]:
         if a == "--":
             rest += args[i:]
             break
+        if a in ("-h", "--help"):  # ours, not pytest's (use `python -m pytest --help` for that)
+            with contextlib.suppress(BrokenPipeError):
+                print(USAGE, flush=True)
+            raise SystemExit(0)
         if a == "--allow-no-vcan":
             opts.allow_no_vcan = True
         elif a == "--tier" or a.startswith("--tier="):
@@ -196,6 +217,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         if opts.tier in ("all", "host"):
             results.append(run_host_tier(opts, args, Path(tmp)))
         if opts.tier in ("all", "vcan"):
+            if not vcan.native_socketcan_available():
+                from hil.vcan import syspkgs
+
+                syspkgs.ensure()  # as root: installs them; else prints the one command and why
             results.append(run_vcan_tier(opts, args, Path(tmp)))
     _banner("canhil test summary")
     failed = False
