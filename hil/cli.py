@@ -22,8 +22,9 @@ examples:
   hil vcan exec -- pytest -m vcan                    SocketCAN even where the kernel has none
 
 bus specs: INTERFACE:CHANNEL[,key=value...], e.g. socketcan:vcan0, unixcan:rig, virtual:x,
-  pcan:PCAN_USBBUS1,bitrate=500000. Default: socketcan:vcan0 where it is up, otherwise unixcan:canhil
-  (a loopback bus between processes that needs neither kernel CAN nor root); $CANHIL_BUS overrides.
+  pcan:PCAN_USBBUS1,bitrate=500000. Default: socketcan:vcan0 where it is up, otherwise unixcan (a
+  loopback bus between processes that needs neither kernel CAN nor root): `hil run` takes a channel of
+  its own (unixcan:canhil-ID), hil plant / hil controller meet on unixcan:canhil; $CANHIL_BUS overrides.
 """
 
 

@@ -57,14 +57,20 @@ def time_fraction(flag: np.ndarray) -> float:
     return float(f.mean()) if f.size else math.nan
 
 
+MIN_FULL_CYCLES = 2  # a limit-cycle period is only reported from at least this many full cycles
+
+
 def limit_cycle(t: np.ndarray, x: np.ndarray, window: float = 0.25,
                 min_amplitude: float = 1e-6) -> tuple[float, float]:
     """(amplitude, period) of a sustained oscillation over the last ``window`` fraction of the run.
 
     x is detrended by a straight line first, so a stick-slip staircase (a mass dragged along by a
     spring) counts as an oscillation about its mean motion. Amplitude is half the peak-to-peak of
-    what remains; the period is the mean spacing of upward zero crossings. (0, NaN) when the motion
-    has settled (amplitude below min_amplitude).
+    what remains; the period is the mean spacing of upward zero crossings, and only from at least
+    two full cycles (three crossings): from fewer, the straight-line detrend over a fraction of a
+    cycle biases the crossings (a stick-slip period of 7.611 s read as 7.80 s from 1.6 cycles), so
+    the period is left out (NaN; the run's table says why). (0, NaN) when the motion has settled
+    (amplitude below min_amplitude).
     """
     if len(t) < 4:
         return math.nan, math.nan
@@ -78,7 +84,7 @@ def limit_cycle(t: np.ndarray, x: np.ndarray, window: float = 0.25,
     if amp < min_amplitude:
         return 0.0, math.nan
     up = np.nonzero((xw[:-1] < 0) & (xw[1:] >= 0))[0]
-    if len(up) < 2:
+    if len(up) < MIN_FULL_CYCLES + 1:
         return amp, math.nan
     return amp, float(np.mean(np.diff(tw[up])))
 

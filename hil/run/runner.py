@@ -456,7 +456,15 @@ def format_table(result: RunOutcome) -> str:
     lines = ["  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True))]
     lines.append("  ".join("-" * w for w in widths))
     lines += ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
+    if "limit_cycle_period_s" in (result.columns or STEP_COLUMNS) and any(
+            (v.metrics.get("limit_cycle_amp") or 0) > 0 and _missing(v.metrics.get("limit_cycle_period_s"))
+            for v in result.variants):
+        lines.append("LC period -: fewer than two full cycles in the metrics window (steady_window), so left out")
     return "\n".join(lines)
+
+
+def _missing(x) -> bool:
+    return x is None or (isinstance(x, float) and not math.isfinite(x))
 
 
 def _fmt(x) -> str:

@@ -18,6 +18,7 @@ import pytest
 
 from hil.log.rerun_log import LiveSpec
 from hil.log.trace import load_trace
+from hil.metrics import limit_cycle
 from hil.process.runtime import read_json, slug
 from hil.run.offline import run_offline
 from hil.run.runner import RunOutcome, RunRequest, VariantOutcome, run
@@ -55,8 +56,12 @@ def test_plain_pid_hunts(hunting: dict[str, VariantOutcome]) -> None:
     m = hunting["PID"].metrics
     # today: half-amplitude 0.065, period 24 s
     assert m["limit_cycle_amp"] > 0.03
-    assert 5.0 < m["limit_cycle_period_s"] < 50.0
     _, plant = _traces(hunting["PID"])
+    # the period from the last 80 s (three cycles; the table's 60 s window holds fewer than two, so
+    # it leaves the period out)
+    ok = np.isfinite(plant["x"])
+    _, period = limit_cycle(plant["t"][ok], plant["x"][ok], window=0.8)
+    assert 5.0 < period < 50.0
     late = plant["t"] > 40.0
     x, v = plant["x"][late], plant["v"][late]
     # stick-slip, not a smooth oscillation: long rests on both sides of the reference
