@@ -20,6 +20,8 @@ examples:
   hil plant scenarios/windup.toml --bus socketcan:vcan0 --mode realtime   emulator alone
   hil controller scenarios/windup.toml --bus pcan:PCAN_USBBUS1 --mode realtime   against a drive
   hil vcan exec -- pytest -m vcan                    SocketCAN even where the kernel has none
+  hil compare runs/*/                                finished runs in one table (--check: rc 1 on failures)
+  hil report runs/RUN ; hil view runs/RUN            redraw report.html and its PNGs; open the viewer
 
 bus specs: INTERFACE:CHANNEL[,key=value...], e.g. socketcan:vcan0, unixcan:rig, virtual:x,
   pcan:PCAN_USBBUS1,bitrate=500000. Default: socketcan:vcan0 where it is up, otherwise unixcan (a

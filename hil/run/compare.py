@@ -71,11 +71,12 @@ def format_rows(rows: list[RunRow], keys: list[str]) -> str:
     header = ["run", "mode", "variant"] + [METRICS[k][0] for k in keys] + ["note"]
     table = []
     for r in rows:
-        cells = [r.run, r.where, r.variant + ("" if r.ok or not r.variant else " (!)")]
+        # a run without variants says why where the variant would be: visible on a narrow terminal
+        cells = [r.run, r.where, (r.variant + ("" if r.ok else " (!)")) if r.variant else f"({r.note})"]
         for k in keys:
             x = r.metrics.get(k) if r.variant else None
             cells.append(_fmt(math.nan if x is None else x * METRICS[k][1]) if r.variant else "")
-        cells.append(r.note if not r.ok or r.note else "")
+        cells.append(r.note if r.variant else "")
         table.append(cells)
     # a column nobody filled (e.g. no notes) is dropped
     used = [i for i, _ in enumerate(header) if i < 3 or any(row[i] not in ("", "-") for row in table)]
