@@ -55,13 +55,17 @@ def _start_run(tmp_path: Path, bus: str, duration: str) -> subprocess.Popen:
 
 
 def _wait_for_cycles(folder: Path, proc: subprocess.Popen, timeout: float = 60.0) -> None:
-    """Until the controller's recording has data in it (the loop is running)."""
+    """Until the controller reports 200 cycles done in its log (the loop is running; the .rrd's size
+    is no sign of that: the blueprint alone is 200 kB)."""
+    from hil.process.talk import last_progress
+
     end = time.monotonic() + timeout
-    rrd = folder / "controller.rrd"
+    log = folder / "controller.log"
     while time.monotonic() < end:
         if proc.poll() is not None:
             raise AssertionError(f"run ended early: {proc.stdout.read()}")
-        if rrd.exists() and rrd.stat().st_size > 200_000:
+        done = last_progress(log)
+        if done and done[0] >= 200:
             return
         time.sleep(0.1)
     raise AssertionError("the controller never got going")
