@@ -97,6 +97,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("runs", type=Path, nargs="+", help="run folders or their summary.json")
     p.set_defaults(func=cmd_compare)
 
+    from hil.run.sweep import command as sweep_command
+
+    sweep_command.add_parser(sub)
     try:
         from hil.vcan import cli as cli_vcan
         cli_vcan.register(sub)
