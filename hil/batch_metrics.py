@@ -4,7 +4,6 @@ A batched sweep keeps its traces cycle by cycle (one contiguous row per period f
 figures are reductions along axis 0 instead of N calls of ``summarize`` on strided columns. Each
 figure follows its scalar definition; only summation order may differ (numpy reduces along axis 0
 row by row), so values agree with ``summarize`` to round-off (tests/unit/test_batch_metrics.py).
-Reference-reversal figures have no batch form here; they are NaN (use ``summarize`` per point).
 """
 
 from __future__ import annotations
@@ -14,7 +13,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from hil.metrics import INTEGRATOR_COLUMNS
+from hil.metrics import INTEGRATOR_COLUMNS, reversal_times
 
 
 def _last_true(mask: np.ndarray) -> np.ndarray:
@@ -75,6 +74,22 @@ def limit_cycle(t: np.ndarray, x: np.ndarray, window: float,
     return np.where(settled, 0.0, amp), np.where(settled, math.nan, period)
 
 
+def reversal_error(t: np.ndarray, ref: np.ndarray, e: np.ndarray, signal: str) -> np.ndarray:
+    """hil.metrics.reversal_error per column, with the reversal times found once per distinct reference."""
+    out = np.full(ref.shape[1], math.nan)
+    groups: dict[bytes, list[int]] = {}
+    for i in range(ref.shape[1]):
+        groups.setdefault(ref[:, i].tobytes(), []).append(i)
+    for cols in groups.values():
+        rev = reversal_times(t, ref[:, cols[0]], signal)
+        if not rev.size:
+            continue
+        window = float(np.min(np.diff(rev))) / 4 if rev.size > 1 else float(t[-1] - t[0]) / 8
+        worst = np.stack([np.nanmax(e[(t >= r) & (t <= r + window)][:, cols], axis=0) for r in rev])
+        out[cols] = worst.max(axis=0)
+    return out
+
+
 def summarize_batch(controller: Mapping[str, np.ndarray], plant: Mapping[str, np.ndarray], *,
                     signal: str = "position", settle_band: float = 0.02, steady_window: float = 0.25,
                     stuck_velocity: float = 1e-6, torque_limit: np.ndarray | float = math.inf,
@@ -102,7 +117,7 @@ def summarize_batch(controller: Mapping[str, np.ndarray], plant: Mapping[str, np
             "limit_cycle_period_s": period,
             "rms_error": np.sqrt(np.mean(e * e, axis=0)),
             "max_error": np.max(e, axis=0),
-            "reversal_error": np.full(n, math.nan),
+            "reversal_error": reversal_error(t, ref, e, signal),
         }
     out["a_hat_final"] = np.full(n, math.nan)
     for key in sorted(controller):
