@@ -1,7 +1,7 @@
 """``python -m bench`` (or ``./dev bench``): every benchmark of the project, figures only.
 
     python -m bench            rig (realtime 1 kHz, lockstep, offline), bus, friction models
-    python -m bench rig|bus|friction [ARGS]   one of them
+    python -m bench rig|bus|friction|sweep [ARGS]   one of them
 """
 
 from __future__ import annotations
@@ -9,7 +9,8 @@ from __future__ import annotations
 import importlib
 import sys
 
-SUITES = {"rig": "bench.bench_rig", "bus": "bench.bench_bus", "friction": "bench.bench_friction"}
+SUITES = {"rig": "bench.bench_rig", "bus": "bench.bench_bus", "friction": "bench.bench_friction",
+          "sweep": "bench.bench_sweep"}
 
 
 def main(argv: list[str]) -> int:

@@ -8,6 +8,7 @@ Results stream back as batches finish; each finished batch is written at once (s
 
 from __future__ import annotations
 
+import logging
 import os
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -84,7 +85,7 @@ def _dask(tasks: Sequence[Task], workers: int | None, address: str | None, retri
         else:
             # a private cluster on loopback, one single-threaded worker process per core
             cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                                   host="127.0.0.1", dashboard_address=None)
+                                   host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR)
             client = Client(cluster)
     except OSError as exc:
         raise EngineError(f"--address {address}: no Dask scheduler answers ({exc})") from exc
