@@ -1,7 +1,8 @@
-"""The controller side of the rig as a frame-in/frame-out node, independent of how frames travel.
+"""The controller of the rig: one period of the control law on the drive's feedback.
 
-It turns the drive's encoder and status frames into a Measurement in SI units, runs the control
-law, and encodes the torque command. It sees only what the bus carries.
+The profile's master side turns the drive's frames into a :class:`~hil.wire.profile.Feedback` in SI
+units and the command back into frames; this node sees only what the bus carried, whatever the mode
+and whatever the protocol.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from controller.reference import build_reference
 from hil.config import Section
 from hil.log.trace import Trace
 from hil.scenario import Scenario
-from hil.wire.protocol import DriveStatus, EncoderFb, RigProtocol
+from hil.wire.profile import Feedback
 
 CONTROLLER_COLUMNS = ("t", "reference", "position", "velocity", "command", "applied", "saturated",
                       "drive_state", "fault_watchdog", "rejected", "clamped")
@@ -25,29 +26,27 @@ class ControlError(RuntimeError):
 
 
 class ControllerNode:
-    def __init__(self, scn: Scenario, protocol: RigProtocol) -> None:
+    def __init__(self, scn: Scenario, torque_range: tuple[float, float]) -> None:
+        """``torque_range``: what the wire can carry (the profile's); commands beyond it are clamped."""
         self.scn = scn
-        self.proto = protocol
         self.dt = scn.dt
         self.law = build_law(Section(scn.controller, "controller"), scn.dt)
         self.reference = build_reference(Section(scn.reference, "reference"))
-        self.counts_per_unit = scn.drive.encoder_counts_per_unit
         self.signal_names = tuple(self.law.signals())
         self.trace = Trace(CONTROLLER_COLUMNS + tuple(f"law_{n}" for n in self.signal_names),
                            capacity=scn.cycles + 1)
-        self.torque_lo, self.torque_hi = protocol.torque_range
+        self.torque_lo, self.torque_hi = torque_range
         self.clamped = 0
         self.last_command = 0.0
 
-    def measurement(self, cycle: int, fb: EncoderFb, st: DriveStatus) -> Measurement:
-        cpu = self.counts_per_unit
-        return Measurement(t=cycle * self.dt, position=fb.position_cnt / cpu,
-                           velocity=fb.velocity_cnt / cpu, applied_torque=st.applied_torque,
-                           saturated=st.saturated)
+    def measurement(self, cycle: int, fb: Feedback) -> Measurement:
+        applied = math.nan if fb.applied_torque is None else fb.applied_torque
+        return Measurement(t=cycle * self.dt, position=fb.position, velocity=fb.velocity,
+                           applied_torque=applied, saturated=bool(fb.saturated))
 
-    def compute(self, cycle: int, fb: EncoderFb, st: DriveStatus) -> bytes:
-        """The TorqueCmd payload for this cycle; records the cycle's row."""
-        meas = self.measurement(cycle, fb, st)
+    def compute(self, cycle: int, fb: Feedback) -> float:
+        """The torque command for this cycle (within the wire's range); records the cycle's row."""
+        meas = self.measurement(cycle, fb)
         ref = self.reference(meas.t)
         u = self.law.update(ref, meas)
         if not math.isfinite(u):
@@ -59,12 +58,15 @@ class ControllerNode:
         elif u < self.torque_lo:
             u, self.clamped = self.torque_lo, self.clamped + 1
         self.last_command = u
+        nan = math.nan
         row = {"t": meas.t, "reference": ref, "position": meas.position, "velocity": meas.velocity,
-               "command": u, "applied": st.applied_torque, "saturated": float(st.saturated),
-               "drive_state": float(st.state), "fault_watchdog": float(st.fault_watchdog),
-               "rejected": float(st.rejected_frames), "clamped": float(self.clamped)}
+               "command": u, "applied": meas.applied_torque,
+               "saturated": nan if fb.saturated is None else float(fb.saturated),
+               "drive_state": float(fb.state), "fault_watchdog": float("watchdog" in fb.faults),
+               "rejected": nan if fb.rejected_frames is None else float(fb.rejected_frames),
+               "clamped": float(self.clamped)}
         for name, value in self.law.signals().items():
             if name in self.signal_names:  # a law may only report its signals from the first sample
                 row[f"law_{name}"] = value
         self.trace.put(cycle, row)
-        return self.proto.encode_cmd(u, cycle, enable=True)
+        return u

@@ -10,7 +10,7 @@ from hil.bus.spec import BusError
 from hil.config import ConfigError
 from hil.log.rerun_log import add_rerun_argument
 from hil.wire.codec import DbcError, FrameError
-from hil.wire.protocol import DEFAULT_DBC
+from hil.wire.profile import ProfileError
 
 EPILOG = """\
 examples:
@@ -30,7 +30,9 @@ bus specs: INTERFACE:CHANNEL[,key=value...], e.g. socketcan:vcan0, unixcan:rig, 
 def _common_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", type=Path, help="scenario file (TOML), e.g. scenarios/windup.toml")
     p.add_argument("--bus", help="bus spec (default: socketcan:vcan0 if up, else unixcan:canhil)")
-    p.add_argument("--dbc", type=Path, default=DEFAULT_DBC, help="DBC of the drive protocol")
+    p.add_argument("--profile", default="canhil", help="drive profile (default: canhil; see hil profiles)")
+    p.add_argument("--node", type=int, help="the drive's node id on the bus (default: the profile's)")
+    p.add_argument("--dbc", type=Path, help="DBC of the drive protocol (default: the profile's own)")
     p.add_argument("--duration", type=float, help="override the scenario's duration [s]")
     add_rerun_argument(p)
 
@@ -93,6 +95,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("folder", type=Path, nargs="?", default=Path("scenarios"))
     p.set_defaults(func=cmd_scenarios)
 
+    p = sub.add_parser("profiles", help="list the registered drive profiles, one line each")
+    p.set_defaults(func=cmd_profiles)
+
     p = sub.add_parser("compare", help="print the comparison table of finished runs (summary.json)")
     p.add_argument("runs", type=Path, nargs="+", help="run folders or their summary.json")
     p.set_defaults(func=cmd_compare)
@@ -116,7 +121,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     install_stop_handlers()  # SIGTERM stops the children and keeps the results, like Ctrl-C
     req = RunRequest(scenario=args.scenario, mode=args.mode, bus=args.bus, variants=args.variant,
-                     out_dir=args.out, rerun=args.rerun, dbc=args.dbc, bus_log=not args.no_bus_log,
+                     out_dir=args.out, rerun=args.rerun, dbc=args.dbc, profile=args.profile, node=args.node,
+                     bus_log=not args.no_bus_log,
                      rt_priority=args.rt_priority, duration=args.duration)
     result = run(req)
     print()
@@ -141,7 +147,9 @@ def cmd_node(args: argparse.Namespace) -> int:
     from hil.process.runtime import slug
     from hil.run.runner import check_duration, default_out_dir
     from hil.scenario import load_scenarios
+    from hil.wire.profile import get_profile
 
+    get_profile(args.profile)  # an unknown profile: one line naming the registered ones
     scenarios = load_scenarios(args.scenario, [args.variant] if args.variant else None)
     scn = scenarios[0]
     if args.duration is not None:
@@ -156,6 +164,7 @@ def cmd_node(args: argparse.Namespace) -> int:
         out_dir=args.out or default_out_dir(f"{scn.name}-{args.role}", args.mode),
         recording_id=args.recording_id or new_recording_id(), rerun=args.rerun,
         prefix=args.prefix if args.prefix is not None else slug(scn.variant), dbc=args.dbc,
+        profile=args.profile, node=args.node,
         startup_timeout=args.startup_timeout, liveness_timeout=args.liveness_timeout,
     )
     if args.role == "controller":
@@ -168,6 +177,23 @@ def cmd_node(args: argparse.Namespace) -> int:
     from plant_emulator.process import run_plant
 
     return run_plant(scn, opts)
+
+
+def cmd_profiles(args: argparse.Namespace) -> int:
+    from hil.wire.profile import get_profile, registered_profiles
+
+    broken = 0
+    for name, target in registered_profiles().items():
+        try:
+            prof = get_profile(name)
+        except ProfileError as exc:
+            print(f"{name:<12} BROKEN: {exc}")
+            broken += 1
+            continue
+        node = f"node {prof.default_node}" if prof.default_node is not None else "no node id"
+        dbc = f", {prof.dbc.name}" if prof.dbc is not None else ""
+        print(f"{name:<12} {prof.clocking.value:<10} {prof.summary} ({node}{dbc}; {target})")
+    return 1 if broken else 0
 
 
 def cmd_check(args: argparse.Namespace) -> int:
@@ -226,7 +252,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ConfigError, DbcError, FrameError, BusError) as exc:
+    except (ConfigError, DbcError, FrameError, BusError, ProfileError) as exc:
         print(f"hil: error: {exc}", file=sys.stderr)
         return 2
     except RuntimeError as exc:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from hil.wire.frames import DriveState, TorqueCmd  # not hil.wire.protocol: that pulls in cantools and python-can
+from hil.wire.frames import DriveState  # stdlib only: no codec, cantools or python-can here
 
 # Slack on the watchdog comparison: in lockstep both times are period * dt, and float rounding of
 # (p * dt - k * dt) must not decide whether "exactly the timeout" trips (it did for ~40% of k).
@@ -39,15 +39,15 @@ class DriveParams:
 
 
 class EmulatedDrive:
-    """Commands in, applied torque and encoder counts out."""
+    """Commands in, applied torque and encoder counts out: the power stage every profile drives
+    (``hil.wire.profile.PowerStage``); what a protocol's frames mean is the profile's."""
 
     def __init__(self, params: DriveParams) -> None:
         self.p = params
         self.state = DriveState.DISABLED
         self.command = 0.0
-        self.counter = 0
         self.last_command_time: float | None = None
-        self.fault_watchdog = False
+        self.fault: str | None = None  # the latched fault ("watchdog"), None if none
         self.fault_bad_frame = False
         self.rejected_frames = 0
         self.watchdog_trips = 0
@@ -55,24 +55,41 @@ class EmulatedDrive:
         self._last_t: float | None = None
         self._last_vel = 0
 
-    # -- commands ----------------------------------------------------------------------------------
-    def on_command(self, cmd: TorqueCmd, now: float) -> None:
-        """An accepted (decoded, in-range) command frame: feeds the watchdog."""
+    # -- commands (the PowerStage protocol) ----------------------------------------------------------
+    @property
+    def fault_watchdog(self) -> bool:
+        return self.fault == "watchdog"
+
+    def feed_watchdog(self, now: float) -> None:
+        """An accepted command frame, whatever it asks: the controller is alive."""
         self.last_command_time = now
-        self.counter = cmd.counter
-        if self.state == DriveState.FAULT:
-            # latched: zero torque until the controller clears the fault (Fault_Reset or Enable=0).
-            # Clearing leads to DISABLED, as a CiA 402 fault reset does: torque needs a later enabled
-            # command, never the clearing frame itself (Fault_Reset + Enable used to re-enable at once).
-            if cmd.fault_reset or not cmd.enable:
-                self.fault_watchdog = False
-                self.state = DriveState.DISABLED
-                self.command = 0.0
-            return
-        if cmd.enable:
+
+    def enable(self) -> None:
+        if self.state != DriveState.FAULT:
             self.state = DriveState.ENABLED
-            self.command = cmd.torque
-        else:
+
+    def disable(self) -> None:
+        if self.state != DriveState.FAULT:
+            self.state = DriveState.DISABLED
+            self.command = 0.0
+
+    def set_torque(self, torque: float, now: float) -> None:
+        """The commanded torque before the limit; applied only while enabled. Feeds the watchdog."""
+        self.last_command_time = now
+        if self.state == DriveState.ENABLED:
+            self.command = torque
+
+    def trip(self, fault: str) -> None:
+        """Latch a fault: zero torque until :meth:`clear_fault`."""
+        self.state = DriveState.FAULT
+        self.fault = fault
+        self.command = 0.0
+
+    def clear_fault(self) -> None:
+        """A latched fault cleared leads to DISABLED, as a CiA 402 fault reset does: torque needs a
+        later enable, never the clearing itself."""
+        if self.state == DriveState.FAULT:
+            self.fault = None
             self.state = DriveState.DISABLED
             self.command = 0.0
 
@@ -86,9 +103,7 @@ class EmulatedDrive:
         if self.state != DriveState.ENABLED or self.last_command_time is None:
             return False
         if now - self.last_command_time > self.p.watchdog_timeout + _TIME_EPS:
-            self.state = DriveState.FAULT
-            self.fault_watchdog = True
-            self.command = 0.0
+            self.trip("watchdog")
             self.watchdog_trips += 1
             return True
         return False

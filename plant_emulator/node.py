@@ -1,19 +1,22 @@
-"""The plant side of the rig as a frame-in/frame-out node, independent of how frames travel.
+"""The plant side of the rig: emulated drive (power stage, encoder) and mechanics, and its clocks.
 
-Offline runs call it directly; the plant process feeds it frames from a python-can bus. Using the
-same node (and the same codec) in every mode is what makes a lockstep run over the bus reproduce
-the offline run sample for sample.
+A profile's drive side reaches it through a :class:`hil.wire.profile.PlantPort`: :class:`LockstepPlant`
+moves one control period of physics per period the drive side opens (offline and lockstep), and
+:class:`RealtimePlant` lets the wall clock move it. The node knows no frames and no protocol; using the
+same node and the same profile in every mode is what makes a lockstep run over the bus reproduce the
+offline run sample for sample.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 from hil.config import Section
 from hil.log.trace import Trace
 from hil.scenario import Scenario
-from hil.wire.codec import FrameError
-from hil.wire.protocol import DriveState, DriveStatus, RigProtocol, TorqueCmd
+from hil.wire.frames import DriveState
+from hil.wire.profile import DriveSample
 from plant_emulator.drive import EmulatedDrive
 from plant_emulator.friction.registry import build_friction
 from plant_emulator.mechanics import Axis
@@ -25,9 +28,8 @@ PLANT_COLUMNS = ("t", "x", "v", "x_meas", "v_meas", "friction", "f_ext", "anchor
 class PlantNode:
     """Emulated drive + mechanics. ``sample`` answers a SYNC, ``advance_period`` moves time on."""
 
-    def __init__(self, scn: Scenario, protocol: RigProtocol) -> None:
+    def __init__(self, scn: Scenario) -> None:
         self.scn = scn
-        self.proto = protocol
         self.friction = build_friction(Section(scn.friction, "plant.friction"))
         self.axis = Axis(scn.mechanics, self.friction)
         self.drive = EmulatedDrive(scn.drive)
@@ -41,27 +43,13 @@ class PlantNode:
         self.trace = Trace(PLANT_COLUMNS + tuple(f"fs_{n}" for n in self.friction_state_names),
                            capacity=scn.cycles + 2)
         self.errors: list[str] = []
+        self.samples = 0  # periods answered
         self.on_period_done: Callable[[int], None] | None = None
-        self.cmd_id = protocol.cmd.frame_id
-        lo, hi = protocol.fb.limits["Position_Cnt"]
-        self._pos_range = (int(lo), int(hi))
-        vlo, vhi = protocol.fb.limits["Velocity_Cnt"]
-        self._vel_range = (int(vlo), int(vhi))
+        self.on_event: Callable[[str, str, int], None] | None = None  # (text, level, period)
 
     # -- inputs ------------------------------------------------------------------------------------
-    def handle_command(self, data: bytes | bytearray, now: float) -> TorqueCmd | None:
-        """A TorqueCmd frame from the bus. A frame that does not decode is never applied."""
-        try:
-            cmd = self.proto.decode(self.cmd_id, data)
-        except FrameError as exc:
-            self.drive.on_bad_frame()
-            self.errors.append(str(exc))
-            return None
-        assert isinstance(cmd, TorqueCmd)
-        self.drive.on_command(cmd, now)
-        return cmd
-
     def reject(self, reason: str) -> None:
+        """A frame for the drive that it refuses: never applied, counted, flagged in the next sample."""
         self.drive.on_bad_frame()
         self.errors.append(reason)
 
@@ -101,22 +89,30 @@ class PlantNode:
                     self.on_period_done(self.period - 1)
 
     # -- outputs -----------------------------------------------------------------------------------
-    def sample(self, sync: int) -> tuple[bytes, bytes]:
-        """EncoderFb and DriveStatus payloads for this SYNC; records what the encoder reported."""
+    def event(self, text: str, level: str = "INFO") -> None:
+        if self.on_event is not None:
+            self.on_event(text, level, self.period)
+
+    def sample(self, cycle: int) -> DriveSample:
+        """What the encoder and the power stage report for period ``cycle``; records the encoder."""
         ax, d = self.axis, self.drive
         counts, vel = d.encoder(ax.x, ax.v, ax.t)
-        counts = _wrap(counts, *self._pos_range)  # a real encoder counter wraps
-        vel = min(max(vel, self._vel_range[0]), self._vel_range[1])
-        status = DriveStatus(
-            applied_torque=self._last_applied(), cmd_counter=d.counter, state=int(d.state),
-            saturated=self._last_saturated(), fault_watchdog=d.fault_watchdog,
-            fault_bad_frame=d.fault_bad_frame, sync=sync, rejected_frames=d.rejected_frames,
-        )
         cpu = self.scn.drive.encoder_counts_per_unit
-        # row of the SYNC's cycle: in realtime the plant's own period may lag or lead it by one
-        self.trace.put(sync, {"x_meas": counts / cpu, "v_meas": vel / cpu})
+        self.record_encoder(cycle, counts, vel)
+        out = DriveSample(
+            cycle=cycle, t=ax.t, position_counts=counts, velocity_counts=vel, counts_per_unit=cpu,
+            applied_torque=self._last_applied(), saturated=self._last_saturated(), state=d.state,
+            fault=d.fault, bad_frame=d.fault_bad_frame, rejected_frames=d.rejected_frames,
+        )
         d.end_period()
-        return self.proto.encode_fb(counts, vel, sync), self.proto.encode_status(status)
+        self.samples += 1
+        return out
+
+    def record_encoder(self, cycle: int, counts: int, vel: int) -> None:
+        """What the encoder reported for ``cycle`` (row of the period's cycle: in realtime the plant's
+        own period may lag or lead it by one)."""
+        cpu = self.scn.drive.encoder_counts_per_unit
+        self.trace.put(cycle, {"x_meas": counts / cpu, "v_meas": vel / cpu})
 
     def _last_applied(self) -> float:
         """Torque applied over the period that just ended (what DriveStatus reports)."""
@@ -132,11 +128,99 @@ class PlantNode:
     def zero_torque(self) -> None:
         """Safe state: power stage off (used when the controller vanished)."""
         if self.drive.state == DriveState.ENABLED:
-            self.drive.state = DriveState.FAULT
-            self.drive.fault_watchdog = True
-            self.drive.command = 0.0
+            self.drive.trip("watchdog")
 
 
-def _wrap(value: int, lo: int, hi: int) -> int:
-    span = hi - lo + 1
-    return (value - lo) % span + lo
+class LockstepPlant:
+    """The plant as a drive side sees it in offline and lockstep runs: time is the count of periods
+    the drive side opened, exactly 0, 1, 2, ...; each moves one control period of physics."""
+
+    def __init__(self, node: PlantNode) -> None:
+        self.node = node
+        self.started = False
+
+    @property
+    def stage(self) -> EmulatedDrive:
+        return self.node.drive
+
+    @property
+    def time(self) -> float:
+        return self.node.period * self.node.dt
+
+    @property
+    def period(self) -> int:
+        return self.node.period
+
+    def expected_period(self) -> int | None:
+        return self.node.period + 1 if self.started else 0
+
+    def open_period(self, cycle: int) -> None:
+        self.started = True
+        node = self.node
+        while node.period < cycle:
+            if node.drive.check_watchdog(node.period * node.dt):
+                node.event("watchdog: commands stopped, torque -> 0", "ERROR")
+            node.advance_period()
+
+    def sample(self, cycle: int) -> DriveSample:
+        return self.node.sample(cycle)
+
+    def reported(self, cycle: int, position_counts: int, velocity_counts: int) -> None:
+        self.node.record_encoder(cycle, position_counts, velocity_counts)
+
+    def reject(self, reason: str) -> None:
+        self.node.reject(reason)
+
+    def event(self, text: str, level: str = "INFO") -> None:
+        self.node.event(text, level)
+
+    def catch_up(self, wall: float) -> None:
+        """Lockstep time does not follow the wall clock."""
+
+    def next_tick(self) -> float | None:
+        return None
+
+
+class RealtimePlant(LockstepPlant):
+    """The plant in a realtime run: physics follows the wall clock at substep granularity from the
+    first opened period on; the process calls :meth:`catch_up` before every frame and on every wake."""
+
+    def __init__(self, node: PlantNode) -> None:
+        super().__init__(node)
+        self.t_origin = 0.0  # wall time of the first opened period
+        self.wall = 0.0  # wall time of the frame being handled
+
+    @property
+    def time(self) -> float:
+        return self.wall - self.t_origin if self.started else 0.0
+
+    def expected_period(self) -> int | None:
+        return None
+
+    def open_period(self, cycle: int) -> None:
+        if not self.started:
+            self.started = True
+            self.t_origin = self.wall
+
+    def catch_up(self, wall: float) -> None:
+        """Advance the physics to the wall clock; the watchdog runs on the same time base. After a
+        stall the old command is applied only up to the watchdog's deadline, not over the whole gap."""
+        self.wall = wall
+        if not self.started:
+            return
+        node, drive = self.node, self.node.drive
+        target = math.floor((wall - self.t_origin) / node.h)
+        if target <= node.substep:
+            return
+        if drive.state == DriveState.ENABLED and drive.last_command_time is not None:
+            trip_at = drive.last_command_time + drive.p.watchdog_timeout
+            trip_step = math.floor(trip_at / node.h) + 1  # the first substep that starts after it
+            if trip_step < target:
+                node.advance_substeps(max(0, trip_step - node.substep))
+                if drive.check_watchdog(trip_step * node.h):
+                    node.event(f"watchdog: no command for {drive.p.watchdog_timeout:g} s, torque -> 0", "ERROR")
+        node.advance_substeps(target - node.substep)
+
+    def next_tick(self) -> float | None:
+        """Wall time of the next period boundary (the process wakes then: watchdog, logging)."""
+        return self.t_origin + (self.node.period + 1) * self.node.dt

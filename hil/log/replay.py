@@ -18,7 +18,7 @@ import can
 import numpy as np
 
 from hil.wire.codec import DbcCodec, FrameError
-from hil.wire.protocol import DEFAULT_DBC
+from hil.wire.profiles.canhil import DBC as DEFAULT_DBC
 
 
 class ReplayError(ValueError):

@@ -5,16 +5,19 @@ Everything here is at the edge (bus, clock, Rerun, files); the nodes themselves 
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import can
 
 from hil.bus.spec import open_bus
 from hil.log.rerun_log import LiveSpec, RigRecorder
 from hil.process.runtime import write_json
-from hil.wire.protocol import DEFAULT_DBC
+from hil.wire.profile import BusBusy, ProfileSettings
+
+__all__ = ["BusBusy", "NodeOptions", "make_recorder", "open_node_bus", "profile_settings", "run_all", "run_node",
+           "write_result"]
 
 
 @dataclass
@@ -27,7 +30,9 @@ class NodeOptions:
     recording_id: str
     rerun: LiveSpec = field(default_factory=LiveSpec)
     prefix: str = ""               # entity path prefix (scenario/variant)
-    dbc: Path = DEFAULT_DBC
+    profile: str = "canhil"        # drive profile (hil profiles lists them)
+    node: int | None = None        # the drive's node id; None: the profile's default
+    dbc: Path | None = None        # None: the profile's own DBC
     startup_timeout: float = 20.0  # s to wait for the other side
     liveness_timeout: float = 2.0  # s of silence after which the peer counts as gone
     send_blueprint: bool = False
@@ -35,10 +40,15 @@ class NodeOptions:
     rt_priority: int = 0           # >0: try SCHED_FIFO with this priority
 
 
-def open_node_bus(opts: NodeOptions, frame_ids: list[int]) -> can.BusABC:
-    """The bus with kernel/driver filters for exactly the frames this node consumes."""
-    filters = [{"can_id": fid, "can_mask": 0x7FF, "extended": False} for fid in frame_ids]
+def open_node_bus(opts: NodeOptions, filters: list[dict[str, Any]] | None) -> can.BusABC:
+    """The bus with kernel/driver filters for exactly the frames this node consumes (None: all)."""
     return open_bus(opts.bus, can_filters=filters)
+
+
+def profile_settings(scn: Any, opts: NodeOptions) -> ProfileSettings:
+    """What a profile's sides are built from, for this scenario and these options."""
+    return ProfileSettings(mode=opts.mode, node=opts.node, dbc=opts.dbc, period=scn.dt,
+                           counts_per_unit=scn.drive.encoder_counts_per_unit, bus=opts.bus)
 
 
 def make_recorder(role: str, opts: NodeOptions, groups: dict[str, list[str]], period_s: float,
@@ -47,32 +57,8 @@ def make_recorder(role: str, opts: NodeOptions, groups: dict[str, list[str]], pe
                        period_s, blueprint=blueprint, log_prefix=opts.prefix)
 
 
-def send(bus: can.BusABC, frame_id: int, data: bytes) -> None:
-    bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
-
-
-class Heartbeat:
-    """A heartbeat due every ``period`` seconds of wall time (liveness, not control timing)."""
-
-    def __init__(self, period: float = 0.1) -> None:
-        self.period = period
-        self.next = time.monotonic()
-        self.counter = 0
-
-    def due(self, now: float) -> bool:
-        if now >= self.next:
-            self.next = now + self.period
-            self.counter = (self.counter + 1) & 0xFF
-            return True
-        return False
-
-
 def write_result(opts: NodeOptions, role: str, result: dict) -> None:
     write_json(opts.out_dir / f"{role}.json", result)
-
-
-class BusBusy(RuntimeError):
-    """Another node of the same role (a SYNC master, a drive) is already on the bus."""
 
 
 def run_all(steps) -> None:
@@ -90,7 +76,7 @@ def run_all(steps) -> None:
 def run_node(role: str, opts: NodeOptions, make_run, expected: tuple[type[BaseException], ...] = ()) -> int:
     """The life of one rig process: signals, the loop of its mode, and a clean end on every path.
 
-    ``make_run()`` builds the process's run object, which has ``run_lockstep()``, ``run_realtime()``,
+    ``make_run()`` builds the process's run object, which has ``run()`` (the loop of its mode),
     ``finished() -> int`` (exit code after a normal end), ``stop(reason)`` (safe state, e.g. zero
     torque) and ``close()`` (flush everything). Exit codes: 0 clean, 3 peer gone, 4 an ``expected``
     error (printed as one line), 130 Ctrl-C/SIGTERM; anything else is a bug and propagates.
@@ -106,10 +92,7 @@ def run_node(role: str, opts: NodeOptions, make_run, expected: tuple[type[BaseEx
     run = make_run()
     code = 1
     try:
-        if opts.mode == "lockstep":
-            run.run_lockstep()
-        else:
-            run.run_realtime()
+        run.run()
         code = run.finished()
     except KeyboardInterrupt as exc:
         run.stop(f"interrupted ({exc or 'Ctrl-C'})")

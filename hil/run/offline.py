@@ -1,40 +1,56 @@
-"""Offline mode: plant and controller nodes in one process, no bus, as fast as the CPU goes.
+"""Offline mode: plant and controller in one process, no bus, as fast as the CPU goes.
 
-Frames still go through the DBC codec, so the values are quantised exactly as on the bus; the
-sequence per cycle is the lockstep one (SYNC k: advance one period, sample; controller answers).
+It is the lockstep run with the bus replaced by memory: the same ``MasterLoop`` and the same profile
+exchange the very frames of a lockstep run (so values are quantised exactly as on the bus), handed to the
+drive side in memory; a virtual clock runs the profile's start-up handshake.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from pathlib import Path
 
 from controller.node import ControllerNode
+from hil.process.loop import MasterLoop, MemoryLink, VirtualClock, attach
 from hil.scenario import Scenario
-from hil.wire.protocol import DriveStatus, EncoderFb, RigProtocol
-from plant_emulator.node import PlantNode
+from hil.wire.profile import Profile, ProfileSettings, get_profile
+from plant_emulator.node import LockstepPlant, PlantNode
 
 
 @dataclass
 class OfflineResult:
     plant: PlantNode
     controller: ControllerNode
+    events: list[tuple[str, str, int]] = field(default_factory=list)  # (text, level, cycle)
 
 
-def run_offline(scn: Scenario, protocol: RigProtocol | None = None) -> OfflineResult:
-    proto = protocol or RigProtocol()
-    plant = PlantNode(scn, proto)
-    ctrl = ControllerNode(scn, proto)
-    fb_id, st_id = proto.fb.frame_id, proto.status.frame_id
-    for k in range(scn.cycles):
-        if k:
-            plant.advance_period()
-        fb_data, st_data = plant.sample(k)
-        fb = proto.decode(fb_id, fb_data)
-        st = proto.decode(st_id, st_data)
-        assert isinstance(fb, EncoderFb) and isinstance(st, DriveStatus)
-        plant.handle_command(ctrl.compute(k, fb, st), now=k * scn.dt)
-    # the final SYNC: the last command is applied over the final period too (as in lockstep)
-    plant.advance_period()
-    plant.sample(scn.cycles)
+def run_offline(
+    scn: Scenario, profile: Profile | str = "canhil", *, node: int | None = None, dbc: Path | None = None
+) -> OfflineResult:
+    prof = get_profile(profile) if isinstance(profile, str) else profile
+    settings = ProfileSettings(
+        mode="offline", node=node, dbc=dbc, period=scn.dt, counts_per_unit=scn.drive.encoder_counts_per_unit
+    )
+    master, drive = prof.make_master(settings), prof.make_drive(settings)
+    plant = PlantNode(scn)
+    events: list[tuple[str, str, int]] = []
+    plant.on_event = lambda text, level, period: events.append((text, level, period))
+    ctrl = ControllerNode(scn, master.torque_range)
+    clock = VirtualClock()
+    link = MemoryLink(drive, LockstepPlant(plant), clock)
+    loop = MasterLoop(
+        master,
+        ctrl.compute,
+        link,
+        clock,
+        cycles=scn.cycles,
+        event=lambda text, level, cycle: events.append((text, level, cycle)),
+    )
+    attach(master, None)
+    attach(drive, None)
+    try:
+        loop.run()
+    finally:
+        loop.stop()
     plant.trace.trim("t")  # the closing sample has no period of its own
-    return OfflineResult(plant, ctrl)
+    return OfflineResult(plant, ctrl, events)

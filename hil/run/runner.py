@@ -40,7 +40,7 @@ from hil.metrics import summarize
 from hil.process.runtime import read_json, slug, write_json
 from hil.run.offline import run_offline
 from hil.scenario import Scenario, load_scenarios
-from hil.wire.protocol import DEFAULT_DBC, RigProtocol
+from hil.wire.profile import ProfileSettings, get_profile
 
 MODES = ("offline", "lockstep", "realtime")
 
@@ -53,7 +53,9 @@ class RunRequest:
     variants: list[str] | None = None
     out_dir: Path | None = None                # None: runs/<scenario>-<mode>-<time>
     rerun: LiveSpec = field(default_factory=LiveSpec)
-    dbc: Path = DEFAULT_DBC
+    dbc: Path | None = None                    # None: the profile's own DBC
+    profile: str = "canhil"
+    node: int | None = None                    # the drive's node id; None: the profile's default
     bus_log: bool = True
     rt_priority: int = 0
     duration: float | None = None              # override the scenario's duration
@@ -134,7 +136,8 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
         req = replace(req, rerun=server.peer_spec)
     outcomes: list[VariantOutcome] = []
     interrupted = False
-    RigProtocol(req.dbc)  # a DBC that lacks what the rig needs fails here, before any process starts
+    # an unknown profile, or a DBC that lacks what it needs, fails here, before any process starts
+    get_profile(req.profile).make_master(ProfileSettings(node=req.node, dbc=req.dbc))
     monitor = BusMonitor(bus, out / "bus.log", lossless=req.mode == "lockstep") if bus and req.bus_log else None
     if monitor:
         monitor.start()  # also proves that the bus opens, with a clear error if it does not
@@ -177,7 +180,7 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
 # -- offline ---------------------------------------------------------------------------------------
 def _run_offline_variant(scn: Scenario, folder: Path, recording_id: str, req: RunRequest,
                          names: list[str], first: bool) -> VariantOutcome:
-    res = run_offline(scn, RigProtocol(req.dbc))
+    res = run_offline(scn, req.profile, node=req.node, dbc=req.dbc)
     res.plant.trace.save(folder / "plant.npz")
     res.controller.trace.save(folder / "controller.npz")
     prefix = slug(scn.variant)
@@ -209,7 +212,11 @@ def node_command(role: str, scn: Scenario, req: RunRequest, bus: str, folder: Pa
                  names: list[str], first: bool) -> list[str]:
     cmd = [sys.executable, "-m", "hil.cli", role, str(scn.source), "--variant", scn.variant,
            "--mode", req.mode, "--bus", bus, "--out", str(folder), "--recording-id", recording_id,
-           "--prefix", slug(scn.variant), "--rerun", str(req.rerun), "--dbc", str(req.dbc)]
+           "--prefix", slug(scn.variant), "--rerun", str(req.rerun), "--profile", req.profile]
+    if req.dbc is not None:
+        cmd += ["--dbc", str(req.dbc)]
+    if req.node is not None:
+        cmd += ["--node", str(req.node)]
     if req.duration is not None:
         cmd += ["--duration", repr(req.duration)]
     if role == "controller":

@@ -11,7 +11,7 @@ import pytest
 
 from hil.bus.spec import open_bus
 from hil.process.runtime import read_json
-from hil.wire.protocol import RigProtocol
+from hil.wire.profiles.canhil import CanhilCodec
 from tests.rigutil import ROOT, SCENARIOS, hil
 
 WINDUP = SCENARIOS / "windup.toml"
@@ -80,7 +80,7 @@ def test_drive_rejects_bad_frames_and_never_applies_them(tmp_path: Path, private
         [sys.executable, "-m", "hil.cli", "plant", str(WINDUP), "--variant", "Tt=1", "--mode", "lockstep",
          "--bus", private_bus, "--out", str(tmp_path), "--rerun", "off"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    proto = RigProtocol()
+    proto = CanhilCodec()
     bus = open_bus(private_bus)
     try:
         end = time.monotonic() + 30

@@ -9,10 +9,11 @@ from typing import Any
 import pytest
 
 from hil.scenario import scenarios_from_dict
-from hil.wire.frames import DriveState, TorqueCmd
-from hil.wire.protocol import RigProtocol
+from hil.wire.frames import DriveState
+from hil.wire.profile import Frame, ProfileSettings
+from hil.wire.profiles.canhil import CanhilCodec, CanhilDrive, TorqueCmd, apply_command
 from plant_emulator.drive import DriveParams, EmulatedDrive
-from plant_emulator.node import PlantNode
+from plant_emulator.node import LockstepPlant, PlantNode
 
 
 def drive(**params: Any) -> EmulatedDrive:
@@ -26,7 +27,7 @@ def cmd(torque: float = 0.0, enable: bool = True, fault_reset: bool = False, cou
 def tripped(timeout: float = 0.25) -> EmulatedDrive:
     """A drive whose watchdog has just tripped (last command at t = 1, timeout 0.25: both exact)."""
     d = drive(torque_limit=1.0, watchdog_timeout=timeout)
-    d.on_command(cmd(0.5), now=1.0)
+    apply_command(d, cmd(0.5), now=1.0)
     assert d.check_watchdog(1.0 + 2 * timeout)
     return d
 
@@ -36,11 +37,11 @@ def test_disabled_until_an_enabled_command() -> None:
     d = drive()
     assert d.state == DriveState.DISABLED and d.applied() == (0.0, False)
     assert not d.check_watchdog(1e6)  # no command yet: nothing to time out
-    d.on_command(cmd(0.3, enable=False), now=0.0)
+    apply_command(d, cmd(0.3, enable=False), now=0.0)
     assert d.state == DriveState.DISABLED and d.applied() == (0.0, False)
-    d.on_command(cmd(0.3, counter=7), now=0.01)
+    apply_command(d, cmd(0.3, counter=7), now=0.01)
     assert d.state == DriveState.ENABLED and d.applied() == (0.3, False)
-    assert d.counter == 7 and d.last_command_time == 0.01
+    assert d.last_command_time == 0.01
 
 
 @pytest.mark.parametrize(("command", "expected"), [
@@ -51,15 +52,15 @@ def test_disabled_until_an_enabled_command() -> None:
 ])
 def test_command_applied_within_the_limit_and_clipped_beyond(command: float, expected: tuple[float, bool]) -> None:
     d = drive(torque_limit=0.5)
-    d.on_command(cmd(command), now=0.0)
+    apply_command(d, cmd(command), now=0.0)
     assert d.applied() == expected
     assert d.command == command  # the drive remembers what was asked, reports what it applied
 
 
 def test_enable_zero_gives_zero_torque_and_disabled() -> None:
     d = drive()
-    d.on_command(cmd(0.8), now=0.0)
-    d.on_command(cmd(0.8, enable=False), now=0.01)
+    apply_command(d, cmd(0.8), now=0.0)
+    apply_command(d, cmd(0.8, enable=False), now=0.01)
     assert d.state == DriveState.DISABLED and d.applied() == (0.0, False) and d.command == 0.0
     assert not d.check_watchdog(100.0)  # a disabled drive has no watchdog to trip
 
@@ -67,7 +68,7 @@ def test_enable_zero_gives_zero_torque_and_disabled() -> None:
 # -- watchdog ---------------------------------------------------------------------------------------------
 def test_watchdog_no_trip_at_exactly_the_timeout_trip_just_beyond() -> None:
     d = drive(torque_limit=1.0, watchdog_timeout=0.25)
-    d.on_command(cmd(0.5), now=1.0)
+    apply_command(d, cmd(0.5), now=1.0)
     assert not d.check_watchdog(1.0)
     assert not d.check_watchdog(1.25)  # exactly the timeout (exact in binary)
     assert d.state == DriveState.ENABLED and d.applied() == (0.5, False) and d.watchdog_trips == 0
@@ -85,7 +86,7 @@ def test_watchdog_at_the_timeout_in_period_times_does_not_trip(k: int) -> None:
     # which must not trip a watchdog that is exactly ten periods long
     dt = 0.01
     d = drive(watchdog_timeout=0.1)
-    d.on_command(cmd(0.5), now=k * dt)
+    apply_command(d, cmd(0.5), now=k * dt)
     assert not d.check_watchdog((k + 10) * dt)
     assert d.check_watchdog((k + 11) * dt)
 
@@ -93,20 +94,20 @@ def test_watchdog_at_the_timeout_in_period_times_does_not_trip(k: int) -> None:
 def test_enabled_command_while_fault_does_not_re_enable() -> None:
     d = tripped()
     for i in range(3):
-        d.on_command(cmd(0.9, counter=i), now=2.0 + i)
+        apply_command(d, cmd(0.9, counter=i), now=2.0 + i)
         assert d.state == DriveState.FAULT and d.applied() == (0.0, False) and d.fault_watchdog
-    assert d.counter == 2 and d.last_command_time == 4.0  # still accepted (echoed), just not applied
+    assert d.last_command_time == 4.0  # still accepted (it feeds the watchdog), just not applied
     assert not d.check_watchdog(100.0) and d.watchdog_trips == 1
 
 
 @pytest.mark.parametrize(("enable", "fault_reset"), [(True, True), (False, True), (False, False)])
 def test_fault_cleared_to_disabled_then_an_enabled_command_works(enable: bool, fault_reset: bool) -> None:
     d = tripped()
-    d.on_command(cmd(0.9, enable=enable, fault_reset=fault_reset), now=2.0)
+    apply_command(d, cmd(0.9, enable=enable, fault_reset=fault_reset), now=2.0)
     # the clearing frame itself never applies torque, even with Enable=1
     assert d.state == DriveState.DISABLED and not d.fault_watchdog
     assert d.applied() == (0.0, False) and d.command == 0.0
-    d.on_command(cmd(-0.3), now=2.01)
+    apply_command(d, cmd(-0.3), now=2.01)
     assert d.state == DriveState.ENABLED and d.applied() == (-0.3, False)
     assert d.watchdog_trips == 1  # the count of trips survives the reset
     assert not d.check_watchdog(2.01 + 0.25)
@@ -116,7 +117,7 @@ def test_fault_cleared_to_disabled_then_an_enabled_command_works(enable: bool, f
 # -- bad frames ----------------------------------------------------------------------------------------
 def test_bad_frames_counted_flag_clears_after_end_period() -> None:
     d = drive()
-    d.on_command(cmd(0.2), now=0.0)
+    apply_command(d, cmd(0.2), now=0.0)
     d.on_bad_frame()
     d.on_bad_frame()
     assert d.rejected_frames == 2 and d.fault_bad_frame
@@ -181,30 +182,38 @@ _SCENARIO: dict[str, Any] = {
 @pytest.mark.parametrize("last", [18, 20, 24, 37])
 def test_lockstep_watchdog_zeroes_torque_after_the_timeout(last: int) -> None:
     (scn,) = scenarios_from_dict(_SCENARIO)
-    proto = RigProtocol()
-    node = PlantNode(scn, proto)
+    codec = CanhilCodec()
+    node = PlantNode(scn)
+    plant = LockstepPlant(node)
+    side = CanhilDrive(ProfileSettings(period=scn.dt, counts_per_unit=scn.drive.encoder_counts_per_unit))
     dt = scn.dt
     timeout_periods = round(scn.drive.watchdog_timeout * scn.rate_hz)
     assert timeout_periods * dt == pytest.approx(scn.drive.watchdog_timeout)  # a whole number of periods
     periods = last + timeout_periods + 20
-    trips = []
-    # as the plant process does per period: SYNC answered, the period's command arrives (until the
-    # controller stops after `last`), then on the next SYNC the watchdog is checked and time advances
+    events: list[tuple[str, str, int]] = []
+    node.on_event = lambda text, level, period: events.append((text, level, period))
+    statuses = []
+    # as the plant process does per period: SYNC k opens the period (watchdog, physics) and is
+    # answered; the period's command arrives (until the controller stops after `last`)
     for k in range(periods):
-        node.sample(k)
+        answer = side.on_frame(Frame(codec.sync.frame_id, codec.encode_sync(k)), plant, 0.0)
+        statuses.append(codec.decode(answer[1].arbitration_id, answer[1].data))
         if k <= last:
-            node.handle_command(proto.encode_cmd(0.05, k, True), now=k * dt)
-        if node.drive.check_watchdog(node.period * dt):
-            trips.append(node.period)
-        node.advance_period()
+            side.on_frame(Frame(codec.cmd.frame_id, codec.encode_cmd(0.05, k, True)), plant, 0.0)
+    side.on_frame(Frame(codec.sync.frame_id, codec.encode_sync(periods)), plant, 0.0)
     applied = node.trace.column("applied")[:periods]
-    sent = proto.decode(proto.cmd.frame_id, proto.encode_cmd(0.05, 0, True))
+    sent = codec.decode(codec.cmd.frame_id, codec.encode_cmd(0.05, 0, True))
     assert isinstance(sent, TorqueCmd) and sent.torque == pytest.approx(0.05, abs=1e-3)  # DBC-scaled
     # period p starts at p * dt; the first one after last * dt + timeout is last + timeout_periods + 1
     first_zero = last + timeout_periods + 1
+    trips = [p for text, _, p in events if text.startswith("watchdog")]
     assert trips == [first_zero]
     assert all(applied[:first_zero] == sent.torque), applied[:first_zero]
     assert all(applied[first_zero:] == 0.0), applied[first_zero:]
     assert node.drive.state == DriveState.FAULT and node.drive.watchdog_trips == 1
     fault = node.trace.column("fault_watchdog")[:periods]
     assert all(fault[:first_zero] == 0.0) and all(fault[first_zero:] == 1.0)
+    # the status echoes the counter of the command applied over the last period, and says so
+    assert [s.cmd_counter for s in statuses[1 : last + 2]] == list(range(last + 1))
+    assert not any(s.fault_watchdog for s in statuses[: first_zero + 1])
+    assert all(s.fault_watchdog for s in statuses[first_zero + 1 :])

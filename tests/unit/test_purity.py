@@ -11,6 +11,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 PURE = (
     "hil.wire.frames",
+    "hil.wire.profile",
     "plant_emulator.drive",
     "plant_emulator.mechanics",
     "plant_emulator.friction",
@@ -20,7 +21,7 @@ PURE = (
     "hil.config",
 )
 # third-party bus/logging packages, and the rig's own bus, codec and clock modules
-FORBIDDEN = ("can", "cantools", "rerun", "hil.wire.protocol", "hil.wire.codec", "hil.bus.unixcan", "hil.clock")
+FORBIDDEN = ("can", "cantools", "rerun", "hil.wire.profiles", "hil.wire.codec", "hil.bus.unixcan", "hil.clock")
 
 # For each pure module, which forbidden modules appeared in sys.modules after importing it (so a
 # failure names the culprit, not just the symptom).

@@ -18,7 +18,7 @@ import pytest
 
 from hil.log.trace import load_trace
 from hil.process.runtime import read_json
-from hil.wire.protocol import RigProtocol
+from hil.wire.profiles.canhil import CanhilCodec
 from tests.rigutil import ROOT, SCENARIOS, assert_same_traces, hil
 
 pytestmark = pytest.mark.vcan
@@ -64,7 +64,7 @@ def _cansend(channel: str, frame_id: int, data: bytes) -> None:
 def test_cansend_frames_move_the_emulated_drive(tmp_path: Path, vcan_channel: str, socketcan_bus,
                                                 recv_until) -> None:
     """can-utils as the controller: frames encoded from our DBC, sent with cansend."""
-    proto = RigProtocol()
+    proto = CanhilCodec()
     listener = socketcan_bus()
     plant = subprocess.Popen(
         [sys.executable, "-m", "hil.cli", "plant", WINDUP, "--variant", "Tt=1", "--mode", "lockstep",

@@ -1,0 +1,427 @@
+"""The one loop: the per-period exchange of a master and a drive, the same in every mode.
+
+As a simulator steps the same blocks whatever drives its clock, a mode here only picks a clock and a
+transport; the step is written once:
+
+============  ===========================  ======================================================
+mode          clock (master / drive)       transport
+============  ===========================  ======================================================
+offline       virtual / the drive's period  :class:`MemoryLink`: frames handed over in memory
+lockstep      none: SYNC (the opened period)  :class:`BusLink` over a python-can bus
+realtime      absolute wall deadlines        :class:`BusLink` over a python-can bus
+============  ===========================  ======================================================
+
+:class:`MasterLoop` runs a profile's :class:`~hil.wire.profile.MasterSide` with a control law (offline
+and in the controller process); :class:`DriveLoop` feeds a profile's
+:class:`~hil.wire.profile.DriveSide` the frames from a bus (the plant process; offline the
+:class:`MemoryLink` calls the drive side itself). The final-period convention lives here alone: after
+the last command one more period is opened and answered, so the drive applies that command over a
+whole period, in every mode.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol
+
+import can
+
+from hil.clock import PeriodicClock
+from hil.log.trace import Trace
+from hil.wire.profile import DriveSide, DriveSilent, Feedback, Frame, MasterSide, PlantPort
+
+TIMING_COLUMNS = ("wake_late_us", "rtt_us", "cmd_to_fb_us", "overrun")
+STARTUP_POLL = 0.05  # s: how often start-up asks the master what to send
+
+
+class Link(Protocol):
+    """Where frames travel: the bus, or memory."""
+
+    stop_spacing: float  # s between the frames of a stop sequence (a busy bus may drop one)
+
+    def send(self, frames: Sequence[Frame]) -> None: ...
+    def recv(self, timeout: float) -> Frame | None: ...
+
+
+class Clock(Protocol):
+    """The master's clock: liveness time ``now()`` in s; period k opens at ``wait(k)`` (its lateness in
+    ns); ``budget(k)`` is how long period k's answer may take (None: the liveness timeout)."""
+
+    realtime: bool
+
+    def now(self) -> float: ...
+    def begin(self) -> None: ...
+    def wait(self, k: int) -> int: ...
+    def budget(self, k: int) -> float | None: ...
+
+
+# -- clocks ------------------------------------------------------------------------------------------
+class VirtualClock:
+    """Offline: time passes only while nobody has anything to say (the start-up handshake)."""
+
+    realtime = False
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def now(self) -> float:
+        return self.t
+
+    def advance(self, dt: float) -> None:
+        self.t += max(dt, 0.0)
+
+    def begin(self) -> None:
+        return None
+
+    def wait(self, k: int) -> int:
+        return 0
+
+    def budget(self, k: int) -> float | None:
+        return None
+
+
+class LockstepClock(VirtualClock):
+    """Lockstep: a period opens as soon as the previous one is answered; liveness on the wall clock."""
+
+    def now(self) -> float:
+        return time.monotonic()
+
+
+class WallClock:
+    """Realtime: period k opens at the absolute deadline t0 + k * dt; its answer may take until k + 1."""
+
+    realtime = True
+
+    def __init__(self, period: float, start_delay: float = 0.0, spin_us: float = 0.0) -> None:
+        self.period, self.start_delay, self.spin_us = period, start_delay, spin_us
+        self.clock: PeriodicClock | None = None
+
+    def now(self) -> float:
+        return time.monotonic()
+
+    def begin(self) -> None:
+        self.clock = PeriodicClock(self.period, time.monotonic_ns() + int(self.start_delay * 1e9), self.spin_us)
+
+    def wait(self, k: int) -> int:
+        assert self.clock is not None
+        return self.clock.wait(k)
+
+    def budget(self, k: int) -> float | None:
+        assert self.clock is not None
+        return max(0.0, (self.clock.deadline(k + 1) - time.monotonic_ns()) / 1e9)
+
+    @property
+    def period_ns(self) -> int:
+        assert self.clock is not None
+        return self.clock.period_ns
+
+
+# -- transports --------------------------------------------------------------------------------------
+class BusLink:
+    """Frames over a python-can bus. With ``notifier`` the bus is read by one ``can.Notifier`` that a
+    profile may add listeners to (the canopen library's Network); the loop reads a buffer on it."""
+
+    stop_spacing = 0.01
+
+    def __init__(self, bus: can.BusABC, notifier: bool = False) -> None:
+        self.bus = bus
+        self.notifier: can.Notifier | None = None
+        self._reader: can.BufferedReader | None = None
+        if notifier:
+            self._reader = can.BufferedReader()
+            self.notifier = can.Notifier(bus, [self._reader], timeout=0.05)
+
+    def send(self, frames: Sequence[Frame]) -> None:
+        for f in frames:
+            self.bus.send(
+                can.Message(
+                    arbitration_id=f.arbitration_id,
+                    data=f.data,
+                    is_extended_id=f.is_extended_id,
+                    is_remote_frame=f.is_remote_frame,
+                    dlc=f.dlc if f.is_remote_frame and f.dlc is not None else None,
+                )
+            )
+
+    def recv(self, timeout: float) -> Frame | None:
+        end = time.monotonic() + timeout
+        while True:
+            remaining = max(0.0, end - time.monotonic())
+            msg = self._reader.get_message(remaining) if self._reader is not None else self.bus.recv(remaining)
+            if msg is None:
+                return None
+            if not msg.is_error_frame:
+                return Frame(
+                    msg.arbitration_id,
+                    bytes(msg.data) if not msg.is_remote_frame else b"",
+                    msg.is_extended_id,
+                    msg.is_remote_frame,
+                    msg.dlc if msg.is_remote_frame else None,
+                )
+            if remaining <= 0:
+                return None
+
+    def close(self) -> None:
+        if self.notifier is not None:
+            self.notifier.stop()
+
+
+class MemoryLink:
+    """Offline: the master's frames go straight to the drive side, its answers come back in order.
+    When nothing is in flight, virtual time passes and the drive's own clock (heartbeats) runs."""
+
+    stop_spacing = 0.0
+
+    def __init__(self, drive: DriveSide, plant: PlantPort, clock: VirtualClock) -> None:
+        self.drive, self.plant, self.clock = drive, plant, clock
+        self.inbox: deque[Frame] = deque()
+
+    def send(self, frames: Sequence[Frame]) -> None:
+        for f in frames:
+            if self.drive.accepts(f):
+                self.inbox.extend(self.drive.on_frame(f, self.plant, self.clock.now()))
+
+    def recv(self, timeout: float) -> Frame | None:
+        if not self.inbox:
+            self.clock.advance(timeout)
+            self.inbox.extend(self.drive.cyclic(self.plant, self.clock.now()))
+        return self.inbox.popleft() if self.inbox else None
+
+
+# -- the master's loop ------------------------------------------------------------------------------
+Event = Callable[[str, str, int], None]  # (text, level, cycle)
+
+
+class MasterLoop:
+    """Start-up, then per period: open it, collect its feedback, run the law, send the command."""
+
+    def __init__(
+        self,
+        master: MasterSide,
+        compute: Callable[[int, Feedback], float],
+        link: Link,
+        clock: Clock,
+        *,
+        cycles: int,
+        startup_timeout: float = 20.0,
+        liveness_timeout: float = 2.0,
+        bus_name: str = "",
+        event: Event | None = None,
+        on_cycle: Callable[[int], None] | None = None,
+        on_ready: Callable[[], None] | None = None,
+        timing: Trace | None = None,
+    ) -> None:
+        self.master, self.compute, self.link, self.clock = master, compute, link, clock
+        self.cycles = cycles
+        self.startup_timeout, self.liveness_timeout = startup_timeout, liveness_timeout
+        self.bus_name = bus_name
+        self.event: Event = event or (lambda text, level, cycle: None)
+        self.on_cycle, self.on_ready = on_cycle, on_ready
+        self.timing = timing
+        self.cycles_done = 0
+        self.overruns = 0
+        self.drive_faults: list[str] = []
+        self.owns_drive = False  # start-up succeeded; only then may we stop the drive
+        self.heard = 0.0  # liveness time of the last frame from the drive
+        self._sent_at: dict[int, int] = {}  # cycle -> command send time (ns)
+        self._last_echo: int | None = None
+
+    def run(self) -> None:
+        self.start()
+        self.periods()
+
+    # -- start-up ----------------------------------------------------------------------------------
+    def start(self) -> None:
+        m, clock = self.master, self.clock
+        now = clock.now()
+        self.link.send(m.startup(now))
+        deadline = now + self.startup_timeout
+        while not m.ready(clock.now()):
+            now = clock.now()
+            if now >= deadline:
+                raise DriveSilent(
+                    f"{m.waiting_for()} on bus {self.bus_name!r} within {self.startup_timeout:g} s: "
+                    "is the drive (hil plant) running on this bus?"
+                )
+            self.link.send(m.cyclic(now))
+            frame = self.link.recv(STARTUP_POLL)
+            if frame is not None and m.accepts(frame):
+                self._deliver(frame, 0)
+        self.owns_drive = True
+        self.heard = clock.now()
+        clock.begin()
+        if self.on_ready is not None:
+            self.on_ready()
+
+    # -- periods -----------------------------------------------------------------------------------
+    def periods(self) -> None:
+        clock, m = self.clock, self.master
+        k = 0
+        while k < self.cycles:
+            late = clock.wait(k)
+            if clock.realtime and late >= (period := clock.period_ns):  # type: ignore[attr-defined]
+                # missed whole periods (preempted, a slow answer): count them, do not try to catch
+                # up by running cycles back to back, which would only push the lateness forward
+                missed = min(late // period, self.cycles - k)
+                for j in range(k, k + missed):
+                    self._timing(j, {"wake_late_us": (late - (j - k) * period) / 1e3, "overrun": 1.0})
+                self.overruns += missed
+                k += missed
+                self.cycles_done = k
+                late -= missed * period
+                if k >= self.cycles:
+                    break
+            t_open = time.monotonic_ns()
+            self.link.send(m.open_period(k))
+            self.link.send(m.cyclic(clock.now()))
+            budget = clock.budget(k)
+            got = self.collect(k, self.liveness_timeout if budget is None else budget)
+            if got is None:
+                if not clock.realtime:
+                    raise DriveSilent(f"the drive did not answer period {k} within {self.liveness_timeout:g} s")
+                # late answers are overruns; only a drive that sends nothing at all is gone
+                self.overruns += 1
+                self._timing(k, {"wake_late_us": late / 1e3, "overrun": 1.0})
+                if clock.now() - self.heard > self.liveness_timeout:
+                    raise DriveSilent(f"nothing heard from the drive for {self.liveness_timeout:g} s (at cycle {k})")
+                k += 1
+                self.cycles_done = k
+                continue
+            fb, t_rx = got
+            self.step(k, fb, t_open, t_rx, late)
+            k += 1
+        # the final period: the drive applies the last command over a whole period too, as offline
+        if self.cycles_done == self.cycles:
+            clock.wait(self.cycles)
+            self.link.send(m.open_period(self.cycles))
+            budget = clock.budget(self.cycles)
+            self.collect(self.cycles, self.liveness_timeout if budget is None else budget)
+
+    def collect(self, k: int, timeout: float) -> tuple[Feedback, int] | None:
+        """The feedback of period ``k`` and when it arrived (ns); None when the time is up."""
+        clock, m = self.clock, self.master
+        end = clock.now() + timeout
+        while True:
+            remaining = end - clock.now()
+            if remaining <= 0:
+                return None
+            frame = self.link.recv(remaining)
+            if frame is None:
+                return None
+            if not m.accepts(frame):
+                continue
+            fb = self._deliver(frame, k)
+            m.check(clock.now())
+            if fb is not None and fb.cycle == k:
+                return fb, time.monotonic_ns()
+
+    def _deliver(self, frame: Frame, cycle: int) -> Feedback | None:
+        self.heard = self.clock.now()  # alive, even if its answers come late
+        try:
+            return self.master.on_frame(frame, self.heard)
+        except ValueError as exc:  # a frame that does not decode: logged, never used
+            self.event(f"bad frame from drive ignored: {exc}", "WARN", cycle)
+            return None
+
+    def step(self, k: int, fb: Feedback, t_open: int, t_rx: int, late_ns: int) -> None:
+        """One period of the controller: the law on the feedback, the command out, the timing row."""
+        if fb.faults and not self.drive_faults:
+            self.drive_faults.append(f"drive reports {', '.join(fb.faults)} fault at cycle {k}")
+            self.event(self.drive_faults[-1], "ERROR", k)
+        u = self.compute(k, fb)
+        self.link.send(self.master.command(k, u))
+        self._sent_at[k] = time.monotonic_ns()
+        self._sent_at.pop(k - 1024, None)  # an echo that old is never waited for
+        cmd_lat = math.nan
+        echo = fb.command_echo
+        if echo is not None and echo != self._last_echo and echo in self._sent_at:
+            cmd_lat = (t_rx - self._sent_at[echo]) / 1e3
+            self._last_echo = echo
+        self._timing(
+            k, {"wake_late_us": late_ns / 1e3, "rtt_us": (t_rx - t_open) / 1e3, "cmd_to_fb_us": cmd_lat, "overrun": 0.0}
+        )
+        self.cycles_done = k + 1
+        if self.on_cycle is not None:
+            self.on_cycle(k)
+
+    def _timing(self, k: int, row: dict[str, float]) -> None:
+        if self.timing is not None:
+            self.timing.put(k, row)
+
+    def stop(self) -> None:
+        """Zero torque and disable, on every exit path, if start-up made the drive ours."""
+        if not self.owns_drive:
+            return  # e.g. another controller was on the bus: its drive is none of our business
+        for frame in self.master.stop(self.cycles_done):
+            self.link.send((frame,))
+            if self.link.stop_spacing:
+                time.sleep(self.link.stop_spacing)
+
+
+# -- the drive's loop ----------------------------------------------------------------------------------
+class WallPlant(PlantPort, Protocol):
+    """A plant port as the drive's loop sees it: ``catch_up`` moves realtime physics to the wall clock
+    (lockstep: nothing), ``next_tick`` is when the loop must wake for it (lockstep: None)."""
+
+    def catch_up(self, wall: float) -> None: ...
+    def next_tick(self) -> float | None: ...
+
+
+class DriveLoop:
+    """Frames from the bus to the drive side and its answers back, until the master is done."""
+
+    def __init__(
+        self,
+        drive: DriveSide,
+        plant: WallPlant,
+        link: Link,
+        *,
+        startup_timeout: float = 20.0,
+        liveness_timeout: float = 2.0,
+        safe_stop: Callable[[str], None] | None = None,
+    ) -> None:
+        self.drive, self.plant, self.link = drive, plant, link
+        self.startup_timeout, self.liveness_timeout = startup_timeout, liveness_timeout
+        self.safe_stop = safe_stop or (lambda why: None)
+        self.exit_reason = "running"
+
+    def run(self) -> None:
+        drive, plant = self.drive, self.plant
+        t_start = last_rx = time.monotonic()
+        while not drive.done:
+            now = time.monotonic()
+            self.link.send(drive.cyclic(plant, now))
+            plant.catch_up(now)
+            wake = [now + 0.1]
+            for t in (drive.next_due(now), plant.next_tick() if plant.started else None):
+                if t is not None:
+                    wake.append(t)
+            frame = self.link.recv(max(0.0, min(wake) - now))
+            now = time.monotonic()
+            if frame is None:
+                if self._peer_gone(now, t_start, last_rx):
+                    return
+                continue
+            last_rx = now
+            plant.catch_up(now)
+            if drive.accepts(frame):
+                self.link.send(drive.on_frame(frame, plant, now))
+        self.exit_reason = drive.exit_reason or "the master finished"
+
+    def _peer_gone(self, now: float, t_start: float, last_rx: float) -> bool:
+        if not self.plant.started and now - t_start > self.startup_timeout:
+            self.exit_reason = f"no controller opened a period within {self.startup_timeout:g} s"
+            return True
+        if self.plant.started and now - last_rx > self.liveness_timeout:
+            self.exit_reason = f"controller silent for {self.liveness_timeout:g} s"
+            self.safe_stop(self.exit_reason)
+            return True
+        return False
+
+
+def attach(side: Any, link: Any) -> None:
+    """Hand a side the python-can bus (and the notifier, if it asked for one); offline: None."""
+    side.attach(getattr(link, "bus", None), getattr(link, "notifier", None))

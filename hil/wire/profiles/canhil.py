@@ -1,0 +1,535 @@
+"""The ``canhil`` profile: the rig's own drive protocol (``dbc/canhil.dbc``), both of its sides.
+
+Clocking is a SYNC echo: the master sends ``Sync`` (cycle k); the drive answers with ``EncoderFb`` and
+``DriveStatus`` that carry the low byte of k; the master then sends ``TorqueCmd`` (torque, a rolling
+counter, Enable, Fault_Reset), which the drive applies from then on and echoes in the next status.
+Both nodes send a heartbeat every 100 ms with their state and their mode (lockstep or realtime), which
+is the start-up handshake: a master starts only after hearing a drive for three heartbeat periods with
+no other master on the bus, and ends the run with Enable = 0 and a ``Done`` heartbeat.
+
+Which messages and signals the protocol needs is fixed here; where they sit in the frame, their scaling
+and ranges come from the DBC, so a DBC that moves a signal or changes a scale changes the wire format
+without touching code. The node id (default 1) moves the drive's own frames as CANopen's pre-defined
+connection set does (``0x100 + node``, ``0x180 + node``, ``0x280 + node``, ``0x700 + node``); SYNC and the
+controller heartbeat are bus-wide.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from enum import IntEnum
+from pathlib import Path
+
+from hil.wire.codec import DbcCodec, FrameError, FrameIdError, MessageCodec
+from hil.wire.frames import DriveState, Mode
+from hil.wire.profile import (
+    BusBusy,
+    Clocking,
+    DriveSample,
+    DriveSide,
+    Feedback,
+    Filters,
+    Frame,
+    MasterSide,
+    PlantPort,
+    PowerStage,
+    Profile,
+    ProfileSettings,
+)
+
+DBC = Path(__file__).resolve().parents[3] / "dbc" / "canhil.dbc"
+DEFAULT_NODE = 1
+HEARTBEAT_PERIOD = 0.1  # s, the DBC's GenMsgCycleTime of both heartbeats
+LISTEN_PERIODS = 3  # heartbeat periods a master listens for another master before it starts
+
+
+class NodeState(IntEnum):
+    """Heartbeat states of both nodes."""
+
+    BOOT = 0
+    READY = 1
+    RUNNING = 2
+    DONE = 3
+    FAULT = 4
+
+
+@dataclass(frozen=True, slots=True)
+class Sync:
+    cycle: int
+
+
+@dataclass(frozen=True, slots=True)
+class TorqueCmd:
+    torque: float
+    counter: int
+    enable: bool
+    fault_reset: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class EncoderFb:
+    position_cnt: int
+    velocity_cnt: int
+    sync: int
+
+
+@dataclass(frozen=True, slots=True)
+class DriveStatus:
+    applied_torque: float
+    cmd_counter: int
+    state: int
+    saturated: bool
+    fault_watchdog: bool
+    fault_bad_frame: bool
+    sync: int
+    rejected_frames: int
+
+
+@dataclass(frozen=True, slots=True)
+class Heartbeat:
+    sender: str  # "drive" or "controller"
+    state: int
+    counter: int
+    mode: int = 0  # a Mode value: how the sender keeps time
+
+
+CanhilFrame = Sync | TorqueCmd | EncoderFb | DriveStatus | Heartbeat
+
+# message -> the signals the rig reads/writes, in the order of the dataclass fields
+_LAYOUT: dict[str, tuple[str, ...]] = {
+    "Sync": ("Sync_Cycle",),
+    "TorqueCmd": ("Torque_Cmd", "Cmd_Counter", "Enable", "Fault_Reset"),
+    "EncoderFb": ("Position_Cnt", "Velocity_Cnt", "Fb_Sync"),
+    "DriveStatus": (
+        "Applied_Torque",
+        "Cmd_Counter_Echo",
+        "Drive_State",
+        "Saturated",
+        "Fault_Watchdog",
+        "Fault_Bad_Frame",
+        "Status_Sync",
+        "Rejected_Frames",
+    ),
+    "Drive_Heartbeat": ("Drive_Hb_State", "Drive_Hb_Counter", "Drive_Hb_Mode"),
+    "Controller_Heartbeat": ("Ctrl_Hb_State", "Ctrl_Hb_Counter", "Ctrl_Hb_Mode"),
+}
+_PER_NODE = ("TorqueCmd", "EncoderFb", "DriveStatus", "Drive_Heartbeat")  # ids move with the node id
+
+
+class _Port:
+    """Encode/decode one message by the rig's field order, whatever order the DBC lists signals in."""
+
+    def __init__(self, codec: MessageCodec, fields: tuple[str, ...], frame_id: int) -> None:
+        self.codec = codec
+        self.frame_id = frame_id
+        self.is_extended_id = codec.is_extended_id
+        order = [codec.signals.index(f) for f in fields]
+        self._identity = order == list(range(len(codec.signals)))
+        self._order = order
+        self._n = len(codec.signals)
+        self.limits = {f: codec.limits[f] for f in fields}
+
+    def encode(self, *values: float | int) -> bytes:
+        if self._identity:
+            return self.codec.encode(*values)
+        full: list[float | int] = [0] * self._n
+        for pos, value in zip(self._order, values, strict=True):
+            full[pos] = value
+        return self.codec.encode(*full)
+
+    def decode(self, data: bytes | bytearray) -> tuple:
+        raw = self.codec.decode(data)
+        return raw if self._identity else tuple(raw[i] for i in self._order)
+
+
+class CanhilCodec:
+    """Typed access to the canhil frames of one node. Raises FrameError (naming message, signal and value)."""
+
+    def __init__(self, dbc_path: str | Path | None = None, node: int | None = None) -> None:
+        self.dbc = DbcCodec(dbc_path or DBC)
+        self.node = DEFAULT_NODE if node is None else node
+        if not 1 <= self.node <= 127:
+            raise FrameError(f"--node: the canhil node id must be 1..127, got {self.node}")
+        ports: dict[str, _Port] = {}
+        for name, fields in _LAYOUT.items():
+            codec = self.dbc.require(name, fields)
+            shift = self.node - DEFAULT_NODE if name in _PER_NODE else 0
+            ports[name] = _Port(codec, fields, codec.frame_id + shift)
+        self.sync, self.cmd, self.fb = ports["Sync"], ports["TorqueCmd"], ports["EncoderFb"]
+        self.status = ports["DriveStatus"]
+        self.drive_hb, self.ctrl_hb = ports["Drive_Heartbeat"], ports["Controller_Heartbeat"]
+        self.sync_modulus = 1 << 32
+        self.counter_modulus = 256
+        ids = [p.frame_id for p in ports.values()]
+        if len(set(ids)) != len(ids) or max(ids) >= 0x800:
+            raise FrameError(
+                f"{self.dbc.path.name}: node {self.node}: the rig's messages must have distinct 11-bit "
+                f"frame ids, got {', '.join(f'{n} 0x{p.frame_id:X}' for n, p in ports.items())}"
+            )
+        self._decoders = {
+            self.sync.frame_id: self._dec_sync,
+            self.cmd.frame_id: self._dec_cmd,
+            self.fb.frame_id: self._dec_fb,
+            self.status.frame_id: self._dec_status,
+            self.drive_hb.frame_id: self._dec_drive_hb,
+            self.ctrl_hb.frame_id: self._dec_ctrl_hb,
+        }
+
+    @property
+    def torque_range(self) -> tuple[float, float]:
+        return self.cmd.limits["Torque_Cmd"]
+
+    # -- encode ----------------------------------------------------------------------------------
+    def encode_sync(self, cycle: int) -> bytes:
+        return self.sync.encode(cycle % self.sync_modulus)
+
+    def encode_cmd(self, torque: float, counter: int, enable: bool, fault_reset: bool = False) -> bytes:
+        return self.cmd.encode(torque, counter % self.counter_modulus, int(enable), int(fault_reset))
+
+    def encode_fb(self, position_cnt: int, velocity_cnt: int, sync: int) -> bytes:
+        return self.fb.encode(position_cnt, velocity_cnt, sync & 0xFF)
+
+    def encode_status(self, s: DriveStatus) -> bytes:
+        return self.status.encode(
+            s.applied_torque,
+            s.cmd_counter,
+            int(s.state),
+            int(s.saturated),
+            int(s.fault_watchdog),
+            int(s.fault_bad_frame),
+            s.sync & 0xFF,
+            min(s.rejected_frames, 255),
+        )
+
+    def encode_heartbeat(self, sender: str, state: int, counter: int, mode: int = 0) -> bytes:
+        port = self.drive_hb if sender == "drive" else self.ctrl_hb
+        return port.encode(int(state), counter & 0xFF, int(mode))
+
+    # -- decode ----------------------------------------------------------------------------------
+    def decode(self, frame_id: int, data: bytes | bytearray) -> CanhilFrame:
+        decoder = self._decoders.get(frame_id)
+        if decoder is None:
+            raise FrameIdError(f"frame id 0x{frame_id:X} is not a canhil rig frame")
+        return decoder(data)
+
+    def _dec_sync(self, data: bytes | bytearray) -> Sync:
+        return Sync(*self.sync.decode(data))
+
+    def _dec_cmd(self, data: bytes | bytearray) -> TorqueCmd:
+        t, c, e, r = self.cmd.decode(data)
+        return TorqueCmd(t, c, bool(e), bool(r))
+
+    def _dec_fb(self, data: bytes | bytearray) -> EncoderFb:
+        return EncoderFb(*self.fb.decode(data))
+
+    def _dec_status(self, data: bytes | bytearray) -> DriveStatus:
+        t, c, st, sat, wd, bad, sy, rej = self.status.decode(data)
+        return DriveStatus(t, c, st, bool(sat), bool(wd), bool(bad), sy, rej)
+
+    def _dec_drive_hb(self, data: bytes | bytearray) -> Heartbeat:
+        return Heartbeat("drive", *self.drive_hb.decode(data))
+
+    def _dec_ctrl_hb(self, data: bytes | bytearray) -> Heartbeat:
+        return Heartbeat("controller", *self.ctrl_hb.decode(data))
+
+
+class HeartbeatTimer:
+    """A heartbeat due every ``period`` seconds of the node's liveness clock, the first at once."""
+
+    def __init__(self, period: float = HEARTBEAT_PERIOD) -> None:
+        self.period = period
+        self.next: float | None = None
+        self.counter = 0
+
+    def due(self, now: float) -> bool:
+        if self.next is None or now >= self.next:
+            self.next = now + self.period
+            self.counter = (self.counter + 1) & 0xFF
+            return True
+        return False
+
+
+def apply_command(stage: PowerStage, cmd: TorqueCmd, now: float) -> None:
+    """What a canhil drive does with an accepted (decoded, in-range) command; it feeds the watchdog.
+
+    A latched fault gives zero torque until the controller clears it (Fault_Reset, or Enable = 0).
+    Clearing leads to DISABLED, as a CiA 402 fault reset does: torque needs a later enabled command,
+    never the clearing frame itself."""
+    stage.feed_watchdog(now)
+    if stage.state == DriveState.FAULT:
+        if cmd.fault_reset or not cmd.enable:
+            stage.clear_fault()
+        return
+    if cmd.enable:
+        stage.enable()
+        stage.set_torque(cmd.torque, now)
+    else:
+        stage.disable()
+
+
+def _wrap(value: int, lo: int, hi: int) -> int:
+    span = hi - lo + 1
+    return (value - lo) % span + lo
+
+
+class CanhilDrive(DriveSide):
+    """The emulated drive's side: SYNC echo, TorqueCmd, EncoderFb + DriveStatus, heartbeats."""
+
+    clocking = Clocking.SYNC_ECHO
+
+    def __init__(self, settings: ProfileSettings) -> None:
+        self.codec = c = CanhilCodec(settings.dbc, settings.node)
+        self.mode = Mode.of(settings.mode)
+        self.mode_name = "lockstep" if self.mode == Mode.LOCKSTEP else "realtime"
+        self.bus_name = settings.bus
+        self.hb = HeartbeatTimer()
+        self.counter = 0  # Cmd_Counter of the last accepted command, echoed in DriveStatus
+        self.started = False
+        self.warned_mode = False
+        self.done = False
+        self.exit_reason = ""
+        # drive heartbeats too: a second drive answering the same SYNCs would corrupt both runs
+        self._ids = (c.cmd.frame_id, c.sync.frame_id, c.ctrl_hb.frame_id, c.drive_hb.frame_id)
+        lo, hi = c.fb.limits["Position_Cnt"]
+        self._pos_range = (int(lo), int(hi))
+        vlo, vhi = c.fb.limits["Velocity_Cnt"]
+        self._vel_range = (int(vlo), int(vhi))
+
+    def can_filters(self) -> Filters:
+        return [{"can_id": fid, "can_mask": 0x7FF, "extended": False} for fid in self._ids]
+
+    def accepts(self, frame: Frame) -> bool:
+        return not (frame.is_extended_id or frame.is_remote_frame) and frame.arbitration_id in self._ids
+
+    def on_frame(self, frame: Frame, plant: PlantPort, now: float) -> Sequence[Frame]:
+        c, fid = self.codec, frame.arbitration_id
+        try:
+            decoded = c.decode(fid, frame.data)
+        except FrameError as exc:
+            plant.reject(str(exc))  # never applied, counted, flagged in the next status
+            what = "command frame" if fid == c.cmd.frame_id else "frame"
+            plant.event(f"rejected {what}: {exc}", "WARN")
+            return ()
+        if isinstance(decoded, TorqueCmd):
+            self.counter = decoded.counter
+            apply_command(plant.stage, decoded, plant.time)
+            return ()
+        if isinstance(decoded, Sync):
+            return self._on_sync(decoded.cycle, plant)
+        if isinstance(decoded, Heartbeat):
+            self._on_heartbeat(decoded, fid, plant)
+        return ()
+
+    def _on_sync(self, k: int, plant: PlantPort) -> Sequence[Frame]:
+        # lockstep time is the SYNC count: exactly SYNC 0, 1, 2, ...; anything else (a stray frame, a
+        # second controller) must not move the plant
+        expected = plant.expected_period()
+        if expected is not None and k != expected:
+            reason = f"SYNC {k} out of sequence (expected {expected}): ignored"
+            plant.reject(reason)
+            plant.event(reason, "WARN")
+            return ()
+        if not self.started:
+            self.started = True
+            plant.event(f"SYNC 0: {self.mode_name} run started", "INFO")
+        plant.open_period(k)
+        return self._answer(plant.sample(k), k, plant)
+
+    def _answer(self, s: DriveSample, k: int, plant: PlantPort) -> Sequence[Frame]:
+        c = self.codec
+        counts = _wrap(s.position_counts, *self._pos_range)  # a real encoder counter wraps
+        vel = min(max(s.velocity_counts, self._vel_range[0]), self._vel_range[1])
+        if (counts, vel) != (s.position_counts, s.velocity_counts):
+            plant.reported(k, counts, vel)
+        status = DriveStatus(
+            applied_torque=s.applied_torque,
+            cmd_counter=self.counter,
+            state=int(s.state),
+            saturated=s.saturated,
+            fault_watchdog=s.fault == "watchdog",
+            fault_bad_frame=s.bad_frame,
+            sync=k,
+            rejected_frames=s.rejected_frames,
+        )
+        return (Frame(c.fb.frame_id, c.encode_fb(counts, vel, k)), Frame(c.status.frame_id, c.encode_status(status)))
+
+    def _on_heartbeat(self, hb: Heartbeat, fid: int, plant: PlantPort) -> None:
+        if hb.sender == "drive":
+            if not self.started:
+                raise BusBusy(
+                    f"another drive is already on bus {self.bus_name!r} (its heartbeat 0x{fid:X} is on "
+                    "the bus); stop it or use another bus/channel"
+                )
+            return
+        if hb.state == NodeState.DONE:
+            self.done = True
+            self.exit_reason = "controller finished"
+        elif hb.mode != self.mode and not self.warned_mode:
+            # the controller refuses by itself when it sees our heartbeat; the drive stays up
+            self.warned_mode = True
+            plant.event(
+                f"a controller in {Mode(hb.mode).name.lower()} mode is on the bus; this drive runs {self.mode_name}",
+                "WARN",
+            )
+
+    def cyclic(self, plant: PlantPort, now: float) -> Sequence[Frame]:
+        if not self.hb.due(now):
+            return ()
+        if plant.stage.state == DriveState.FAULT:
+            state = NodeState.FAULT
+        else:
+            state = NodeState.RUNNING if self.started else NodeState.READY
+        c = self.codec
+        return (Frame(c.drive_hb.frame_id, c.encode_heartbeat("drive", state, self.hb.counter, self.mode)),)
+
+    def next_due(self, now: float) -> float | None:
+        return self.hb.next
+
+
+class CanhilMaster(MasterSide):
+    """The controller's side: heartbeat handshake, SYNC, matching the echo, Enable = 0 + Done on exit."""
+
+    clocking = Clocking.SYNC_ECHO
+
+    def __init__(self, settings: ProfileSettings) -> None:
+        self.codec = c = CanhilCodec(settings.dbc, settings.node)
+        self.mode = Mode.of(settings.mode)
+        self.mode_name = "lockstep" if self.mode == Mode.LOCKSTEP else "realtime"
+        self.bus_name = settings.bus
+        self.cpu = settings.counts_per_unit
+        self.torque_range = c.torque_range
+        self.hb = HeartbeatTimer()
+        self.stale_frames = 0
+        self.running = False
+        self._started_at: float | None = None
+        self._drive_seen = False
+        self._want: int | None = None  # the open period
+        self._complete = True
+        self._fb: EncoderFb | None = None
+        self._st: DriveStatus | None = None
+        self.fb_id, self.st_id, self.hb_id = c.fb.frame_id, c.status.frame_id, c.drive_hb.frame_id
+        # the other controllers' heartbeats too: two SYNC masters on one bus must never run together
+        self.other_ctrl_id = c.ctrl_hb.frame_id
+        self._ids = (self.fb_id, self.st_id, self.hb_id, self.other_ctrl_id)
+
+    def can_filters(self) -> Filters:
+        return [{"can_id": fid, "can_mask": 0x7FF, "extended": False} for fid in self._ids]
+
+    def accepts(self, frame: Frame) -> bool:
+        return not (frame.is_extended_id or frame.is_remote_frame) and frame.arbitration_id in self._ids
+
+    # -- start-up ------------------------------------------------------------------------------------
+    def startup(self, now: float) -> Sequence[Frame]:
+        self._started_at = now
+        return ()
+
+    def ready(self, now: float) -> bool:
+        """A drive heartbeat was seen, and for a few heartbeat periods no other controller was heard,
+        nor a drive already running (frames to nobody are lost, so SYNC 0 waits for the drive)."""
+        start = now if self._started_at is None else self._started_at
+        return self._drive_seen and now - start >= LISTEN_PERIODS * self.hb.period
+
+    def waiting_for(self) -> str:
+        return f"no drive heartbeat (frame 0x{self.hb_id:X})"
+
+    def cyclic(self, now: float) -> Sequence[Frame]:
+        if not self.hb.due(now):
+            return ()
+        state = NodeState.RUNNING if self.running else NodeState.READY
+        c = self.codec
+        return (Frame(c.ctrl_hb.frame_id, c.encode_heartbeat("controller", state, self.hb.counter, self.mode)),)
+
+    # -- per period ----------------------------------------------------------------------------------
+    def on_frame(self, frame: Frame, now: float) -> Feedback | None:
+        fid = frame.arbitration_id
+        if fid == self.other_ctrl_id:
+            if not self.running:
+                raise BusBusy(
+                    f"another controller is already running on bus {self.bus_name!r} (its heartbeat "
+                    f"0x{fid:X} is on the bus); stop it or use another bus/channel"
+                )
+            return None
+        if fid == self.hb_id:
+            if not self.running:
+                self._check_drive(frame)
+            return None
+        decoded = self.codec.decode(fid, frame.data)  # FrameError: the loop logs and ignores it
+        if self._want is None or self._complete:
+            self.stale_frames += 1
+            return None
+        want = self._want & 0xFF
+        if isinstance(decoded, EncoderFb):
+            if decoded.sync == want:
+                self._fb = decoded
+            else:
+                self.stale_frames += 1
+        elif isinstance(decoded, DriveStatus):
+            if decoded.sync == want:
+                self._st = decoded
+            else:
+                self.stale_frames += 1
+        if self._fb is None or self._st is None:
+            return None
+        self._complete = True
+        return self._feedback(self._want, self._fb, self._st)
+
+    def _check_drive(self, frame: Frame) -> None:
+        try:
+            hb = self.codec.decode(frame.arbitration_id, frame.data)
+        except FrameError:
+            return
+        if not isinstance(hb, Heartbeat):
+            return
+        if hb.state == NodeState.RUNNING:
+            raise BusBusy(
+                f"the drive on bus {self.bus_name!r} is already running for another controller; stop "
+                "that run or use another bus/channel"
+            )
+        if hb.mode != self.mode:
+            raise BusBusy(
+                f"the drive on bus {self.bus_name!r} runs in {Mode(hb.mode).name.lower()} mode, this "
+                f"controller in {self.mode_name}: start both with the same --mode"
+            )
+        self._drive_seen = True
+
+    def _feedback(self, k: int, fb: EncoderFb, st: DriveStatus) -> Feedback:
+        cpu = self.cpu
+        return Feedback(
+            cycle=k,
+            position=fb.position_cnt / cpu,
+            velocity=fb.velocity_cnt / cpu,
+            applied_torque=st.applied_torque,
+            saturated=st.saturated,
+            state=DriveState(st.state) if st.state in DriveState._value2member_map_ else DriveState.FAULT,
+            faults=("watchdog",) if st.fault_watchdog else (),
+            rejected_frames=st.rejected_frames,
+            # the counter is the cycle modulo 256: the latest cycle up to k with that low byte
+            command_echo=k - ((k - st.cmd_counter) % self.codec.counter_modulus),
+        )
+
+    def open_period(self, cycle: int) -> Sequence[Frame]:
+        self.running = True
+        self._want, self._complete, self._fb, self._st = cycle, False, None, None
+        return (Frame(self.codec.sync.frame_id, self.codec.encode_sync(cycle)),)
+
+    def command(self, cycle: int, torque: float) -> Sequence[Frame]:
+        return (Frame(self.codec.cmd.frame_id, self.codec.encode_cmd(torque, cycle, enable=True)),)
+
+    def stop(self, cycle: int) -> Sequence[Frame]:
+        """Enable = 0 (zero torque), then Done three times (a heartbeat can be lost on a busy bus; Done
+        is idempotent): the drive ends its run too."""
+        c = self.codec
+        done = Frame(c.ctrl_hb.frame_id, c.encode_heartbeat("controller", NodeState.DONE, self.hb.counter, self.mode))
+        return (Frame(c.cmd.frame_id, c.encode_cmd(0.0, cycle, False)), done, done, done)
+
+
+PROFILE = Profile(
+    name="canhil",
+    summary="the rig's own protocol: SYNC echo, torque command with counter, encoder + status, heartbeats",
+    clocking=Clocking.SYNC_ECHO,
+    make_drive=CanhilDrive,
+    make_master=CanhilMaster,
+    dbc=DBC,
+    default_node=DEFAULT_NODE,
+)
