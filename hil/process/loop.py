@@ -142,6 +142,7 @@ class BusLink:
                     data=f.data,
                     is_extended_id=f.is_extended_id,
                     is_remote_frame=f.is_remote_frame,
+                    is_fd=f.is_fd,
                     dlc=f.dlc if f.is_remote_frame and f.dlc is not None else None,
                 )
             )
@@ -160,6 +161,7 @@ class BusLink:
                     msg.is_extended_id,
                     msg.is_remote_frame,
                     msg.dlc if msg.is_remote_frame else None,
+                    msg.is_fd,
                 )
             if remaining <= 0:
                 return None

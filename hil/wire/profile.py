@@ -105,12 +105,19 @@ class Frame:
     is_extended_id: bool = False
     is_remote_frame: bool = False
     dlc: int | None = None  # for RTR frames: the requested length
+    is_fd: bool = False  # CAN FD: up to 64 data bytes (moteus); classical CAN: up to 8
 
     def __post_init__(self) -> None:
+        # checked here, not only at the bus: offline must refuse what a bus would refuse
         if not 0 <= self.arbitration_id < (1 << (29 if self.is_extended_id else 11)):
             raise ValueError(
                 f"frame id 0x{self.arbitration_id:X} does not fit a "
                 f"{'29' if self.is_extended_id else '11'}-bit identifier"
+            )
+        if len(self.data) > (64 if self.is_fd else 8):
+            raise ValueError(
+                f"frame 0x{self.arbitration_id:X}: {len(self.data)} data bytes, more than "
+                f"{'CAN FD' if self.is_fd else 'classical CAN'} carries"
             )
 
 
