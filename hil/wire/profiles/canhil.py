@@ -16,7 +16,7 @@ controller heartbeat are bus-wide.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
@@ -167,7 +167,7 @@ class CanhilCodec:
                 f"{self.dbc.path.name}: node {self.node}: the rig's messages must have distinct 11-bit "
                 f"frame ids, got {', '.join(f'{n} 0x{p.frame_id:X}' for n, p in ports.items())}"
             )
-        self._decoders = {
+        self._decoders: dict[int, Callable[[bytes | bytearray], CanhilFrame]] = {
             self.sync.frame_id: self._dec_sync,
             self.cmd.frame_id: self._dec_cmd,
             self.fb.frame_id: self._dec_fb,
