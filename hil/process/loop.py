@@ -415,7 +415,7 @@ class DriveLoop:
 
     def _peer_gone(self, now: float, t_start: float, last_rx: float) -> bool:
         if not self.plant.started and now - t_start > self.startup_timeout:
-            self.exit_reason = f"no controller opened a period within {self.startup_timeout:g} s"
+            self.exit_reason = f"{self.drive.waiting_for()} within {self.startup_timeout:g} s"
             return True
         if self.plant.started and now - last_rx > self.liveness_timeout:
             self.exit_reason = f"controller silent for {self.liveness_timeout:g} s"

@@ -247,6 +247,10 @@ class DriveSide(ABC):
         """Act on one frame addressed to the drive; return the frames to send in answer. May raise
         :class:`BusBusy` (e.g. another drive with this node id answers)."""
 
+    def waiting_for(self) -> str:
+        """What the drive waits for before its first period, for the timeout (e.g. "no SYNC from a controller")."""
+        return "no controller opened a period"
+
     def cyclic(self, plant: PlantPort, now: float) -> Sequence[Frame]:
         """Frames due at ``now`` on the drive's own clock (heartbeats, cyclic estimates). Called on every
         pass of the loop; return () when nothing is due."""
@@ -290,8 +294,8 @@ class MasterSide(ABC):
         """Start-up done: the drive is ours, enabled or enabling, and may receive torque."""
 
     def waiting_for(self) -> str:
-        """What start-up is waiting for, for the timeout message (e.g. "a drive heartbeat (frame 0x701)")."""
-        return "an answer from the drive"
+        """What start-up waits for, for the timeout message (e.g. "no drive heartbeat (frame 0x701)")."""
+        return "no answer from the drive"
 
     def cyclic(self, now: float) -> Sequence[Frame]:
         """Frames due at ``now`` on the master's own clock (heartbeats); called on every pass of the loop."""

@@ -373,6 +373,9 @@ class CanhilDrive(DriveSide):
                 "WARN",
             )
 
+    def waiting_for(self) -> str:
+        return "no SYNC from a controller"
+
     def cyclic(self, plant: PlantPort, now: float) -> Sequence[Frame]:
         if not self.hb.due(now):
             return ()
