@@ -3,13 +3,10 @@
 As a simulator steps the same blocks whatever drives its clock, a mode here only picks a clock and a
 transport; the step is written once:
 
-============  ===========================  ======================================================
-mode          clock (master / drive)       transport
-============  ===========================  ======================================================
-offline       virtual / the drive's period  :class:`MemoryLink`: frames handed over in memory
-lockstep      none: SYNC (the opened period)  :class:`BusLink` over a python-can bus
-realtime      absolute wall deadlines        :class:`BusLink` over a python-can bus
-============  ===========================  ======================================================
+- offline: a virtual clock (time passes only while nothing is in flight); :class:`MemoryLink` hands
+  the master's frames to the drive side and its answers back;
+- lockstep: no clock, the opened periods are time (canhil: SYNC); :class:`BusLink` over python-can;
+- realtime: absolute wall-clock deadlines (:class:`WallClock`); :class:`BusLink` over python-can.
 
 :class:`MasterLoop` runs a profile's :class:`~hil.wire.profile.MasterSide` with a control law (offline
 and in the controller process); :class:`DriveLoop` feeds a profile's
