@@ -22,7 +22,7 @@ from controller.reference import build_reference
 from hil.batch_metrics import summarize_batch
 from hil.config import Section
 from hil.scenario import Scenario
-from hil.wire.protocol import DEFAULT_DBC, RigProtocol
+from hil.wire.profiles.canhil import CanhilCodec
 from plant_emulator.batch import BatchPlant, PlantNotBatchable
 from plant_emulator.friction.registry import build_friction
 
@@ -93,7 +93,7 @@ METRIC_LAW_SIGNALS = ("I", "outer.I", "q", "v", "u", "adaptive_coulomb.a_hat")
 METRIC_CONTROLLER_COLUMNS = ("reference", "position", "velocity")
 
 
-def run_batch(scenarios: Sequence[Scenario], protocol: RigProtocol | None = None, *,
+def run_batch(scenarios: Sequence[Scenario], protocol: CanhilCodec | None = None, *,
               full_traces: bool = False) -> BatchResult:
     """Run every point offline, stepped together. Raises Unbatchable when they cannot be.
 
@@ -105,7 +105,7 @@ def run_batch(scenarios: Sequence[Scenario], protocol: RigProtocol | None = None
     dt = float(_shared("scenario.rate_hz", [s.dt for s in scenarios]))  # type: ignore[arg-type]
     cycles = int(_shared("scenario.duration", [s.cycles for s in scenarios]))  # type: ignore[arg-type]
     substeps = int(_shared("scenario.substeps", [s.substeps for s in scenarios]))  # type: ignore[arg-type]
-    proto = protocol or RigProtocol(DEFAULT_DBC)
+    proto = protocol or CanhilCodec()
     try:
         law = batch_law([build_law(Section(s.controller, "controller"), dt) for s in scenarios])
         frictions = [build_friction(Section(s.friction, "plant.friction")) for s in scenarios]

@@ -31,6 +31,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
             "hil.wire.frames",
             "=hil.wire",
             "hil.metrics",
+            "hil.batch_metrics",
             "hil.config",
             "=hil",
         ),
