@@ -26,15 +26,25 @@ def say(role: str, text: str) -> None:
 
 
 def _peer(role: str) -> str:
-    return "a controller (its SYNC frames)" if role == "plant" else "the drive (its heartbeat)"
+    return "a controller" if role == "plant" else "the drive"
 
 
 def _done(run: Any) -> int:
-    """Cycles done so far, read from the run object without locking (an int read is atomic)."""
-    if hasattr(run, "cycles_done"):
-        return int(run.cycles_done)
+    """Cycles done so far, read from the run object without locking (an int read is atomic): the
+    master loop counts cycles, a drive its node's periods."""
+    for owner in (getattr(run, "loop", None), run):
+        if hasattr(owner, "cycles_done"):
+            return int(owner.cycles_done)
     node = getattr(run, "node", None)
     return int(getattr(node, "period", 0) or 0)
+
+
+def _exit_reason(run: Any) -> str:
+    for owner in (run, getattr(run, "loop", None)):
+        reason = getattr(owner, "exit_reason", None)
+        if reason and reason != "running":
+            return str(reason)
+    return "?"
 
 
 class NodeTalk:
@@ -52,10 +62,11 @@ class NodeTalk:
 
     def start(self) -> None:
         o = self.opts
+        dbc = f" (DBC {_short(o.dbc)})" if getattr(o, "dbc", None) else ""
+        node = f", node {o.node}" if getattr(o, "node", None) is not None else ""
         say(
             self.role,
-            f"bus {o.bus}, profile {self.profile} (DBC {_short(o.dbc)}), mode {o.mode}, "
-            f"{self.total} cycles at {self.rate:g} Hz",
+            f"bus {o.bus}, profile {self.profile}{dbc}{node}, mode {o.mode}, {self.total} cycles at {self.rate:g} Hz",
         )
         say(self.role, f"waiting for {_peer(self.role)} on {o.bus} (up to {o.startup_timeout:g} s)")
         self._thread = threading.Thread(target=self._watch, name="talk", daemon=True)
@@ -99,7 +110,7 @@ class NodeTalk:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2)
-        reason = getattr(self.run, "exit_reason", "") or "?"
+        reason = _exit_reason(self.run)
         how = {0: "ended", 3: "ended: the other side was missing", 130: "stopped"}.get(code, "failed")
         say(
             self.role,

@@ -131,6 +131,8 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
                 bus = f"{FALLBACK_SPEC}-{recording_id[:8]}"
                 reason += "; a unixcan channel of this run alone"
         echo(f"bus: {bus} ({reason})")
+    else:
+        echo("offline: plant and controller in this process, no bus")
     names = [s.variant for s in scenarios]
     server = None
     if req.rerun.mode == "serve":
