@@ -255,3 +255,16 @@ STEP_COLUMNS = ("overshoot_pct", "settling_s", "iae", "final_error", "saturated_
                 "limit_cycle_amp", "limit_cycle_period_s")
 TRACKING_COLUMNS = ("rms_error", "max_error", "reversal_error", "saturated_frac", "stuck_frac",
                     "limit_cycle_amp", "limit_cycle_period_s")
+
+
+def format_figure(x) -> str:
+    """A figure as the comparison tables print it: "-" where there is none, 3 significant digits."""
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "-"
+    if isinstance(x, int):
+        return str(x)
+    if abs(x) >= 100:
+        return f"{x:.0f}"
+    if abs(x) >= 1:
+        return f"{x:.2f}"
+    return f"{x:.3g}"

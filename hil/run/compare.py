@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from hil.metrics import METRICS, STEP_COLUMNS
+from hil.metrics import METRICS, STEP_COLUMNS, format_figure
 
 
 @dataclass
@@ -66,8 +66,6 @@ def read_rows(paths: list[Path]) -> tuple[list[RunRow], list[str]]:
 
 
 def format_rows(rows: list[RunRow], keys: list[str]) -> str:
-    from hil.run.runner import _fmt
-
     header = ["run", "mode", "variant"] + [METRICS[k][0] for k in keys] + ["note"]
     table = []
     for r in rows:
@@ -75,7 +73,7 @@ def format_rows(rows: list[RunRow], keys: list[str]) -> str:
         cells = [r.run, r.where, (r.variant + ("" if r.ok else " (!)")) if r.variant else f"({r.note})"]
         for k in keys:
             x = r.metrics.get(k) if r.variant else None
-            cells.append(_fmt(math.nan if x is None else x * METRICS[k][1]) if r.variant else "")
+            cells.append(format_figure(math.nan if x is None else x * METRICS[k][1]) if r.variant else "")
         cells.append(r.note if r.variant else "")
         table.append(cells)
     # a column nobody filled (e.g. no notes) is dropped

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from hil.log.trace import load_trace
-from hil.metrics import METRICS, STEP_COLUMNS
+from hil.metrics import METRICS, STEP_COLUMNS, format_figure
 from hil.process.runtime import read_json, slug
 
 FIGURE_DPI = 100
@@ -297,8 +297,6 @@ def draw(spec: FigureSpec, variants: list[VariantData]):
 
 def table(summary: dict) -> tuple[list[str], list[list[str]]]:
     """Header and rows of the run's comparison table (the same figures ``hil run`` prints)."""
-    from hil.run.runner import _fmt
-
     keys = summary.get("columns") or list(STEP_COLUMNS)
     header = ["variant"] + [METRICS[k][0] for k in keys if k in METRICS]
     rows = []
@@ -308,7 +306,7 @@ def table(summary: dict) -> tuple[list[str], list[list[str]]]:
         for k in keys:
             if k in METRICS:
                 x = m.get(k)
-                row.append(_fmt(math.nan if x is None else x * METRICS[k][1]))
+                row.append(format_figure(math.nan if x is None else x * METRICS[k][1]))
         rows.append(row)
     return header, rows
 

@@ -36,7 +36,7 @@ from hil.log.layout import (
 )
 from hil.log.rerun_log import LiveServer, LiveSpec, RigRecorder, merge_recordings, new_recording_id, rig_blueprint
 from hil.log.trace import load_trace
-from hil.metrics import summarize
+from hil.metrics import format_figure, summarize
 from hil.process.runtime import read_json, slug, write_json
 from hil.run.offline import run_offline
 from hil.scenario import Scenario, load_scenarios
@@ -476,15 +476,6 @@ def _missing(x) -> bool:
     return x is None or (isinstance(x, float) and not math.isfinite(x))
 
 
-def _fmt(x) -> str:
-    if x is None or (isinstance(x, float) and not math.isfinite(x)):
-        return "-"
-    if isinstance(x, int):
-        return str(x)
-    if abs(x) >= 100:
-        return f"{x:.0f}"
-    if abs(x) >= 1:
-        return f"{x:.2f}"
-    return f"{x:.3g}"
+_fmt = format_figure  # the table's number format lives with the figures (hil.metrics)
 
 
