@@ -77,3 +77,17 @@ def test_report_of_a_folder_without_a_run_names_it(tmp_path: Path) -> None:
 
     with pytest.raises(ReportError, match=r"no summary\.json"):
         write_report(tmp_path)
+
+
+def test_view_uses_the_viewer_of_this_environment_without_path(tmp_path: Path, monkeypatch) -> None:
+    import os
+    import sys
+
+    from hil.run.commands import view_command, view_hint
+
+    monkeypatch.setenv("PATH", "")  # no activated venv, nothing on PATH
+    cmd = view_command(tmp_path / "recording.rrd")
+    assert os.access(cmd[0], os.X_OK)
+    assert Path(cmd[0]).resolve().is_relative_to(Path(sys.prefix).resolve())
+    hint = view_hint(tmp_path)
+    assert hint.endswith(f"view {tmp_path}") and ("hil" in hint.split()[0] or "python" in hint)
