@@ -18,23 +18,39 @@ import bisect
 import itertools
 import math
 from collections.abc import Callable
+from typing import Annotated
 
-from hil.config import Section
+from plant_emulator.params import Section, checks_arguments, number
 
 Reference = Callable[[float], float]
 KINDS = ("constant", "step", "ramp", "sine", "square", "piecewise", "trapezoid")
 
+# each parameter of a reference is declared once, on the function that makes it
+Level = Annotated[float, number("m or rad", "a level of the reference")]
+Time = Annotated[float, number("s", "a time")]
+Omega = Annotated[float, number("rad/s", "angular frequency", gt=0)]
+#: the table may give ``frequency`` [Hz] in place of ``omega``
+FREQUENCY = number("Hz", "frequency (the table's alternative to omega)", gt=0)
 
-def constant(value: float = 0.0) -> Reference:
+
+@checks_arguments
+def constant(value: Level = 0.0) -> Reference:
     return lambda t: value
 
 
-def step(amplitude: float = 1.0, t0: float = 0.0, initial: float = 0.0) -> Reference:
+@checks_arguments
+def step(amplitude: Level = 1.0, t0: Time = 0.0, initial: Level = 0.0) -> Reference:
     final = initial + amplitude
     return lambda t: final if t >= t0 else initial
 
 
-def ramp(slope: float, t0: float = 0.0, initial: float = 0.0, t1: float = math.inf) -> Reference:
+@checks_arguments
+def ramp(
+    slope: Annotated[float, number("m/s or rad/s", "slope")],
+    t0: Time = 0.0,
+    initial: Level = 0.0,
+    t1: Annotated[float, number("s", "end of the ramp (held after)", allow_inf=True)] = math.inf,
+) -> Reference:
     if not t1 > t0:
         raise ValueError(f"t1: must be > t0 = {t0!r}, got {t1!r}")
 
@@ -44,13 +60,17 @@ def ramp(slope: float, t0: float = 0.0, initial: float = 0.0, t1: float = math.i
     return r
 
 
-def sine(amplitude: float = 1.0, omega: float = 1.0, offset: float = 0.0, phase: float = 0.0) -> Reference:
+@checks_arguments
+def sine(amplitude: Level = 1.0, omega: Omega = 1.0, offset: Level = 0.0,
+         phase: Annotated[float, number("rad", "phase at t = 0")] = 0.0) -> Reference:
     sin = math.sin
     return lambda t: offset + amplitude * sin(omega * t + phase)
 
 
-def square(amplitude: float = 1.0, omega: float = 1.0, offset: float = 0.0, duty: float = 0.5,
-           t0: float = 0.0) -> Reference:
+@checks_arguments
+def square(amplitude: Level = 1.0, omega: Omega = 1.0, offset: Level = 0.0,
+           duty: Annotated[float, number("-", "fraction of each period at offset + amplitude")] = 0.5,
+           t0: Time = 0.0) -> Reference:
     if not 0.0 < duty < 1.0:
         raise ValueError(f"duty: must be in (0, 1), got {duty!r}")
     if not omega > 0:
@@ -91,36 +111,19 @@ def _omega(section: Section) -> float:
     has_f, has_w = section.has("frequency"), section.has("omega")
     section.check(not (has_f and has_w), "frequency", "give frequency [Hz] or omega [rad/s], not both")
     if has_w:
-        return section.number("omega", min=0.0, min_exclusive=True)
-    return 2.0 * math.pi * section.number("frequency", 1.0, min=0.0, min_exclusive=True)
+        return section.arg(sine, "omega")
+    return 2.0 * math.pi * section.value("frequency", FREQUENCY, 1.0)
 
 
 def build_reference(section: Section) -> Reference:
     """The reference t -> r(t) described by ``section`` (keys in the module docstring)."""
     kind = section.choice("kind", KINDS)
-    if kind == "constant":
-        ref = constant(section.number("value", 0.0))
-    elif kind == "step":
-        ref = step(section.number("amplitude", 1.0), section.number("t0", 0.0),
-                   section.number("initial", 0.0))
-    elif kind == "ramp":
-        t0 = section.number("t0", 0.0)
-        t1 = section.number("t1", math.inf, allow_inf=True)
-        section.check(t1 > t0, "t1", f"must be > t0 = {t0!r}, got {t1!r}")
-        ref = ramp(section.number("slope"), t0, section.number("initial", 0.0), t1)
-    elif kind == "sine":
-        ref = sine(section.number("amplitude", 1.0), _omega(section), section.number("offset", 0.0),
-                   section.number("phase", 0.0))
-    elif kind == "square":
-        duty = section.number("duty", 0.5)
-        section.check(0.0 < duty < 1.0, "duty", f"must be in (0, 1), got {duty!r}")
-        ref = square(section.number("amplitude", 1.0), _omega(section), section.number("offset", 0.0),
-                     duty, section.number("t0", 0.0))
-    else:
+    if kind in ("sine", "square"):
+        ref = section.build(sine if kind == "sine" else square, omega=_omega(section))
+    elif kind in ("piecewise", "trapezoid"):
         times = section.numbers("times", min_length=1)
-        values = section.numbers("values", length=len(times))
-        section.check(all(b > a for a, b in itertools.pairwise(times)), "times",
-                      f"must be strictly increasing, got {times!r}")
-        ref = piecewise(times, values)
+        ref = section.build(piecewise, times=times, values=section.numbers("values", length=len(times)))
+    else:
+        ref = section.build({"constant": constant, "step": step, "ramp": ramp}[kind])
     section.done()
     return ref

@@ -32,6 +32,7 @@ from typing import Any
 from hil.config import ConfigError, Section
 from plant_emulator.drive import DriveParams
 from plant_emulator.mechanics import MechanicsParams
+from plant_emulator.params import check_fields, param
 
 _TOP_LEVEL = ("scenario", "plant", "drive", "controller", "reference", "metrics", "realtime", "variant")
 _VARIANT_NAME = re.compile(r"^[A-Za-z0-9_.=+\- ]{1,64}$")
@@ -39,18 +40,31 @@ _VARIANT_NAME = re.compile(r"^[A-Za-z0-9_.=+\- ]{1,64}$")
 
 @dataclass(frozen=True)
 class RealtimeConfig:
-    wait: str = "sleep"           #: "sleep": clock_nanosleep only; "hybrid": sleep then spin the rest
-    spin_us: float = 200.0        #: how long before a deadline the hybrid wait starts spinning
-    start_delay: float = 0.2      #: s between the handshake and cycle 0 (lets both sides settle)
+    wait: str = param("sleep", "-", "'sleep': clock_nanosleep only; 'hybrid': sleep, then spin the rest",
+                      ("sleep", "hybrid"))
+    spin_us: float = param(200.0, "us", "how long before a deadline the hybrid wait starts spinning",
+                           ge=0, le=5000)
+    start_delay: float = param(0.2, "s", "between the handshake and cycle 0 (lets both sides settle)",
+                               ge=0, le=10)
+
+    def __post_init__(self) -> None:
+        check_fields(self, owner="realtime")
 
 
 @dataclass(frozen=True)
 class MetricsConfig:
-    signal: str = "position"      #: which measured signal the step metrics are computed on
-    settle_band: float = 0.02     #: settling band, relative to the step size
-    steady_window: float = 0.25   #: fraction of the run (at the end) used for limit-cycle figures
-    table: tuple[str, ...] = ()   #: figures printed in the comparison table (default: by reference kind)
-    rest_velocity: float = 1e-6   #: |v| below this counts as at rest (LuGre creeps: use ~1e-4 there)
+    signal: str = param("position", "-", "which measured signal the step metrics are computed on",
+                        ("position", "velocity"))
+    settle_band: float = param(0.02, "-", "settling band, relative to the step size", gt=0, le=1)
+    steady_window: float = param(0.25, "-", "fraction of the run (at the end) used for limit-cycle figures",
+                                 gt=0, le=1)
+    #: figures printed in the comparison table (default: by reference kind); read by _table_columns
+    table: tuple[str, ...] = ()
+    rest_velocity: float = param(1e-6, "m/s", "|v| below this counts as at rest (LuGre creeps: ~1e-4 there)",
+                                 gt=0)
+
+    def __post_init__(self) -> None:
+        check_fields(self, owner="metrics")
 
 
 @dataclass(frozen=True)
@@ -145,28 +159,20 @@ def _build(raw: dict[str, Any], variant: str, vdesc: str, source: Path | None) -
 
     p = root.section("plant")
     spring = p.section("spring")
-    mech_kwargs = dict(
-        inertia=p.number("inertia", 1.0, min=0, min_exclusive=True),
-        x0=p.number("x0", 0.0),
-        v0=p.number("v0", 0.0),
-        load_force=p.number("load_force", 0.0),
-        spring_stiffness=spring.number("stiffness", 0.0, min=0),
-        anchor_position=spring.number("anchor_position", 0.0),
-        anchor_velocity=spring.number("anchor_velocity", 0.0),
-    )
+    # [plant.spring] stiffness, anchor_position, anchor_velocity are MechanicsParams' spring fields
+    # [plant.spring] holds three of MechanicsParams' fields (stiffness is its spring_stiffness)
+    spring_kwargs = {"spring_stiffness": spring.arg(MechanicsParams, "spring_stiffness", key="stiffness"),
+                     "anchor_position": spring.arg(MechanicsParams, "anchor_position"),
+                     "anchor_velocity": spring.arg(MechanicsParams, "anchor_velocity")}
     spring.done()
+    mechanics = p.build(MechanicsParams, **spring_kwargs)
     friction = p.raw("friction", {"model": "none"})
     if not isinstance(friction, dict):
         raise ConfigError(f"plant.friction: expected a table, got {friction!r}")
     p.done()
 
     d = root.section("drive")
-    drive = DriveParams(
-        torque_limit=d.number("torque_limit", 1.0, min=0, min_exclusive=True),
-        encoder_counts_per_unit=d.number("encoder_counts_per_unit", 1e5, min=0, min_exclusive=True),
-        watchdog_timeout=d.number("watchdog_timeout", 0.05, min=0, min_exclusive=True),
-        velocity_estimate=d.choice("velocity_estimate", ["true", "difference"], "true"),
-    )
+    drive = d.build(DriveParams)
     d.check(drive.watchdog_timeout >= 2 / rate_hz, "watchdog_timeout",
             f"must be at least two control periods (2 / scenario.rate_hz = {2 / rate_hz:g} s), "
             f"got {drive.watchdog_timeout!r}: the watchdog would trip between two commands")
@@ -179,28 +185,18 @@ def _build(raw: dict[str, Any], variant: str, vdesc: str, source: Path | None) -
             raise ConfigError(f"{key}: expected a table, got {table!r}")
 
     m = root.section("metrics")
-    metrics = MetricsConfig(
-        signal=m.choice("signal", ["position", "velocity"], "position"),
-        settle_band=m.number("settle_band", 0.02, min=0, min_exclusive=True, max=1),
-        steady_window=m.number("steady_window", 0.25, min=0, min_exclusive=True, max=1),
-        table=_table_columns(m, reference),
-        rest_velocity=m.number("rest_velocity", 1e-6, min=0, min_exclusive=True),
-    )
+    metrics = m.build(MetricsConfig, table=_table_columns(m, reference))
     m.done()
 
     r = root.section("realtime")
-    realtime = RealtimeConfig(
-        wait=r.choice("wait", ["sleep", "hybrid"], "sleep"),
-        spin_us=r.number("spin_us", 200.0, min=0, max=5000),
-        start_delay=r.number("start_delay", 0.2, min=0, max=10),
-    )
+    realtime = r.build(RealtimeConfig)
     r.done()
     root.done(ignore=["variant"])
 
     scn = Scenario(
         name=name, variant=variant, description=vdesc or description, duration=duration,
         rate_hz=rate_hz, substeps=substeps, position_unit=position_unit,
-        mechanics=MechanicsParams(**mech_kwargs), drive=drive, friction=friction,
+        mechanics=mechanics, drive=drive, friction=friction,
         controller=controller, reference=reference, metrics=metrics, realtime=realtime,
         source=source, raw=raw,
     )

@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass
 
 from hil.wire.frames import DriveState, TorqueCmd  # not hil.wire.protocol: that pulls in cantools and python-can
+from plant_emulator.params import check_fields, param
 
 # Slack on the watchdog comparison: in lockstep both times are period * dt, and float rounding of
 # (p * dt - k * dt) must not decide whether "exactly the timeout" trips (it did for ~40% of k).
@@ -20,22 +21,16 @@ _TIME_EPS = 1e-9  # s
 
 @dataclass(frozen=True, slots=True)
 class DriveParams:
-    torque_limit: float = 1.0              #: |applied torque| <= this [N or Nm]
-    encoder_counts_per_unit: float = 1e5   #: counts per m (or per rad)
-    watchdog_timeout: float = 0.05         #: s without an accepted command -> zero torque + fault
-    velocity_estimate: str = "true"        #: "true": quantised true velocity; "difference": of counts
+    """The ``[drive]`` table: every key's default, unit and bounds (errors name ``drive.KEY``)."""
+
+    torque_limit: float = param(1.0, "N or Nm", "|applied torque| <= this", gt=0)
+    encoder_counts_per_unit: float = param(1e5, "1/m or 1/rad", "encoder counts per m (or per rad)", gt=0)
+    watchdog_timeout: float = param(0.05, "s", "without an accepted command: zero torque and a fault", gt=0)
+    velocity_estimate: str = param("true", "-", "'true': quantised true velocity; 'difference': of counts",
+                                   ("true", "difference"))
 
     def __post_init__(self) -> None:
-        if not (self.torque_limit > 0 and math.isfinite(self.torque_limit)):
-            raise ValueError(f"drive.torque_limit: must be a finite number > 0, got {self.torque_limit!r}")
-        if not self.encoder_counts_per_unit > 0:
-            raise ValueError(
-                f"drive.encoder_counts_per_unit: must be > 0, got {self.encoder_counts_per_unit!r}")
-        if not self.watchdog_timeout > 0:
-            raise ValueError(f"drive.watchdog_timeout: must be > 0, got {self.watchdog_timeout!r}")
-        if self.velocity_estimate not in ("true", "difference"):
-            raise ValueError(f"drive.velocity_estimate: expected 'true' or 'difference', "
-                             f"got {self.velocity_estimate!r}")
+        check_fields(self, owner="drive")
 
 
 class EmulatedDrive:

@@ -10,23 +10,23 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from plant_emulator.friction.base import FrictionModel
+from plant_emulator.params import check_fields, param
 
 
 @dataclass(frozen=True, slots=True)
 class MechanicsParams:
-    inertia: float = 1.0            #: mass [kg] or inertia [kg m^2]
-    spring_stiffness: float = 0.0   #: k of a spring from the body to the anchor [N/m]
-    anchor_position: float = 0.0    #: anchor position at t = 0 [m]
-    anchor_velocity: float = 0.0    #: the anchor moves at this speed (the lecture's pulled spring) [m/s]
-    load_force: float = 0.0         #: constant external force, e.g. gravity on a vertical axis [N]
-    x0: float = 0.0
-    v0: float = 0.0
+    """The ``[plant]`` table (the spring's keys are those of ``[plant.spring]`` without ``spring_``)."""
+
+    inertia: float = param(1.0, "kg or kg m^2", "mass or inertia", gt=0)
+    spring_stiffness: float = param(0.0, "N/m", "k of a spring from the body to the anchor", ge=0)
+    anchor_position: float = param(0.0, "m", "anchor position at t = 0")
+    anchor_velocity: float = param(0.0, "m/s", "the anchor moves at this speed (the pulled spring)")
+    load_force: float = param(0.0, "N", "constant external force, e.g. gravity on a vertical axis")
+    x0: float = param(0.0, "m", "initial position")
+    v0: float = param(0.0, "m/s", "initial velocity")
 
     def __post_init__(self) -> None:
-        if not self.inertia > 0:
-            raise ValueError(f"plant.inertia: must be > 0, got {self.inertia!r}")
-        if not self.spring_stiffness >= 0:
-            raise ValueError(f"plant.spring.stiffness: must be >= 0, got {self.spring_stiffness!r}")
+        check_fields(self, owner="plant")
 
 
 class Axis:

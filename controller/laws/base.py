@@ -8,6 +8,14 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import Annotated
+
+from plant_emulator.params import choice
+
+FEEDBACK = ("position", "velocity")
+POSITION = "position"
+#: the ``feedback`` parameter of a law: which measured signal it controls
+Feedback = Annotated[str, choice(FEEDBACK, "measured signal fed back: position or velocity")]
 
 
 @dataclass(frozen=True, slots=True)

@@ -13,9 +13,11 @@ limits, never on the drive's torque.
 
 from __future__ import annotations
 
+from typing import Annotated
+
 from controller.laws.base import ControlLaw, Measurement
-from controller.laws.checks import check_choice
 from controller.laws.pid import PID
+from plant_emulator.params import choice, validated
 
 ANTIWINDUP = ("none", "conditional", "tracking")
 
@@ -23,7 +25,14 @@ ANTIWINDUP = ("none", "conditional", "tracking")
 class Cascade(ControlLaw):
     name = "cascade"
 
-    def __init__(self, outer: PID, inner: PID, antiwindup: str = "conditional") -> None:
+    def __init__(
+        self,
+        outer: PID,
+        inner: PID,
+        antiwindup: Annotated[str, choice(ANTIWINDUP, "outer loop while the inner saturates: hold its "
+                                                      "integrator, track the achievable set-point, or none")]
+        = "conditional",
+    ) -> None:
         super().__init__(outer.dt)
         if inner.dt != outer.dt:
             raise ValueError(f"inner.dt: must equal outer.dt = {outer.dt!r}, got {inner.dt!r}")
@@ -31,7 +40,7 @@ class Cascade(ControlLaw):
             raise ValueError(f"outer.feedback: must be 'position', got {outer.feedback!r}")
         if inner.feedback != "velocity":
             raise ValueError(f"inner.feedback: must be 'velocity', got {inner.feedback!r}")
-        self.antiwindup = check_choice("antiwindup", antiwindup, ANTIWINDUP)
+        self.antiwindup = validated(Cascade, locals())["antiwindup"]
         if antiwindup == "tracking":
             if outer.antiwindup == "none":
                 raise ValueError("outer.antiwindup: must be 'tracking' or 'clamping' for cascade "
@@ -52,11 +61,7 @@ class Cascade(ControlLaw):
         hold, track = False, None
         if self._prev is not None:
             r_v, v_in, u_in_model = self._prev
-            if self.inner.source == "applied":
-                # the drive's flag, not u_act != v_in: the reported torque is quantised by the wire
-                u_act, inner_saturated = meas.applied_torque, meas.saturated
-            else:
-                u_act, inner_saturated = u_in_model, u_in_model != v_in
+            u_act, inner_saturated = self.inner.actuator.output(meas, v_in, u_in_model)
             track = r_v  # the outer loop's own (limited) output
             if self.antiwindup == "conditional":
                 hold = inner_saturated

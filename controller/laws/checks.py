@@ -1,35 +1,20 @@
-"""Small shared helpers of the control laws: argument checks, saturation, sign with deadband.
+"""Small shared helpers of the control laws: output limits, saturation, sign with deadband, deadzone.
 
 Errors name the parameter and the bad value, so a wrong gain is found without a debugger.
 """
 
 from __future__ import annotations
 
-import math
+from plant_emulator.params import number
 
-
-def check_number(name: str, value: float, *, min: float | None = None, min_exclusive: bool = False,
-                 allow_inf: bool = False) -> float:
-    """``value`` as float; ValueError naming ``name`` if it is NaN, infinite or too small."""
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ValueError(f"{name}: expected a number, got {value!r}")
-    value = float(value)
-    if math.isnan(value) or (math.isinf(value) and not allow_inf):
-        raise ValueError(f"{name}: expected a finite number, got {value!r}")
-    if min is not None and (value < min or (min_exclusive and value == min)):
-        raise ValueError(f"{name}: must be {'>' if min_exclusive else '>='} {min:g}, got {value!r}")
-    return value
-
-
-def check_choice(name: str, value: str, choices: tuple[str, ...]) -> str:
-    if value not in choices:
-        raise ValueError(f"{name}: expected one of {', '.join(map(repr, choices))}, got {value!r}")
-    return value
+#: the spec of an output limit (u_min, u_max): a number, infinite allowed
+LIMIT = number("N or Nm", "output limit of the law (and of its saturation model)", allow_inf=True)
 
 
 def check_limits(u_min: float, u_max: float) -> tuple[float, float]:
-    u_min = check_number("u_min", u_min, allow_inf=True)
-    u_max = check_number("u_max", u_max, allow_inf=True)
+    """(u_min, u_max) as floats, each a number (infinite allowed) and u_min < u_max."""
+    u_min = LIMIT.check("u_min", u_min)
+    u_max = LIMIT.check("u_max", u_max)
     if not u_min < u_max:
         raise ValueError(f"u_min: must be < u_max = {u_max!r}, got {u_min!r}")
     return u_min, u_max

@@ -8,22 +8,31 @@ Inside the velocity deadband |v| <= v_eps, d|v|/dt is undefined: sgn = 0, no com
 
 from __future__ import annotations
 
+from typing import Annotated
+
 from controller.laws.base import Measurement
-from controller.laws.checks import check_number, sign
+from controller.laws.checks import sign
 from controller.laws.composite import Compensator
+from plant_emulator.params import number, validated
 
 
 class AdaptiveCoulomb(Compensator):
     name = "adaptive_coulomb"
 
-    def __init__(self, dt: float, k: float, mass: float, v_eps: float = 0.0, a0: float = 0.0) -> None:
+    def __init__(
+        self,
+        dt: float,
+        k: Annotated[float, number("1/s", "adaptation rate; k dt < 1", gt=0)],
+        mass: Annotated[float, number("kg or kg m^2", "known mass (inertia)", gt=0)],
+        v_eps: Annotated[float, number("m/s or rad/s", "velocity deadband: no compensation, z frozen", ge=0)] = 0.0,
+        a0: Annotated[float, number("N or Nm", "prior estimate of the Coulomb level")] = 0.0,
+    ) -> None:
         super().__init__(dt)
-        self.k = check_number("k", k, min=0.0, min_exclusive=True)
+        p = validated(AdaptiveCoulomb, locals())
+        self.k = p["k"]
         if not self.k * dt < 1.0:
             raise ValueError(f"k: k*dt must be < 1 for a monotone decay (1 - k h)^n, dt = {dt!r}, got {k!r}")
-        self.mass = check_number("mass", mass, min=0.0, min_exclusive=True)
-        self.v_eps = check_number("v_eps", v_eps, min=0.0)
-        self.a0 = check_number("a0", a0)
+        self.mass, self.v_eps, self.a0 = p["mass"], p["v_eps"], p["a0"]
         self.reset()
 
     def reset(self) -> None:

@@ -7,9 +7,12 @@ would chatter by +-Fc.
 
 from __future__ import annotations
 
+from typing import Annotated
+
 from controller.laws.base import Measurement
-from controller.laws.checks import check_choice, check_number, sign
+from controller.laws.checks import sign
 from controller.laws.composite import Compensator
+from plant_emulator.params import choice, number, validated
 
 SIGN_OF = ("velocity", "reference_velocity", "reference")
 
@@ -17,11 +20,17 @@ SIGN_OF = ("velocity", "reference_velocity", "reference")
 class CoulombFeedforward(Compensator):
     name = "coulomb"
 
-    def __init__(self, dt: float, Fc: float, sign_of: str = "velocity", deadband: float = 0.0) -> None:
+    def __init__(
+        self,
+        dt: float,
+        Fc: Annotated[float, number("N or Nm", "Coulomb level to compensate", ge=0)],
+        sign_of: Annotated[str, choice(SIGN_OF, "whose sign: measured velocity, reference velocity, or the "
+                                                "reference itself")] = "velocity",
+        deadband: Annotated[float, number("m/s or rad/s", "no compensation while |w| <= deadband", ge=0)] = 0.0,
+    ) -> None:
         super().__init__(dt)
-        self.Fc = check_number("Fc", Fc, min=0.0)
-        self.sign_of = check_choice("sign_of", sign_of, SIGN_OF)
-        self.deadband = check_number("deadband", deadband, min=0.0)
+        p = validated(CoulombFeedforward, locals())
+        self.Fc, self.sign_of, self.deadband = p["Fc"], p["sign_of"], p["deadband"]
         self.reset()
 
     def reset(self) -> None:

@@ -7,10 +7,11 @@ large enough to break stiction (about Fs - Fc at u).
 from __future__ import annotations
 
 import math
+from typing import Annotated
 
 from controller.laws.base import Measurement
-from controller.laws.checks import check_choice, check_number
 from controller.laws.composite import Compensator
+from plant_emulator.params import choice, number, validated
 
 WAVEFORMS = ("sine", "square")
 
@@ -20,13 +21,18 @@ class Dither(Compensator):
 
     name = "dither"
 
-    def __init__(self, dt: float, amplitude: float, frequency: float, waveform: str = "sine",
-                 phase: float = 0.0) -> None:
+    def __init__(
+        self,
+        dt: float,
+        amplitude: Annotated[float, number("N or Nm", "amplitude A", ge=0)],
+        frequency: Annotated[float, number("Hz", "frequency f, at most the Nyquist frequency", gt=0)],
+        waveform: Annotated[str, choice(WAVEFORMS, "sine or square wave")] = "sine",
+        phase: Annotated[float, number("rad", "phase at t = 0")] = 0.0,
+    ) -> None:
         super().__init__(dt)
-        self.amplitude = check_number("amplitude", amplitude, min=0.0)
-        self.frequency = check_number("frequency", frequency, min=0.0, min_exclusive=True)
-        self.waveform = check_choice("waveform", waveform, WAVEFORMS)
-        self.phase = check_number("phase", phase)
+        p = validated(Dither, locals())
+        self.amplitude, self.frequency, self.waveform, self.phase = (
+            p[k] for k in ("amplitude", "frequency", "waveform", "phase"))
         if self.frequency * dt > 0.5:
             raise ValueError(f"frequency: must be <= the Nyquist frequency 1/(2 dt) = {0.5 / dt:g} Hz, "
                              f"got {frequency!r}")

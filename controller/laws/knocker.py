@@ -9,20 +9,28 @@ tau and hk are rounded to whole samples.
 
 from __future__ import annotations
 
+from typing import Annotated
+
 from controller.laws.base import Measurement
-from controller.laws.checks import check_number, sign
+from controller.laws.checks import sign
 from controller.laws.composite import Compensator
+from plant_emulator.params import number, validated
 
 
 class Knocker(Compensator):
     name = "knocker"
 
-    def __init__(self, dt: float, a: float, tau: float, hk: float, deadband: float = 0.0) -> None:
+    def __init__(
+        self,
+        dt: float,
+        a: Annotated[float, number("N or Nm", "pulse amplitude", ge=0)],
+        tau: Annotated[float, number("s", "pulse width (whole samples, shorter than hk)", gt=0)],
+        hk: Annotated[float, number("s", "pulse period (whole samples)", gt=0)],
+        deadband: Annotated[float, number("N or Nm", "changes of u_c within +-deadband give no pulse", ge=0)] = 0.0,
+    ) -> None:
         super().__init__(dt)
-        self.a = check_number("a", a, min=0.0)
-        check_number("tau", tau, min=0.0, min_exclusive=True)
-        check_number("hk", hk, min=0.0, min_exclusive=True)
-        self.deadband = check_number("deadband", deadband, min=0.0)
+        p = validated(Knocker, locals())
+        self.a, self.deadband = p["a"], p["deadband"]
         self.tau_n = round(tau / dt)
         self.hk_n = round(hk / dt)
         if self.tau_n < 1:

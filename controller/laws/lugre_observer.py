@@ -12,31 +12,34 @@ zhat' in Fhat is the mean rate over that step, which stays bounded where the ins
 from __future__ import annotations
 
 import math
+from typing import Annotated
 
 from controller.laws.base import Measurement
-from controller.laws.checks import check_number
 from controller.laws.composite import Compensator
-
-# Table I of the 1995 paper
-STANDARD = dict(sigma0=1e5, sigma1=math.sqrt(1e5), sigma2=0.4, Fc=1.0, Fs=1.5, vs=1e-3)
+from plant_emulator.params import number, schema, validated
 
 
 class LuGreObserver(Compensator):
     name = "lugre_observer"
 
-    def __init__(self, dt: float, sigma0: float = STANDARD["sigma0"], sigma1: float = STANDARD["sigma1"],
-                 sigma2: float = STANDARD["sigma2"], Fc: float = STANDARD["Fc"], Fs: float = STANDARD["Fs"],
-                 vs: float = STANDARD["vs"], k: float = 0.0) -> None:
+    # defaults: Table I of Canudas de Wit et al. (1995), docs/theory.md §lugre
+    def __init__(
+        self,
+        dt: float,
+        sigma0: Annotated[float, number("N/m", "bristle stiffness of the model", gt=0)] = 1e5,
+        sigma1: Annotated[float, number("N s/m", "bristle damping of the model", ge=0)] = math.sqrt(1e5),
+        sigma2: Annotated[float, number("N s/m", "viscous coefficient of the model", ge=0)] = 0.4,
+        Fc: Annotated[float, number("N", "Coulomb level of the model", gt=0)] = 1.0,
+        Fs: Annotated[float, number("N", "static level of the model, >= Fc", ge=0)] = 1.5,
+        vs: Annotated[float, number("m/s", "Stribeck velocity of the model", gt=0)] = 1e-3,
+        k: Annotated[float, number("1/s", "observer gain on the position error", ge=0)] = 0.0,
+    ) -> None:
         super().__init__(dt)
-        self.sigma0 = check_number("sigma0", sigma0, min=0.0, min_exclusive=True)
-        self.sigma1 = check_number("sigma1", sigma1, min=0.0)
-        self.sigma2 = check_number("sigma2", sigma2, min=0.0)
-        self.Fc = check_number("Fc", Fc, min=0.0, min_exclusive=True)
-        self.Fs = check_number("Fs", Fs, min=0.0)
+        p = validated(LuGreObserver, locals())
+        self.sigma0, self.sigma1, self.sigma2 = p["sigma0"], p["sigma1"], p["sigma2"]
+        self.Fc, self.Fs, self.vs, self.k = p["Fc"], p["Fs"], p["vs"], p["k"]
         if self.Fs < self.Fc:
             raise ValueError(f"Fs: must be >= Fc = {Fc!r}, got {Fs!r}")
-        self.vs = check_number("vs", vs, min=0.0, min_exclusive=True)
-        self.k = check_number("k", k, min=0.0)
         self.reset()
 
     def g(self, v: float) -> float:
@@ -64,3 +67,7 @@ class LuGreObserver(Compensator):
 
     def signals(self) -> dict[str, float]:
         return {"z_hat": self.z_hat, "z_rate": self.z_rate, "F_hat": self.F_hat}
+
+
+#: the observer's default model: Table I of the 1995 paper (read from the signature, stated there once)
+STANDARD = {e.name: e.default for e in schema(LuGreObserver) if e.name != "k"}

@@ -4,9 +4,10 @@ zero drive torque): the command is zero, the reference itself, or a profile of i
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Annotated
 
 from controller.laws.base import ControlLaw, Measurement
-from controller.laws.checks import check_choice
+from plant_emulator.params import anything, choice, validated
 
 COMMANDS = ("zero", "reference", "profile")
 
@@ -16,10 +17,15 @@ class OpenLoop(ControlLaw):
 
     name = "open_loop"
 
-    def __init__(self, dt: float, command: str = "zero",
-                 profile: Callable[[float], float] | None = None) -> None:
+    def __init__(
+        self,
+        dt: float,
+        command: Annotated[str, choice(COMMANDS, "u = 0, u = r, or u = profile(t)")] = "zero",
+        profile: Annotated[Callable[[float], float] | None, anything("N or Nm", "u(t) for command = 'profile' "
+                                                                     "(a reference table)")] = None,
+    ) -> None:
         super().__init__(dt)
-        self.command = check_choice("command", command, COMMANDS)
+        self.command = validated(OpenLoop, locals())["command"]
         if (command == "profile") != (profile is not None):
             raise ValueError(f"profile: needed exactly when command = 'profile', got command={command!r}, "
                              f"profile={profile!r}")

@@ -22,14 +22,16 @@ Design choices against the known bugs of public PIDs (reference D):
 from __future__ import annotations
 
 import math
+from typing import Annotated
 
-from controller.laws.base import ControlLaw, Measurement
-from controller.laws.checks import check_choice, check_limits, check_number, deadzone, sat, sign
+from controller.laws.actuator import APPLIED, NO_LOWER, NO_UPPER, SOURCES, ActuatorOutput, Limit, Source
+from controller.laws.base import FEEDBACK, POSITION, ControlLaw, Feedback, Measurement
+from controller.laws.checks import deadzone, sign
+from plant_emulator.params import checked, choice, number, validated
 
 ANTIWINDUP = ("none", "tracking", "clamping")
-SOURCES = ("applied", "model")
-FEEDBACK = ("position", "velocity")
 DERIVATIVE = ("filter", "velocity")
+__all__ = ["ANTIWINDUP", "DERIVATIVE", "FEEDBACK", "PID", "SOURCES", "default_Tt"]
 
 
 def default_Tt(Ti: float, Td: float) -> float:
@@ -49,46 +51,48 @@ class PID(ControlLaw):
     def __init__(
         self,
         dt: float,
-        K: float,
-        Ti: float = math.inf,
-        Td: float = 0.0,
-        N: float = 10.0,
-        b: float = 1.0,
-        c: float = 0.0,
+        K: Annotated[float, number("N/m or Nm/rad", "proportional gain (negative: reverse acting)")],
+        Ti: Annotated[float, number("s", "integral time; inf: no integral action", gt=0, allow_inf=True)] = math.inf,
+        Td: Annotated[float, number("s", "derivative time", ge=0)] = 0.0,
+        N: Annotated[float, number("-", "derivative filter: high-frequency gain limit K N; inf: no filter",
+                                   gt=0, allow_inf=True)] = 10.0,
+        b: Annotated[float, number("-", "set-point weight of the proportional part")] = 1.0,
+        c: Annotated[float, number("-", "set-point weight of the derivative part")] = 0.0,
         *,
-        antiwindup: str = "none",
-        Tt: float | None = None,
-        source: str = "applied",
-        u_min: float = -math.inf,
-        u_max: float = math.inf,
-        deadzone: float = 0.0,
-        u_ff: float = 0.0,
-        feedback: str = "position",
-        derivative: str = "filter",
+        antiwindup: Annotated[str, choice(ANTIWINDUP, "anti-windup: none, tracking (back-calculation) or "
+                                                      "clamping (conditional integration)")] = "none",
+        Tt: Annotated[float | None, number("s", "tracking time constant; None: sqrt(Ti Td), Ti if Td = 0",
+                                           gt=0, allow_inf=True, optional=True)] = None,
+        source: Source = APPLIED,
+        u_min: Limit = NO_LOWER,
+        u_max: Limit = NO_UPPER,
+        deadzone: Annotated[float, number("m or rad", "no integration while |e| <= deadzone", ge=0)] = 0.0,
+        u_ff: Annotated[float, number("N or Nm", "constant feed-forward inside the limited sum")] = 0.0,
+        feedback: Feedback = POSITION,
+        derivative: Annotated[str, choice(DERIVATIVE, "derivative of the filtered error, or the measured "
+                                                      "velocity")] = "filter",
     ) -> None:
         super().__init__(dt)
-        self.antiwindup = check_choice("antiwindup", antiwindup, ANTIWINDUP)
-        self.source = check_choice("source", source, SOURCES)
-        self.feedback = check_choice("feedback", feedback, FEEDBACK)
-        self.derivative = check_choice("derivative", derivative, DERIVATIVE)
-        self.u_min, self.u_max = check_limits(u_min, u_max)
-        if self.antiwindup != "none" and self.source == "model" and math.isinf(self.u_min) \
-                and math.isinf(self.u_max):
-            raise ValueError("u_min: source='model' needs a finite u_min or u_max (its saturation model), "
-                             f"got u_min={u_min!r}, u_max={u_max!r}")
-        self.K = check_number("K", K)
-        self.Ti = check_number("Ti", Ti, min=0.0, min_exclusive=True, allow_inf=True)
-        self.Td = check_number("Td", Td, min=0.0)
-        self.N = check_number("N", N, min=0.0, min_exclusive=True, allow_inf=True)
-        self.b = check_number("b", b)
-        self.c = check_number("c", c)
-        self.eta = check_number("deadzone", deadzone, min=0.0)
-        self.u_ff = check_number("u_ff", u_ff)
-        if Tt is None:
-            Tt = default_Tt(self.Ti, self.Td)
-        self.Tt = check_number("Tt", Tt, min=0.0, min_exclusive=True, allow_inf=True)
+        p = validated(PID, locals())
+        self.antiwindup, self.feedback, self.derivative = p["antiwindup"], p["feedback"], p["derivative"]
+        self.actuator = ActuatorOutput(p["source"], p["u_min"], p["u_max"], model_needed=self.antiwindup != "none")
+        self.K, self.Ti, self.Td, self.N, self.b, self.c = (p[k] for k in ("K", "Ti", "Td", "N", "b", "c"))
+        self.eta, self.u_ff = p["deadzone"], p["u_ff"]
+        self.Tt = default_Tt(self.Ti, self.Td) if p["Tt"] is None else p["Tt"]
         self._coefficients()
         self.reset()
+
+    @property
+    def source(self) -> str:
+        return self.actuator.source
+
+    @property
+    def u_min(self) -> float:
+        return self.actuator.u_min
+
+    @property
+    def u_max(self) -> float:
+        return self.actuator.u_max
 
     # --- parameters -------------------------------------------------------------------------------
 
@@ -109,7 +113,7 @@ class PID(ControlLaw):
 
     def set_K(self, K: float) -> None:
         """Change the gain without a bump in v: move the change of the P part into the integrator."""
-        K = check_number("K", K)
+        K = checked(PID, "K", K)
         if self._last is not None:
             r, y = self._last
             self.I += (self.K - K) * (self.b * r - y)
@@ -117,29 +121,29 @@ class PID(ControlLaw):
         self._coefficients()
 
     def set_b(self, b: float) -> None:
-        b = check_number("b", b)
+        b = checked(PID, "b", b)
         if self._last is not None:
             self.I += self.K * (self.b - b) * self._last[0]
         self.b = b
 
     def set_Ti(self, Ti: float) -> None:
         """I is kept in output units, so changing Ti is bumpless by itself."""
-        self.Ti = check_number("Ti", Ti, min=0.0, min_exclusive=True, allow_inf=True)
+        self.Ti = checked(PID, "Ti", Ti)
         self._coefficients()
 
     def set_Td(self, Td: float, N: float | None = None) -> None:
-        self.Td = check_number("Td", Td, min=0.0)
+        self.Td = checked(PID, "Td", Td)
         if N is not None:
-            self.N = check_number("N", N, min=0.0, min_exclusive=True, allow_inf=True)
+            self.N = checked(PID, "N", N)
         self._coefficients()
 
     def set_Tt(self, Tt: float) -> None:
-        self.Tt = check_number("Tt", Tt, min=0.0, min_exclusive=True, allow_inf=True)
+        self.Tt = checked(PID, "Tt", Tt)
         self._coefficients()
 
     def set_limits(self, u_min: float, u_max: float) -> None:
         """New output limits (and saturation model), effective from the next update."""
-        self.u_min, self.u_max = check_limits(u_min, u_max)
+        self.actuator.set_limits(u_min, u_max)
 
     # --- the law ----------------------------------------------------------------------------------
 
@@ -169,12 +173,8 @@ class PID(ControlLaw):
             increment, v_prev, u_model = self._pending
             if u_track is not None:
                 u_prev, limited = u_track, u_track != v_prev
-            elif self.source == "applied":
-                # the drive says whether it limited; comparing the reported torque with v would see
-                # the wire's torque quantisation as saturation on every sample
-                u_prev, limited = meas.applied_torque, meas.saturated
             else:
-                u_prev, limited = u_model, u_model != v_prev
+                u_prev, limited = self.actuator.output(meas, v_prev, u_model)
             if not hold:
                 self._integrate(increment, v_prev, u_prev, limited)
         if self._last is None:
@@ -187,7 +187,7 @@ class PID(ControlLaw):
             self.D = self.K * self.Td * (self.c * (r - r_old) / self.dt - meas.velocity)
         ff = self.u_ff if u_ff is None else u_ff
         v = P + self.I + self.D + ff
-        u = sat(v, self.u_min, self.u_max)
+        u = self.actuator.limit(v)
         e = r - y
         self._pending = (self.bi * deadzone(e, self.eta), v, u)
         self._last = (r, y)

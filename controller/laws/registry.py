@@ -1,81 +1,49 @@
 """``build_law(section, dt)``: the scenario table ``[controller]`` -> a ControlLaw.
 
-Every builder reads its keys through hil.config.Section, so range errors and unknown keys name the
-dotted key. Errors raised by a law's constructor (cross-parameter rules) are re-raised as ConfigError
-prefixed with the table's path.
+A law's keys, defaults, units and bounds are the annotated parameters of its constructor (see
+``plant_emulator.params``); a builder passes the keys the table gives and the constructor checks them
+once. Its errors (a bad value, a cross-parameter rule) become ConfigErrors naming the dotted key, and
+keys nobody read are reported as unknown. Only what a constructor cannot see is read here: matrices and
+vectors from TOML lists, and the ways a table may give a gain (directly or by its poles).
 """
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
-from controller.laws import cascade, state_feedback
 from controller.laws.base import ControlLaw
 from controller.laws.cascade import Cascade
 from controller.laws.composite import CompensatedLaw, Compensator
 from controller.laws.coulomb_adaptive import AdaptiveCoulomb
-from controller.laws.coulomb_feedforward import SIGN_OF, CoulombFeedforward
-from controller.laws.dither import WAVEFORMS, Dither
+from controller.laws.coulomb_feedforward import CoulombFeedforward
+from controller.laws.dither import Dither
 from controller.laws.knocker import Knocker
-from controller.laws.lugre_observer import STANDARD, LuGreObserver
-from controller.laws.open_loop import COMMANDS, OpenLoop
-from controller.laws.pid import ANTIWINDUP, DERIVATIVE, FEEDBACK, PID, SOURCES, default_Tt
+from controller.laws.lugre_observer import LuGreObserver
+from controller.laws.open_loop import OpenLoop
+from controller.laws.pid import PID
 from controller.laws.placement import observer_gain, poly_from_roots
 from controller.laws.rst import RST
 from controller.laws.state_feedback import StateFeedbackObserver, double_integrator, gains_by_placement
 from controller.laws.statespace import StateSpaceController
 from controller.reference import build_reference
-from hil.config import ConfigError, Section
-
-
-@contextmanager
-def named_errors(section: Section) -> Iterator[None]:
-    """Turn a constructor's ValueError ('Ti: must be > 0 ...') into a ConfigError with the dotted key."""
-    try:
-        yield
-    except ConfigError:
-        raise
-    except ValueError as err:
-        prefix = f"{section.path}." if section.path else ""
-        raise ConfigError(f"{prefix}{err}") from err
+from plant_emulator.params import ConfigError, Section
 
 
 def pid_from_section(s: Section, dt: float, feedback: str = "position") -> PID:
-    """Keys: K (required), Ti = inf, Td = 0, N = 10, b = 1, c = 0, antiwindup = 'none', Tt = sqrt(Ti Td)
-    (Ti if Td = 0), source = 'applied', u_min = -inf, u_max = inf, deadzone = 0, u_ff = 0,
-    feedback = 'position', derivative = 'filter'."""
-    Ti = s.number("Ti", math.inf, min=0.0, min_exclusive=True, allow_inf=True)
-    Td = s.number("Td", 0.0, min=0.0)
-    kwargs = dict(
-        K=s.number("K"), Ti=Ti, Td=Td,
-        N=s.number("N", 10.0, min=0.0, min_exclusive=True, allow_inf=True),
-        b=s.number("b", 1.0), c=s.number("c", 0.0),
-        antiwindup=s.choice("antiwindup", ANTIWINDUP, "none"),
-        Tt=s.number("Tt", default_Tt(Ti, Td), min=0.0, min_exclusive=True, allow_inf=True),
-        source=s.choice("source", SOURCES, "applied"),
-        u_min=s.number("u_min", -math.inf, allow_inf=True),
-        u_max=s.number("u_max", math.inf, allow_inf=True),
-        deadzone=s.number("deadzone", 0.0, min=0.0),
-        u_ff=s.number("u_ff", 0.0),
-        feedback=s.choice("feedback", FEEDBACK, feedback),
-        derivative=s.choice("derivative", DERIVATIVE, "filter"),
-    )
-    with named_errors(s):
-        return PID(dt, **kwargs)
+    """The keys of PID's constructor (K required); ``feedback`` is the default of its feedback key."""
+    return s.build(PID, dt, defaults={"feedback": feedback})
 
 
 def open_loop_from_section(s: Section, dt: float) -> OpenLoop:
     """Keys: command = 'zero' | 'reference' | 'profile'; sub-table profile (reference keys) for 'profile'."""
-    command = s.choice("command", COMMANDS, "zero")
+    command = s.arg(OpenLoop, "command")
     profile = None
     if command == "profile":
         profile = build_reference(s.section("profile", required=True))
-    with named_errors(s):
-        return OpenLoop(dt, command, profile)
+    return s.build(OpenLoop, dt, command=command, profile=profile)
 
 
 def _array(s: Section, name: str, default: object = None, *, matrix: bool = False) -> np.ndarray | None:
@@ -98,24 +66,16 @@ def _array(s: Section, name: str, default: object = None, *, matrix: bool = Fals
     return out
 
 
-def _limits_and_source(s: Section) -> dict:
-    return dict(source=s.choice("source", SOURCES, "applied"),
-                u_min=s.number("u_min", -math.inf, allow_inf=True),
-                u_max=s.number("u_max", math.inf, allow_inf=True),
-                feedback=s.choice("feedback", FEEDBACK, "position"))
-
-
 def statespace_from_section(s: Section, dt: float) -> StateSpaceController:
     """Keys: F (matrix), G, C (vectors), D = 0, H = 0, E = 0, one of aw_gain / aw_poles / aw_poly
     (none: no anti-windup), source, u_min, u_max, feedback."""
     F = _array(s, "F", matrix=True)
-    kwargs = dict(G=_array(s, "G"), C=_array(s, "C"), D=s.number("D", 0.0), H=_array(s, "H"),
-                  E=s.number("E", 0.0), aw_gain=_array(s, "aw_gain"), aw_poles=_array(s, "aw_poles"),
-                  aw_poly=_array(s, "aw_poly"), **_limits_and_source(s))
-    for name, value in (("F", F), ("G", kwargs["G"]), ("C", kwargs["C"])):
-        s.check(value is not None, name, "required key is missing")
-    with named_errors(s):
-        return StateSpaceController(dt, F, **kwargs)
+    arrays: dict[str, Any] = dict(
+        F=F, G=_array(s, "G"), C=_array(s, "C"), H=_array(s, "H"), aw_gain=_array(s, "aw_gain"),
+        aw_poles=_array(s, "aw_poles"), aw_poly=_array(s, "aw_poly"))
+    for name in ("F", "G", "C"):
+        s.check(arrays[name] is not None, name, "required key is missing")
+    return s.build(StateSpaceController, dt, **arrays)
 
 
 def state_feedback_from_section(s: Section, dt: float) -> StateFeedbackObserver:
@@ -124,16 +84,18 @@ def state_feedback_from_section(s: Section, dt: float) -> StateFeedbackObserver:
     observer gain K or observer_poles; integral = false; Nx = [1, 0, ...]; antiwindup = 'tracking';
     Tt (required with integral action and tracking); source, u_min, u_max, feedback."""
     model = s.choice("model", ("double_integrator", "matrices"), "double_integrator")
-    with named_errors(s):
+    with s.errors():
         if model == "double_integrator":
-            Phi, Gamma = double_integrator(dt, s.number("mass", 1.0, min=0.0, min_exclusive=True))
+            Phi, Gamma = double_integrator(dt, s.arg(double_integrator, "mass"))
         else:
-            Phi, Gamma = _array(s, "Phi", matrix=True), _array(s, "Gamma")
-            s.check(Phi is not None and Gamma is not None, "Phi", "model = 'matrices' needs Phi and Gamma")
+            Phi_given, Gamma_given = _array(s, "Phi", matrix=True), _array(s, "Gamma")
+            if Phi_given is None or Gamma_given is None:
+                raise ConfigError(f"{s.key('Phi')}: model = 'matrices' needs Phi and Gamma")
+            Phi, Gamma = Phi_given, Gamma_given
         n = Phi.shape[0]
         C = _array(s, "C", np.eye(n)[0].tolist())
         integral = s.boolean("integral", False)
-        L, Li = _array(s, "L"), s.number("Li", 0.0)
+        L, Li = _array(s, "L"), s.arg(StateFeedbackObserver, "Li")
         poles = _array(s, "poles")
         s.check((L is None) != (poles is None), "L", "give either L (and Li) or poles")
         if poles is not None:
@@ -147,13 +109,11 @@ def state_feedback_from_section(s: Section, dt: float) -> StateFeedbackObserver:
             s.check(len(obs_poles) == n, "observer_poles",
                     f"expected {n} eigenvalues, got {obs_poles.tolist()!r}")
             K = observer_gain(Phi, np.asarray(C), poly_from_roots(list(obs_poles)))
-        antiwindup = s.choice("antiwindup", state_feedback.ANTIWINDUP, "tracking")
+        antiwindup = s.arg(StateFeedbackObserver, "antiwindup")
         if integral and antiwindup == "tracking":
-            Tt = s.number("Tt", min=0.0, min_exclusive=True, allow_inf=True)  # required
-        else:
-            Tt = s.number("Tt", math.inf, min=0.0, min_exclusive=True, allow_inf=True)
-        return StateFeedbackObserver(dt, Phi, Gamma, L, K, C, Li=Li, Nx=_array(s, "Nx"),
-                                     antiwindup=antiwindup, Tt=Tt, **_limits_and_source(s))
+            s.check(s.has("Tt"), "Tt", "required key is missing (integral action with tracking)")
+        return s.build(StateFeedbackObserver, dt, Phi=Phi, Gamma=Gamma, L=L, K=K, C=C, Li=Li,
+                       Nx=_array(s, "Nx"), antiwindup=antiwindup)
 
 
 def rst_from_section(s: Section, dt: float) -> RST:
@@ -162,22 +122,19 @@ def rst_from_section(s: Section, dt: float) -> RST:
     R, S, T = _array(s, "R"), _array(s, "S"), _array(s, "T")
     for name, value in (("R", R), ("S", S), ("T", T)):
         s.check(value is not None, name, "required key is missing")
-    Aaw = _array(s, "Aaw")
-    with named_errors(s):
-        return RST(dt, R, S, T, Aaw, **_limits_and_source(s))
+    return s.build(RST, dt, R=R, S=S, T=T, Aaw=_array(s, "Aaw"))
 
 
 def cascade_from_section(s: Section, dt: float) -> Cascade:
     """Keys: antiwindup = 'conditional' | 'tracking' | 'none'; tables outer (PID keys, feedback =
     'position') and inner (PID keys, feedback = 'velocity')."""
-    antiwindup = s.choice("antiwindup", cascade.ANTIWINDUP, "conditional")
+    antiwindup = s.arg(Cascade, "antiwindup")
     outer_s, inner_s = s.section("outer", required=True), s.section("inner", required=True)
     outer = pid_from_section(outer_s, dt, "position")
     inner = pid_from_section(inner_s, dt, "velocity")
     outer_s.done()
     inner_s.done()
-    with named_errors(s):
-        return Cascade(outer, inner, antiwindup)
+    return s.build(Cascade, outer=outer, inner=inner, antiwindup=antiwindup)
 
 
 #: law name -> builder reading that law's keys from the [controller] table
@@ -191,55 +148,19 @@ LAWS: dict[str, Callable[[Section, float], ControlLaw]] = {
 }
 
 
-def dither_from_section(s: Section, dt: float) -> Dither:
-    """Keys: amplitude, frequency [Hz] (both required), waveform = 'sine' | 'square', phase = 0."""
-    kwargs = dict(amplitude=s.number("amplitude", min=0.0),
-                  frequency=s.number("frequency", min=0.0, min_exclusive=True),
-                  waveform=s.choice("waveform", WAVEFORMS, "sine"), phase=s.number("phase", 0.0))
-    with named_errors(s):
-        return Dither(dt, **kwargs)
+def _compensator(cls: type[Compensator]) -> Callable[[Section, float], Compensator]:
+    """The builder of a compensator whose keys are its constructor's parameters."""
 
+    def build(s: Section, dt: float) -> Compensator:
+        return s.build(cls, dt)
 
-def coulomb_from_section(s: Section, dt: float) -> CoulombFeedforward:
-    """Keys: Fc (required), sign_of = 'velocity' | 'reference_velocity' | 'reference', deadband = 0."""
-    kwargs = dict(Fc=s.number("Fc", min=0.0), sign_of=s.choice("sign_of", SIGN_OF, "velocity"),
-                  deadband=s.number("deadband", 0.0, min=0.0))
-    with named_errors(s):
-        return CoulombFeedforward(dt, **kwargs)
-
-
-def adaptive_coulomb_from_section(s: Section, dt: float) -> AdaptiveCoulomb:
-    """Keys: k, mass (required), v_eps = 0, a0 = 0."""
-    kwargs = dict(k=s.number("k", min=0.0, min_exclusive=True),
-                  mass=s.number("mass", min=0.0, min_exclusive=True),
-                  v_eps=s.number("v_eps", 0.0, min=0.0), a0=s.number("a0", 0.0))
-    with named_errors(s):
-        return AdaptiveCoulomb(dt, **kwargs)
-
-
-def knocker_from_section(s: Section, dt: float) -> Knocker:
-    """Keys: a, tau, hk (required, seconds), deadband = 0."""
-    kwargs = dict(a=s.number("a", min=0.0), tau=s.number("tau", min=0.0, min_exclusive=True),
-                  hk=s.number("hk", min=0.0, min_exclusive=True), deadband=s.number("deadband", 0.0, min=0.0))
-    with named_errors(s):
-        return Knocker(dt, **kwargs)
-
-
-def lugre_observer_from_section(s: Section, dt: float) -> LuGreObserver:
-    """Keys: sigma0, sigma1, sigma2, Fc, Fs, vs (default: Table I of the 1995 paper), k = 0."""
-    kwargs = {name: s.number(name, default) for name, default in STANDARD.items()}
-    kwargs["k"] = s.number("k", 0.0, min=0.0)
-    with named_errors(s):
-        return LuGreObserver(dt, **kwargs)
+    build.__doc__ = f"Keys: the parameters of {cls.__name__}."
+    return build
 
 
 #: compensator kind -> builder reading its keys from its own table
 COMPENSATORS: dict[str, Callable[[Section, float], Compensator]] = {
-    "dither": dither_from_section,
-    "coulomb": coulomb_from_section,
-    "adaptive_coulomb": adaptive_coulomb_from_section,
-    "knocker": knocker_from_section,
-    "lugre_observer": lugre_observer_from_section,
+    cls.name: _compensator(cls) for cls in (Dither, CoulombFeedforward, AdaptiveCoulomb, Knocker, LuGreObserver)
 }
 
 
@@ -260,8 +181,8 @@ def compensators_from_section(s: Section, dt: float) -> list[Compensator]:
                         f"{', '.join(sorted(COMPENSATORS))}")
             items.append((name, table.section(name)))
     out = []
-    for name, sub in items:
-        kind = sub.choice("kind", sorted(COMPENSATORS)) if name is None else name
+    for table_kind, sub in items:
+        kind = table_kind if table_kind is not None else sub.choice("kind", sorted(COMPENSATORS))
         comp = COMPENSATORS[kind](sub, dt)
         sub.done()
         out.append(comp)

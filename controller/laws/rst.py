@@ -12,15 +12,15 @@ own saturation model.
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from collections.abc import Sequence
+from typing import Annotated
 
 import numpy as np
 
-from controller.laws.base import ControlLaw, Measurement
-from controller.laws.checks import check_choice, check_limits, sat
-from controller.laws.pid import FEEDBACK, SOURCES
+from controller.laws.actuator import APPLIED, NO_LOWER, NO_UPPER, ActuatorOutput, Limit, Source
+from controller.laws.base import POSITION, ControlLaw, Feedback, Measurement
+from plant_emulator.params import anything, validated
 
 
 def _coeffs(name: str, value: Sequence[float], min_length: int = 1) -> np.ndarray:
@@ -33,10 +33,22 @@ def _coeffs(name: str, value: Sequence[float], min_length: int = 1) -> np.ndarra
 class RST(ControlLaw):
     name = "rst"
 
-    def __init__(self, dt: float, R: Sequence[float], S: Sequence[float], T: Sequence[float],
-                 Aaw: Sequence[float] | None = None, *, source: str = "applied",
-                 u_min: float = -math.inf, u_max: float = math.inf, feedback: str = "position") -> None:
+    def __init__(
+        self,
+        dt: float,
+        R: Annotated[Sequence[float], anything("-", "R(q^-1): coefficients of u, leading one nonzero")],
+        S: Annotated[Sequence[float], anything("-", "S(q^-1): coefficients of y")],
+        T: Annotated[Sequence[float], anything("-", "T(q^-1): coefficients of r")],
+        Aaw: Annotated[Sequence[float] | None, anything("-", "anti-windup polynomial, monic, as long as R; "
+                                                             "None: R (no anti-windup)")] = None,
+        *,
+        source: Source = APPLIED,
+        u_min: Limit = NO_LOWER,
+        u_max: Limit = NO_UPPER,
+        feedback: Feedback = POSITION,
+    ) -> None:
         super().__init__(dt)
+        p = validated(RST, locals())
         R_ = _coeffs("R", R)
         if R_[0] == 0.0:
             raise ValueError(f"R: the leading coefficient must be nonzero (causal), got {list(R)!r}")
@@ -53,13 +65,16 @@ class RST(ControlLaw):
                                  f"got {list(Aaw)!r}")
             self.Aaw = A
         self.AmR = self.Aaw - self.R  # AmR[0] == 0: strictly causal feedback from u
-        self.source = check_choice("source", source, SOURCES)
-        self.feedback = check_choice("feedback", feedback, FEEDBACK)
-        self.u_min, self.u_max = check_limits(u_min, u_max)
+        self.feedback = p["feedback"]
+        self.actuator = ActuatorOutput(p["source"], p["u_min"], p["u_max"])
         self.reset()
 
+    @property
+    def source(self) -> str:
+        return self.actuator.source
+
     def set_limits(self, u_min: float, u_max: float) -> None:
-        self.u_min, self.u_max = check_limits(u_min, u_max)
+        self.actuator.set_limits(u_min, u_max)
 
     def reset(self) -> None:
         nR = self.R.size - 1
@@ -68,6 +83,7 @@ class RST(ControlLaw):
         self._v = deque([0.0] * nR, maxlen=max(nR, 1))            # v_{k-1}, v_{k-2}, ...
         self._u = deque([0.0] * nR, maxlen=max(nR, 1))            # u_act_{k-1}, ...
         self._u_model_prev = 0.0
+        self._v_now = 0.0  # v of the previous sample (read only once started)
         self._started = False
         self._sig = {"v": 0.0, "u": 0.0}
 
@@ -75,7 +91,7 @@ class RST(ControlLaw):
         y = meas.position if self.feedback == "position" else meas.velocity
         nR = self.R.size - 1
         if self._started and nR > 0:
-            u_act = meas.applied_torque if self.source == "applied" else self._u_model_prev
+            u_act, _ = self.actuator.output(meas, self._v_now, self._u_model_prev)
             self._u.appendleft(u_act)
             self._v.appendleft(self._v_now)
         self._r.appendleft(reference)
@@ -86,7 +102,7 @@ class RST(ControlLaw):
             past_v = np.fromiter(self._v, float, nR)
             past_u = np.fromiter(self._u, float, nR)
             v += float(-(self.Aaw[1:] @ past_v) + self.AmR[1:] @ past_u)
-        u = sat(v, self.u_min, self.u_max)
+        u = self.actuator.limit(v)
         self._v_now, self._u_model_prev, self._started = v, u, True
         self._sig = {"v": v, "u": u}
         return u

@@ -14,21 +14,24 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Annotated, Any
 
 import numpy as np
 
-from controller.laws.base import ControlLaw, Measurement
-from controller.laws.checks import check_choice, check_limits, check_number, sat
-from controller.laws.pid import FEEDBACK, SOURCES
+from controller.laws.actuator import APPLIED, NO_LOWER, NO_UPPER, ActuatorOutput, Limit, Source
+from controller.laws.base import POSITION, ControlLaw, Feedback, Measurement
 from controller.laws.placement import feedback_gain, poly_from_roots
 from controller.laws.statespace import as_square, as_vector
+from plant_emulator.params import anything, checked, choice, number, validated
 
 ANTIWINDUP = ("none", "tracking", "hold")
 
 
-def double_integrator(dt: float, mass: float) -> tuple[np.ndarray, np.ndarray]:
+def double_integrator(
+    dt: float, mass: Annotated[float, number("kg or kg m^2", "mass (inertia) of the model", gt=0)] = 1.0
+) -> tuple[np.ndarray, np.ndarray]:
     """Exact ZOH sampling of m x'' = u with state (x, v)."""
-    mass = check_number("mass", mass, min=0.0, min_exclusive=True)
+    mass = checked(double_integrator, "mass", mass)
     return np.array([[1.0, dt], [0.0, 1.0]]), np.array([dt * dt / (2 * mass), dt / mass])
 
 
@@ -50,10 +53,28 @@ def gains_by_placement(Phi: np.ndarray, Gamma: np.ndarray, C: np.ndarray, dt: fl
 class StateFeedbackObserver(ControlLaw):
     name = "state_feedback"
 
-    def __init__(self, dt: float, Phi, Gamma, L, K, C=None, *, Li: float = 0.0, Nx=None,
-                 antiwindup: str = "tracking", Tt: float = math.inf, source: str = "applied",
-                 u_min: float = -math.inf, u_max: float = math.inf, feedback: str = "position") -> None:
+    def __init__(
+        self,
+        dt: float,
+        Phi: Annotated[Any, anything("-", "plant model: state transition (n x n)")],
+        Gamma: Annotated[Any, anything("-", "plant model: input vector (n)")],
+        L: Annotated[Any, anything("-", "state feedback gain (n)")],
+        K: Annotated[Any, anything("-", "observer gain (n)")],
+        C: Annotated[Any, anything("-", "output row (n); None: [1, 0, ...]")] = None,
+        *,
+        Li: Annotated[float, number("-", "integral gain; 0: no integral action")] = 0.0,
+        Nx: Annotated[Any, anything("-", "reference to state (n); None: [1, 0, ...]")] = None,
+        antiwindup: Annotated[str, choice(ANTIWINDUP, "none (naive), tracking, or hold the integral "
+                                                      "state while saturated")] = "tracking",
+        Tt: Annotated[float, number("s", "tracking time constant of the integral state", gt=0,
+                                    allow_inf=True)] = math.inf,
+        source: Source = APPLIED,
+        u_min: Limit = NO_LOWER,
+        u_max: Limit = NO_UPPER,
+        feedback: Feedback = POSITION,
+    ) -> None:
         super().__init__(dt)
+        p = validated(StateFeedbackObserver, locals())
         self.Phi = as_square("Phi", Phi)
         n = self.Phi.shape[0]
         self.Gamma = as_vector("Gamma", Gamma, n)
@@ -61,16 +82,16 @@ class StateFeedbackObserver(ControlLaw):
         self.L = as_vector("L", L, n)
         self.K = as_vector("K", K, n)
         self.Nx = as_vector("Nx", np.eye(n)[0] if Nx is None else Nx, n)
-        self.Li = check_number("Li", Li)
-        self.antiwindup = check_choice("antiwindup", antiwindup, ANTIWINDUP)
-        self.Tt = check_number("Tt", Tt, min=0.0, min_exclusive=True, allow_inf=True)
-        self.source = check_choice("source", source, SOURCES)
-        self.feedback = check_choice("feedback", feedback, FEEDBACK)
-        self.u_min, self.u_max = check_limits(u_min, u_max)
+        self.Li, self.antiwindup, self.Tt, self.feedback = p["Li"], p["antiwindup"], p["Tt"], p["feedback"]
+        self.actuator = ActuatorOutput(p["source"], p["u_min"], p["u_max"])
         self.reset()
 
+    @property
+    def source(self) -> str:
+        return self.actuator.source
+
     def set_limits(self, u_min: float, u_max: float) -> None:
-        self.u_min, self.u_max = check_limits(u_min, u_max)
+        self.actuator.set_limits(u_min, u_max)
 
     def reset(self) -> None:
         self.x_hat = np.zeros(self.Phi.shape[0])
@@ -82,10 +103,7 @@ class StateFeedbackObserver(ControlLaw):
         y = meas.position if self.feedback == "position" else meas.velocity
         if self._pending is not None:
             y_p, r_p, v_p, u_model = self._pending
-            if self.source == "applied":  # the drive's flag: its reported torque is quantised
-                u_act, limited = meas.applied_torque, meas.saturated
-            else:
-                u_act, limited = u_model, u_model != v_p
+            u_act, limited = self.actuator.output(meas, v_p, u_model)
             u_obs = v_p if self.antiwindup == "none" else u_act
             innovation = y_p - float(self.C @ self.x_hat)
             self.x_hat = self.Phi @ self.x_hat + self.Gamma * u_obs + self.K * innovation
@@ -97,7 +115,7 @@ class StateFeedbackObserver(ControlLaw):
                     q = self.q
                 self.q = q
         v = float(self.L @ (self.Nx * reference - self.x_hat)) - self.q
-        u = sat(v, self.u_min, self.u_max)
+        u = self.actuator.limit(v)
         self._pending = (y, reference, v, u)
         self._sig = {"v": v, "u": u, "q": self.q,
                      **{f"x_hat{i}": float(xi) for i, xi in enumerate(self.x_hat)}}

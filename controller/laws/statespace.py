@@ -11,15 +11,15 @@ state update of sample k is finished at sample k+1.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
+from typing import Annotated, Any
 
 import numpy as np
 
-from controller.laws.base import ControlLaw, Measurement
-from controller.laws.checks import check_choice, check_limits, check_number, sat
-from controller.laws.pid import FEEDBACK, SOURCES
+from controller.laws.actuator import APPLIED, NO_LOWER, NO_UPPER, ActuatorOutput, Limit, Source
+from controller.laws.base import POSITION, ControlLaw, Feedback, Measurement
 from controller.laws.placement import check_monic, observer_gain, poly_from_roots
+from plant_emulator.params import anything, number, validated
 
 
 def as_vector(name: str, value: Sequence[float] | np.ndarray, n: int) -> np.ndarray:
@@ -59,22 +59,40 @@ def antiwindup_gain(F: np.ndarray, C: np.ndarray, *, gain: Sequence[float] | Non
 class StateSpaceController(ControlLaw):
     name = "statespace"
 
-    def __init__(self, dt: float, F, G, C, D: float = 0.0, H=None, E: float = 0.0, *,
-                 aw_gain=None, aw_poles=None, aw_poly=None, source: str = "applied",
-                 u_min: float = -math.inf, u_max: float = math.inf, feedback: str = "position") -> None:
+    def __init__(
+        self,
+        dt: float,
+        F: Annotated[Any, anything("-", "controller dynamics (n x n)")],
+        G: Annotated[Any, anything("-", "input vector of the measurement y (n)")],
+        C: Annotated[Any, anything("-", "output row (n)")],
+        D: Annotated[float, number("-", "feedthrough of y")] = 0.0,
+        H: Annotated[Any, anything("-", "input vector of the reference r (n); None: zero")] = None,
+        E: Annotated[float, number("-", "feedthrough of r")] = 0.0,
+        *,
+        aw_gain: Annotated[Any, anything("-", "anti-windup gain K (n)")] = None,
+        aw_poles: Annotated[Any, anything("-", "eigenvalues of F - K C (n), K by placement")] = None,
+        aw_poly: Annotated[Any, anything("-", "monic polynomial [1, a1, ..., an] of F - K C")] = None,
+        source: Source = APPLIED,
+        u_min: Limit = NO_LOWER,
+        u_max: Limit = NO_UPPER,
+        feedback: Feedback = POSITION,
+    ) -> None:
         super().__init__(dt)
+        p = validated(StateSpaceController, locals())
         self.F = as_square("F", F)
         n = self.F.shape[0]
         self.G = as_vector("G", G, n)
         self.C = as_vector("C", C, n)
         self.H = np.zeros(n) if H is None else as_vector("H", H, n)
-        self.D = check_number("D", D)
-        self.E = check_number("E", E)
+        self.D, self.E = p["D"], p["E"]
         self.K = antiwindup_gain(self.F, self.C, gain=aw_gain, poles=aw_poles, poly=aw_poly)
-        self.source = check_choice("source", source, SOURCES)
-        self.feedback = check_choice("feedback", feedback, FEEDBACK)
-        self.u_min, self.u_max = check_limits(u_min, u_max)
+        self.feedback = p["feedback"]
+        self.actuator = ActuatorOutput(p["source"], p["u_min"], p["u_max"])
         self.reset()
+
+    @property
+    def source(self) -> str:
+        return self.actuator.source
 
     @property
     def F0(self) -> np.ndarray:
@@ -82,7 +100,7 @@ class StateSpaceController(ControlLaw):
         return self.F - np.outer(self.K, self.C)
 
     def set_limits(self, u_min: float, u_max: float) -> None:
-        self.u_min, self.u_max = check_limits(u_min, u_max)
+        self.actuator.set_limits(u_min, u_max)
 
     def reset(self) -> None:
         self.x = np.zeros(self.F.shape[0])
@@ -93,10 +111,10 @@ class StateSpaceController(ControlLaw):
         y = meas.position if self.feedback == "position" else meas.velocity
         if self._pending is not None:
             y_p, r_p, v_p, u_model = self._pending
-            u_act = meas.applied_torque if self.source == "applied" else u_model
+            u_act, _ = self.actuator.output(meas, v_p, u_model)
             self.x = self.F @ self.x + self.G * y_p + self.H * r_p + self.K * (u_act - v_p)
         v = float(self.C @ self.x) + self.D * y + self.E * reference
-        u = sat(v, self.u_min, self.u_max)
+        u = self.actuator.limit(v)
         self._pending = (y, reference, v, u)
         self._sig = {"v": v, "u": u, **{f"x{i}": float(xi) for i, xi in enumerate(self.x)}}
         return u

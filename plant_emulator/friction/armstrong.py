@@ -26,18 +26,17 @@ from plant_emulator.friction.base import FrictionModel
 
 @dataclass(frozen=True, slots=True)
 class ArmstrongParams:
-    Fc: float = param(1.0, "N", "Coulomb friction")
-    Fv: float = param(0.4, "N s/m", "viscous friction")
-    Fs_inf: float = param(0.5, "N", "Stribeck magnitude after a long dwell (break-away = Fc + Fs_inf)")
-    vs: float = param(0.001, "m/s", "Stribeck velocity (Lorentzian shape)")
-    tauL: float = param(0.005, "s", "frictional memory: the Stribeck term sees v(t - tauL)")
-    gamma: float = param(1.0, "s", "dwell time at which static friction has risen half way")
-    sigma0: float = param(1e5, "N/m", "pre-sliding (tangential) stiffness")
-    sigma1: float = param(316.23, "N s/m", "pre-sliding damping (extension, 0 = undamped original)")
+    Fc: float = param(1.0, "N", "Coulomb friction", ge=0)
+    Fv: float = param(0.4, "N s/m", "viscous friction", ge=0)
+    Fs_inf: float = param(0.5, "N", "Stribeck magnitude after a long dwell (break-away = Fc + Fs_inf)", ge=0)
+    vs: float = param(0.001, "m/s", "Stribeck velocity (Lorentzian shape)", gt=0)
+    tauL: float = param(0.005, "s", "frictional memory: the Stribeck term sees v(t - tauL)", ge=0)
+    gamma: float = param(1.0, "s", "dwell time at which static friction has risen half way", ge=0)
+    sigma0: float = param(1e5, "N/m", "pre-sliding (tangential) stiffness", gt=0)
+    sigma1: float = param(316.23, "N s/m", "pre-sliding damping (extension, 0 = undamped original)", ge=0)
 
     def __post_init__(self) -> None:
-        check_fields(self, positive=("vs", "sigma0"),
-                     nonnegative=("Fc", "Fv", "Fs_inf", "tauL", "gamma", "sigma1"))
+        check_fields(self)
 
 
 class Armstrong(FrictionModel):

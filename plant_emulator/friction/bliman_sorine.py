@@ -19,22 +19,22 @@ from plant_emulator.friction.base import FrictionModel
 
 @dataclass(frozen=True, slots=True)
 class BlimanSorine1Params:
-    f1: float = param(1.0, "N", "sliding force level")
-    eps_f: float = param(1e-5, "m", "characteristic travel (rest stiffness f1/eps_f)")
+    f1: float = param(1.0, "N", "sliding force level", gt=0)
+    eps_f: float = param(1e-5, "m", "characteristic travel (rest stiffness f1/eps_f)", gt=0)
 
     def __post_init__(self) -> None:
-        check_fields(self, positive=("f1", "eps_f"))
+        check_fields(self)
 
 
 @dataclass(frozen=True, slots=True)
 class BlimanSorine2Params:
-    f1: float = param(1.5, "N", "level of the fast element (about the peak force)")
-    f2: float = param(0.5, "N", "level of the slow negative element; sliding force f1 - f2")
-    eps_f: float = param(1e-4, "m", "travel of the slow element")
-    eta: float = param(0.1, "-", "fast/slow travel ratio, 0 < eta < 1")
+    f1: float = param(1.5, "N", "level of the fast element (about the peak force)", gt=0)
+    f2: float = param(0.5, "N", "level of the slow negative element; sliding force f1 - f2", ge=0)
+    eps_f: float = param(1e-4, "m", "travel of the slow element", gt=0)
+    eta: float = param(0.1, "-", "fast/slow travel ratio, 0 < eta < 1", gt=0)
 
     def __post_init__(self) -> None:
-        check_fields(self, positive=("f1", "eps_f", "eta"), nonnegative=("f2",))
+        check_fields(self)
         require(self, self.eta < 1.0, "eta", "must be < 1")
         require(self, self.f2 < self.f1, "f2", f"must be < f1 = {self.f1!r} (sliding force f1 - f2 > 0)")
 

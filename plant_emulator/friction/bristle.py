@@ -14,22 +14,20 @@ from __future__ import annotations
 import random
 from dataclasses import dataclass
 
-from plant_emulator.friction._params import check_fields, param, require, step_input_error
+from plant_emulator.friction._params import check_fields, param, step_input_error
 from plant_emulator.friction.base import FrictionModel
 
 
 @dataclass(frozen=True, slots=True)
 class BristleParams:
-    n: int = param(20, "-", "number of bristles")
-    sigma0: float = param(5e3, "N/m", "stiffness of one bristle")
-    delta_s: float = param(1.5e-5, "m", "break deflection of a bristle")
-    sigma1: float = param(0.0, "N s/m", "damping of the contact (0 = original, undamped)")
+    n: int = param(20, "-", "number of bristles", ge=1)
+    sigma0: float = param(5e3, "N/m", "stiffness of one bristle", gt=0)
+    delta_s: float = param(1.5e-5, "m", "break deflection of a bristle", gt=0)
+    sigma1: float = param(0.0, "N s/m", "damping of the contact (0 = original, undamped)", ge=0)
     seed: int = param(0, "-", "seed of the re-bonding draws")
 
     def __post_init__(self) -> None:
-        check_fields(self, positive=("sigma0", "delta_s"), nonnegative=("sigma1",))
-        require(self, isinstance(self.n, int) and self.n >= 1, "n", "must be an integer >= 1")
-        require(self, isinstance(self.seed, int), "seed", "must be an integer")
+        check_fields(self)
 
 
 class Bristle(FrictionModel):

@@ -20,12 +20,12 @@ from plant_emulator.friction.base import BatchFrictionModel, FrictionModel
 
 @dataclass(frozen=True, slots=True)
 class DahlParams:
-    sigma: float = param(1e5, "N/m", "rest stiffness dF/dx at F = 0")
-    Fc: float = param(1.0, "N", "Coulomb level (asymptotic sliding force)")
-    alpha: float = param(1.0, "-", "shape exponent (1 is the usual choice)")
+    sigma: float = param(1e5, "N/m", "rest stiffness dF/dx at F = 0", gt=0)
+    Fc: float = param(1.0, "N", "Coulomb level (asymptotic sliding force)", gt=0)
+    alpha: float = param(1.0, "-", "shape exponent (1 is the usual choice)", gt=0)
 
     def __post_init__(self) -> None:
-        check_fields(self, positive=("sigma", "Fc", "alpha"))
+        check_fields(self)
 
 
 def dahl_update(F: float, dx: float, sigma: float, Fc: float, alpha: float) -> float:

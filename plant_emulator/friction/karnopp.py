@@ -21,16 +21,16 @@ KARNOPP_SLIDING = ("coulomb_viscous", "exponential", "lorentzian")
 
 @dataclass(frozen=True, slots=True)
 class KarnoppParams:
-    Fc: float = param(1.0, "N", "Coulomb level of the sliding map")
+    Fc: float = param(1.0, "N", "Coulomb level of the sliding map", ge=0)
     Fs: float = param(1.5, "N", "stiction: largest |Fe| held inside the window (and Stribeck peak)")
-    Fv: float = param(0.0, "N s/m", "viscous coefficient")
-    DV: float = param(1e-4, "m/s", "half-width of the zero-velocity window")
+    Fv: float = param(0.0, "N s/m", "viscous coefficient", ge=0)
+    DV: float = param(1e-4, "m/s", "half-width of the zero-velocity window", gt=0)
     sliding: str = param("coulomb_viscous", "-", "sliding map outside the window", KARNOPP_SLIDING)
-    vs: float = param(0.001, "m/s", "Stribeck velocity (Stribeck sliding maps only)")
-    d: float = param(2.0, "-", "Stribeck exponent (Stribeck sliding maps only)")
+    vs: float = param(0.001, "m/s", "Stribeck velocity (Stribeck sliding maps only)", gt=0)
+    d: float = param(2.0, "-", "Stribeck exponent (Stribeck sliding maps only)", gt=0)
 
     def __post_init__(self) -> None:
-        check_fields(self, positive=("DV", "vs", "d"), nonnegative=("Fc", "Fv"))
+        check_fields(self)
         require(self, self.Fs >= self.Fc, "Fs", f"must be >= Fc = {self.Fc!r}")
 
     def coefficients(self) -> SlidingCoefficients:

@@ -22,17 +22,17 @@ from plant_emulator.friction.base import BatchFrictionModel, FrictionModel
 
 @dataclass(frozen=True, slots=True)
 class LuGreParams:
-    sigma0: float = param(1e5, "N/m", "bristle stiffness")
-    sigma1: float = param(math.sqrt(1e5), "N s/m", "bristle damping")
-    sigma2: float = param(0.4, "N s/m", "viscous coefficient")
-    Fc: float = param(1.0, "N", "Coulomb level")
+    sigma0: float = param(1e5, "N/m", "bristle stiffness", gt=0)
+    sigma1: float = param(math.sqrt(1e5), "N s/m", "bristle damping", ge=0)
+    sigma2: float = param(0.4, "N s/m", "viscous coefficient", ge=0)
+    Fc: float = param(1.0, "N", "Coulomb level", gt=0)
     Fs: float = param(1.5, "N", "static (Stribeck peak) level")
-    vs: float = param(0.001, "m/s", "Stribeck velocity")
-    d: float = param(2.0, "-", "Stribeck exponent")
-    vd: float = param(0.0, "m/s", "sigma1 decay velocity: sigma1 exp(-(v/vd)^2); 0 = constant sigma1")
+    vs: float = param(0.001, "m/s", "Stribeck velocity", gt=0)
+    d: float = param(2.0, "-", "Stribeck exponent", gt=0)
+    vd: float = param(0.0, "m/s", "sigma1 decay velocity: sigma1 exp(-(v/vd)^2); 0 = constant sigma1", ge=0)
 
     def __post_init__(self) -> None:
-        check_fields(self, positive=("sigma0", "Fc", "vs", "d"), nonnegative=("sigma1", "sigma2", "vd"))
+        check_fields(self)
         require(self, self.Fs >= self.Fc, "Fs", f"must be >= Fc = {self.Fc!r}")
 
     def g(self, v: float) -> float:

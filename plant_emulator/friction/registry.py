@@ -8,7 +8,8 @@ Scenario table::
     Fs = 1.5
 
 Keys are the field names of the model's parameter dataclass; missing keys take the documented
-defaults; unknown keys and out-of-range values raise a ConfigError naming the dotted key.
+defaults; unknown keys and out-of-range values raise a ConfigError naming the dotted key. Defaults,
+units and bounds are the fields' own (``plant_emulator.params``): this module restates none of them.
 """
 
 from __future__ import annotations
@@ -19,7 +20,6 @@ from typing import Any
 
 import numpy as np
 
-from hil.config import ConfigError, Section
 from plant_emulator.friction._params import ParameterError
 from plant_emulator.friction.armstrong import Armstrong
 from plant_emulator.friction.base import BatchFrictionModel, FrictionModel
@@ -38,6 +38,7 @@ from plant_emulator.friction.static import (
     Stribeck,
     Viscous,
 )
+from plant_emulator.params import ConfigError, Section
 
 _MODELS: dict[str, type[FrictionModel]] = {
     cls.name: cls
@@ -77,29 +78,11 @@ def _reject_unknown(name: str, pcls: type, params: Mapping[str, Any]) -> None:
         raise ValueError(f"{name}: unknown parameter(s) {', '.join(unknown)}; known: {', '.join(known)}")
 
 
-def _read_params(section: Section, pcls: type) -> Any:
-    kw: dict[str, Any] = {}
-    for f in fields(pcls):
-        choices = f.metadata.get("choices")
-        if choices is not None:
-            kw[f.name] = section.choice(f.name, choices, f.default)
-        elif isinstance(f.default, bool):
-            kw[f.name] = section.boolean(f.name, f.default)
-        elif isinstance(f.default, int):
-            kw[f.name] = section.integer(f.name, f.default)
-        else:
-            kw[f.name] = section.number(f.name, f.default)
-    try:
-        return pcls(**kw)
-    except ParameterError as e:
-        raise ConfigError(f"{section.key(e.param)}: {e.rule}, got {e.value!r}") from e
-
-
 def build_friction(section: Section) -> FrictionModel:
     """The model described by a ``[plant.friction]`` table (``model`` plus that model's parameters)."""
     name = section.choice("model", FRICTION_MODELS)
     cls = _MODELS[name]
-    params = _read_params(section, cls.Params)  # type: ignore[attr-defined]
+    params = section.build(cls.Params)  # type: ignore[attr-defined]
     section.done()
     return cls(params)  # type: ignore[call-arg]
 

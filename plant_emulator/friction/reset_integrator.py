@@ -17,13 +17,13 @@ from plant_emulator.friction.base import FrictionModel
 
 @dataclass(frozen=True, slots=True)
 class ResetIntegratorParams:
-    sigma0: float = param(1e5, "N/m", "bristle stiffness (sliding force sigma0*z0)")
-    sigma1: float = param(316.23, "N s/m", "damping of the stuck phase")
-    a: float = param(0.5, "-", "stiction boost while stuck: Fs = (1 + a) sigma0 z0")
-    z0: float = param(1e-5, "m", "bristle deflection at which the integrator stops")
+    sigma0: float = param(1e5, "N/m", "bristle stiffness (sliding force sigma0*z0)", gt=0)
+    sigma1: float = param(316.23, "N s/m", "damping of the stuck phase", ge=0)
+    a: float = param(0.5, "-", "stiction boost while stuck: Fs = (1 + a) sigma0 z0", ge=0)
+    z0: float = param(1e-5, "m", "bristle deflection at which the integrator stops", gt=0)
 
     def __post_init__(self) -> None:
-        check_fields(self, positive=("sigma0", "z0"), nonnegative=("sigma1", "a"))
+        check_fields(self)
 
 
 class ResetIntegrator(FrictionModel):

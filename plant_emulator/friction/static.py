@@ -10,7 +10,7 @@ All except ``none`` hold the body at exactly v = 0 while |f_ext| is below the ma
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 from plant_emulator.friction._params import check_fields, param, require, step_input_error
 from plant_emulator.friction.base import FrictionModel
@@ -36,10 +36,10 @@ class NoFrictionParams:
 
 @dataclass(frozen=True, slots=True)
 class CoulombParams:
-    Fc: float = param(1.0, "N", "Coulomb friction level")
+    Fc: float = param(1.0, "N", "Coulomb friction level", ge=0)
 
     def __post_init__(self) -> None:
-        check_fields(self, nonnegative=("Fc",))
+        check_fields(self)
 
     def coefficients(self) -> SlidingCoefficients:
         return _coeffs(Fc=self.Fc)
@@ -47,10 +47,10 @@ class CoulombParams:
 
 @dataclass(frozen=True, slots=True)
 class ViscousParams:
-    Fv: float = param(0.4, "N s/m", "viscous coefficient")
+    Fv: float = param(0.4, "N s/m", "viscous coefficient", ge=0)
 
     def __post_init__(self) -> None:
-        check_fields(self, nonnegative=("Fv",))
+        check_fields(self)
 
     def coefficients(self) -> SlidingCoefficients:
         return _coeffs(Fv=self.Fv)
@@ -58,11 +58,11 @@ class ViscousParams:
 
 @dataclass(frozen=True, slots=True)
 class CoulombViscousParams:
-    Fc: float = param(1.0, "N", "Coulomb friction level")
-    Fv: float = param(0.4, "N s/m", "viscous coefficient")
+    Fc: float = param(1.0, "N", "Coulomb friction level", ge=0)
+    Fv: float = param(0.4, "N s/m", "viscous coefficient", ge=0)
 
     def __post_init__(self) -> None:
-        check_fields(self, nonnegative=("Fc", "Fv"))
+        check_fields(self)
 
     def coefficients(self) -> SlidingCoefficients:
         return _coeffs(Fc=self.Fc, Fv=self.Fv)
@@ -70,15 +70,15 @@ class CoulombViscousParams:
 
 @dataclass(frozen=True, slots=True)
 class StribeckParams:
-    Fc: float = param(1.0, "N", "Coulomb level (high-speed limit of the Stribeck part)")
+    Fc: float = param(1.0, "N", "Coulomb level (high-speed limit of the Stribeck part)", ge=0)
     Fs: float = param(1.5, "N", "static level: the map at v = 0+ and the break-away force")
-    Fv: float = param(0.4, "N s/m", "viscous coefficient")
-    vs: float = param(0.001, "m/s", "Stribeck velocity")
-    d: float = param(2.0, "-", "Stribeck exponent (2 Gaussian, 1 Tustin)")
+    Fv: float = param(0.4, "N s/m", "viscous coefficient", ge=0)
+    vs: float = param(0.001, "m/s", "Stribeck velocity", gt=0)
+    d: float = param(2.0, "-", "Stribeck exponent (2 Gaussian, 1 Tustin)", gt=0)
     form: str = param("exponential", "-", "Stribeck shape exp(-r^d) or 1/(1+r^d)", STRIBECK_FORMS)
 
     def __post_init__(self) -> None:
-        check_fields(self, positive=("vs", "d"), nonnegative=("Fc", "Fv"))
+        check_fields(self)
         require(self, self.Fs >= self.Fc, "Fs", f"must be >= Fc = {self.Fc!r}")
 
     def coefficients(self) -> SlidingCoefficients:
@@ -90,12 +90,12 @@ class StribeckParams:
 class ModelCParams:
     """Lecture model c: stiction + Coulomb + viscous."""
 
-    Fc: float = param(1.0, "N", "Coulomb friction while sliding")
+    Fc: float = param(1.0, "N", "Coulomb friction while sliding", ge=0)
     Fs: float = param(1.5, "N", "stiction: largest external force held at v = 0")
-    Fv: float = param(0.0, "N s/m", "viscous coefficient")
+    Fv: float = param(0.0, "N s/m", "viscous coefficient", ge=0)
 
     def __post_init__(self) -> None:
-        check_fields(self, nonnegative=("Fc", "Fv"))
+        check_fields(self)
         require(self, self.Fs >= self.Fc, "Fs", f"must be >= Fc = {self.Fc!r}")
 
     def coefficients(self) -> SlidingCoefficients:
@@ -104,12 +104,14 @@ class ModelCParams:
 
 class _StaticMap(SlidingStickModel):
     Params: ClassVar[type] = NoFrictionParams
+    params: Any  #: an instance of Params
 
     def __init__(self, params: object | None = None) -> None:
-        self.params = self.Params() if params is None else params
-        if not isinstance(self.params, self.Params):
+        given: Any = self.Params() if params is None else params
+        if not isinstance(given, self.Params):
             raise TypeError(f"{type(self).__name__}: params must be {self.Params.__name__}, "
-                            f"got {type(self.params).__name__}")
+                            f"got {type(given).__name__}")
+        self.params = given
         super().__init__(self.params.coefficients())
 
 

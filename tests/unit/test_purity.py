@@ -1,4 +1,5 @@
-"""Pure math never imports the bus, the clock or Rerun (checked in a fresh interpreter)."""
+"""Pure math never imports the bus, the clock or Rerun, and the friction models and control laws import
+nothing of ``hil`` at all (checked in a fresh interpreter)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 
 PURE = (
+    "plant_emulator.params",
     "hil.wire.frames",
     "plant_emulator.drive",
     "plant_emulator.mechanics",
@@ -37,20 +39,35 @@ print(json.dumps(out))
 """
 
 
-def test_pure_modules_import_no_bus_clock_or_rerun() -> None:
+# the math of the lecture, reusable without the rig: not even hil's own pure modules
+MATH = ("plant_emulator.params", "plant_emulator.friction", "controller.laws", "controller.reference")
+NOT_IN_MATH = ("hil", "can", "cantools", "rerun", "time", "threading", "asyncio", "sched")
+
+
+def _culprits(pure: tuple[str, ...], forbidden: tuple[str, ...]) -> dict[str, list[str]]:
+    """For each module of ``pure`` (imported in that order into one fresh interpreter), the forbidden
+    modules that first appeared with it."""
     # a fresh interpreter: this pytest process has long imported can/cantools via other tests
     proc = subprocess.run(
-        [sys.executable, "-c", _PROBE, json.dumps(PURE), json.dumps(FORBIDDEN)],
+        [sys.executable, "-c", _PROBE, json.dumps(pure), json.dumps(forbidden)],
         cwd=ROOT, capture_output=True, text=True, timeout=120, check=False,
     )
     assert proc.returncode == 0, proc.stderr
     seen = json.loads(proc.stdout)
-    assert seen["before"] == []
     culprits: dict[str, list[str]] = {}
-    already: set[str] = set()
-    for name in PURE:
+    already: set[str] = set(seen["before"])
+    for name in pure:
         new = [m for m in seen[name] if m not in already]
         if new:
             culprits[name] = new
         already.update(seen[name])
-    assert culprits == {}, f"pure modules pulled in bus/clock/Rerun modules: {culprits}"
+    return culprits
+
+
+def test_pure_modules_import_no_bus_clock_or_rerun() -> None:
+    assert _culprits(PURE, FORBIDDEN) == {}, "pure modules pulled in bus/clock/Rerun modules"
+
+
+def test_friction_models_and_control_laws_import_nothing_of_hil() -> None:
+    # "time" etc. may be loaded by the interpreter itself at start-up: only what these imports add counts
+    assert _culprits(MATH, NOT_IN_MATH) == {}, "friction/laws pulled in hil, the bus, Rerun or a clock"
