@@ -37,7 +37,6 @@ class ControllerNode:
                            capacity=scn.cycles + 1)
         self.torque_lo, self.torque_hi = protocol.torque_range
         self.clamped = 0
-        self.last_command = 0.0
 
     def measurement(self, cycle: int, fb: EncoderFb, st: DriveStatus) -> Measurement:
         cpu = self.counts_per_unit
@@ -58,7 +57,6 @@ class ControllerNode:
             u, self.clamped = self.torque_hi, self.clamped + 1
         elif u < self.torque_lo:
             u, self.clamped = self.torque_lo, self.clamped + 1
-        self.last_command = u
         row = {"t": meas.t, "reference": ref, "position": meas.position, "velocity": meas.velocity,
                "command": u, "applied": st.applied_torque, "saturated": float(st.saturated),
                "drive_state": float(st.state), "fault_watchdog": float(st.fault_watchdog),

@@ -118,9 +118,6 @@ class MessageCodec:
             raise FrameError(f"{self.name}: unknown signal(s) {', '.join(unknown)}")
         return self.encode(*(values[s] for s in self.signals))
 
-    def decode_dict(self, data: bytes | bytearray) -> dict[str, Number]:
-        return dict(zip(self.signals, self.decode(data), strict=True))
-
     # -- fallback through cantools ------------------------------------------------------------------
     def _cantools_encode(self, *values: Number) -> bytes:
         if len(values) != len(self.signals):

@@ -29,11 +29,3 @@ def stribeck_magnitude_np(speed: np.ndarray, Fc: np.ndarray, Fs: np.ndarray, vs:
     rd = (speed / vs) ** d
     return np.where(lorentzian, Fc + (Fs - Fc) / (1.0 + rd), Fc + (Fs - Fc) * np.exp(-rd))
 
-
-def stribeck_force(v: float, Fc: float, Fs: float, Fv: float, vs: float, d: float = 2.0,
-                   lorentzian: bool = False) -> float:
-    """Steady-state sliding force F_ss(v) = C(|v|) sgn v + Fv v, with F_ss(0) = 0."""
-    if v == 0.0:
-        return 0.0
-    c = stribeck_magnitude(abs(v), Fc, Fs, vs, d, lorentzian)
-    return (c if v > 0 else -c) + Fv * v
