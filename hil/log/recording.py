@@ -201,8 +201,9 @@ def read_text_logs(path: Path | str, entity_glob: str = "/**") -> list[tuple[str
             for i in range(n):
                 if texts[i] is None:
                     continue
-                c = -np.inf if cyc[i] is None else float(cyc[i])
-                lvl = levels[i][0] if levels[i] else ""
+                cycle, level = cyc[i], levels[i]
+                c = -np.inf if cycle is None else float(cycle)
+                lvl = level[0] if level else ""
                 rows.append((c, int(lt[i]), len(rows), texts[i][0], lvl or ""))
     rows.sort()
     return [(r[3], r[4]) for r in rows]

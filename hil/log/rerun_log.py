@@ -124,12 +124,12 @@ def _connect_url(value: str) -> str:
             f"--rerun {what}: URL scheme must be one of {', '.join(_URL_SCHEMES)}, got {parts.scheme!r}"
         )
     try:
-        port = parts.port
+        url_port = parts.port
     except ValueError:
         raise RerunModeError(f"--rerun {what}: bad port in URL {value!r}") from None
     if not parts.hostname:
         raise RerunModeError(f"--rerun {what}: URL has no host: {value!r}")
-    if port is None:
+    if url_port is None:
         raise RerunModeError(f"--rerun {what}: URL needs an explicit port: {value!r}")
     return value
 
@@ -494,10 +494,11 @@ def rig_blueprint(variants: Sequence[str], groups: Mapping[str, Sequence[str]]) 
     event log (``/log/**`` and ``<variant>/log/**``)."""
     vs = [normalize_entity(v) for v in variants] or ["/"]
     labels = list(variants) or [""]
-    signal_views, timing_views = [], []
+    signal_views: list[Any] = []
+    timing_views: list[Any] = []
     for group, names in groups.items():
         paths = [join_entity(v, group) for v in vs]
-        overrides: dict[str, Any] = {}
+        overrides: dict[Any, Any] = {}  # entity path -> visualizer overrides
         if len(vs) > 1:
             for path, label in zip(paths, labels, strict=True):
                 overrides[path] = rr.SeriesLines(names=[f"{n} [{label}]" for n in names])

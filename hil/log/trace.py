@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -61,7 +62,8 @@ class Trace:
     def save(self, path: str | Path) -> None:
         path = Path(path)
         tmp = path.with_suffix(".tmp.npz")
-        np.savez(tmp, **self.as_dict())
+        arrays: dict[str, Any] = self.as_dict()  # numpy's stub types **kwds like its keyword flags
+        np.savez(tmp, **arrays)
         tmp.replace(path)  # atomic: a reader never sees half a file
 
 

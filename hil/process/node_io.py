@@ -37,7 +37,8 @@ class NodeOptions:
 
 def open_node_bus(opts: NodeOptions, frame_ids: list[int]) -> can.BusABC:
     """The bus with kernel/driver filters for exactly the frames this node consumes."""
-    filters = [{"can_id": fid, "can_mask": 0x7FF, "extended": False} for fid in frame_ids]
+    filters: list[can.typechecking.CanFilter] = [
+        {"can_id": fid, "can_mask": 0x7FF, "extended": False} for fid in frame_ids]
     return open_bus(opts.bus, can_filters=filters)
 
 

@@ -1,15 +1,17 @@
-"""The test runner behind `./dev test`: the host tier, then the vcan tier on real SocketCAN.
+"""The test runner behind `./dev test`: the lint step, the host tier, then the vcan tier on real SocketCAN.
 
-    python -m hil.vcan.testrun [--tier all|host|vcan] [--allow-no-vcan] [--vcan-timeout S] [PYTEST ARGS...]
+    python -m hil.vcan.testrun [--tier all|lint|host|vcan] [--allow-no-vcan] [--vcan-timeout S] [PYTEST ARGS...]
 
+0. lint: ``ruff format --check``, ``ruff check`` and ``mypy`` over the repository (:mod:`hil.vcan.lint`).
 1. host tier: ``pytest -m "not vcan"`` on this machine.
 2. vcan tier: ``pytest -m vcan`` natively when vcan0 exists or can be created, else inside a user-mode
    Linux guest through :func:`hil.vcan.iface.vcan_exec` (same files, same venv).
 
-One summary line per tier. The exit status is non-zero when a tier failed, when a tier collected no
-tests (pytest exit 5), or when the vcan tier could not run at all: always under CI=true, otherwise
-unless --allow-no-vcan is given (and then it still says so loudly). PYTEST ARGS go to both tiers; a
-``-m EXPR`` of yours is combined with the tier's marker.
+``--tier all`` (the default, what CI runs) runs all three; ``--tier host`` skips the lint step (quick
+local runs). One summary line per step. The exit status is non-zero when lint found anything, when a
+tier failed, when a tier collected no tests (pytest exit 5), or when the vcan tier could not run at
+all: always under CI=true, otherwise unless --allow-no-vcan is given (and then it still says so
+loudly). PYTEST ARGS go to both tiers; a ``-m EXPR`` of yours is combined with the tier's marker.
 """
 
 from __future__ import annotations
@@ -25,8 +27,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hil.vcan import iface as vcan
+from hil.vcan import lint
 
-TIERS = ("all", "host", "vcan")
+TIERS = ("all", "lint", "host", "vcan")
 NO_TESTS = 5  # pytest's "no tests collected"
 
 
@@ -136,6 +139,14 @@ def run_host_tier(opts: Options, args: Sequence[str], tmp: Path) -> TierResult:
     return _result("host", "on this machine", rc, time.monotonic() - t0, xml_path)
 
 
+def run_lint_step() -> TierResult:
+    _banner("lint: " + ", ".join(c.name for c in lint.checks()))
+    ok, line, seconds = lint.run_lint()
+    if ok:
+        return TierResult("lint", "passed", "on this machine", 0, seconds, reason=line)
+    return TierResult("lint", "failed", "on this machine", 1, seconds, reason=line)
+
+
 def _choose_vcan_backend() -> tuple[str | None, str]:
     """(backend, explanation): "native" if vcan0 exists or can be made here, "uml" if the guest works."""
     native_problem = ""
@@ -181,6 +192,9 @@ def summary_line(r: TierResult, opts: Options | None = None) -> str:
         else:
             tail = "this is a failure; pass --allow-no-vcan to accept it outside CI"
         return f"!!! {r.name} tier: NOT RUN - the SocketCAN tests did not run: {r.reason} ({tail}) !!!"
+    if r.name == "lint":
+        verdict = "PASSED" if r.ok else "FAILED (fix the findings above)"
+        return f"lint: {verdict} - {r.reason} in {r.seconds:.1f} s"
     c = r.counts
     parts = [f"{c[k]} {k}" for k in ("passed", "failures", "errors", "skipped") if c.get(k)]
     text = (", ".join(parts) or "0 tests") if c else "no junit report"
@@ -193,6 +207,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     opts, args = parse_args(sys.argv[1:] if argv is None else argv)
     results: list[TierResult] = []
     with tempfile.TemporaryDirectory(prefix="canhil-testrun-") as tmp:
+        if opts.tier in ("all", "lint"):
+            results.append(run_lint_step())
         if opts.tier in ("all", "host"):
             results.append(run_host_tier(opts, args, Path(tmp)))
         if opts.tier in ("all", "vcan"):

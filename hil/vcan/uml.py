@@ -178,7 +178,6 @@ def _is_under(path: str | os.PathLike[str], top: str) -> bool:
 def _init_script(
     *,
     workdir: Path,
-    modroot: Path,
     ifaces: Sequence[str],
     command: Sequence[str],
     cwd: str,
@@ -331,7 +330,8 @@ def run_in_uml(
         (workdir / "modroot" / "lib" / "modules").mkdir(parents=True)
         # modprobe -d wants DIR/lib/modules/<version>; the host itself may have no /lib/modules at all.
         (workdir / "modroot" / "lib" / "modules" / setup.version).symlink_to(setup.modules)
-        needed = [workdir, cwd, sys.prefix, env.get("VIRTUAL_ENV") or sys.prefix, tempfile.gettempdir()]
+        needed: list[str | Path] = [workdir, cwd, sys.prefix, env.get("VIRTUAL_ENV") or sys.prefix,
+                                    tempfile.gettempdir()]
         genv = guest_env(env)
         genv["TMPDIR"] = str(workdir / "tmp")  # guest-private tmpfs: fast, and no clash with host pytest
         genv["PWD"] = cwd
@@ -339,7 +339,6 @@ def run_in_uml(
         init.write_text(
             _init_script(
                 workdir=workdir,
-                modroot=workdir / "modroot",
                 ifaces=ifaces,
                 command=command,
                 cwd=cwd,

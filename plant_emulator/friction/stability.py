@@ -54,30 +54,30 @@ def rest_stiffness_damping(model: FrictionModel) -> tuple[float, float] | None:
     scenario validation silently; tests/unit/test_friction_stability.py checks the registry).
     """
     if isinstance(model, LuGre):
-        p = model.params
+        lugre = model.params
         # z1 = z + h v at rest (exp update, a h -> 0); F = s0 z1 + s1 (z1 - z)/h + s2 v, s1(0) = s1
-        return p.sigma0, p.sigma1 + p.sigma2
+        return lugre.sigma0, lugre.sigma1 + lugre.sigma2
     if isinstance(model, Dahl):
-        p = model.params
+        dahl = model.params
         # dF/dx = sigma u^alpha, u = 1 at F = 0 and up to 2 after a reversal: SAFETY covers 2^alpha
         # up to alpha = 2 (undamped: h_crit ~ k^-1/2); beyond, scale k so the cover still holds
-        return p.sigma * max(1.0, 2.0 ** p.alpha / 4.0), 0.0
+        return dahl.sigma * max(1.0, 2.0 ** dahl.alpha / 4.0), 0.0
     if isinstance(model, ResetIntegrator):
-        p = model.params
+        reset = model.params
         # stuck: F = (1 + a) s0 z1 + s1 (z1 - z)/h with z1 = z + h v
-        return (1.0 + p.a) * p.sigma0, p.sigma1
+        return (1.0 + reset.a) * reset.sigma0, reset.sigma1
     if isinstance(model, Bristle):
-        p = model.params
+        bristle = model.params
         # all n bristles bonded: F = n s0 (x1 - b) + s1 v, x1 = x + h v
-        return p.n * p.sigma0, p.sigma1
+        return bristle.n * bristle.sigma0, bristle.sigma1
     if isinstance(model, BlimanSorine1):
-        p = model.params
+        bs1 = model.params
         # X1 = X + (f1/eps) h v at X = 0 (exact exponential in the path variable)
-        return p.f1 / p.eps_f, 0.0
+        return bs1.f1 / bs1.eps_f, 0.0
     if isinstance(model, BlimanSorine2):
-        p = model.params
+        bs2 = model.params
         # fast element f1/(eta eps); the slow negative element only softens it: left out (conservative)
-        return p.f1 / (p.eta * p.eps_f), 0.0
+        return bs2.f1 / (bs2.eta * bs2.eps_f), 0.0
     if isinstance(model, Armstrong | SlidingStickModel | NoFriction):
         # Armstrong: implicit stick, implicit Fv in slip; sliding family: implicit Fv, clamped Coulomb
         return None
