@@ -1,6 +1,6 @@
 """Cascade: a position PID (outer) whose output is the velocity reference of a velocity PID (inner).
 
-Anti-windup of the outer loop (reference C.6) while the inner loop saturates:
+Anti-windup of the outer loop (docs/theory.md §aw-cascade) while the inner loop saturates:
 - ``conditional``: the outer integrator is not updated for a sample on which the inner loop saturated;
 - ``tracking``: the outer PID tracks the inner set-point that was actually achievable,
   r_ach = r_v + (u_act - v_inner) / (K_inner b_inner), the set-point that would have put the inner

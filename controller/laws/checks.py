@@ -39,7 +39,8 @@ def sign(x: float, deadband: float = 0.0) -> float:
 
 
 def deadzone(x: float, eta: float) -> float:
-    """The deadzone map of C.7: 0 inside [-eta, eta], shifted by eta outside (x itself for eta = 0)."""
+    """The deadzone map of docs/theory.md §comp-deadzone: 0 inside [-eta, eta], shifted by eta outside
+    (x itself for eta = 0)."""
     if x > eta:
         return x - eta
     if x < -eta:

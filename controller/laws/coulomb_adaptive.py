@@ -1,4 +1,4 @@
-"""Adaptive Coulomb friction estimator (reference C.9, Friedland–Park type).
+"""Adaptive Coulomb friction estimator (Friedland & Park 1992; docs/theory.md §comp-adaptive).
 
 Model F = a sgn(v), m known. With u = u_PID + ahat sgn(v):
     ahat(k) = z(k) - k m |v(k)|,   z(k+1) = z(k) + h k u_PID(k) sgn(v(k))

@@ -1,4 +1,4 @@
-"""Dither (reference C.8): a high-frequency additive signal that smooths Coulomb friction on average.
+"""Dither (docs/theory.md §comp-dither): a high-frequency additive signal that smooths Coulomb friction on average.
 
 Choose the frequency well above the loop bandwidth but within the actuator bandwidth, and the amplitude
 large enough to break stiction (about Fs - Fc at u).

@@ -1,4 +1,4 @@
-"""The Knocker (Hägglund, reference C.10): Coulomb compensation plus square-wave dither.
+"""The Knocker (Hägglund 2002; docs/theory.md §comp-knocker): Coulomb compensation plus square-wave dither.
 
 A pulse of amplitude a and width tau starts every hk seconds. Its sign is the sign of the change of the
 controller output u_c since the previous pulse start (the sign of du_c/dt over one period), latched for

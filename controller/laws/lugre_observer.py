@@ -1,11 +1,11 @@
-"""LuGre friction observer (Canudas de Wit et al. 1995, Sec. V.B; reference B.3):
+"""LuGre friction observer (Canudas de Wit et al. 1995, Sec. V.B; docs/theory.md §comp-lugre-observer):
 
     zhat' = v - sigma0 |v| zhat / g(v) - k e,   Fhat = sigma0 zhat + sigma1 zhat' + sigma2 v,
     g(v) = Fc + (Fs - Fc) exp(-(v/vs)^2),       e = y - r (position error)
 
 It uses only the measured velocity and position and its own model; it never reads the plant's z
 (the auralius/LuGre PR #3 bug). zhat is stiff (rate sigma0 |v|/g up to 1e4 1/s), so it is advanced with
-the exact solution for v and e held over the step (the exponential integrator of reference A.9), and
+the exact solution for v and e held over the step (the exponential integrator of docs/theory.md §lugre-step), and
 zhat' in Fhat is the mean rate over that step, which stays bounded where the instantaneous rate jumps.
 """
 

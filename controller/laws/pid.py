@@ -1,17 +1,17 @@
-"""Discrete PID in the Åström–Hägglund form (reference C.11) with anti-windup.
+"""Discrete PID in the Åström–Hägglund form (docs/theory.md §pid-discrete) with anti-windup.
 
     v = K (b r - y) + I + D + u_ff,   u = sat(v, u_min, u_max)
     D = ad D + bd ((c r - y) - (c r_old - y_old))            backward difference, filter N
     I(k) = I(k-1) + bi ehat(k-1) [+ ao (u_act(k-1) - v(k-1))]  forward difference: no feedthrough
 
-Anti-windup: ``none``; ``tracking`` (back-calculation with time constant Tt, C.1); ``clamping``
-(conditional integration on the total P + I + D + u_ff, C.2). The actuator output u_act of the previous
+Anti-windup: ``none``; ``tracking`` (back-calculation with time constant Tt, §aw-tracking); ``clamping``
+(conditional integration on the total P + I + D + u_ff, §aw-clamping). The actuator output u_act of the previous
 sample comes from the drive (``source="applied"``: Measurement.applied_torque, the lecture's case (a)) or
 from the law's own saturation model (``source="model"``, case (b), limits u_min/u_max). Because the drive
 reports the applied torque one sample late, the integrator update of sample k-1 is finished at sample k;
 with the model source that is the same arithmetic as updating at the end of sample k-1.
 
-Design choices against the known bugs of public PIDs (reference D):
+Design choices against the known bugs of public PIDs (docs/theory.md §pid-discrete):
 - no integral action (Ti = inf) means no tracking either, so P/PD cannot diverge;
 - tracking is parameterised by Tt (ao = h/Tt), never by 1/K, so K = 0 is fine and K < 0 (reverse acting)
   works; clamping tests the sign of the integrator increment bi*e, which respects reverse action;

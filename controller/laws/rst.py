@@ -1,4 +1,4 @@
-"""Polynomial (RST) controller with anti-windup (reference C.4), coefficients in the delay operator q^-1:
+"""Polynomial (RST) controller with anti-windup (docs/theory.md §aw-rst), coefficients in the delay operator q^-1:
 
     R(q^-1) u = T(q^-1) r - S(q^-1) y                      plain controller
     Aaw v = T r - S y + (Aaw - R) u_act,   u = sat(v)       anti-windup form

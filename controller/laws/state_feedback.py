@@ -1,4 +1,4 @@
-"""State feedback with observer, optionally with integral action (reference C.5, the lecture exercise).
+"""State feedback with observer, optionally with integral action (docs/theory.md §aw-state-feedback).
 
     xhat(k+1) = Phi xhat + Gamma u_act + K (y - C xhat)      observer fed the SATURATED input
     v = L (Nx r - xhat) - q,   u = sat(v)                     q = Li xi: integral state in output units

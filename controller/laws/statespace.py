@@ -1,4 +1,4 @@
-"""General discrete state-space controller with observer-form anti-windup (reference C.3):
+"""General discrete state-space controller with observer-form anti-windup (docs/theory.md §aw-observer):
 
     v = C xc + D y + E r,   u = sat(v)
     xc(k+1) = F xc + G y + H r + K (u_act - v) = (F - K C) xc + (G - K D) y + (H - K E) r + K u_act

@@ -102,7 +102,7 @@ def simulate_velocity(model: FrictionModel, velocity: np.ndarray, *, dt: float,
 
 def simulate_spring_pull(model: FrictionModel, *, m: float = 1.0, k: float = 2.0, vy: float = 0.1,
                          t_end: float = 20.0, dt: float = 1e-3) -> Trace:
-    """Stick-slip (lecture p. 17, 1995 paper Fig. 5): m x'' = k (y - x) - F, y = vy t, from rest.
+    """Stick-slip (docs/theory.md §exp-stick-slip, 1995 paper Fig. 5): m x'' = k (y - x) - F, y = vy t, from rest.
 
     ``extra`` holds y and the spring force k (y - x).
     """

@@ -6,7 +6,8 @@
 Why this scheme: when sliding, the z equation has rate sigma0 |v|/g ~ 1e5 |v| 1/s, so explicit Euler
 diverges at 1 kHz. With v frozen over the step the z equation is linear and its exact solution
 z1 = zss + (z - zss) exp(-a dt) is unconditionally stable; dz/dt is the step average (z1 - z)/dt and
-the mass is advanced with the resulting force (symplectic Euler). Defaults: Table I of the 1995 paper.
+the mass is advanced with the resulting force (symplectic Euler); docs/theory.md §lugre-step.
+Defaults: Table I of the 1995 paper (docs/theory.md §lugre).
 """
 
 from __future__ import annotations

@@ -39,7 +39,8 @@ def lugre_spring_pull_reference(p: LuGreParams, t_eval: np.ndarray, *, m: float 
 
 def lugre_spring_pull_explicit_euler(p: LuGreParams, *, dt: float, t_end: float, m: float = 1.0,
                                      k: float = 2.0, vy: float = 0.1) -> np.ndarray:
-    """x(t) of the same experiment with forward Euler on (x, v, z): the scheme A.9 warns against."""
+    """x(t) of the same experiment with forward Euler on (x, v, z): the scheme docs/theory.md §lugre-step
+    warns against."""
     n = round(t_end / dt)
     x = v = z = 0.0
     xs = np.empty(n + 1)

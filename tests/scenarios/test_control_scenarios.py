@@ -44,7 +44,7 @@ def test_every_variant_validates(name: str) -> None:
     assert len(scenarios) >= 3 and all(s.name == name for s in scenarios)
 
 
-# -- hunting (B.1, C.7, C.10, B.3) -----------------------------------------------------------------
+# -- hunting (docs/theory.md §exp-hunting, §comp-deadzone, §comp-knocker, §comp-lugre-observer) -----
 @pytest.fixture(scope="module")
 def hunting(tmp_path_factory: pytest.TempPathFactory) -> dict[str, VariantOutcome]:
     return _run("control_hunting", tmp_path_factory.mktemp("hunting"),
@@ -84,7 +84,7 @@ def test_knocker_and_friction_observer_shrink_hunting(hunting: dict[str, Variant
     assert obs["overshoot_pct"] < pid["overshoot_pct"]
 
 
-# -- velocity control with P, PI, P + Coulomb estimation (B.5, C.9) --------------------------------
+# -- velocity control with P, PI, P + Coulomb estimation (§exp-velocity, §comp-adaptive) ----------------------------
 @pytest.fixture(scope="module")
 def velocity(tmp_path_factory: pytest.TempPathFactory) -> dict[str, VariantOutcome]:
     return _run("control_velocity", tmp_path_factory.mktemp("velocity"))
@@ -115,7 +115,7 @@ def test_coulomb_estimate_converges_and_reduces_the_reversal_error(
     assert velocity["PI"].metrics["stuck_frac"] > est["stuck_frac"]
 
 
-# -- state-space, observer and RST anti-windup (C.3-C.5) -------------------------------------------
+# -- state-space, observer and RST anti-windup (§aw-observer, §aw-state-feedback, §aw-rst) ----------
 PAIRS = (("statespace no AW", "statespace AW"), ("observer+I no AW", "observer+I tracking"),
          ("observer+I no AW", "observer+I hold"), ("RST Aaw=R", "RST Aaw=Ao"))
 
@@ -156,7 +156,7 @@ def test_every_antiwindup_equals_none_while_unsaturated() -> None:
             np.testing.assert_array_equal(commands[aw], commands[none])
 
 
-# -- cascade (C.6) ---------------------------------------------------------------------------------
+# -- cascade (§aw-cascade) ---------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def cascade(tmp_path_factory: pytest.TempPathFactory) -> dict[str, VariantOutcome]:
     return _run("control_cascade", tmp_path_factory.mktemp("cascade"), ["no AW", "conditional", "tracking"])

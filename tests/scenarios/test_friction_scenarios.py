@@ -50,7 +50,7 @@ def _friction_of(scn: Scenario):
     return build_friction(Section(dict(scn.friction), "plant.friction"))
 
 
-# -- stick-slip through a spring (lecture p. 17, paper Fig. 5) --------------------------------------
+# -- stick-slip through a spring (§exp-stick-slip, paper Fig. 5)--------------------------------------
 STICKSLIP = "friction_stickslip.toml"
 
 

@@ -1,5 +1,5 @@
 """Static maps, model c and Karnopp: formulas, exact stick, break-away direction, and model c against
-its exact piecewise-analytic solution on the spring-pulled mass (lecture p. 17 / reference B.2)."""
+its exact piecewise-analytic solution on the spring-pulled mass (docs/theory.md §exp-stick-slip)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Friction compensation (C.7-C.10, B.3 observer, B.5 estimator) and their composition with a base law."""
+"""Friction compensation (docs/theory.md §compensation: deadzone, dither, adaptive, Knocker, LuGre observer) and
+their composition with a base law."""
 
 from __future__ import annotations
 
@@ -147,10 +148,10 @@ def test_base_tracking_sees_the_saturation_of_the_total_command():
     assert set(composed.signals()) >= {"I", "v", "coulomb.u", "coulomb.w", "u_base", "u_comp"}
 
 
-# --- deadzone-modified integral action (C.7) on the B.1 hunting loop ------------------------------
+# --- deadzone-modified integral action (§comp-deadzone) on the hunting loop (§exp-hunting)---------------------------
 
 def test_deadzone_integral_stops_the_hunting_of_the_paper_pid():
-    """B.1 PID (Kv = 6, Kp = 3, Ki = 4) on a unit mass with stiction (model c, Fs = 1.5 > Fc = 1)."""
+    """The §exp-hunting PID (Kv = 6, Kp = 3, Ki = 4) on a unit mass with stiction (model c, Fs = 1.5 > Fc = 1)."""
     def run(eta):
         law = PID(0.002, K=3.0, Ti=3.0 / 4.0, Td=6.0 / 3.0, derivative="velocity", deadzone=eta)
         plant = DoubleIntegrator(coulomb=1.0, stiction=1.5)
@@ -165,7 +166,7 @@ def test_deadzone_integral_stops_the_hunting_of_the_paper_pid():
 
 
 def test_B5_velocity_control_p_plus_coulomb_estimation_beats_p():
-    """m v' = u - a sgn v (sticking), v_ref = sin t, |u| <= 10: compare P and P + estimation (C.9)."""
+    """m v' = u - a sgn v (sticking), v_ref = sin t, |u| <= 10: compare P and P + estimation (§comp-adaptive)."""
     def run(law):
         out = simulate(law, DoubleIntegrator(coulomb=1.0), math.sin, 8000, (-10.0, 10.0))
         late = out["t"] > 4.0  # after the estimate has converged
@@ -180,7 +181,7 @@ def test_B5_velocity_control_p_plus_coulomb_estimation_beats_p():
 
 
 def test_lugre_observer_removes_the_B1_hunting():
-    """B.1: the paper's PID hunts on a LuGre mass; adding the observer's Fhat (Sec. V.B) stops it."""
+    """§exp-hunting: the paper's PID hunts on a LuGre mass; adding the observer's Fhat (Sec. V.B) stops it."""
     def run(compensators):
         law = CompensatedLaw(PID(H, K=3.0, Ti=0.75, Td=2.0, derivative="velocity"), compensators)
         return simulate(law, LuGreMass(), lambda t: 1.0, 40000)["x"][-15000:]  # the last 15 of 40 s
@@ -207,7 +208,7 @@ def test_adaptive_coulomb_with_wrong_mass_follows_the_bias_formula():
     Dither(0.002, amplitude=1.0, frequency=50.0, waveform="square"),
 ], ids=["knocker", "dither"])
 def test_knocker_and_dither_reduce_the_stick_slip_amplitude(compensator):
-    """K3 / C.8 on the B.1 loop with stiction (model c, Fs = 1.5 > Fc = 1)."""
+    """K3 / §comp-dither on the §exp-hunting loop with stiction (model c, Fs = 1.5 > Fc = 1)."""
     assert stick_slip_amplitude((compensator,)) < 0.5 * stick_slip_amplitude(())
 
 

@@ -1,4 +1,5 @@
-"""PID with anti-windup: the properties of issue 5 (reference B.4, C.1, C.2, C.11, D)."""
+"""PID with anti-windup: the properties of issue 5 (docs/theory.md §exp-windup, §aw-tracking,
+§aw-clamping, §pid-discrete)."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from controller.laws.pid import PID
 from controller.laws.registry import build_law
 from hil.config import ConfigError, Section
 
-# B.4 reconstruction: G(s) = 1/s^2, PID with all three poles at -w, derivative on y, |u| <= 0.1.
+# the §exp-windup reconstruction: G(s) = 1/s^2, PID with all three poles at -w, derivative on y, |u| <= 0.1.
 H, W = 0.01, 0.5
 B4 = dict(K=3 * W**2, Ti=3 / W, Td=1 / W, N=10.0, b=1.0, c=0.0)
 ULIM = 0.1
@@ -154,7 +155,7 @@ def test_zero_deadzone_equals_plain_integral_exactly():
 
 
 def test_measured_velocity_derivative_matches_the_paper_pid():
-    # B.1 form: u = -Kv v - Kp (x - xr) - Ki int(x - xr): K = Kp, Ti = Kp/Ki, Td = Kv/Kp.
+    # the §exp-hunting form: u = -Kv v - Kp (x - xr) - Ki int(x - xr): K = Kp, Ti = Kp/Ki, Td = Kv/Kp.
     Kv, Kp, Ki = 6.0, 3.0, 4.0
     pid = PID(H, K=Kp, Ti=Kp / Ki, Td=Kv / Kp, derivative="velocity")
     u0 = pid.update(1.0, Measurement(0.0, 0.2, 0.5))

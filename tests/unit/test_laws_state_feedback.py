@@ -1,4 +1,5 @@
-"""State feedback + observer with and without integral action (C.5), and the cascade (C.6)."""
+"""State feedback + observer with and without integral action (docs/theory.md §aw-state-feedback), and the
+cascade (§aw-cascade)."""
 
 from __future__ import annotations
 

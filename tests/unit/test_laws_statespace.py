@@ -1,4 +1,5 @@
-"""Observer-form anti-windup of a general state-space controller (C.3) and the RST form (C.4)."""
+"""Observer-form anti-windup of a general state-space controller (docs/theory.md §aw-observer) and the RST
+form (§aw-rst)."""
 
 from __future__ import annotations
 

@@ -31,7 +31,7 @@ def test_ramp_starts_at_t0_and_holds_after_t1():
 def test_sine_by_frequency_or_omega():
     r = ref(kind="sine", amplitude=2.0, frequency=0.5, offset=1.0)
     assert r(0.5) == pytest.approx(1.0 + 2.0 * math.sin(math.pi * 0.5))
-    w = ref(kind="sine", omega=1.0)  # the B.5 v_ref = sin(t)
+    w = ref(kind="sine", omega=1.0)  # the v_ref = sin(t) of docs/theory.md §exp-velocity
     assert all(w(t) == pytest.approx(math.sin(t)) for t in (0.0, 0.3, 4.0))
 
 
