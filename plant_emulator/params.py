@@ -57,6 +57,12 @@ class Spec:
     choices: tuple[str, ...] | None = None
     optional: bool = False  #: None is accepted (the owner computes a default from other parameters)
 
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"Spec.kind: expected one of {', '.join(map(repr, KINDS))}, got {self.kind!r}")
+        if (self.kind == "choice") != (self.choices is not None):
+            raise ValueError(f"Spec.choices: needed exactly for kind 'choice', got kind {self.kind!r}")
+
     def problem(self, value: Any) -> tuple[Any, str | None]:
         """(the value as stored, None) if it satisfies the spec, else (value, the broken rule)."""
         if value is None and self.optional:
@@ -102,10 +108,6 @@ def number(unit: str = "-", doc: str = "", **bounds: Any) -> Spec:
 
 def choice(options: Iterable[str], doc: str = "") -> Spec:
     return Spec("choice", "-", doc, choices=tuple(options))
-
-
-def flag(doc: str = "") -> Spec:
-    return Spec("boolean", "-", doc)
 
 
 def anything(unit: str = "-", doc: str = "") -> Spec:
@@ -178,10 +180,10 @@ def check_fields(obj: Any, owner: str | None = None) -> None:
     """Check every field of a params dataclass against its spec (call from ``__post_init__``); ints given
     for float fields are stored as floats. ``owner`` names the dataclass in errors (default: its class)."""
     who = type(obj).__name__ if owner is None else owner
-    for entry in schema(typing.cast(Any, type(obj))):
-        value = entry.spec.check(entry.name, getattr(obj, entry.name), who)
-        if value is not getattr(obj, entry.name):
-            object.__setattr__(obj, entry.name, value)
+    for e in schema(typing.cast(Any, type(obj))):
+        value = e.spec.check(e.name, getattr(obj, e.name), who)
+        if value is not getattr(obj, e.name):
+            object.__setattr__(obj, e.name, value)
 
 
 def validated(target: Callable[..., Any], values: Mapping[str, Any]) -> dict[str, Any]:

@@ -5,11 +5,10 @@
     I(k) = I(k-1) + bi ehat(k-1) [+ ao (u_act(k-1) - v(k-1))]  forward difference: no feedthrough
 
 Anti-windup: ``none``; ``tracking`` (back-calculation with time constant Tt, §aw-tracking); ``clamping``
-(conditional integration on the total P + I + D + u_ff, §aw-clamping). The actuator output u_act of the previous
-sample comes from the drive (``source="applied"``: Measurement.applied_torque, the lecture's case (a)) or
-from the law's own saturation model (``source="model"``, case (b), limits u_min/u_max). Because the drive
-reports the applied torque one sample late, the integrator update of sample k-1 is finished at sample k;
-with the model source that is the same arithmetic as updating at the end of sample k-1.
+(conditional integration on the total P + I + D + u_ff, §aw-clamping). The actuator output u_act of the
+previous sample is the drive's applied torque or the law's saturation model (``source``, see
+:mod:`controller.laws.actuator`, §aw-actuator-output); the integrator update of sample k-1 is finished at
+sample k, when the drive has reported it.
 
 Design choices against the known bugs of public PIDs (docs/theory.md §pid-discrete):
 - no integral action (Ti = inf) means no tracking either, so P/PD cannot diverge;
@@ -35,7 +34,7 @@ __all__ = ["ANTIWINDUP", "DERIVATIVE", "FEEDBACK", "PID", "SOURCES", "default_Tt
 
 
 def default_Tt(Ti: float, Td: float) -> float:
-    """The DiscretePIDs.jl default sqrt(Ti Td); Ti when there is no derivative action."""
+    """The default tracking time sqrt(Ti Td) (§aw-tracking); Ti when there is no derivative action."""
     return math.sqrt(Ti * Td) if Td > 0 else Ti
 
 
