@@ -254,15 +254,23 @@ class Section:
             raise ConfigError(f"{self.key(name)}: {rule}, got {value!r}")
         return value
 
-    def number(self, name: str, default: Any = _MISSING, *, min: float | None = None, max: float | None = None,
-               min_exclusive: bool = False, allow_inf: bool = False) -> float:
+    def number(
+        self,
+        name: str,
+        default: Any = _MISSING,
+        *,
+        min: float | None = None,
+        max: float | None = None,
+        min_exclusive: bool = False,
+        allow_inf: bool = False,
+    ) -> float:
         """A finite float (ints accepted) within [min, max] (or (min, max] with min_exclusive)."""
-        spec = Spec("number", gt=min if min_exclusive else None, ge=None if min_exclusive else min, le=max,
-                    allow_inf=allow_inf)
+        spec = Spec(
+            "number", gt=min if min_exclusive else None, ge=None if min_exclusive else min, le=max, allow_inf=allow_inf
+        )
         return self.value(name, spec, default)
 
-    def integer(self, name: str, default: Any = _MISSING, *, min: int | None = None,
-                max: int | None = None) -> int:
+    def integer(self, name: str, default: Any = _MISSING, *, min: int | None = None, max: int | None = None) -> int:
         return self.value(name, Spec("integer", ge=min, le=max), default)
 
     def boolean(self, name: str, default: Any = _MISSING) -> bool:
@@ -274,8 +282,9 @@ class Section:
     def choice(self, name: str, choices: Iterable[str], default: Any = _MISSING) -> str:
         return self.value(name, Spec("choice", choices=tuple(choices)), default)
 
-    def numbers(self, name: str, default: Any = _MISSING, *, length: int | None = None,
-                min_length: int = 0) -> list[float]:
+    def numbers(
+        self, name: str, default: Any = _MISSING, *, length: int | None = None, min_length: int = 0
+    ) -> list[float]:
         """A list of finite numbers (e.g. polynomial coefficients, eigenvalues' real parts)."""
         value = self._get(name, default)
         if not isinstance(value, list | tuple):
@@ -319,8 +328,14 @@ class Section:
                 self.raw(e.name)  # raises "required key is missing"
         return out
 
-    def build(self, target: Callable[..., Any], *args: Any, skip: Iterable[str] = (),
-              defaults: Mapping[str, Any] | None = None, **fixed: Any) -> Any:  # fixed: any value
+    def build(
+        self,
+        target: Callable[..., Any],
+        *args: Any,
+        skip: Iterable[str] = (),
+        defaults: Mapping[str, Any] | None = None,
+        **fixed: Any,
+    ) -> Any:  # fixed: any value
         """``target(*args, **keys given here, **fixed)``: ``target`` checks the values and supplies the
         defaults (``defaults`` replaces some where the context differs). A ParameterError (or another
         ValueError naming a parameter) becomes a ConfigError naming the dotted key."""

@@ -24,8 +24,9 @@ from plant_emulator.params import choice
 SOURCES = ("applied", "model")
 
 #: the ``source`` parameter of every law with anti-windup
-Source = Annotated[str, choice(SOURCES, "actuator output for anti-windup: the drive's applied torque or the "
-                                        "law's saturation model")]
+Source = Annotated[
+    str, choice(SOURCES, "actuator output for anti-windup: the drive's applied torque or the law's saturation model")
+]
 #: the ``u_min`` / ``u_max`` parameters: the law's output limits (its saturation model)
 Limit = Annotated[float, LIMIT]
 APPLIED = "applied"
@@ -41,8 +42,10 @@ class ActuatorOutput:
         self.source = source
         self.u_min, self.u_max = check_limits(u_min, u_max)
         if model_needed and source == "model" and math.isinf(self.u_min) and math.isinf(self.u_max):
-            raise ValueError("u_min: source='model' needs a finite u_min or u_max (its saturation model), "
-                             f"got u_min={u_min!r}, u_max={u_max!r}")
+            raise ValueError(
+                "u_min: source='model' needs a finite u_min or u_max (its saturation model), "
+                f"got u_min={u_min!r}, u_max={u_max!r}"
+            )
 
     def set_limits(self, u_min: float, u_max: float) -> None:
         """New output limits (and saturation model), effective from the next update."""

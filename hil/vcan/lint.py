@@ -54,8 +54,9 @@ def _count_line(text: str) -> str:
 
 def run_check(check: Check, cwd: Path = ROOT) -> CheckResult:
     if importlib.util.find_spec(check.module) is None:
-        return CheckResult(check.name, False, f"{check.module} is not installed in {sys.prefix}: "
-                                              "pip install -e '.[test]'")
+        return CheckResult(
+            check.name, False, f"{check.module} is not installed in {sys.prefix}: pip install -e '.[test]'"
+        )
     proc = subprocess.run([sys.executable, "-m", *check.args], cwd=cwd, capture_output=True, text=True)
     output = (proc.stdout + proc.stderr).strip()
     if output:

@@ -41,4 +41,5 @@ def test_the_runner_has_a_lint_tier_that_all_includes() -> None:
     assert opts.tier == "lint"
     failed = testrun.TierResult("lint", "failed", "here", 1, 1.0, reason="mypy: Found 3 errors in 2 files")
     assert testrun.summary_line(failed) == (
-        "lint: FAILED (fix the findings above) - mypy: Found 3 errors in 2 files in 1.0 s")
+        "lint: FAILED (fix the findings above) - mypy: Found 3 errors in 2 files in 1.0 s"
+    )

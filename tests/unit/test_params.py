@@ -86,8 +86,7 @@ def test_pid_bounds_and_defaults_come_from_the_schema() -> None:
     # the table's defaults are the signature's: Ti = inf, Td = 0, N = 10, b = 1, c = 0, ...
     law = build_law(Section({"law": "pid", "K": 2.0}, "controller"), H)
     direct = PID(H, K=2.0)
-    for key in ("Ti", "Td", "N", "b", "c", "antiwindup", "source", "u_min", "u_max", "u_ff", "feedback",
-                "derivative"):
+    for key in ("Ti", "Td", "N", "b", "c", "antiwindup", "source", "u_min", "u_max", "u_ff", "feedback", "derivative"):
         assert getattr(law, key) == getattr(direct, key) == entries[key].default, key
     for key, spec in _bounded(PID):
         bad = _just_outside(spec)
