@@ -19,7 +19,7 @@ from typing import Annotated
 
 from controller.laws.base import Measurement
 from controller.laws.checks import LIMIT, check_limits, sat
-from plant_emulator.params import choice
+from controller.laws.params import choice
 
 SOURCES = ("applied", "model")
 

@@ -10,7 +10,7 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Annotated
 
-from plant_emulator.params import choice
+from controller.laws.params import choice
 
 FEEDBACK = ("position", "velocity")
 POSITION = "position"

@@ -16,8 +16,8 @@ from __future__ import annotations
 from typing import Annotated
 
 from controller.laws.base import ControlLaw, Measurement
+from controller.laws.params import choice, validated
 from controller.laws.pid import PID
-from plant_emulator.params import choice, validated
 
 ANTIWINDUP = ("none", "conditional", "tracking")
 

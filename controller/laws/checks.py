@@ -5,7 +5,7 @@ Errors name the parameter and the bad value, so a wrong gain is found without a 
 
 from __future__ import annotations
 
-from plant_emulator.params import number
+from controller.laws.params import number
 
 #: the spec of an output limit (u_min, u_max): a number, infinite allowed
 LIMIT = number("N or Nm", "output limit of the law (and of its saturation model)", allow_inf=True)

@@ -13,7 +13,7 @@ from typing import Annotated
 from controller.laws.base import Measurement
 from controller.laws.checks import sign
 from controller.laws.composite import Compensator
-from plant_emulator.params import number, validated
+from controller.laws.params import number, validated
 
 
 class AdaptiveCoulomb(Compensator):

@@ -12,7 +12,7 @@ from typing import Annotated
 from controller.laws.base import Measurement
 from controller.laws.checks import sign
 from controller.laws.composite import Compensator
-from plant_emulator.params import choice, number, validated
+from controller.laws.params import choice, number, validated
 
 SIGN_OF = ("velocity", "reference_velocity", "reference")
 

@@ -11,7 +11,7 @@ from typing import Annotated
 
 from controller.laws.base import Measurement
 from controller.laws.composite import Compensator
-from plant_emulator.params import choice, number, validated
+from controller.laws.params import choice, number, validated
 
 WAVEFORMS = ("sine", "square")
 

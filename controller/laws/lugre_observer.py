@@ -16,7 +16,7 @@ from typing import Annotated
 
 from controller.laws.base import Measurement
 from controller.laws.composite import Compensator
-from plant_emulator.params import number, schema, validated
+from controller.laws.params import number, schema, validated
 
 
 class LuGreObserver(Compensator):

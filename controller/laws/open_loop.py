@@ -7,7 +7,7 @@ from collections.abc import Callable
 from typing import Annotated
 
 from controller.laws.base import ControlLaw, Measurement
-from plant_emulator.params import anything, choice, validated
+from controller.laws.params import anything, choice, validated
 
 COMMANDS = ("zero", "reference", "profile")
 

@@ -26,7 +26,7 @@ from typing import Annotated
 from controller.laws.actuator import APPLIED, NO_LOWER, NO_UPPER, SOURCES, ActuatorOutput, Limit, Source
 from controller.laws.base import FEEDBACK, POSITION, ControlLaw, Feedback, Measurement
 from controller.laws.checks import deadzone, sign
-from plant_emulator.params import checked, choice, number, validated
+from controller.laws.params import checked, choice, number, validated
 
 ANTIWINDUP = ("none", "tracking", "clamping")
 DERIVATIVE = ("filter", "velocity")

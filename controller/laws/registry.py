@@ -23,13 +23,13 @@ from controller.laws.dither import Dither
 from controller.laws.knocker import Knocker
 from controller.laws.lugre_observer import LuGreObserver
 from controller.laws.open_loop import OpenLoop
+from controller.laws.params import ConfigError, Section
 from controller.laws.pid import PID
 from controller.laws.placement import observer_gain, poly_from_roots
 from controller.laws.rst import RST
 from controller.laws.state_feedback import StateFeedbackObserver, double_integrator, gains_by_placement
 from controller.laws.statespace import StateSpaceController
 from controller.reference import build_reference
-from plant_emulator.params import ConfigError, Section
 
 
 def pid_from_section(s: Section, dt: float, feedback: str = "position") -> PID:

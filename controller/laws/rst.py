@@ -20,7 +20,7 @@ import numpy as np
 
 from controller.laws.actuator import APPLIED, NO_LOWER, NO_UPPER, ActuatorOutput, Limit, Source
 from controller.laws.base import POSITION, ControlLaw, Feedback, Measurement
-from plant_emulator.params import anything, validated
+from controller.laws.params import anything, validated
 
 
 def _coeffs(name: str, value: Sequence[float], min_length: int = 1) -> np.ndarray:

@@ -20,9 +20,9 @@ import numpy as np
 
 from controller.laws.actuator import APPLIED, NO_LOWER, NO_UPPER, ActuatorOutput, Limit, Source
 from controller.laws.base import POSITION, ControlLaw, Feedback, Measurement
+from controller.laws.params import anything, checked, choice, number, validated
 from controller.laws.placement import feedback_gain, poly_from_roots
 from controller.laws.statespace import as_square, as_vector
-from plant_emulator.params import anything, checked, choice, number, validated
 
 ANTIWINDUP = ("none", "tracking", "hold")
 

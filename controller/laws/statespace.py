@@ -18,8 +18,8 @@ import numpy as np
 
 from controller.laws.actuator import APPLIED, NO_LOWER, NO_UPPER, ActuatorOutput, Limit, Source
 from controller.laws.base import POSITION, ControlLaw, Feedback, Measurement
+from controller.laws.params import anything, number, validated
 from controller.laws.placement import check_monic, observer_gain, poly_from_roots
-from plant_emulator.params import anything, number, validated
 
 
 def as_vector(name: str, value: Sequence[float] | np.ndarray, n: int) -> np.ndarray:
