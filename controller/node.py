@@ -37,7 +37,6 @@ class ControllerNode:
                            capacity=scn.cycles + 1)
         self.torque_lo, self.torque_hi = torque_range
         self.clamped = 0
-        self.last_command = 0.0
 
     def measurement(self, cycle: int, fb: Feedback) -> Measurement:
         applied = math.nan if fb.applied_torque is None else fb.applied_torque
@@ -57,7 +56,6 @@ class ControllerNode:
             u, self.clamped = self.torque_hi, self.clamped + 1
         elif u < self.torque_lo:
             u, self.clamped = self.torque_lo, self.clamped + 1
-        self.last_command = u
         nan = math.nan
         row = {"t": meas.t, "reference": ref, "position": meas.position, "velocity": meas.velocity,
                "command": u, "applied": meas.applied_torque,
