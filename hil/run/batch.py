@@ -13,6 +13,7 @@ import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 
@@ -25,6 +26,8 @@ from hil.scenario import Scenario
 from hil.wire.profiles.canhil import CanhilCodec
 from plant_emulator.batch import BatchPlant, PlantNotBatchable
 from plant_emulator.friction.registry import build_friction
+
+T = TypeVar("T")
 
 
 class Unbatchable(ValueError):
@@ -80,7 +83,7 @@ class BatchResult:
         return rows
 
 
-def _shared(what: str, values: Sequence[object]) -> object:
+def _shared(what: str, values: Sequence[T]) -> T:
     first = values[0]
     if any(v != first for v in values[1:]):
         raise Unbatchable(f"{what} differs between points")
@@ -102,9 +105,9 @@ def run_batch(scenarios: Sequence[Scenario], protocol: CanhilCodec | None = None
     if not scenarios:
         raise ValueError("scenarios: need at least one point")
     n = len(scenarios)
-    dt = float(_shared("scenario.rate_hz", [s.dt for s in scenarios]))  # type: ignore[arg-type]
-    cycles = int(_shared("scenario.duration", [s.cycles for s in scenarios]))  # type: ignore[arg-type]
-    substeps = int(_shared("scenario.substeps", [s.substeps for s in scenarios]))  # type: ignore[arg-type]
+    dt = _shared("scenario.rate_hz", [s.dt for s in scenarios])
+    cycles = _shared("scenario.duration", [s.cycles for s in scenarios])
+    substeps = _shared("scenario.substeps", [s.substeps for s in scenarios])
     proto = protocol or CanhilCodec()
     try:
         law = batch_law([build_law(Section(s.controller, "controller"), dt) for s in scenarios])

@@ -151,6 +151,7 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
             if req.mode == "offline":
                 outcome = _run_offline_variant(scn, folder, recording_id, req, names, first=i == 0)
             else:
+                assert bus is not None  # chosen above for every mode but offline
                 outcome = _run_bus_variant(scn, folder, recording_id, req, bus, names, first=i == 0)
             outcomes.append(outcome)
             if outcome.interrupted:

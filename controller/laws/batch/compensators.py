@@ -4,7 +4,8 @@ batch base law (controller/laws/composite.py), operation for operation."""
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -122,7 +123,7 @@ class BatchDither(BatchCompensator):
         return np.where((angle / (2.0 * math.pi)) % 1.0 < 0.5, self.amplitude, -self.amplitude)
 
 
-BATCH_COMPENSATORS: dict[type, type[BatchCompensator]] = {
+BATCH_COMPENSATORS: dict[type, Callable[[Sequence[Any]], BatchCompensator]] = {
     CoulombFeedforward: BatchCoulomb,
     AdaptiveCoulomb: BatchAdaptiveCoulomb,
     Knocker: BatchKnocker,

@@ -23,8 +23,9 @@ class BatchPID(BatchLaw):
         self.feedback = same([law.feedback for law in laws], "controller.feedback")
         self.derivative = same([law.derivative for law in laws], "controller.derivative")
         self.has_integral = same([law.has_integral for law in laws], "integral action (Ti finite)")
-        for name in ("K", "Td", "b", "c", "bi", "ad", "bd", "ao", "u_min", "u_max", "u_ff"):
-            setattr(self, name, column(laws, name))
+        self.K, self.Td, self.b, self.c = (column(laws, k) for k in ("K", "Td", "b", "c"))
+        self.bi, self.ad, self.bd, self.ao = (column(laws, k) for k in ("bi", "ad", "bd", "ao"))
+        self.u_min, self.u_max, self.u_ff = (column(laws, k) for k in ("u_min", "u_max", "u_ff"))
         self.eta = column(laws, "eta")
         self.reset()
 

@@ -139,8 +139,8 @@ def parse_grid(arg: str) -> tuple[str, tuple[Value, ...]]:
             raise SweepSpecError(f"{what}={spec}: n must be >= 1, got {n}")
         if log and not (a > 0 and b > 0):
             raise SweepSpecError(f"{what}={spec}: log spacing needs a > 0 and b > 0")
-        values = np.geomspace(a, b, n) if log else np.linspace(a, b, n)
-        return key, tuple(float(v) for v in values)
+        spaced = np.geomspace(a, b, n) if log else np.linspace(a, b, n)
+        return key, tuple(float(v) for v in spaced)
     values = tuple(_scalar(t) for t in spec.split(","))
     if any(v == "" for v in values):
         raise SweepSpecError(f"{what}={spec}: empty value in the list")
