@@ -515,7 +515,7 @@ def _lecture_view(view: LectureView, vs: list[str], labels: list[str], groups: M
     ref_group = view.reference_group or view.group
     ref_names = list(groups.get(ref_group, ()))
     paths = [join_entity(v, view.group) for v in vs]
-    overrides: dict[str, Any] = {}
+    overrides: dict[Any, Any] = {}  # entity path -> visualizer overrides
     for path, label in zip(paths, labels, strict=True):
         legend = [(label if len(shown) == 1 else f"{n} {label}") if n in shown else n for n in names]
         visible = [n in shown for n in names]
@@ -583,7 +583,8 @@ def rig_blueprint(variants: Sequence[str], groups: Mapping[str, Sequence[str]], 
         ))
     log_contents = ["/log/**"] + [f"{v}/log/**" for v in vs if v != "/"]
     tabs["drive & timing"].append(rrb.TextLogView(name="events", origin="/", contents=log_contents))
-    first = [v for lv in lecture_views(experiment, signal) if (v := _lecture_view(lv, vs, labels, groups, duration))]
+    first = [view for lv in lecture_views(experiment, signal)
+             if (view := _lecture_view(lv, vs, labels, groups, duration))]
     containers: list[Any] = []
     if first:
         containers.append(rrb.Vertical(*first, name=experiment or "lecture"))

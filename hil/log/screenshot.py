@@ -82,7 +82,7 @@ def _to_logical_size(png: Path, window: str) -> None:
     w, h = (int(x) for x in window.split("x"))
     with Image.open(png) as img:
         if img.size != (w, h):
-            img.convert("RGB").resize((w, h), Image.LANCZOS).save(png, optimize=True)
+            img.convert("RGB").resize((w, h), Image.Resampling.LANCZOS).save(png, optimize=True)
 
 
 if __name__ == "__main__":

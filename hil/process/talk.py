@@ -33,7 +33,7 @@ def _done(run: Any) -> int:
     """Cycles done so far, read from the run object without locking (an int read is atomic): the
     master loop counts cycles, a drive its node's periods."""
     for owner in (getattr(run, "loop", None), run):
-        if hasattr(owner, "cycles_done"):
+        if owner is not None and hasattr(owner, "cycles_done"):
             return int(owner.cycles_done)
     node = getattr(run, "node", None)
     return int(getattr(node, "period", 0) or 0)
