@@ -9,7 +9,8 @@ Layout::
     [scenario]   name, description, duration [s], rate_hz (control rate), substeps (physics steps
                  per control period), position_unit ("m" or "rad")
     [plant]      inertia, x0, v0, load_force; [plant.spring] stiffness, anchor_position,
-                 anchor_velocity; [plant.friction] model = "...", model parameters
+                 anchor_velocity; [plant.friction] model = "...", model parameters;
+                 [plant.noise], [plant.disturbance] (encoder noise, load, friction drift: plant_emulator.inputs)
     [drive]      torque_limit, encoder_counts_per_unit, watchdog_timeout, velocity_estimate
     [controller] law = "...", law parameters (see controller.laws)
     [reference]  kind = "step" | ..., its parameters (see controller.reference)
@@ -73,6 +74,8 @@ class Scenario:
     realtime: RealtimeConfig
     source: Path | None = None
     raw: dict[str, Any] = field(default_factory=dict, repr=False)
+    noise: dict[str, Any] = field(default_factory=dict)        #: [plant.noise]
+    disturbance: dict[str, Any] = field(default_factory=dict)  #: [plant.disturbance]
 
     @property
     def dt(self) -> float:
@@ -158,6 +161,10 @@ def _build(raw: dict[str, Any], variant: str, vdesc: str, source: Path | None) -
     friction = p.raw("friction", {"model": "none"})
     if not isinstance(friction, dict):
         raise ConfigError(f"plant.friction: expected a table, got {friction!r}")
+    inputs = {key: p.raw(key, {}) for key in ("noise", "disturbance")}
+    for key, table in inputs.items():
+        if not isinstance(table, dict):
+            raise ConfigError(f"plant.{key}: expected a table, got {table!r}")
     p.done()
 
     d = root.section("drive")
@@ -202,7 +209,7 @@ def _build(raw: dict[str, Any], variant: str, vdesc: str, source: Path | None) -
         rate_hz=rate_hz, substeps=substeps, position_unit=position_unit,
         mechanics=MechanicsParams(**mech_kwargs), drive=drive, friction=friction,
         controller=controller, reference=reference, metrics=metrics, realtime=realtime,
-        source=source, raw=raw,
+        source=source, raw=raw, noise=inputs["noise"], disturbance=inputs["disturbance"],
     )
     _check_buildable(scn)
     return scn
@@ -236,6 +243,9 @@ def _check_buildable(scn: Scenario) -> None:
     problem = check_step(model, scn.mechanics.inertia, scn.dt / scn.substeps, substeps=scn.substeps)
     if problem:
         raise ConfigError(problem)
+    from plant_emulator.inputs import PlantInputs
+
+    PlantInputs(scn.noise, scn.disturbance, model, 1)
     build_law(Section(scn.controller, "controller"), scn.dt)
     ref = build_reference(Section(scn.reference, "reference"))
     value = ref(0.0)

@@ -7,6 +7,7 @@ Pure math: no bus, no clock, no logging.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from plant_emulator.friction.base import FrictionModel
@@ -32,7 +33,7 @@ class MechanicsParams:
 class Axis:
     """State (x, v, t) of one body; ``step`` advances one physics substep with the torque held."""
 
-    __slots__ = ("friction", "friction_force", "k", "load", "m", "p", "t", "v", "vy", "x", "y0")
+    __slots__ = ("disturbance", "friction", "friction_force", "k", "load", "m", "p", "t", "v", "vy", "x", "y0")
 
     def __init__(self, params: MechanicsParams, friction: FrictionModel) -> None:
         self.p = params
@@ -42,6 +43,8 @@ class Axis:
         self.y0 = params.anchor_position
         self.vy = params.anchor_velocity
         self.load = params.load_force
+        #: time-varying load t -> force (plant_emulator.disturbance), on top of the constant load
+        self.disturbance: Callable[[float], float] | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -58,6 +61,8 @@ class Axis:
         return self.k * (self.y0 + self.vy * self.t - self.x) if self.k else 0.0
 
     def external_force(self, torque: float) -> float:
+        if self.disturbance is not None:
+            return torque + self.spring_force() + self.load + self.disturbance(self.t)
         return torque + self.spring_force() + self.load
 
     def step(self, torque: float, h: float) -> None:

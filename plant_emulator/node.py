@@ -16,10 +16,11 @@ from hil.wire.codec import FrameError
 from hil.wire.protocol import DriveState, DriveStatus, RigProtocol, TorqueCmd
 from plant_emulator.drive import EmulatedDrive
 from plant_emulator.friction.registry import build_friction
+from plant_emulator.inputs import INPUT_COLUMNS, PlantInputs
 from plant_emulator.mechanics import Axis
 
 PLANT_COLUMNS = ("t", "x", "v", "x_meas", "v_meas", "friction", "f_ext", "anchor",
-                 "command", "applied", "saturated", "state", "fault_watchdog", "rejected", "last_cmd_t")
+                 "command", "applied", "saturated", "state", "fault_watchdog", "rejected", "last_cmd_t", *INPUT_COLUMNS)
 
 
 class PlantNode:
@@ -31,6 +32,10 @@ class PlantNode:
         self.friction = build_friction(Section(scn.friction, "plant.friction"))
         self.axis = Axis(scn.mechanics, self.friction)
         self.drive = EmulatedDrive(scn.drive)
+        # noise, load disturbance and friction drift of the scenario (all none by default)
+        self.inputs = PlantInputs(scn.noise, scn.disturbance, self.friction, scn.cycles + 2)
+        self.axis.disturbance = self.inputs.load
+        self._heat = 0.0
         self.dt = scn.dt
         self.h = scn.dt / scn.substeps
         self.substeps = scn.substeps
@@ -89,13 +94,18 @@ class PlantNode:
                 }
                 for name, value in self.friction.state().items():
                     row[f"fs_{name}"] = value
+                row.update(self.inputs.row(ax.t))
                 self.trace.put(self.period, row)
                 self._friction_sum = 0.0
+                self._heat = 0.0
             ax.step(torque, self.h)
             self._friction_sum += ax.friction_force
+            if self.inputs.needs_power:
+                self._heat += abs(ax.friction_force * ax.v) * self.h
             self.substep += 1
             if self.substep % steps == 0:
                 self.trace.set(self.period, "friction", self._friction_sum / steps)
+                self.inputs.end_period(ax.t, self._heat, self.dt)
                 self.period += 1
                 if self.on_period_done is not None:
                     self.on_period_done(self.period - 1)
@@ -104,7 +114,8 @@ class PlantNode:
     def sample(self, sync: int) -> tuple[bytes, bytes]:
         """EncoderFb and DriveStatus payloads for this SYNC; records what the encoder reported."""
         ax, d = self.axis, self.drive
-        counts, vel = d.encoder(ax.x, ax.v, ax.t)
+        x_sensed, v_sensed, noise = self.inputs.measure(sync, ax.x, ax.v)
+        counts, vel = d.encoder(x_sensed, v_sensed, ax.t)
         counts = _wrap(counts, *self._pos_range)  # a real encoder counter wraps
         vel = min(max(vel, self._vel_range[0]), self._vel_range[1])
         status = DriveStatus(
@@ -114,7 +125,7 @@ class PlantNode:
         )
         cpu = self.scn.drive.encoder_counts_per_unit
         # row of the SYNC's cycle: in realtime the plant's own period may lag or lead it by one
-        self.trace.put(sync, {"x_meas": counts / cpu, "v_meas": vel / cpu})
+        self.trace.put(sync, {"x_meas": counts / cpu, "v_meas": vel / cpu, "noise": noise})
         d.end_period()
         return self.proto.encode_fb(counts, vel, sync), self.proto.encode_status(status)
 

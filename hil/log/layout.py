@@ -24,6 +24,8 @@ def plant_layout(friction_state: Sequence[str] = ()) -> Layout:
         "plant/torque": [("command", "command"), ("applied", "applied")],
         "plant/friction": [("force", "friction"), ("external", "f_ext"),
                            *[(f"state {n}", f"fs_{n}") for n in friction_state]],
+        "plant/inputs": [("encoder noise", "noise"), ("load disturbance", "disturbance"),
+                         ("friction level", "friction_level"), ("temperature", "temperature")],
         "plant/drive": [("state", "state"), ("saturated", "saturated"), ("fault_watchdog", "fault_watchdog"),
                         ("rejected", "rejected")],
     }
