@@ -13,7 +13,7 @@ from contextlib import contextmanager
 
 import numpy as np
 
-from controller.laws import cascade, state_feedback
+from controller.laws import cascade, rst_design, state_feedback
 from controller.laws.base import ControlLaw
 from controller.laws.cascade import Cascade
 from controller.laws.composite import CompensatedLaw, Compensator
@@ -167,6 +167,41 @@ def rst_from_section(s: Section, dt: float) -> RST:
         return RST(dt, R, S, T, Aaw, **_limits_and_source(s))
 
 
+def _design_poles(s: Section, prefix: str, dt: float) -> np.ndarray:
+    """A monic polynomial from ``<prefix>_poles`` (discrete roots) or ``<prefix>_omega`` and
+    ``<prefix>_zeta`` (s^2 + 2 zeta omega s + omega^2, sampled: roots exp(s h))."""
+    poles = _array(s, f"{prefix}_poles")
+    if poles is not None:
+        s.check(not s.has(f"{prefix}_omega"), f"{prefix}_omega", f"give {prefix}_poles or {prefix}_omega, not both")
+        s.check(bool(np.all(np.abs(poles) < 1.0)), f"{prefix}_poles", f"must lie inside the unit circle, "
+                f"got {poles.tolist()!r}")
+        return rst_design.poly_from_roots(list(poles))
+    omega = s.number(f"{prefix}_omega", min=0.0, min_exclusive=True)
+    zeta = s.number(f"{prefix}_zeta", 1.0, min=0.0, min_exclusive=True)
+    return rst_design.poly_from_roots(rst_design.continuous_poles(omega, zeta, dt))
+
+
+def rst_design_from_section(s: Section, dt: float) -> RST:
+    """RST designed from specifications (controller.laws.rst_design). Keys: process =
+    'double_integrator' (mass = 1) | 'transfer_function' (process_num, process_den in s); am_omega,
+    am_zeta = 1 or am_poles (closed loop); ao_omega, ao_zeta = 1 or ao_poles (observer); integral = true;
+    aw = 'R' | 'Ao' | 'blend' (aw_blend in [0, 1]) | 'poles' (aw_poles); source, u_min, u_max, feedback."""
+    process = s.choice("process", ("double_integrator", "transfer_function"), "double_integrator")
+    if process == "double_integrator":
+        num, den = [1.0], [s.number("mass", 1.0, min=0.0, min_exclusive=True), 0.0, 0.0]
+    else:
+        num, den = s.numbers("process_num", min_length=1), s.numbers("process_den", min_length=2)
+    with named_errors(s):
+        B, A = rst_design.zoh(num, den, dt)
+        Am, Ao = _design_poles(s, "am", dt), _design_poles(s, "ao", dt)
+        d = rst_design.design(B, A, Am, Ao, integral=s.boolean("integral", True))
+        aw = s.choice("aw", ("R", "Ao", "blend", "poles"), "Ao")
+        blend = s.number("aw_blend", 1.0, min=0.0, max=1.0)
+        aw_poles = _array(s, "aw_poles")
+        Aaw = rst_design.antiwindup_polynomial(d, aw, blend, None if aw_poles is None else list(aw_poles))
+        return RST(dt, d.R, d.S, d.T, Aaw, **_limits_and_source(s))
+
+
 def cascade_from_section(s: Section, dt: float) -> Cascade:
     """Keys: antiwindup = 'conditional' | 'tracking' | 'none'; tables outer (PID keys, feedback =
     'position') and inner (PID keys, feedback = 'velocity')."""
@@ -186,6 +221,7 @@ LAWS: dict[str, Callable[[Section, float], ControlLaw]] = {
     "statespace": statespace_from_section,
     "state_feedback": state_feedback_from_section,
     "rst": rst_from_section,
+    "rst_design": rst_design_from_section,
     "cascade": cascade_from_section,
     "open_loop": open_loop_from_section,
 }
