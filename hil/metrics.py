@@ -171,25 +171,26 @@ def windup_area(controller: dict[str, np.ndarray], plant: dict[str, np.ndarray])
 
 
 def steady_figures(controller: dict[str, np.ndarray], plant: dict[str, np.ndarray],
-                   window: float) -> tuple[float, float, float]:
-    """(mean error r - x, mean integrator, std of the integrator) over the last ``window`` fraction of
+                   window: float) -> tuple[float, float, float, float]:
+    """(mean error r - x, RMS error, mean integrator, std of the integrator) over the last ``window`` fraction of
     the run, on the emulator's true position (not the noisy measurement): where the loop really sits
     once the transient is over, and where its integrator rests."""
     x, ref = plant.get("x"), controller.get("reference")
     if x is None or ref is None:
-        return math.nan, math.nan, math.nan
+        return math.nan, math.nan, math.nan, math.nan
     n = min(len(x), len(ref))
     start = int(n * (1 - window))
     e = (ref[:n] - x[:n])[start:]
     e = e[np.isfinite(e)]
     mean_e = float(e.mean()) if e.size else math.nan
+    rms_e = float(np.sqrt(np.mean(e * e))) if e.size else math.nan
     for key in INTEGRATOR_COLUMNS:
         if key in controller:
             i = np.asarray(controller[key], dtype=float)[start:n]
             i = i[np.isfinite(i)]
             if i.size:
-                return mean_e, float(i.mean()), float(i.std())
-    return mean_e, math.nan, math.nan
+                return mean_e, rms_e, float(i.mean()), float(i.std())
+    return mean_e, rms_e, math.nan, math.nan
 
 
 def _abs_max(a: np.ndarray | None) -> float:
@@ -223,7 +224,7 @@ def summarize(controller: dict[str, np.ndarray], plant: dict[str, np.ndarray], *
     amp, period = (limit_cycle(pt[ok], truth[ok], steady_window, min_amplitude=2 * resolution)
                    if ok.sum() > 4 else (math.nan, math.nan))
     rms, emax = tracking_errors(ref, y)
-    steady_error, integrator_mean, integrator_std = steady_figures(controller, plant, steady_window)
+    steady_error, steady_rms, integrator_mean, integrator_std = steady_figures(controller, plant, steady_window)
     return {
         "cycles": n,
         "overshoot_pct": overshoot_percent(ref, y),
@@ -244,6 +245,7 @@ def summarize(controller: dict[str, np.ndarray], plant: dict[str, np.ndarray], *
         "breakaway_force": breakaway_force(plant, breakaway_velocity),
         "x_max": _abs_max(plant.get("x")),
         "steady_error": steady_error,
+        "steady_rms_error": steady_rms,
         "integrator_mean": integrator_mean,
         "integrator_std": integrator_std,
     }
@@ -270,6 +272,7 @@ METRICS: dict[str, tuple[str, float]] = {
     "x_max": ("|x| max", 1.0),
     "cycles": ("cycles", 1.0),
     "steady_error": ("steady error", 1.0),
+    "steady_rms_error": ("steady RMS error", 1.0),
     "integrator_mean": ("I steady", 1.0),
     "integrator_std": ("I std", 1.0),
 }
