@@ -13,7 +13,7 @@ from contextlib import contextmanager
 
 import numpy as np
 
-from controller.laws import cascade, rst_design, state_feedback
+from controller.laws import cascade, model_following, rst_design, state_feedback
 from controller.laws.base import ControlLaw
 from controller.laws.cascade import Cascade
 from controller.laws.composite import CompensatedLaw, Compensator
@@ -22,9 +22,10 @@ from controller.laws.coulomb_feedforward import SIGN_OF, CoulombFeedforward
 from controller.laws.dither import WAVEFORMS, Dither
 from controller.laws.knocker import Knocker
 from controller.laws.lugre_observer import STANDARD, LuGreObserver
+from controller.laws.model_following import ModelFollowing
 from controller.laws.open_loop import COMMANDS, OpenLoop
 from controller.laws.pid import ANTIWINDUP, DERIVATIVE, FEEDBACK, PID, SOURCES, default_Tt
-from controller.laws.placement import observer_gain, poly_from_roots
+from controller.laws.placement import feedback_gain, observer_gain, poly_from_roots
 from controller.laws.rst import RST
 from controller.laws.state_feedback import StateFeedbackObserver, double_integrator, gains_by_placement
 from controller.laws.statespace import StateSpaceController
@@ -156,6 +157,37 @@ def state_feedback_from_section(s: Section, dt: float) -> StateFeedbackObserver:
                                      antiwindup=antiwindup, Tt=Tt, **_limits_and_source(s))
 
 
+def model_following_from_section(s: Section, dt: float) -> ModelFollowing:
+    """Keys: model = 'double_integrator' (mass = 1); poles (n, or n + 1 with integral = true) of the
+    feedback; observer_poles (n); model_poles (n) of the reference model; model_limit = inf;
+    feedforward = true; integral = false; antiwindup = 'tracking'; Tt (required with integral action
+    and tracking); source, u_min, u_max, feedback."""
+    s.choice("model", ("double_integrator",), "double_integrator")
+    with named_errors(s):
+        Phi, Gamma = double_integrator(dt, s.number("mass", 1.0, min=0.0, min_exclusive=True))
+        n = Phi.shape[0]
+        C = np.eye(n)[0]
+        integral = s.boolean("integral", False)
+        poles = _array(s, "poles")
+        s.check(poles is not None, "poles", "required key is missing")
+        L, Li = gains_by_placement(Phi, Gamma, C, dt, list(poles), integral)
+        obs_poles, model_poles = _array(s, "observer_poles"), _array(s, "model_poles")
+        for name, value in (("observer_poles", obs_poles), ("model_poles", model_poles)):
+            s.check(value is not None and len(value) == n, name, f"expected {n} eigenvalues, got "
+                    f"{None if value is None else value.tolist()!r}")
+        K = observer_gain(Phi, C, poly_from_roots(list(obs_poles)))
+        Lm = feedback_gain(Phi, Gamma, poly_from_roots(list(model_poles)))
+        antiwindup = s.choice("antiwindup", model_following.ANTIWINDUP, "tracking")
+        if integral and antiwindup == "tracking":
+            Tt = s.number("Tt", min=0.0, min_exclusive=True, allow_inf=True)  # required
+        else:
+            Tt = s.number("Tt", math.inf, min=0.0, min_exclusive=True, allow_inf=True)
+        return ModelFollowing(dt, Phi, Gamma, L, K, Lm, C, Li=Li, feedforward=s.boolean("feedforward", True),
+                              model_limit=s.number("model_limit", math.inf, min=0.0, min_exclusive=True,
+                                                   allow_inf=True),
+                              antiwindup=antiwindup, Tt=Tt, **_limits_and_source(s))
+
+
 def rst_from_section(s: Section, dt: float) -> RST:
     """Keys: R, S, T (coefficients in q^-1, R monic after normalisation), Aaw = R (no anti-windup),
     source, u_min, u_max, feedback."""
@@ -222,6 +254,7 @@ LAWS: dict[str, Callable[[Section, float], ControlLaw]] = {
     "state_feedback": state_feedback_from_section,
     "rst": rst_from_section,
     "rst_design": rst_design_from_section,
+    "model_following": model_following_from_section,
     "cascade": cascade_from_section,
     "open_loop": open_loop_from_section,
 }
