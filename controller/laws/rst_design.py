@@ -160,6 +160,10 @@ def design(B: np.ndarray, A: np.ndarray, Am: np.ndarray, Ao: np.ndarray, integra
     P = np.convolve(Am, Ao)
     Rp, S = solve_diophantine(ARf, B, P)
     R = np.convolve(Rf, Rp)
+    # R(0) is 1 up to rounding (B has no q^0 term); make it exactly monic, scaling S along
+    S = S / R[0]
+    R = R / R[0]
+    R[0] = 1.0
     B1 = float(np.sum(B))
     if B1 == 0.0:
         raise ValueError("process: B(1) = 0 (a zero at z = 1), the static gain cannot be set by T")
@@ -183,7 +187,9 @@ def antiwindup_polynomial(
     if choice == "blend":
         if not 0.0 <= blend <= 1.0:
             raise ValueError(f"aw_blend: must be in [0, 1], got {blend!r}")
-        return (1.0 - blend) * d.R + blend * Ao
+        out = (1.0 - blend) * d.R + blend * Ao
+        out[0] = 1.0  # both are monic; keep it exact
+        return out
     if choice == "poles":
         if poles is None or len(poles) != n - 1:
             raise ValueError(f"aw_poles: expected {n - 1} roots (the degree of R), got {poles!r}")

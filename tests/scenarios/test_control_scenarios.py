@@ -70,8 +70,9 @@ def test_deadzone_above_the_half_amplitude_stops_hunting(hunting: dict[str, Vari
     m = hunting["deadzone eta=0.08"].metrics
     assert m["limit_cycle_amp"] < 0.01 * hunting["PID"].metrics["limit_cycle_amp"]
     _, plant = _traces(hunting["deadzone eta=0.08"])
-    assert np.max(np.abs(plant["v"][plant["t"] > 60.0])) < 1e-3  # at rest
-    assert abs(m["final_error"]) < 1.5 * eta  # the price: a steady error of the order of eta
+    # it slips once more near 193 s (still |e| > eta before), then rests for good
+    assert np.max(np.abs(plant["v"][plant["t"] > 210.0])) < 1e-4  # at rest
+    assert abs(m["final_error"]) < eta  # the price: a steady error below eta
 
 
 def test_knocker_and_friction_observer_shrink_hunting(hunting: dict[str, VariantOutcome]) -> None:
