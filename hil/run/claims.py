@@ -313,6 +313,14 @@ def state_feedback_slide(r: Runs) -> Finding:
     f.checks["a correct saturation model equals the measured torque"] = same
     f.checks["a wrong saturation model recovers worse"] = wrong["overshoot_pct"] > m["overshoot_pct"] + 1.0
     f.checks["the observer fed v winds up"] = naive["overshoot_pct"] > 3 * m["overshoot_pct"]
+    # fed the actuator output, the observer follows the real state through the saturation
+    err = {}
+    for name, v in (("measured", m), ("wrong model", wrong), ("fed v", naive)):
+        c, p = v.controller(), v.plant()
+        n = min(len(c["t"]), len(p["x"]))
+        err[name] = float(np.max(np.abs(c["law_x_hat0"][:n] - p["x"][:n])))
+    f.checks["observer fed sat(v) tracks the true position while saturated"] = err["measured"] < 0.01 < err["fed v"]
+    f.checks["a wrong saturation model misleads the observer"] = err["wrong model"] > 2 * err["measured"]
     f.figure = (
         f"load error {g(r['no I']['steady_error'])} without I, {g(r['I measured']['steady_error'])} with; "
         f"saturated: overshoot {pct(m['overshoot_pct'])} measured, {pct(mod['overshoot_pct'])} modelled, "
