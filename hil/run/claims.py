@@ -300,9 +300,28 @@ def rst_antiwindup(r: Runs) -> Finding:
     return f
 
 
+def _load_error_without_integral(v: Variant) -> float:
+    """Steady r - x of the model-following law without integral action under a constant load d: plant
+    at rest (u = -d), observer at its fixed point (I - Phi) xhat = Gamma u + K (x - xhat), x_m = [r, 0]."""
+    from controller.laws.registry import build_law
+    from hil.config import Section
+
+    law = build_law(Section(v.scn.controller, "controller"), v.scn.dt)
+    d = sum(term.get("amplitude", 0.0) for term in v.scn.disturbance.get("load", []))
+    u, h, r = -d, v.scn.dt, v.controller()["reference"][-1]
+    L, K, G = law.L, law.K, law.Gamma
+    dx = -G[1] * u / K[1]  # x - xhat: the observer's steady bias from the unmodelled load
+    xh2 = -(G[0] * u + K[0] * dx) / h
+    xh1 = r - (u + L[1] * xh2) / L[0]
+    return float(r - (xh1 + dx))
+
+
 def state_feedback_slide(r: Runs) -> Finding:
     f = Finding()
-    f.checks["without integral action the load leaves an error"] = abs(r["no I"]["steady_error"]) > 1e-3
+    predicted = _load_error_without_integral(r["no I"])
+    f.checks["without integral action the load leaves its predicted error"] = abs(predicted) > 1e-3 and abs(
+        r["no I"]["steady_error"] - predicted
+    ) < 0.02 * abs(predicted)
     f.checks["integral action removes it"] = abs(r["I measured"]["steady_error"]) < 1e-5
     f.checks["a feasible reference model never saturates"] = (
         r["I measured"]["saturated_frac"] == 0.0 and r["I measured"]["overshoot_pct"] < 1.0
@@ -322,7 +341,8 @@ def state_feedback_slide(r: Runs) -> Finding:
     f.checks["observer fed sat(v) tracks the true position while saturated"] = err["measured"] < 0.01 < err["fed v"]
     f.checks["a wrong saturation model misleads the observer"] = err["wrong model"] > 2 * err["measured"]
     f.figure = (
-        f"load error {g(r['no I']['steady_error'])} without I, {g(r['I measured']['steady_error'])} with; "
+        f"load error {g(r['no I']['steady_error'])} without I (steady-state formula {g(predicted)}), "
+        f"{g(r['I measured']['steady_error'])} with; "
         f"saturated: overshoot {pct(m['overshoot_pct'])} measured, {pct(mod['overshoot_pct'])} modelled, "
         f"{pct(wrong['overshoot_pct'])} wrong model, {pct(naive['overshoot_pct'])} observer fed v"
     )
