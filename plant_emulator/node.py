@@ -19,10 +19,11 @@ from hil.wire.frames import DriveState
 from hil.wire.profile import DriveSample
 from plant_emulator.drive import EmulatedDrive
 from plant_emulator.friction.registry import build_friction
+from plant_emulator.inputs import INPUT_COLUMNS, PlantInputs
 from plant_emulator.mechanics import Axis
 
 PLANT_COLUMNS = ("t", "x", "v", "x_meas", "v_meas", "friction", "f_ext", "anchor",
-                 "command", "applied", "saturated", "state", "fault_watchdog", "rejected", "last_cmd_t")
+                 "command", "applied", "saturated", "state", "fault_watchdog", "rejected", "last_cmd_t", *INPUT_COLUMNS)
 
 
 class PlantNode:
@@ -33,6 +34,10 @@ class PlantNode:
         self.friction = build_friction(Section(scn.friction, "plant.friction"))
         self.axis = Axis(scn.mechanics, self.friction)
         self.drive = EmulatedDrive(scn.drive)
+        # noise, load disturbance and friction drift of the scenario (all none by default)
+        self.inputs = PlantInputs(scn.noise, scn.disturbance, self.friction, scn.cycles + 2)
+        self.axis.disturbance = self.inputs.load
+        self._heat = 0.0
         self.dt = scn.dt
         self.h = scn.dt / scn.substeps
         self.substeps = scn.substeps
@@ -77,13 +82,18 @@ class PlantNode:
                 }
                 for name, value in self.friction.state().items():
                     row[f"fs_{name}"] = value
+                row.update(self.inputs.row(ax.t))
                 self.trace.put(self.period, row)
                 self._friction_sum = 0.0
+                self._heat = 0.0
             ax.step(torque, self.h)
             self._friction_sum += ax.friction_force
+            if self.inputs.needs_power:
+                self._heat += abs(ax.friction_force * ax.v) * self.h
             self.substep += 1
             if self.substep % steps == 0:
                 self.trace.set(self.period, "friction", self._friction_sum / steps)
+                self.inputs.end_period(ax.t, self._heat, self.dt)
                 self.period += 1
                 if self.on_period_done is not None:
                     self.on_period_done(self.period - 1)
@@ -96,9 +106,11 @@ class PlantNode:
     def sample(self, cycle: int) -> DriveSample:
         """What the encoder and the power stage report for period ``cycle``; records the encoder."""
         ax, d = self.axis, self.drive
-        counts, vel = d.encoder(ax.x, ax.v, ax.t)
+        x_sensed, v_sensed, noise = self.inputs.measure(cycle, ax.x, ax.v)
+        counts, vel = d.encoder(x_sensed, v_sensed, ax.t)
         cpu = self.scn.drive.encoder_counts_per_unit
         self.record_encoder(cycle, counts, vel)
+        self.trace.put(cycle, {"noise": noise})
         out = DriveSample(
             cycle=cycle, t=ax.t, position_counts=counts, velocity_counts=vel, counts_per_unit=cpu,
             applied_torque=self._last_applied(), saturated=self._last_saturated(), state=d.state,
