@@ -1,0 +1,45 @@
+"""The canhil profile's node id and registry: the drive's own frames move with the node, bus-wide ones
+stay, a node whose frames would collide is refused naming them; an unknown profile names the known."""
+
+from __future__ import annotations
+
+import pytest
+
+from hil.wire.codec import FrameError
+from hil.wire.profile import ProfileError, get_profile, registered_profiles
+from hil.wire.profiles.canhil import CanhilCodec
+
+
+@pytest.mark.parametrize("node", [1, 3, 15, 127])
+def test_node_id_moves_the_drives_frames_as_canopen_does(node: int) -> None:
+    c = CanhilCodec(node=node)
+    assert (c.cmd.frame_id, c.fb.frame_id, c.status.frame_id, c.drive_hb.frame_id) == (
+        0x100 + node,
+        0x180 + node,
+        0x280 + node,
+        0x700 + node,
+    )
+    assert (c.sync.frame_id, c.ctrl_hb.frame_id) == (0x080, 0x710)  # bus-wide
+    # and the encoding itself does not depend on the node
+    assert c.encode_cmd(0.05, 7, True) == CanhilCodec().encode_cmd(0.05, 7, True)
+
+
+@pytest.mark.parametrize(
+    ("node", "message"),
+    [
+        (16, "Drive_Heartbeat 0x710, Controller_Heartbeat 0x710"),
+        (0, "must be 1..127, got 0"),
+        (128, "must be 1..127, got 128"),
+    ],
+)
+def test_a_node_id_that_does_not_fit_is_refused(node: int, message: str) -> None:
+    with pytest.raises(FrameError, match=message):
+        CanhilCodec(node=node)
+
+
+def test_canhil_is_registered_without_an_installed_entry_point() -> None:
+    assert registered_profiles()["canhil"] == "hil.wire.profiles.canhil:PROFILE"
+    prof = get_profile("canhil")
+    assert prof.name == "canhil" and prof.default_node == 1 and prof.dbc is not None and prof.dbc.is_file()
+    with pytest.raises(ProfileError, match=r"no drive profile 'canhill' \(registered: .*canhil"):
+        get_profile("canhill")
