@@ -303,7 +303,8 @@ class MasterSide(ABC):
 
     @abstractmethod
     def on_frame(self, frame: Frame, now: float) -> Feedback | None:
-        """Decode one accepted frame; return the feedback of the open period once it is complete.
+        """Decode one accepted frame; return the feedback of the open period once it is complete (its
+        ``cycle`` is the open period's: the loop drops feedback of any other period).
         Raises ValueError for a frame that does not decode (logged, ignored), :class:`BusBusy` or
         :class:`DriveFault`."""
 
