@@ -1,0 +1,1 @@
+"""Drive profiles: one subpackage per drive protocol, each registered in the ``canhil.profiles`` group."""
