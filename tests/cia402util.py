@@ -93,10 +93,18 @@ class RigPlant:
         n, d = self.node, self.node.drive
         counts, vel = d.encoder(n.axis.x, n.axis.v, n.axis.t)
         n.trace.put(cycle, {"x_meas": counts / self.cpu, "v_meas": vel / self.cpu})
-        return DriveSample(cycle=cycle, t=n.axis.t, position_counts=counts, velocity_counts=vel,
-                           counts_per_unit=self.cpu, applied_torque=n._last_applied(),
-                           saturated=n._last_saturated(), enabled=self.stage.enabled, fault=self.stage.fault,
-                           rejected_frames=d.rejected_frames)
+        return DriveSample(
+            cycle=cycle,
+            t=n.axis.t,
+            position_counts=counts,
+            velocity_counts=vel,
+            counts_per_unit=self.cpu,
+            applied_torque=n._last_applied(),
+            saturated=n._last_saturated(),
+            enabled=self.stage.enabled,
+            fault=self.stage.fault,
+            rejected_frames=d.rejected_frames,
+        )
 
     def reject(self, reason: str) -> None:
         self.node.reject(reason)
@@ -124,13 +132,23 @@ class DriveLink:
 
 
 def to_message(frame: Frame) -> can.Message:
-    return can.Message(arbitration_id=frame.arbitration_id, data=frame.data, is_extended_id=frame.is_extended_id,
-                       is_remote_frame=frame.is_remote_frame, dlc=frame.dlc if frame.is_remote_frame else None)
+    return can.Message(
+        arbitration_id=frame.arbitration_id,
+        data=frame.data,
+        is_extended_id=frame.is_extended_id,
+        is_remote_frame=frame.is_remote_frame,
+        dlc=frame.dlc if frame.is_remote_frame else None,
+    )
 
 
 def to_frame(msg: can.Message) -> Frame:
-    return Frame(msg.arbitration_id, bytes(msg.data), is_extended_id=msg.is_extended_id,
-                 is_remote_frame=msg.is_remote_frame, dlc=msg.dlc if msg.is_remote_frame else None)
+    return Frame(
+        msg.arbitration_id,
+        bytes(msg.data),
+        is_extended_id=msg.is_extended_id,
+        is_remote_frame=msg.is_remote_frame,
+        dlc=msg.dlc if msg.is_remote_frame else None,
+    )
 
 
 class DriveOnBus:
@@ -206,8 +224,16 @@ def run_offline(scn: Scenario, node: int = 1):
         _, fb = exchange(drive, plant, master.open_period(k), master)
         assert fb is not None, f"no feedback for SYNC {k}"
         t = k * scn.dt
-        u = law.update(ref(t), Measurement(t=t, position=fb.position, velocity=fb.velocity,
-                                           applied_torque=fb.applied_torque, saturated=fb.saturated))
+        u = law.update(
+            ref(t),
+            Measurement(
+                t=t,
+                position=fb.position,
+                velocity=fb.velocity,
+                applied_torque=fb.applied_torque,
+                saturated=fb.saturated,
+            ),
+        )
         rows.append((t, fb.position, fb.velocity, fb.applied_torque, u))
         exchange(drive, plant, master.command(k, u))
     exchange(drive, plant, master.open_period(scn.cycles), master)

@@ -48,8 +48,9 @@ class Cia402Drive(DriveSide):
 
     clocking = Clocking.SYNC_PDO
 
-    def __init__(self, node: int = 1, rated_torque: float = 1.0, heartbeat_ms: int | None = None,
-                 eds: str | Path = od.EDS_PATH) -> None:
+    def __init__(
+        self, node: int = 1, rated_torque: float = 1.0, heartbeat_ms: int | None = None, eds: str | Path = od.EDS_PATH
+    ) -> None:
         if not 1 <= node <= 127:
             raise ValueError(f"cia402.node: a CANopen node id is 1..127, got {node!r}")
         rated_mnm = round(rated_torque * 1000)
@@ -157,8 +158,12 @@ class Cia402Drive(DriveSide):
         self.net.feed(frame, self._now)
         if was == _OPERATIONAL and self.nmt_state != _OPERATIONAL:
             self._held.clear()
-            if self.power.state in (PowerState.OPERATION_ENABLED, PowerState.QUICK_STOP_ACTIVE,
-                                    PowerState.SWITCHED_ON, PowerState.READY_TO_SWITCH_ON):
+            if self.power.state in (
+                PowerState.OPERATION_ENABLED,
+                PowerState.QUICK_STOP_ACTIVE,
+                PowerState.SWITCHED_ON,
+                PowerState.READY_TO_SWITCH_ON,
+            ):
                 self._set_power(PowerState.SWITCH_ON_DISABLED)  # 0x6007 = 2: disable voltage
 
     # -- PDOs --------------------------------------------------------------------------------------
@@ -175,8 +180,10 @@ class Cia402Drive(DriveSide):
         need = (pdo.length + 7) // 8
         if len(frame.data) < need:
             self._emcy(od.EMCY_PDO_LENGTH, od.ERR_REG_GENERIC | od.ERR_REG_COMMUNICATION)
-            self._reject(f"RPDO 0x{frame.arbitration_id:03X} with {len(frame.data)} bytes, its mapping needs "
-                         f"{need}: not processed")
+            self._reject(
+                f"RPDO 0x{frame.arbitration_id:03X} with {len(frame.data)} bytes, its mapping needs "
+                f"{need}: not processed"
+            )
             return
         if len(frame.data) > need:
             self._emcy(od.EMCY_PDO_LENGTH_EXCEEDED, od.ERR_REG_GENERIC | od.ERR_REG_COMMUNICATION)

@@ -60,8 +60,15 @@ class Cia402Master(MasterSide):
 
     clocking = Clocking.SYNC_PDO
 
-    def __init__(self, node: int = 1, counts_per_unit: float = 1e5, torque_ceiling: float | None = None,
-                 eds: str | Path = od.EDS_PATH, tpdo_timeout: float = 0.5, sdo_timeout: float = 0.5) -> None:
+    def __init__(
+        self,
+        node: int = 1,
+        counts_per_unit: float = 1e5,
+        torque_ceiling: float | None = None,
+        eds: str | Path = od.EDS_PATH,
+        tpdo_timeout: float = 0.5,
+        sdo_timeout: float = 0.5,
+    ) -> None:
         if not 1 <= node <= 127:
             raise ValueError(f"cia402.node: a CANopen node id is 1..127, got {node!r}")
         if not counts_per_unit > 0:
@@ -121,8 +128,10 @@ class Cia402Master(MasterSide):
         try:
             device_type = node.sdo[od.DEVICE_TYPE].raw
         except SdoCommunicationError:
-            raise DriveSilent(f"no SDO answer from CANopen node {n} (read of 0x1000 timed out): is the drive "
-                              "powered and on this bus, with this node id and bitrate?") from None
+            raise DriveSilent(
+                f"no SDO answer from CANopen node {n} (read of 0x1000 timed out): is the drive "
+                "powered and on this bus, with this node id and bitrate?"
+            ) from None
         if device_type & 0xFFFF != od.DEVICE_TYPE_402:
             raise DriveFault(f"CANopen node {n} is not a CiA 402 drive (0x1000 = 0x{device_type:08X})")
         try:
@@ -130,9 +139,11 @@ class Cia402Master(MasterSide):
             state = decode_statusword(statusword)
             if state in (PowerState.FAULT, PowerState.FAULT_REACTION_ACTIVE):
                 code = node.sdo[od.ERROR_CODE].raw
-                raise DriveFault(f"CiA 402 drive (node {n}) is in {state} with error code 0x{code:04X} "
-                                 f"({_emcy_text(code)}): clear the fault at the drive; canhil does not reset "
-                                 "faults at start-up")
+                raise DriveFault(
+                    f"CiA 402 drive (node {n}) is in {state} with error code 0x{code:04X} "
+                    f"({_emcy_text(code)}): clear the fault at the drive; canhil does not reset "
+                    "faults at start-up"
+                )
             rated_mnm = node.sdo[od.RATED_TORQUE].raw
             if rated_mnm <= 0:
                 raise DriveFault(f"CiA 402 drive (node {n}) reports a rated torque 0x6076 of {rated_mnm} mNm")
@@ -144,15 +155,19 @@ class Cia402Master(MasterSide):
             node.op_mode = "CYCLIC SYNCHRONOUS TORQUE"  # BaseNode402 logs, not raises, when this fails
             shown = node.sdo[od.MODES_OF_OPERATION_DISPLAY].raw
             if shown != od.MODE_CST:
-                raise DriveFault(f"CiA 402 drive (node {n}) did not switch to cyclic synchronous torque "
-                                 f"(0x6061 = {shown}, 0x6502 = 0x{node.sdo[od.SUPPORTED_DRIVE_MODES].raw:X})")
+                raise DriveFault(
+                    f"CiA 402 drive (node {n}) did not switch to cyclic synchronous torque "
+                    f"(0x6061 = {shown}, 0x6502 = 0x{node.sdo[od.SUPPORTED_DRIVE_MODES].raw:X})"
+                )
             node.nmt.state = "OPERATIONAL"
             try:
                 node.state = "OPERATION ENABLED"
             except RuntimeError:
                 sw = node.sdo[od.STATUSWORD].raw
-                raise DriveFault(f"CiA 402 drive (node {n}) did not reach OPERATION ENABLED: it stays in "
-                                 f"{decode_statusword(sw)} (statusword 0x{sw:04X})") from None
+                raise DriveFault(
+                    f"CiA 402 drive (node {n}) did not reach OPERATION ENABLED: it stays in "
+                    f"{decode_statusword(sw)} (statusword 0x{sw:04X})"
+                ) from None
         except SdoCommunicationError as exc:
             raise DriveSilent(f"CiA 402 drive (node {n}) stopped answering SDO during start-up: {exc}") from None
         except SdoAbortedError as exc:
@@ -193,7 +208,8 @@ class Cia402Master(MasterSide):
             return False
         fid, n = frame.arbitration_id, self.node_id
         return fid in (od.EMCY_BASE + n, od.HEARTBEAT_BASE + n, od.SDO_TX_BASE + n) or fid in getattr(
-            self, "_tpdo_cobs", {})
+            self, "_tpdo_cobs", {}
+        )
 
     def open_period(self, cycle: int) -> Sequence[Frame]:
         self._cycle = cycle
@@ -224,8 +240,10 @@ class Cia402Master(MasterSide):
     def _on_emcy(self, error: canopen.emcy.EmcyError) -> None:
         if error.code & 0xFF00 == 0:
             return  # "error reset / no error"
-        self._fail(f"CiA 402 drive (node {self.node_id}) sent EMCY 0x{error.code:04X} ({_emcy_text(error.code)}), "
-                   f"error register 0x{error.register:02X}")
+        self._fail(
+            f"CiA 402 drive (node {self.node_id}) sent EMCY 0x{error.code:04X} ({_emcy_text(error.code)}), "
+            f"error register 0x{error.register:02X}"
+        )
 
     def _fail(self, text: str) -> None:
         self.faults.append(text)
@@ -293,7 +311,7 @@ class Cia402Master(MasterSide):
         command = REQUEST_DOWNLOAD | EXPEDITED | SIZE_SPECIFIED | ((4 - len(data)) << 2)
         request = bytearray(8)
         SDO_STRUCT.pack_into(request, 0, command, index, 0)
-        request[4:4 + len(data)] = data
+        request[4 : 4 + len(data)] = data
         return Frame(od.SDO_RX_BASE + self.node_id, bytes(request))
 
     def check(self, now: float) -> None:
@@ -301,8 +319,10 @@ class Cia402Master(MasterSide):
             return
         hb = self.heartbeat_period
         if hb and self._last_heartbeat is not None and now - self._last_heartbeat > 3 * hb:
-            raise DriveSilent(f"no heartbeat from CiA 402 drive (node {self.node_id}) for "
-                              f"{now - self._last_heartbeat:.3g} s (period {hb:g} s)")
+            raise DriveSilent(
+                f"no heartbeat from CiA 402 drive (node {self.node_id}) for "
+                f"{now - self._last_heartbeat:.3g} s (period {hb:g} s)"
+            )
         if self._last_tpdo is not None and now - self._last_tpdo > self.tpdo_timeout:
             raise DriveSilent(f"no TPDO from CiA 402 drive (node {self.node_id}) for {now - self._last_tpdo:.3g} s")
 

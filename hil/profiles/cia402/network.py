@@ -36,8 +36,12 @@ class PeriodicFrame:
         self.data = bytes(data)
 
     def frame(self) -> Frame:
-        return Frame(self.can_id, b"" if self.remote else self.data, is_remote_frame=self.remote,
-                     dlc=len(self.data) if self.remote else None)
+        return Frame(
+            self.can_id,
+            b"" if self.remote else self.data,
+            is_remote_frame=self.remote,
+            dlc=len(self.data) if self.remote else None,
+        )
 
 
 class FrameNetwork(canopen.Network):
