@@ -50,7 +50,7 @@ def ids(frames) -> list[int]:
 def test_boot_up_then_heartbeat_in_pre_operational(rig):
     drive, plant = rig
     first = drive.cyclic(plant, 0.0)
-    assert (0x700 + NODE, b"\x00") == (first[0].arbitration_id, first[0].data)  # boot-up
+    assert (first[0].arbitration_id, first[0].data) == (0x700 + NODE, b"\x00")  # boot-up
     assert first[1].data == b"\x7f"  # heartbeat: PRE-OPERATIONAL
     assert drive.cyclic(plant, 0.05) == []
     assert [f.data for f in drive.cyclic(plant, 0.1)] == [b"\x7f"]  # 0x1017 = 100 ms

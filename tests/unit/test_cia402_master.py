@@ -55,7 +55,7 @@ def test_constant_torque_ramps_velocity_through_the_master():
 
 def test_windup_runs_through_cia402_and_saturates_at_the_drive_limit():
     scn = load_scenarios(SCENARIOS / "windup.toml", ["Tt=1"])[0]
-    plant, drive, master, rows = run_offline(scn)
+    plant, drive, _, rows = run_offline(scn)
     r = np.array(rows)
     assert abs(r[:, 3]).max() == pytest.approx(scn.drive.torque_limit)  # the drive's limit, reported by 0x6077
     assert abs(r[:, 4]).max() > 2 * scn.drive.torque_limit  # the law asked for more: saturation happened
@@ -150,5 +150,5 @@ def test_lost_tpdos_and_heartbeat_are_drive_silent():
 
 def test_drive_that_leaves_operational_is_a_fault():
     _, _, master = started()
-    with pytest.raises(DriveFault, match="left NMT OPERATIONAL.*PRE-OPERATIONAL"):
+    with pytest.raises(DriveFault, match=r"left NMT OPERATIONAL.*PRE-OPERATIONAL"):
         master.on_frame(Frame(0x700 + NODE, b"\x7f"), 0.0)
