@@ -84,6 +84,7 @@ ENTRY_POINT_GROUP = "canhil.profiles"
 #: canhil's own profiles, found without an installed entry point (name -> "module:attribute")
 BUILTIN: dict[str, str] = {
     "canhil": "hil.wire.profiles.canhil:PROFILE",
+    "cia402": "hil.wire.profiles.cia402:PROFILE",
 }
 
 

@@ -14,9 +14,10 @@ import can
 import canopen
 import pytest
 
-from hil.profiles.cia402.drive import Cia402Drive
-from hil.profiles.cia402.objects import EDS_PATH
-from tests.cia402util import DriveOnBus, RigPlant, scenario
+from hil.wire.frames import DriveState
+from hil.wire.profiles.cia402.drive import Cia402Drive
+from hil.wire.profiles.cia402.objects import EDS_PATH
+from tests.cia402util import DriveOnBus, plant_for, scenario
 
 NODE = 5
 DT = 0.01
@@ -33,7 +34,7 @@ def drive_and_master(request):
         plant={"inertia": INERTIA},
         drive={"torque_limit": 1.0, "watchdog_timeout": watchdog, "encoder_counts_per_unit": CPU},
     )
-    plant = RigPlant(scn)
+    plant = plant_for(scn)
     drive = Cia402Drive(NODE, rated_torque=RATED)
     drive_bus = can.Bus(interface="virtual", channel=channel)
     network = canopen.Network()
@@ -73,7 +74,7 @@ def test_basenode402_enables_cst_and_streams_torque(drive_and_master):
     assert node.state == "OPERATION ENABLED"
     node.op_mode = "CYCLIC SYNCHRONOUS TORQUE"
     assert node.op_mode == "CYCLIC SYNCHRONOUS TORQUE"
-    assert drive.power.state == "OPERATION ENABLED" and plant.stage.enabled
+    assert drive.power.state == "OPERATION ENABLED" and plant.stage.state == DriveState.ENABLED
 
     samples: list[tuple[int, int, int]] = []  # (torque per mille, position, velocity) per SYNC
     lock = threading.Lock()
@@ -114,7 +115,7 @@ def test_basenode402_enables_cst_and_streams_torque(drive_and_master):
 
     node.rpdo[1][0x6071].raw = 0
     node.state = "SWITCH ON DISABLED"
-    assert drive.power.state == "SWITCH ON DISABLED" and not plant.stage.enabled
+    assert drive.power.state == "SWITCH ON DISABLED" and plant.stage.state == DriveState.DISABLED
 
 
 def _enable(network, node):
@@ -135,7 +136,7 @@ def test_rpdo_timeout_faults_with_emcy_and_the_library_resets_it(drive_and_maste
     _enable(network, node)
     node.rpdo[1][0x6071].raw = 300
     time.sleep(0.2)
-    assert plant.stage.enabled and plant.node.drive.command == pytest.approx(0.3)
+    assert plant.stage.state == DriveState.ENABLED and plant.stage.command == pytest.approx(0.3)
 
     node.emcy.reset()
     node.rpdo[1].stop()  # the controller "hangs": no more RPDOs, the SYNC producer keeps running
@@ -144,7 +145,7 @@ def test_rpdo_timeout_faults_with_emcy_and_the_library_resets_it(drive_and_maste
     node.check_statusword()
     assert node.state == "FAULT"
     assert node.sdo[0x603F].raw == 0x8250 and node.sdo[0x1001].raw == 0x11
-    assert not plant.stage.enabled and plant.node.drive.applied() == (0.0, False)
+    assert plant.stage.state == DriveState.FAULT and plant.stage.applied() == (0.0, False)
 
     node.rpdo[1][0x6071].raw = 0
     node.rpdo[1].start(DT)
@@ -152,4 +153,4 @@ def test_rpdo_timeout_faults_with_emcy_and_the_library_resets_it(drive_and_maste
     assert node.state == "OPERATION ENABLED"
     assert node.sdo[0x603F].raw == 0 and node.sdo[0x1001].raw == 0
     assert any(e.code == 0 for e in node.emcy.log)  # the EMCY "error reset"
-    assert plant.stage.enabled
+    assert plant.stage.state == DriveState.ENABLED

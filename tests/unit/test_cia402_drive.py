@@ -6,10 +6,11 @@ import struct
 
 import pytest
 
-from hil.profiles.cia402.drive import Cia402Drive
-from hil.profiles.cia402.master import Cia402Master
+from hil.wire.frames import DriveState
 from hil.wire.profile import Frame
-from tests.cia402util import DriveLink, RigPlant, exchange, scenario
+from hil.wire.profiles.cia402.drive import Cia402Drive
+from hil.wire.profiles.cia402.master import Cia402Master
+from tests.cia402util import exchange, plant_for, scenario, start
 
 NODE = 3
 SYNC = Frame(0x80, b"")
@@ -34,7 +35,7 @@ def rpdo1(cw: int, torque_pm: int) -> Frame:
 @pytest.fixture
 def rig():
     scn = scenario(drive={"watchdog_timeout": 0.05})
-    plant = RigPlant(scn)
+    plant = plant_for(scn)
     drive = Cia402Drive(NODE, rated_torque=1.0)
     return drive, plant
 
@@ -72,30 +73,29 @@ def test_no_pdos_outside_operational(rig):
     assert drive.target == 400
     # NMT stop while enabled: abort connection option 2 = disable voltage, torque off
     exchange(drive, plant, [Frame(0, bytes([2, NODE]))])
-    assert drive.power.state == "SWITCH ON DISABLED" and not plant.stage.enabled
+    assert drive.power.state == "SWITCH ON DISABLED" and plant.stage.state == DriveState.DISABLED
 
 
 def test_synchronous_rpdo_takes_effect_at_the_next_sync(rig):
     drive, plant = rig
-    m = Cia402Master(NODE, counts_per_unit=1e5)
-    m.connect(DriveLink(drive, plant))
+    start(Cia402Master(NODE, counts_per_unit=1e5), drive, plant)
     exchange(drive, plant, [SYNC])
     exchange(drive, plant, [rpdo1(0x0F, 250)])
-    assert plant.node.drive.command == 0.0  # held until the SYNC
+    assert plant.stage.command == 0.0  # held until the SYNC
     exchange(drive, plant, [SYNC])
-    assert plant.node.drive.command == pytest.approx(0.25)
+    assert plant.stage.command == pytest.approx(0.25)
     # the last of two RPDOs in one period wins
     exchange(drive, plant, [rpdo1(0x0F, 100), rpdo1(0x0F, -100), SYNC])
-    assert plant.node.drive.command == pytest.approx(-0.1)
+    assert plant.stage.command == pytest.approx(-0.1)
 
 
 def test_short_rpdo_is_not_processed(rig):
     drive, plant = rig
-    Cia402Master(NODE, counts_per_unit=1e5).connect(DriveLink(drive, plant))
+    start(Cia402Master(NODE, counts_per_unit=1e5), drive, plant)
     answers, _ = exchange(drive, plant, [Frame(0x200 + NODE, b"\x0f\x00\x10"), SYNC])
     emcy = [f for f in answers if f.arbitration_id == 0x80 + NODE]
     assert emcy and struct.unpack_from("<H", emcy[0].data)[0] == 0x8210
-    assert plant.node.drive.rejected_frames == 1 and plant.node.drive.command == 0.0
+    assert plant.stage.rejected_frames == 1 and plant.stage.command == 0.0
 
 
 def test_only_cst_is_accepted(rig):
@@ -115,12 +115,12 @@ def test_read_only_objects_refuse_writes(rig):
 
 def test_reset_node_returns_to_boot_state(rig):
     drive, plant = rig
-    Cia402Master(NODE, counts_per_unit=1e5).connect(DriveLink(drive, plant))
-    assert plant.stage.enabled
+    start(Cia402Master(NODE, counts_per_unit=1e5), drive, plant)
+    assert plant.stage.state == DriveState.ENABLED
     answers, _ = exchange(drive, plant, [Frame(0, bytes([0x81, NODE]))])
     assert (answers[0].arbitration_id, answers[0].data) == (0x700 + NODE, b"\x00")  # boot-up
     assert drive.nmt_state == "PRE-OPERATIONAL"
-    assert drive.power.state == "SWITCH ON DISABLED" and not plant.stage.enabled
+    assert drive.power.state == "SWITCH ON DISABLED" and plant.stage.state == DriveState.DISABLED
     answers = sdo_answers(exchange(drive, plant, [sdo_read(0x1800, 1)])[0])
     assert struct.unpack_from("<I", answers[0].data, 4)[0] == 0x180 + NODE  # mapping back to the EDS defaults
 
@@ -129,7 +129,7 @@ def test_tpdo_values_in_drive_units(rig):
     """A constant torque on the unit inertia: TPDO2 carries increments and increments/s, TPDO1 the per mille."""
     drive, plant = rig
     m = Cia402Master(NODE, counts_per_unit=1e5)
-    m.connect(DriveLink(drive, plant))
+    start(m, drive, plant)
     exchange(drive, plant, m.open_period(0))
     exchange(drive, plant, m.command(0, 0.2))
     for k in range(1, 12):

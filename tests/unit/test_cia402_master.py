@@ -4,31 +4,35 @@ start-up, the CST loop and its physics, and every safety path (refuse FAULT, EMC
 from __future__ import annotations
 
 import struct
+import time
 
 import numpy as np
 import pytest
+from hil.process.loop import LockstepClock, MasterLoop, MemoryLink, VirtualClock
 
-from hil.profiles.cia402.drive import Cia402Drive
-from hil.profiles.cia402.master import Cia402Master
+from hil.run.offline import run_offline
 from hil.scenario import load_scenarios
+from hil.wire.frames import DriveState
 from hil.wire.profile import DriveFault, DriveSilent, Frame
-from tests.cia402util import DriveLink, RigPlant, exchange, run_offline, scenario
+from hil.wire.profiles.cia402.drive import Cia402Drive
+from hil.wire.profiles.cia402.master import Cia402Master
+from tests.cia402util import exchange, plant_for, scenario, start
 from tests.rigutil import SCENARIOS
 
 NODE = 7
 
 
 def started(**scn_over):
-    plant = RigPlant(scenario(**scn_over))
+    plant = plant_for(scenario(**scn_over))
     drive = Cia402Drive(NODE, rated_torque=1.0)
     master = Cia402Master(NODE, counts_per_unit=1e5)
-    master.connect(DriveLink(drive, plant))
+    start(master, drive, plant)
     return drive, plant, master
 
 
 def test_startup_maps_pdos_sets_cst_and_enables():
     drive, plant, master = started()
-    assert master.ready() and master.rated_torque == 1.0
+    assert master.ready(0.0) and master.rated_torque == 1.0
     assert drive.power.state == "OPERATION ENABLED" and drive.nmt_state == "OPERATIONAL" and drive.mode == 10
     # the drive took the master's mapping (written by SDO) and runs it
     rx = drive.node.rpdo[1]
@@ -36,7 +40,7 @@ def test_startup_maps_pdos_sets_cst_and_enables():
     tx = [[v.index for v in drive.node.tpdo[n].map] for n in (1, 2)]
     assert tx == [[0x6041, 0x6077], [0x6064, 0x606C]]
     assert not drive.node.tpdo[3].enabled and not drive.node.rpdo[2].enabled
-    assert plant.stage.enabled and plant.node.drive.command == 0.0
+    assert plant.stage.state == DriveState.ENABLED and plant.stage.command == 0.0
 
 
 def test_constant_torque_ramps_velocity_through_the_master():
@@ -50,49 +54,71 @@ def test_constant_torque_ramps_velocity_through_the_master():
     # takes effect at SYNC 1, acts over the period SYNC 1 -> SYNC 2)
     assert vel[:2] == [0.0, 0.0]
     assert np.allclose(np.diff(vel[1:]), 0.002, atol=1e-5)
-    assert fb.applied_torque == pytest.approx(0.1) and fb.enabled and not fb.saturated
+    assert fb.applied_torque == pytest.approx(0.1) and fb.state == DriveState.ENABLED and not fb.saturated
 
 
 def test_windup_runs_through_cia402_and_saturates_at_the_drive_limit():
     scn = load_scenarios(SCENARIOS / "windup.toml", ["Tt=1"])[0]
-    plant, drive, _, rows = run_offline(scn)
-    r = np.array(rows)
-    assert abs(r[:, 3]).max() == pytest.approx(scn.drive.torque_limit)  # the drive's limit, reported by 0x6077
-    assert abs(r[:, 4]).max() > 2 * scn.drive.torque_limit  # the law asked for more: saturation happened
-    assert abs(r[-1, 1] - 1.0) < 1e-3  # tracking anti-windup reaches the set-point
-    assert r[:, 1].max() < 1.02  # and barely overshoots (no windup)
-    assert drive.power.state == "SWITCH ON DISABLED"  # stop(): zero torque, then disable voltage
-    assert not plant.stage.enabled
+    res = run_offline(scn, "cia402")
+    c = res.controller.trace
+    applied, command, position = c.column("applied"), c.column("command"), c.column("position")
+    assert abs(applied).max() == pytest.approx(scn.drive.torque_limit)  # the drive's limit, reported by 0x6077
+    assert abs(command).max() > 2 * scn.drive.torque_limit  # the law asked for more: saturation happened
+    assert abs(position[-1] - 1.0) < 2e-3  # tracking anti-windup reaches the set-point (1 mNm steps)
+    assert position.max() < 1.02  # and barely overshoots (no windup)
+    assert res.plant.drive.state == DriveState.DISABLED  # stop(): zero torque, then disable voltage
 
 
 def test_refuses_a_drive_in_fault():
-    plant = RigPlant(scenario())
+    plant = plant_for(scenario())
     drive = Cia402Drive(NODE, rated_torque=1.0)
     drive.cyclic(plant, 0.0)
     plant.stage.trip("watchdog")
     drive.cyclic(plant, 0.0)
     assert drive.power.state == "FAULT"
     master = Cia402Master(NODE, counts_per_unit=1e5)
-    link = DriveLink(drive, plant)
+    sent: list[Frame] = []
+    drive_on_frame = drive.on_frame
+    drive.on_frame = lambda f, p, now: (sent.append(f), drive_on_frame(f, p, now))[1]
     with pytest.raises(DriveFault, match=r"FAULT with error code 0x8250 \(Monitoring\)"):
-        master.connect(link)
-    assert not master.ready() and drive.power.state == "FAULT"
-    writes = [f for f in link.sent if f.arbitration_id == 0x600 + NODE and f.data[0] & 0xE0 == 0x20]
+        start(master, drive, plant)
+    assert drive.power.state == "FAULT"
+    writes = [f for f in sent if f.arbitration_id == 0x600 + NODE and f.data[0] & 0xE0 == 0x20]
     assert not any(struct.unpack_from("<H", f.data, 1)[0] == 0x6040 for f in writes)  # never tried to enable
 
 
-class Silence:
-    def send(self, frame: Frame) -> None:
+class Silence(MemoryLink):
+    """No drive on the bus: frames go nowhere, nothing comes back."""
+
+    def send(self, frames) -> None:
         pass
 
     def recv(self, timeout: float) -> Frame | None:
+        self.clock.advance(timeout)
         return None
 
 
 def test_no_drive_is_a_clear_error():
     master = Cia402Master(NODE, counts_per_unit=1e5, sdo_timeout=0.05)
-    with pytest.raises(DriveSilent, match="no SDO answer from CANopen node 7"):
-        master.connect(Silence())
+    clock = VirtualClock()
+    loop = MasterLoop(master, lambda k, fb: 0.0, Silence(None, None, clock), clock, cycles=0)
+    with pytest.raises(DriveSilent, match=r"CiA 402 drive \(node 7\) at start-up step .*heartbeat or boot-up"):
+        loop.start()
+
+
+class SilentBus(Silence):
+    def recv(self, timeout: float) -> Frame | None:
+        time.sleep(timeout)
+        return None
+
+
+def test_no_drive_on_a_bus_is_a_clear_error():
+    """On a bus (wall clock) the SDO timeout speaks first, naming the node."""
+    master = Cia402Master(NODE, counts_per_unit=1e5, sdo_timeout=0.05, heartbeat_wait=0.1)
+    clock = LockstepClock()
+    loop = MasterLoop(master, lambda k, fb: 0.0, SilentBus(None, None, clock), clock, cycles=0)
+    with pytest.raises(DriveSilent, match=r"no SDO answer from CANopen node 7 .*no heartbeat within 0.1 s.*bitrate"):
+        loop.start()
 
 
 def test_commands_stop_the_drive_faults_and_the_master_stops():
@@ -105,7 +131,7 @@ def test_commands_stop_the_drive_faults_and_the_master_stops():
     with pytest.raises(DriveFault, match="EMCY 0x8250"):
         for k in range(3, 20):
             exchange(drive, plant, master.open_period(k), master)
-    assert drive.power.state == "FAULT" and plant.node.drive.applied() == (0.0, False)
+    assert drive.power.state == "FAULT" and plant.stage.applied() == (0.0, False)
     exchange(drive, plant, master.stop())
     assert drive.power.state == "FAULT"  # stop never resets a fault
 
@@ -115,18 +141,21 @@ def test_stop_zeroes_torque_then_disables_and_a_later_sync_does_not_re_enable():
     exchange(drive, plant, master.open_period(0), master)
     exchange(drive, plant, master.command(0, 0.4))
     exchange(drive, plant, master.open_period(1), master)
-    assert plant.node.drive.command == pytest.approx(0.4)
+    assert plant.stage.command == pytest.approx(0.4)
     stop = master.stop()
     exchange(drive, plant, stop)
-    assert drive.power.state == "SWITCH ON DISABLED" and not plant.stage.enabled and drive.target == 0
+    assert drive.power.state == "SWITCH ON DISABLED" and plant.stage.state == DriveState.DISABLED
+    assert drive.target == 0
+    assert drive.done and drive.nmt_state == "STOPPED"  # the last stop frame ends the emulated drive's run
     exchange(drive, plant, [Frame(0x80, b"")] * 2)
-    assert drive.power.state == "SWITCH ON DISABLED" and plant.node.drive.applied() == (0.0, False)
+    assert drive.power.state == "SWITCH ON DISABLED" and plant.stage.applied() == (0.0, False)
 
 
 def test_torque_ceiling_of_the_controllers_own():
     drive, plant, _ = started()
     master = Cia402Master(NODE, counts_per_unit=1e5, torque_ceiling=0.25)
-    master.connect(DriveLink(drive, plant))
+    start(master, drive, plant)
+    assert master.torque_range == (-0.25, 0.25)
     (frame,) = master.command(0, 5.0)
     assert struct.unpack("<Hh", frame.data) == (0x0F, 250) and master.clamped == 1
     (frame,) = master.command(1, -0.1)
@@ -137,15 +166,17 @@ def test_torque_ceiling_of_the_controllers_own():
 
 def test_lost_tpdos_and_heartbeat_are_drive_silent():
     drive, plant, master = started()
-    _, fb = exchange(drive, plant, master.open_period(0), master)
-    assert fb is not None
-    master.check(plant.now + 0.1)
-    with pytest.raises(DriveSilent, match="no TPDO"):
-        master.check(plant.now + 1.0)
+    master.open_period(0)
+    answers, _ = exchange(drive, plant, [Frame(0x80, b"")])
     hb = Frame(0x700 + NODE, b"\x05")
-    master.on_frame(hb, 10.0)
+    for f in [hb, *answers]:
+        master.on_frame(f, 100.0)
+    master.check(100.25)  # heartbeat period 0.1 s: three may be missed; TPDO timeout 0.5 s
     with pytest.raises(DriveSilent, match="no heartbeat"):
-        master.check(10.35)
+        master.check(100.35)
+    master.on_frame(hb, 100.4)
+    with pytest.raises(DriveSilent, match="no TPDO"):
+        master.check(100.6)
 
 
 def test_drive_that_leaves_operational_is_a_fault():

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 from canopen.profiles.p402 import State402
 
-from hil.profiles.cia402.power import PowerState, PowerStateMachine, decode_statusword
+from hil.wire.profiles.cia402.power import PowerState, PowerStateMachine, decode_statusword
 
 S = PowerState
 

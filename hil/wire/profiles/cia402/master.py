@@ -1,15 +1,19 @@
 """The controller's side of a CiA 402 drive in cyclic synchronous torque, on ``canopen.BaseNode402``.
 
-Start-up is a conversation (SDO requests that block for their answers), which the library runs
-itself: :meth:`Cia402Master.connect` gets a :class:`FrameLink` (the bus in the rig's processes, an
-in-memory link to the emulated drive offline), runs a receive thread for the library while it lasts,
-and does, all through canopen's own calls:
+Start-up is a conversation (SDO requests that block for their answers), which the library runs itself
+on a thread that :meth:`Cia402Master.startup` starts. Its frames leave through ``cyclic`` and the
+answers come back through ``on_frame``, in a handshake (``cyclic`` waits until the conversation has sent
+its next request, waits for an answer or is done), so the loop is the same offline and on a bus and the
+start-up never depends on how threads are scheduled. All of it through canopen's own calls:
 
-1. NMT PRE-OPERATIONAL; SDO 0x1000 must say "CiA 402" (no answer: :class:`DriveSilent`);
+1. wait for the drive's heartbeat or boot-up (up to ``heartbeat_wait``; a drive without heartbeat is
+   then probed by SDO alone), NMT PRE-OPERATIONAL; SDO 0x1000 must say "CiA 402" (no answer:
+   :class:`DriveSilent`);
 2. refuse a drive in FAULT (0x6041), reporting 0x603F (:class:`DriveFault`);
 3. read the rated torque 0x6076 (the unit of 0x6071/0x6077) and the heartbeat period 0x1017;
 4. PDO mapping by SDO (``pdo.save()``): RPDO1 = controlword + target torque, TPDO1 = statusword +
-   torque actual, TPDO2 = position + velocity actual, all synchronous (transmission type 1), the rest off;
+   torque actual, TPDO2 = position + velocity actual, all synchronous (transmission type 1) on the
+   pre-defined COB-IDs, the other PDOs off;
 5. target torque 0 by SDO, ``op_mode = 'CYCLIC SYNCHRONOUS TORQUE'`` (checked by 0x6061);
 6. NMT OPERATIONAL; ``state = 'OPERATION ENABLED'`` (the library's walk of the state machine, over SDO
    because no SYNC runs yet, so the walk is the same in every mode and never depends on a timer).
@@ -17,9 +21,10 @@ and does, all through canopen's own calls:
 After that every period is frames only: ``open_period`` is the SYNC, ``on_frame`` decodes the two TPDOs
 through canopen's PDO maps into :class:`Feedback` (position = increments / counts per unit, torque =
 per mille x rated torque), ``command`` fills RPDO1 through the same maps. Safety: a torque ceiling of
-the controller's own (``torque_ceiling``, besides the INT16 range of 0x6071), an EMCY or a FAULT in the
-statusword or a drive that leaves OPERATION ENABLED -> :class:`DriveFault`; heartbeat or TPDOs overdue
--> :class:`DriveSilent`; ``stop`` (every exit path) = target torque 0, then disable voltage.
+the controller's own (``torque_ceiling``, besides the INT16 range of 0x6071), an EMCY, a FAULT in the
+statusword, a drive that leaves OPERATION ENABLED or NMT OPERATIONAL -> :class:`DriveFault`; heartbeat
+or TPDOs overdue -> :class:`DriveSilent`; ``stop`` (every exit path) = target torque 0, then disable
+voltage, then NMT STOPPED.
 """
 
 from __future__ import annotations
@@ -29,30 +34,23 @@ import logging
 import math
 import struct
 import threading
-import time
 from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import Protocol
 
 import canopen
 from canopen.profiles.p402 import BaseNode402
 from canopen.sdo import SdoAbortedError, SdoCommunicationError
 from canopen.sdo.constants import EXPEDITED, REQUEST_DOWNLOAD, SDO_STRUCT, SIZE_SPECIFIED
 
-from hil.profiles.cia402 import objects as od
-from hil.profiles.cia402.network import FrameNetwork
-from hil.profiles.cia402.power import SW_INTERNAL_LIMIT, PowerState, decode_statusword
-from hil.wire.profile import Clocking, DriveFault, DriveSilent, Feedback, Frame, MasterSide
+from hil.wire.frames import DriveState
+from hil.wire.profile import Clocking, DriveFault, DriveSilent, Feedback, Filters, Frame, MasterSide
+from hil.wire.profiles.cia402 import objects as od
+from hil.wire.profiles.cia402.network import FrameNetwork
+from hil.wire.profiles.cia402.power import SW_INTERNAL_LIMIT, PowerState, decode_statusword
 
 CW_ENABLE_OPERATION = 0x000F
 CW_DISABLE_VOLTAGE = 0x0000
-
-
-class FrameLink(Protocol):
-    """Where a start-up conversation goes: the bus (rig processes) or the emulated drive (offline)."""
-
-    def send(self, frame: Frame) -> None: ...
-    def recv(self, timeout: float) -> Frame | None: ...
+NMT_STOP = 0x02
 
 
 class Cia402Master(MasterSide):
@@ -64,72 +62,131 @@ class Cia402Master(MasterSide):
         self,
         node: int = 1,
         counts_per_unit: float = 1e5,
+        rated_torque: float = 1.0,
         torque_ceiling: float | None = None,
         eds: str | Path = od.EDS_PATH,
         tpdo_timeout: float = 0.5,
         sdo_timeout: float = 0.5,
+        heartbeat_wait: float = 10.0,
     ) -> None:
         if not 1 <= node <= 127:
             raise ValueError(f"cia402.node: a CANopen node id is 1..127, got {node!r}")
         if not counts_per_unit > 0:
             raise ValueError(f"cia402.counts_per_unit: must be > 0, got {counts_per_unit!r}")
+        if not (rated_torque > 0 and math.isfinite(rated_torque)):
+            raise ValueError(f"cia402.rated_torque: must be a finite number > 0, got {rated_torque!r}")
         if torque_ceiling is not None and not (torque_ceiling > 0 and math.isfinite(torque_ceiling)):
             raise ValueError(f"cia402.torque_ceiling: must be a finite number > 0, got {torque_ceiling!r}")
         self.node_id = node
         self.counts_per_unit = counts_per_unit
+        self.rated_torque = rated_torque  # expected; the drive's 0x6076 replaces it at start-up
         self.torque_ceiling = torque_ceiling
         self.tpdo_timeout = tpdo_timeout
-        self._link: FrameLink | None = None
+        self.heartbeat_wait = heartbeat_wait
+        self.stale_frames = 0
+        self.clamped = 0
+        self.faults: list[str] = []
+        self.heartbeat_period: float | None = None
+        self._lock = threading.Condition()
         self._outbox: list[Frame] = []
         self.net = FrameNetwork(self._send)
         self.node = BaseNode402(node, str(eds))
         self.node.sdo.RESPONSE_TIMEOUT = sdo_timeout
         self.net.add_node(self.node)
         self.node.emcy.add_callback(self._on_emcy)
-        self.rated_torque = 0.0  # scenario units per 1000 per mille, read from 0x6076
-        self.heartbeat_period: float | None = None
+        self._thread: threading.Thread | None = None
+        self._thread_done = False
+        self._startup_error: BaseException | None = None
+        self._waiting: str | None = None  # what the start-up thread waits for ("sdo", "heartbeat"): the loop's turn
+        self._step = "not begun"
         self._ready = False
         self._cycle: int | None = None
         self._got: set[int] = set()
         self._problem: DriveFault | None = None
         self._last_heartbeat: float | None = None
         self._last_tpdo: float | None = None
-        self.clamped = 0
-        self.faults: list[str] = []
+        self._now = 0.0
+        self._tpdo_cobs: dict[int, int] = {}
+
+    @property
+    def torque_range(self) -> tuple[float, float]:
+        """What 0x6071 carries (INT16 per mille of the rated torque), within the ceiling if one is set."""
+        lo = od.INT16[0] / od.PER_MILLE * self.rated_torque
+        hi = od.INT16[1] / od.PER_MILLE * self.rated_torque
+        if self.torque_ceiling is not None:
+            return max(lo, -self.torque_ceiling), min(hi, self.torque_ceiling)
+        return lo, hi
+
+    def can_filters(self) -> Filters:
+        n = self.node_id
+        ids = [od.EMCY_BASE + n, od.HEARTBEAT_BASE + n, od.SDO_TX_BASE + n, *(base + n for base in od.TPDO_BASE)]
+        return [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids]
+
+    def accepts(self, frame: Frame) -> bool:
+        if frame.is_extended_id:
+            return False
+        fid, n = frame.arbitration_id, self.node_id
+        return fid in (od.EMCY_BASE + n, od.HEARTBEAT_BASE + n, od.SDO_TX_BASE + n) or fid in self._tpdo_cobs
 
     # -- start-up ----------------------------------------------------------------------------------
-    def startup(self) -> Sequence[Frame]:
-        return ()  # the start-up is the conversation of connect()
+    def startup(self, now: float) -> Sequence[Frame]:
+        self._now = now
+        self._thread = threading.Thread(target=self._run_startup, name=f"cia402-startup-{self.node_id}", daemon=True)
+        self._thread.start()
+        return self.cyclic(now)
 
-    def connect(self, link: FrameLink, timeout: float = 10.0) -> None:
-        """The blocking start-up conversation (see the module docstring). Raises DriveSilent/DriveFault."""
-        self._link = link
-        stop = threading.Event()
-        pump = threading.Thread(target=self._pump, args=(link, stop), name="cia402-startup", daemon=True)
-        pump.start()
+    def ready(self, now: float) -> bool:
+        if self._startup_error is not None:
+            error, self._startup_error = self._startup_error, None
+            raise error
+        if self._thread_done:
+            self._ready = True
+        return self._ready
+
+    def waiting_for(self) -> str:
+        return f"an answer from the CiA 402 drive (node {self.node_id}) at start-up step {self._step!r}"
+
+    def cyclic(self, now: float) -> Sequence[Frame]:
+        """During start-up: the conversation's frames, once it has sent its next request, waits for an
+        answer or is done (the handshake); afterwards nothing (the master sends no heartbeat)."""
+        self._now = now
+        with self._lock:
+            if self._thread is not None and not self._thread_done:
+                self._lock.wait_for(lambda: self._outbox or self._waiting or self._thread_done, timeout=1.0)
+            out, self._outbox = self._outbox, []
+        return out
+
+    def _send(self, frame: Frame) -> None:
+        """canopen's Network sends here (the start-up thread)."""
+        with self._lock:
+            self._outbox.append(frame)
+            if frame.arbitration_id == od.SDO_RX_BASE + self.node_id and frame.data[:1] != b"\x80":
+                self._waiting = "sdo"  # every SDO request but an abort is answered
+            self._lock.notify_all()
+
+    def _run_startup(self) -> None:
         try:
             with _quiet_sdo_fallback_warnings():
                 self._converse()
+        except BaseException as exc:  # handed to the loop by ready()
+            self._startup_error = exc
         finally:
-            stop.set()
-            pump.join()
-            self._link = None
-        self._ready = True
-
-    def _pump(self, link: FrameLink, stop: threading.Event) -> None:
-        while not stop.is_set():
-            frame = link.recv(0.02)
-            if frame is not None and self.accepts(frame):
-                self.net.feed(frame, time.monotonic())
+            with self._lock:
+                self._thread_done = True
+                self._lock.notify_all()
 
     def _converse(self) -> None:
         node, n = self.node, self.node_id
+        self._step = f"the drive's heartbeat or boot-up (frame 0x{od.HEARTBEAT_BASE + n:03X})"
+        heard = self._wait_for_heartbeat(self.heartbeat_wait)
+        self._step = "NMT PRE-OPERATIONAL, SDO read of the device type 0x1000"
         node.nmt.state = "PRE-OPERATIONAL"
         try:
             device_type = node.sdo[od.DEVICE_TYPE].raw
         except SdoCommunicationError:
             raise DriveSilent(
-                f"no SDO answer from CANopen node {n} (read of 0x1000 timed out): is the drive "
+                f"no SDO answer from CANopen node {n} (read of 0x1000 timed out"
+                f"{'' if heard else f', and no heartbeat within {self.heartbeat_wait:g} s'}): is the drive "
                 "powered and on this bus, with this node id and bitrate?"
             ) from None
         if device_type & 0xFFFF != od.DEVICE_TYPE_402:
@@ -150,6 +207,7 @@ class Cia402Master(MasterSide):
             self.rated_torque = rated_mnm / 1000.0
             heartbeat_ms = node.sdo[od.HEARTBEAT_TIME].raw
             self.heartbeat_period = heartbeat_ms / 1000.0 if heartbeat_ms else None
+            self._step = "PDO mapping by SDO"
             self._map_pdos()
             node.sdo[od.TARGET_TORQUE].raw = 0
             node.op_mode = "CYCLIC SYNCHRONOUS TORQUE"  # BaseNode402 logs, not raises, when this fails
@@ -159,6 +217,7 @@ class Cia402Master(MasterSide):
                     f"CiA 402 drive (node {n}) did not switch to cyclic synchronous torque "
                     f"(0x6061 = {shown}, 0x6502 = 0x{node.sdo[od.SUPPORTED_DRIVE_MODES].raw:X})"
                 )
+            self._step = "NMT OPERATIONAL, enabling"
             node.nmt.state = "OPERATIONAL"
             try:
                 node.state = "OPERATION ENABLED"
@@ -172,6 +231,20 @@ class Cia402Master(MasterSide):
             raise DriveSilent(f"CiA 402 drive (node {n}) stopped answering SDO during start-up: {exc}") from None
         except SdoAbortedError as exc:
             raise DriveFault(f"CiA 402 drive (node {n}) refused an SDO request during start-up: {exc}") from None
+
+    def _wait_for_heartbeat(self, timeout: float) -> bool:
+        """A real master talks to a drive once it has booted: wait for its heartbeat (sends nothing)."""
+        with self._lock:
+            self._waiting = "heartbeat"
+            self._lock.notify_all()
+        try:
+            self.node.nmt.wait_for_heartbeat(timeout)
+            return True
+        except canopen.nmt.NmtError:
+            return False  # no heartbeat configured (0x1017 = 0)? SDO decides
+        finally:
+            with self._lock:
+                self._waiting = None
 
     def _map_pdos(self) -> None:
         node = self.node
@@ -190,8 +263,8 @@ class Cia402Master(MasterSide):
                     pdo.add_variable(index)
                 pdo.enabled = bool(objects)
                 pdo.trans_type = 1  # synchronous: every SYNC
-                if pdo.cob_id is None and pdo.predefined_cob_id is not None:
-                    pdo.cob_id = pdo.predefined_cob_id
+                if pdo.predefined_cob_id is not None:
+                    pdo.cob_id = pdo.predefined_cob_id  # the pre-defined connection set (can_filters lists it)
         node.rpdo.save()
         node.tpdo.save()
         for no in (1, 2):
@@ -199,18 +272,7 @@ class Cia402Master(MasterSide):
         self._rpdo = node.rpdo[1]
         self._tpdo_cobs = {node.tpdo[1].cob_id: 1, node.tpdo[2].cob_id: 2}
 
-    def ready(self) -> bool:
-        return self._ready
-
     # -- per period --------------------------------------------------------------------------------
-    def accepts(self, frame: Frame) -> bool:
-        if frame.is_extended_id:
-            return False
-        fid, n = frame.arbitration_id, self.node_id
-        return fid in (od.EMCY_BASE + n, od.HEARTBEAT_BASE + n, od.SDO_TX_BASE + n) or fid in getattr(
-            self, "_tpdo_cobs", {}
-        )
-
     def open_period(self, cycle: int) -> Sequence[Frame]:
         self._cycle = cycle
         self._got.clear()
@@ -223,7 +285,11 @@ class Cia402Master(MasterSide):
             if self._ready and frame.data and frame.data[0] & 0x7F != 5:
                 state = canopen.nmt.NMT_STATES.get(frame.data[0] & 0x7F, f"state {frame.data[0]}")
                 self._fail(f"CiA 402 drive (node {self.node_id}) left NMT OPERATIONAL: its heartbeat says {state}")
-        self._got_now = now
+        self._now = now
+        waited = {od.SDO_TX_BASE + self.node_id: "sdo", od.HEARTBEAT_BASE + self.node_id: "heartbeat"}.get(fid)
+        if waited is not None and waited == self._waiting:
+            with self._lock:
+                self._waiting = None  # the answer is in: the conversation's turn (cyclic waits for it)
         self.net.feed(frame, now)
         if self._problem is not None:
             problem, self._problem = self._problem, None
@@ -234,7 +300,9 @@ class Cia402Master(MasterSide):
         return None
 
     def _on_tpdo(self, pdo: canopen.pdo.PdoMap) -> None:
-        self._last_tpdo = self._got_now
+        self._last_tpdo = self._now
+        if 0 in self._got:
+            self.stale_frames += 1  # a second answer to a period already reported
         self._got.add(self._tpdo_cobs[pdo.cob_id])
 
     def _on_emcy(self, error: canopen.emcy.EmcyError) -> None:
@@ -269,7 +337,7 @@ class Cia402Master(MasterSide):
             velocity=t2[od.VELOCITY_ACTUAL].raw / cpu,
             applied_torque=torque_pm / od.PER_MILLE * self.rated_torque,
             saturated=bool(sw & SW_INTERNAL_LIMIT),
-            enabled=True,
+            state=DriveState.ENABLED,
             extra={"statusword": float(sw), "torque_actual_per_mille": float(torque_pm)},
         )
 
@@ -295,8 +363,9 @@ class Cia402Master(MasterSide):
         rpdo[od.TARGET_TORQUE].raw = per_mille
         return Frame(rpdo.cob_id, bytes(rpdo.data))
 
-    def stop(self) -> Sequence[Frame]:
-        """Zero torque, then disable voltage: by RPDO (for the next SYNC) and by SDO (at once, no SYNC needed)."""
+    def stop(self, cycle: int = 0) -> Sequence[Frame]:
+        """Zero torque, then disable voltage, by RPDO (for a next SYNC) and by SDO (at once, no SYNC
+        needed); last NMT STOPPED (no PDOs any more; the emulated drive ends its run there)."""
         frames: list[Frame] = []
         if self._ready:
             frames.append(self._rpdo_frame(CW_ENABLE_OPERATION, 0))
@@ -304,6 +373,7 @@ class Cia402Master(MasterSide):
         frames.append(self._sdo_download(od.CONTROLWORD, struct.pack("<H", CW_DISABLE_VOLTAGE)))
         if self._ready:
             frames.append(self._rpdo_frame(CW_DISABLE_VOLTAGE, 0))  # a later SYNC must not re-enable
+        frames.append(Frame(od.NMT, bytes([NMT_STOP, self.node_id])))
         return frames
 
     def _sdo_download(self, index: int, data: bytes) -> Frame:
@@ -325,15 +395,6 @@ class Cia402Master(MasterSide):
             )
         if self._last_tpdo is not None and now - self._last_tpdo > self.tpdo_timeout:
             raise DriveSilent(f"no TPDO from CiA 402 drive (node {self.node_id}) for {now - self._last_tpdo:.3g} s")
-
-    # -- plumbing ----------------------------------------------------------------------------------
-    def _send(self, frame: Frame) -> None:
-        if self._link is not None:
-            self._link.send(frame)
-        else:
-            self._outbox.append(frame)
-
-    _got_now = 0.0
 
 
 def _emcy_text(code: int) -> str:

@@ -10,8 +10,10 @@ on top (CiA 301 / CiA 402), which the library leaves to the application:
   stage is on disables the voltage (abort connection option 0x6007 = 2);
 - RPDO -> object dictionary; synchronous RPDOs (transmission type 0..240) are held and take effect at
   the next SYNC, asynchronous ones (254/255) at once; a short RPDO is not processed (EMCY 0x8210);
-- the SYNC consumer: a SYNC closes the running period (lockstep: ``PlantPort.advance_period``), applies
-  the held RPDOs, samples the encoder and sends the synchronous TPDOs (type n: every n-th SYNC);
+- the SYNC consumer: a SYNC opens the next period (``PlantPort.open_period``: in lockstep one period of
+  physics), applies the held RPDOs, samples the encoder and sends the synchronous TPDOs (type n: every
+  n-th SYNC). So the torque of an RPDO sent after SYNC k acts from SYNC k + 1 on, one period later than
+  canhil's own protocol, as on a real CiA 402 drive;
 - PDO remapping by SDO (0x1400..0x1BFF) is honoured: the maps are reloaded after the write;
 - faults: the power stage's command timeout (no RPDO carrying the target torque for the watchdog time
   while OPERATION ENABLED) latches FAULT, sends EMCY 0x8250 "RPDO timeout" with error register 0x11
@@ -19,6 +21,9 @@ on top (CiA 301 / CiA 402), which the library leaves to the application:
   "error reset" (code 0). Chosen over a heartbeat consumer (0x1016) because every master streams
   RPDOs in CST while few produce a heartbeat (canopen's Network does not), and it is the same
   command timeout as the rig's own drive.
+
+The run ends (``done``) when the master puts the node into NMT STOPPED, which the rig's master does last
+in its stop sequence (after zero torque and disable voltage); a drive only stops its PDOs there.
 
 Units: position 0x6064 in increments (encoder counts), velocity 0x606C in increments/s, torque
 0x6071/0x6077 in per mille of the rated torque 0x6076 (mNm; mN for a linear axis).
@@ -34,10 +39,10 @@ from pathlib import Path
 import canopen
 from canopen.sdo import SdoAbortedError
 
-from hil.profiles.cia402 import objects as od
-from hil.profiles.cia402.network import FrameNetwork
-from hil.profiles.cia402.power import CW_HALT, PowerState, PowerStateMachine
-from hil.wire.profile import Clocking, DriveSample, DriveSide, Frame, PlantPort
+from hil.wire.profile import Clocking, DriveSample, DriveSide, Filters, Frame, PlantPort
+from hil.wire.profiles.cia402 import objects as od
+from hil.wire.profiles.cia402.network import FrameNetwork
+from hil.wire.profiles.cia402.power import CW_HALT, PowerState, PowerStateMachine
 
 _ABORT_VALUE_RANGE = 0x06090030  # SDO abort: value range of parameter exceeded
 _OPERATIONAL = "OPERATIONAL"
@@ -72,7 +77,6 @@ class Cia402Drive(DriveSide):
         self._rpdo_by_cob: dict[int, canopen.pdo.PdoMap] = {}
         self._tpdo_last: dict[int, bytes] = {}
         self._reload = False
-        self._seen_sync = False
         self.syncs = 0
         self.target = 0  # 0x6071 [per mille], as last written
         self.mode = 0
@@ -81,6 +85,9 @@ class Cia402Drive(DriveSide):
         self._boot(application=True)
 
     # -- DriveSide ---------------------------------------------------------------------------------
+    def can_filters(self) -> Filters:
+        return None  # every frame: a master may move the RPDO COB-IDs (0x1400..0x1403 sub 1) at run time
+
     def accepts(self, frame: Frame) -> bool:
         if frame.is_extended_id:
             return False
@@ -97,7 +104,7 @@ class Cia402Drive(DriveSide):
         elif fid == od.NMT:
             self._on_nmt(frame)
         elif fid in self._rpdo_by_cob:
-            self._on_rpdo(self._rpdo_by_cob[fid], frame, now)
+            self._on_rpdo(self._rpdo_by_cob[fid], frame, plant.time)
         else:
             self.net.feed(frame, now)  # SDO server
         if self._reload:
@@ -156,6 +163,11 @@ class Cia402Drive(DriveSide):
             self._boot(application=cmd == 0x81)
             return
         self.net.feed(frame, self._now)
+        if self.nmt_state == "STOPPED":
+            self.done = True
+            self.exit_reason = "the master put the drive into NMT STOPPED"
+            if self._plant is not None:
+                self._plant.stage.disable()
         if was == _OPERATIONAL and self.nmt_state != _OPERATIONAL:
             self._held.clear()
             if self.power.state in (
@@ -212,10 +224,10 @@ class Cia402Drive(DriveSide):
             self._emcy(od.EMCY_SYNC_LENGTH, od.ERR_REG_GENERIC | od.ERR_REG_COMMUNICATION)
             self._reject(f"SYNC with {len(frame.data)} data bytes (expected 0 or 1): ignored")
             return
-        if self._seen_sync:
-            plant.advance_period()  # lockstep: the period this SYNC closes; realtime: nothing
-        self._seen_sync = True
-        cycle = self.syncs
+        # a CANopen SYNC carries no period number: lockstep opens the next one, realtime counts SYNCs
+        expected = plant.expected_period()
+        cycle = self.syncs if expected is None else expected
+        plant.open_period(cycle)  # lockstep: physics up to the start of this period; realtime: nothing
         self.syncs += 1
         self._check_stage()
         if self.nmt_state == _OPERATIONAL:
@@ -224,7 +236,7 @@ class Cia402Drive(DriveSide):
                 pdo = self._rpdo_by_cob.get(cob)
                 if pdo is not None:
                     self._apply_rpdo(pdo, data, received)
-        self._publish_sample(plant.sample(cycle))
+        self._publish_sample(plant.sample(cycle), plant)
         if self.nmt_state == _OPERATIONAL:
             self._send_tpdos(self.syncs)
 
@@ -258,7 +270,7 @@ class Cia402Drive(DriveSide):
             self._store(0x6061, mode)
         elif index == 0x6071:
             self.target = struct.unpack("<h", bytes(data[:2]))[0]
-            self._command_torque(self._now if self._rx_time is None else self._rx_time)
+            self._command_torque(self._stamp())
         elif 0x1400 <= index < 0x1C00:
             self._reload = True  # after the store: the maps are read back from the dictionary
 
@@ -269,7 +281,13 @@ class Cia402Drive(DriveSide):
             self._clear_fault()
         self._enter(before, after)
         if after == PowerState.OPERATION_ENABLED:
-            self._command_torque(self._now if self._rx_time is None else self._rx_time)
+            self._command_torque(self._stamp())
+
+    def _stamp(self) -> float:
+        """Plant time of the command being applied: an RPDO's reception, else now (SDO)."""
+        if self._rx_time is not None:
+            return self._rx_time
+        return self._plant.time if self._plant is not None else 0.0
 
     def _set_power(self, state: PowerState) -> None:
         before = self.power.state
@@ -330,9 +348,12 @@ class Cia402Drive(DriveSide):
     def _publish_state(self, saturated: bool = False) -> None:
         self._store(od.STATUSWORD, self.power.statusword(saturated=saturated, cyclic_mode=self.mode == od.MODE_CST))
 
-    def _publish_sample(self, s: DriveSample) -> None:
-        self._store(od.POSITION_ACTUAL, _wrap_int32(s.position_counts))
-        self._store(od.VELOCITY_ACTUAL, _clamp(s.velocity_counts, *od.INT32))
+    def _publish_sample(self, s: DriveSample, plant: PlantPort) -> None:
+        position, velocity = _wrap_int32(s.position_counts), _clamp(s.velocity_counts, *od.INT32)
+        if (position, velocity) != (s.position_counts, s.velocity_counts):
+            plant.reported(s.cycle, position, velocity)
+        self._store(od.POSITION_ACTUAL, position)
+        self._store(od.VELOCITY_ACTUAL, velocity)
         per_mille = round(s.applied_torque / self.rated_torque * od.PER_MILLE) if math.isfinite(s.applied_torque) else 0
         self._store(od.TORQUE_ACTUAL, _clamp(per_mille, *od.INT16))
         self._publish_state(saturated=s.saturated)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-EDS_PATH = Path(__file__).resolve().parents[3] / "dbc" / "canhil-cia402.eds"
+EDS_PATH = Path(__file__).resolve().parents[4] / "dbc" / "canhil-cia402.eds"
 
 NMT = 0x000
 SYNC = 0x080
