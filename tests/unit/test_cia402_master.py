@@ -183,3 +183,17 @@ def test_drive_that_leaves_operational_is_a_fault():
     _, _, master = started()
     with pytest.raises(DriveFault, match=r"left NMT OPERATIONAL.*PRE-OPERATIONAL"):
         master.on_frame(Frame(0x700 + NODE, b"\x7f"), 0.0)
+
+
+def test_profile_options_are_checked():
+    from hil.wire.profile import ProfileSettings
+    from hil.wire.profiles.cia402 import PROFILE
+
+    master = PROFILE.make_master(ProfileSettings(node=4, options={"torque_ceiling": "0.5", "rated_torque": 2.0}))
+    assert master.node_id == 4 and master.torque_range == (-0.5, 0.5)
+    drive = PROFILE.make_drive(ProfileSettings(options={"rated_torque": 2.0, "heartbeat_ms": 50}))
+    assert drive.node.sdo[0x6076].raw == 2000 and drive.node.sdo[0x1017].raw == 50
+    with pytest.raises(ValueError, match="cia402 option 'torque_limit': unknown"):
+        PROFILE.make_master(ProfileSettings(options={"torque_limit": 1.0}))
+    with pytest.raises(ValueError, match="cia402 option torque_ceiling: expected a float"):
+        PROFILE.make_master(ProfileSettings(options={"torque_ceiling": "lots"}))

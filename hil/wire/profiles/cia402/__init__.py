@@ -19,7 +19,8 @@ What the profile needs from the seam (``hil.wire.profile``) and how it fits:
   ``cyclic`` blocks briefly (a handshake with that thread, at most until the conversation's next request
   or answer wait), the one exception to "a side never blocks".
 - the emulated drive ends its run (``done``) on NMT STOPPED, the last frame of the master's ``stop``.
-- ``ProfileSettings.options``: ``rated_torque`` (0x6076 of the emulated drive, and the master's
+- ``ProfileSettings.options`` (a scenario's ``[profile.cia402]`` table, where the rig reads one):
+  ``rated_torque`` (0x6076 of the emulated drive, and the master's
   expectation before it reads 0x6076; default 1.0 Nm, so 1 per mille = 1 mNm), ``torque_ceiling`` (the
   controller's own limit), ``heartbeat_ms`` (0x1017, default the EDS's 100 ms); ``dbc`` overrides the EDS.
 """
@@ -36,7 +37,13 @@ from hil.wire.profiles.cia402.objects import EDS_PATH
 DEFAULT_NODE = 1
 
 
+OPTIONS = ("rated_torque", "torque_ceiling", "heartbeat_ms")
+
+
 def _option(settings: ProfileSettings, name: str, default: Any, kind: type) -> Any:
+    unknown = sorted(set(settings.options) - set(OPTIONS))
+    if unknown:
+        raise ValueError(f"cia402 option {unknown[0]!r}: unknown (known: {', '.join(OPTIONS)})")
     value = settings.options.get(name, default)
     if value is None:
         return None
