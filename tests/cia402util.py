@@ -6,8 +6,8 @@ import threading
 import time
 
 import can
-from hil.process.loop import MasterLoop, MemoryLink, VirtualClock
 
+from hil.process.loop import MasterLoop, MemoryLink, VirtualClock
 from hil.scenario import Scenario, scenarios_from_dict
 from hil.wire.profile import Frame
 from hil.wire.profiles.cia402.drive import Cia402Drive

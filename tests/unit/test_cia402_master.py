@@ -8,8 +8,8 @@ import time
 
 import numpy as np
 import pytest
-from hil.process.loop import LockstepClock, MasterLoop, MemoryLink, VirtualClock
 
+from hil.process.loop import LockstepClock, MasterLoop, MemoryLink, VirtualClock
 from hil.run.offline import run_offline
 from hil.scenario import load_scenarios
 from hil.wire.frames import DriveState
