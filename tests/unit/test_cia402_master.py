@@ -197,3 +197,23 @@ def test_profile_options_are_checked():
         PROFILE.make_master(ProfileSettings(options={"torque_limit": 1.0}))
     with pytest.raises(ValueError, match="cia402 option torque_ceiling: expected a float"):
         PROFILE.make_master(ProfileSettings(options={"torque_ceiling": "lots"}))
+
+
+def test_describe_decodes_the_drives_frames_without_talking_to_it():
+    """What hil monitor shows: decoded with the mapping start-up writes, before (and without) any start-up."""
+    drive, plant, master = started(drive={"watchdog_timeout": 0.05})
+    exchange(drive, plant, master.open_period(0))
+    exchange(drive, plant, master.command(0, 0.3))
+    for k in range(1, 6):
+        answers, _ = exchange(drive, plant, master.open_period(k))
+        exchange(drive, plant, master.command(k, 0.3))
+    monitor = Cia402Master(NODE, counts_per_unit=1e5)  # never started: sends nothing
+    assert all(monitor.accepts(f) for f in answers)
+    (n1, v1), (n2, v2) = (monitor.describe(f) for f in answers)
+    assert (n1, v1["state"], v1["torque"]) == ("TPDO1", "OPERATION ENABLED", pytest.approx(0.3))
+    assert n2 == "TPDO2" and v2["velocity"] == pytest.approx(0.3 * 4 * 0.01) and v2["position"] > 0
+    assert monitor.describe(Frame(0x700 + NODE, b"\x05")) == ("heartbeat", {"nmt": "OPERATIONAL"})
+    name, values = monitor.describe(Frame(0x80 + NODE, bytes.fromhex("5082110000000000")))
+    assert name == "EMCY" and values["errors"].startswith("0x8250") and "0x11" in values["errors"]
+    assert monitor.describe(Frame(0x80 + NODE, bytes(8)))[1]["errors"] == "none"
+    assert monitor._outbox == []

@@ -106,7 +106,10 @@ class Cia402Master(MasterSide):
         self._last_heartbeat: float | None = None
         self._last_tpdo: float | None = None
         self._now = 0.0
-        self._tpdo_cobs: dict[int, int] = {}
+        # the mapping start-up writes is the EDS's default one: known before start-up, for describe()
+        # (hil monitor, which never talks to the drive) and for the TPDOs the loop may see early
+        self.node.tpdo.read(from_od=True)
+        self._tpdo_cobs: dict[int, int] = {self.node.tpdo[n].cob_id: n for n in (1, 2)}
 
     @property
     def torque_range(self) -> tuple[float, float]:
@@ -383,6 +386,48 @@ class Cia402Master(MasterSide):
         SDO_STRUCT.pack_into(request, 0, command, index, 0)
         request[4 : 4 + len(data)] = data
         return Frame(od.SDO_RX_BASE + self.node_id, bytes(request))
+
+    def describe(self, frame: Frame) -> tuple[str, dict[str, float | str]]:
+        """A frame from the drive as ``hil monitor`` shows it: name and values, decoded with the PDO
+        mapping start-up writes (the EDS's) and the expected rated torque. No side effects."""
+        fid, n, data = frame.arbitration_id, self.node_id, bytes(frame.data)
+        if fid == od.HEARTBEAT_BASE + n and data:
+            state = data[0] & 0x7F
+            return "heartbeat", {"nmt": "BOOT-UP" if state == 0 else canopen.nmt.NMT_STATES.get(state, str(state))}
+        if fid == od.EMCY_BASE + n and len(data) == 8:
+            code, register = struct.unpack_from("<HB", data)
+            text = (
+                "none" if code & 0xFF00 == 0 else f"0x{code:04X} {_emcy_text(code)} (error register 0x{register:02X})"
+            )
+            return "EMCY", {"errors": text, "emcy_code": float(code)}
+        if fid == od.SDO_TX_BASE + n and len(data) == 8:
+            index, sub = struct.unpack_from("<HB", data, 1)
+            what = "abort" if data[0] == 0x80 else "response"
+            return "SDO " + what, {"object": f"0x{index:04X}:{sub:02X}", "raw": data[4:].hex()}
+        number = self._tpdo_cobs.get(fid)
+        if number is None:
+            return f"0x{fid:03X}", {"raw": data.hex()}
+        values, offset = {}, 0
+        for var in self.node.tpdo[number].map:
+            size = var.length // 8
+            if size and offset + size <= len(data):
+                values[var.index] = var.od.decode_raw(data[offset : offset + size])
+            offset += size
+        out: dict[str, float | str] = {}
+        if od.STATUSWORD in values:
+            sw = values[od.STATUSWORD]
+            out["state"] = str(decode_statusword(sw) or f"statusword 0x{sw:04X}")
+            out["statusword"] = float(sw)
+        if od.TORQUE_ACTUAL in values:
+            out["torque"] = values[od.TORQUE_ACTUAL] / od.PER_MILLE * self.rated_torque
+            out["torque_actual_per_mille"] = float(values[od.TORQUE_ACTUAL])
+        if od.POSITION_ACTUAL in values:
+            out["position"] = values[od.POSITION_ACTUAL] / self.counts_per_unit
+            out["position_increments"] = float(values[od.POSITION_ACTUAL])
+        if od.VELOCITY_ACTUAL in values:
+            out["velocity"] = values[od.VELOCITY_ACTUAL] / self.counts_per_unit
+            out["velocity_increments"] = float(values[od.VELOCITY_ACTUAL])
+        return f"TPDO{number}", out
 
     def check(self, now: float) -> None:
         if not self._ready:
