@@ -246,3 +246,25 @@ def test_killed_controller_trips_the_drives_command_timeout(tmp_path: Path, priv
     assert (0x8250, 0x11) in emcy, emcy
     result = read_json(tmp_path / "plant" / "plant.json")
     assert result["watchdog_trips"] >= 1 and result["final_state"] == "FAULT"
+
+
+def test_ctrl_c_stops_with_zero_torque_then_disable(tmp_path: Path, private_bus: str) -> None:
+    plant = plant_for(scenario())
+    drive = Cia402Drive(NODE)
+    rec = Recorder(open_bus(private_bus))
+    with DriveOnBus(open_bus(private_bus), drive, plant):
+        proc = controller(private_bus, tmp_path)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and drive.syncs < 100:
+            time.sleep(0.05)
+        assert drive.syncs >= 100 and drive.power.state == "OPERATION ENABLED"
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=60)
+        time.sleep(0.2)
+    frames = rec.stop()
+    assert proc.returncode == 130
+    assert sdo_writes_to(frames, 0x6071)[-1] == 0 and sdo_writes_to(frames, 0x6040)[-1] == 0x0000
+    sent = [f for f in frames if f.arbitration_id in (0x000, 0x080, 0x200 + NODE, 0x600 + NODE)]  # the master's
+    assert (sent[-1].arbitration_id, sent[-1].data) == (0x000, bytes([0x02, NODE]))
+    assert drive.power.state == "SWITCH ON DISABLED" and plant.stage.applied() == (0.0, False)
+    assert drive.done  # NMT STOPPED
