@@ -3,13 +3,10 @@
 As a simulator steps the same blocks whatever drives its clock, a mode here only picks a clock and a
 transport; the step is written once:
 
-============  ===========================  ======================================================
-mode          clock (master / drive)       transport
-============  ===========================  ======================================================
-offline       virtual / the drive's period  :class:`MemoryLink`: frames handed over in memory
-lockstep      none: SYNC (the opened period)  :class:`BusLink` over a python-can bus
-realtime      absolute wall deadlines        :class:`BusLink` over a python-can bus
-============  ===========================  ======================================================
+- offline: a virtual clock (time passes only while nothing is in flight); :class:`MemoryLink` hands
+  the master's frames to the drive side and its answers back;
+- lockstep: no clock, the opened periods are time (canhil: SYNC); :class:`BusLink` over python-can;
+- realtime: absolute wall-clock deadlines (:class:`WallClock`); :class:`BusLink` over python-can.
 
 :class:`MasterLoop` runs a profile's :class:`~hil.wire.profile.MasterSide` with a control law (offline
 and in the controller process); :class:`DriveLoop` feeds a profile's
@@ -142,6 +139,7 @@ class BusLink:
                     data=f.data,
                     is_extended_id=f.is_extended_id,
                     is_remote_frame=f.is_remote_frame,
+                    is_fd=f.is_fd,
                     dlc=f.dlc if f.is_remote_frame and f.dlc is not None else None,
                 )
             )
@@ -160,6 +158,7 @@ class BusLink:
                     msg.is_extended_id,
                     msg.is_remote_frame,
                     msg.dlc if msg.is_remote_frame else None,
+                    msg.is_fd,
                 )
             if remaining <= 0:
                 return None
@@ -413,7 +412,7 @@ class DriveLoop:
 
     def _peer_gone(self, now: float, t_start: float, last_rx: float) -> bool:
         if not self.plant.started and now - t_start > self.startup_timeout:
-            self.exit_reason = f"no controller opened a period within {self.startup_timeout:g} s"
+            self.exit_reason = f"{self.drive.waiting_for()} within {self.startup_timeout:g} s"
             return True
         if self.plant.started and now - last_rx > self.liveness_timeout:
             self.exit_reason = f"controller silent for {self.liveness_timeout:g} s"

@@ -106,12 +106,19 @@ class Frame:
     is_extended_id: bool = False
     is_remote_frame: bool = False
     dlc: int | None = None  # for RTR frames: the requested length
+    is_fd: bool = False  # CAN FD: up to 64 data bytes (moteus); classical CAN: up to 8
 
     def __post_init__(self) -> None:
+        # checked here, not only at the bus: offline must refuse what a bus would refuse
         if not 0 <= self.arbitration_id < (1 << (29 if self.is_extended_id else 11)):
             raise ValueError(
                 f"frame id 0x{self.arbitration_id:X} does not fit a "
                 f"{'29' if self.is_extended_id else '11'}-bit identifier"
+            )
+        if len(self.data) > (64 if self.is_fd else 8):
+            raise ValueError(
+                f"frame 0x{self.arbitration_id:X}: {len(self.data)} data bytes, more than "
+                f"{'CAN FD' if self.is_fd else 'classical CAN'} carries"
             )
 
 
@@ -241,6 +248,10 @@ class DriveSide(ABC):
         """Act on one frame addressed to the drive; return the frames to send in answer. May raise
         :class:`BusBusy` (e.g. another drive with this node id answers)."""
 
+    def waiting_for(self) -> str:
+        """What the drive waits for before its first period, for the timeout (e.g. "no SYNC from a controller")."""
+        return "no controller opened a period"
+
     def cyclic(self, plant: PlantPort, now: float) -> Sequence[Frame]:
         """Frames due at ``now`` on the drive's own clock (heartbeats, cyclic estimates). Called on every
         pass of the loop; return () when nothing is due."""
@@ -284,8 +295,8 @@ class MasterSide(ABC):
         """Start-up done: the drive is ours, enabled or enabling, and may receive torque."""
 
     def waiting_for(self) -> str:
-        """What start-up is waiting for, for the timeout message (e.g. "a drive heartbeat (frame 0x701)")."""
-        return "an answer from the drive"
+        """What start-up waits for, for the timeout message (e.g. "no drive heartbeat (frame 0x701)")."""
+        return "no answer from the drive"
 
     def cyclic(self, now: float) -> Sequence[Frame]:
         """Frames due at ``now`` on the master's own clock (heartbeats); called on every pass of the loop."""
