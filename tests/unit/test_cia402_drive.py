@@ -143,3 +143,10 @@ def test_tpdo_values_in_drive_units(rig):
     assert vel == round(0.2 * 10 * 0.01 * 1e5)
     # a t^2 / 2 = 100 increments, within the plant's semi-implicit Euler error (a h t / 2 = 1 increment)
     assert abs(pos - 0.5 * 0.2 * (10 * 0.01) ** 2 * 1e5) <= 1
+
+
+def test_waiting_for_names_the_sync_and_the_drives_state(rig):
+    drive, _ = rig
+    assert (
+        drive.waiting_for() == f"no SYNC from a CANopen master (node {NODE} is NMT PRE-OPERATIONAL, SWITCH ON DISABLED)"
+    )

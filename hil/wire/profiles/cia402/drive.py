@@ -111,6 +111,9 @@ class Cia402Drive(DriveSide):
             self._load_pdo_maps()
         return self._drain()
 
+    def waiting_for(self) -> str:
+        return f"no SYNC from a CANopen master (node {self.node_id} is NMT {self.nmt_state}, {self.power.state})"
+
     def cyclic(self, plant: PlantPort, now: float) -> Sequence[Frame]:
         self._plant, self._now = plant, now
         self._check_stage()

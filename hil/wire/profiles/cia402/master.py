@@ -147,7 +147,7 @@ class Cia402Master(MasterSide):
         return self._ready
 
     def waiting_for(self) -> str:
-        return f"an answer from the CiA 402 drive (node {self.node_id}) at start-up step {self._step!r}"
+        return f"no answer from the CiA 402 drive (node {self.node_id}) at start-up step {self._step!r}"
 
     def cyclic(self, now: float) -> Sequence[Frame]:
         """During start-up: the conversation's frames, once it has sent its next request, waits for an
