@@ -128,19 +128,21 @@ def _enable(network, node):
     node.op_mode = "CYCLIC SYNCHRONOUS TORQUE"
 
 
-@pytest.mark.parametrize("drive_and_master", [0.1], indirect=True)
+@pytest.mark.parametrize("drive_and_master", [0.5], indirect=True)  # 50 SYNC periods without an RPDO
 def test_rpdo_timeout_faults_with_emcy_and_the_library_resets_it(drive_and_master):
     """RPDOs stop while SYNC goes on: the command timeout trips, EMCY 0x8250 and FAULT; reset_from_fault()
     (the library's own path: controlword 0x80 edge, then the walk to OPERATION ENABLED) recovers."""
     _, plant, network, node = drive_and_master
     _enable(network, node)
     node.rpdo[1][0x6071].raw = 300
-    time.sleep(0.2)
+    deadline = time.monotonic() + 10  # a guard against hanging only (threads on a loaded host)
+    while plant.stage.command != pytest.approx(0.3) and time.monotonic() < deadline:
+        time.sleep(0.02)
     assert plant.stage.state == DriveState.ENABLED and plant.stage.command == pytest.approx(0.3)
 
     node.emcy.reset()
     node.rpdo[1].stop()  # the controller "hangs": no more RPDOs, the SYNC producer keeps running
-    emcy = node.emcy.wait(0x8250, timeout=3.0)
+    emcy = node.emcy.wait(0x8250, timeout=10.0)
     assert emcy is not None and emcy.code == 0x8250 and emcy.register & 0x10  # communication error
     node.check_statusword()
     assert node.state == "FAULT"

@@ -186,7 +186,7 @@ class Cia402Drive(DriveSide):
         self._reload = False
         self.node.rpdo.read()
         self.node.tpdo.read()
-        self._rpdo_by_cob = {m.cob_id: m for m in self.node.rpdo.map.values() if m.enabled}
+        self._rpdo_by_cob = {m.cob_id: m for m in self.node.rpdo.values() if m.enabled}
         self._tpdo_last.clear()
 
     def _on_rpdo(self, pdo: canopen.pdo.PdoMap, frame: Frame, now: float) -> None:
@@ -244,7 +244,7 @@ class Cia402Drive(DriveSide):
             self._send_tpdos(self.syncs)
 
     def _send_tpdos(self, sync_count: int) -> None:
-        for no, pdo in self.node.tpdo.map.items():
+        for no, pdo in self.node.tpdo.items():
             if not pdo.enabled or pdo.trans_type is None or 241 <= pdo.trans_type <= 251:
                 continue
             for var in pdo.map:

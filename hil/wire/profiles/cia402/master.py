@@ -79,8 +79,8 @@ class Cia402Master(MasterSide):
             raise ValueError(f"cia402.torque_ceiling: must be a finite number > 0, got {torque_ceiling!r}")
         self.node_id = node
         self.counts_per_unit = counts_per_unit
-        self.rated_torque = rated_torque  # expected; the drive's 0x6076 replaces it at start-up
         self.torque_ceiling = torque_ceiling
+        self._set_rated_torque(rated_torque)  # expected; the drive's 0x6076 replaces it at start-up
         self.tpdo_timeout = tpdo_timeout
         self.heartbeat_wait = heartbeat_wait
         self.stale_frames = 0
@@ -111,14 +111,15 @@ class Cia402Master(MasterSide):
         self.node.tpdo.read(from_od=True)
         self._tpdo_cobs: dict[int, int] = {self.node.tpdo[n].cob_id: n for n in (1, 2)}
 
-    @property
-    def torque_range(self) -> tuple[float, float]:
-        """What 0x6071 carries (INT16 per mille of the rated torque), within the ceiling if one is set."""
-        lo = od.INT16[0] / od.PER_MILLE * self.rated_torque
-        hi = od.INT16[1] / od.PER_MILLE * self.rated_torque
+    def _set_rated_torque(self, rated_torque: float) -> None:
+        """The unit of 0x6071/0x6077, and with it what the wire carries (INT16 per mille of it), within the
+        controller's own ceiling if one is set: the ``torque_range`` the controller clamps to."""
+        self.rated_torque = rated_torque
+        lo = od.INT16[0] / od.PER_MILLE * rated_torque
+        hi = od.INT16[1] / od.PER_MILLE * rated_torque
         if self.torque_ceiling is not None:
-            return max(lo, -self.torque_ceiling), min(hi, self.torque_ceiling)
-        return lo, hi
+            lo, hi = max(lo, -self.torque_ceiling), min(hi, self.torque_ceiling)
+        self.torque_range = (lo, hi)
 
     def can_filters(self) -> Filters:
         n = self.node_id
@@ -207,7 +208,7 @@ class Cia402Master(MasterSide):
             rated_mnm = node.sdo[od.RATED_TORQUE].raw
             if rated_mnm <= 0:
                 raise DriveFault(f"CiA 402 drive (node {n}) reports a rated torque 0x6076 of {rated_mnm} mNm")
-            self.rated_torque = rated_mnm / 1000.0
+            self._set_rated_torque(rated_mnm / 1000.0)
             heartbeat_ms = node.sdo[od.HEARTBEAT_TIME].raw
             self.heartbeat_period = heartbeat_ms / 1000.0 if heartbeat_ms else None
             self._step = "PDO mapping by SDO"
@@ -259,7 +260,7 @@ class Cia402Master(MasterSide):
             ("tx", 2): (od.POSITION_ACTUAL, od.VELOCITY_ACTUAL),
         }
         for kind, pdos in (("rx", node.rpdo), ("tx", node.tpdo)):
-            for no, pdo in pdos.map.items():
+            for no, pdo in pdos.items():
                 pdo.clear()
                 objects = wanted.get((kind, no), ())
                 for index in objects:
@@ -306,7 +307,9 @@ class Cia402Master(MasterSide):
         self._last_tpdo = self._now
         if 0 in self._got:
             self.stale_frames += 1  # a second answer to a period already reported
-        self._got.add(self._tpdo_cobs[pdo.cob_id])
+        number = self._tpdo_cobs.get(pdo.cob_id) if pdo.cob_id is not None else None
+        if number is not None:
+            self._got.add(number)
 
     def _on_emcy(self, error: canopen.emcy.EmcyError) -> None:
         if error.code & 0xFF00 == 0:

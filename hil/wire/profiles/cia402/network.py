@@ -17,10 +17,11 @@ import canopen
 from hil.wire.profile import Frame
 
 
-class PeriodicFrame:
-    """What ``Network.send_periodic`` returns (the interface of canopen's PeriodicMessageTask)."""
+class PeriodicFrame(canopen.network.PeriodicMessageTask):
+    """What ``Network.send_periodic`` returns: canopen's PeriodicMessageTask, sent by the owner's clock."""
 
     def __init__(self, owner: FrameNetwork, can_id: int, data: bytes | None, period: float, remote: bool) -> None:
+        # not super().__init__: that starts a python-can task on a bus; here the owner sends it (due())
         self.owner = owner
         self.can_id = can_id
         self.data = bytes(data or b"")
