@@ -19,6 +19,11 @@ What the profile needs from the seam (``hil.wire.profile``) and how it fits:
   ``cyclic`` blocks briefly (a handshake with that thread, at most until the conversation's next request
   or answer wait), the one exception to "a side never blocks".
 - the emulated drive ends its run (``done``) on NMT STOPPED, the last frame of the master's ``stop``.
+- ``MasterSide.describe(frame)`` (what ``hil monitor`` uses where a profile has it) decodes heartbeat,
+  EMCY, SDO answers and the TPDOs with the mapping start-up writes (the EDS default), sending nothing.
+- In realtime a TPDO that comes after the next SYNC counts for the period then open: CANopen PDOs carry
+  no period number (the drive answers every SYNC in lockstep, so lockstep and offline are exact).
+- one line in :data:`hil.wire.profile.BUILTIN` (and the pyproject entry point).
 - ``ProfileSettings.options`` (a scenario's ``[profile.cia402]`` table, where the rig reads one):
   ``rated_torque`` (0x6076 of the emulated drive, and the master's
   expectation before it reads 0x6076; default 1.0 Nm, so 1 per mille = 1 mNm), ``torque_ceiling`` (the
