@@ -97,6 +97,7 @@ class Cia402Master(MasterSide):
         self._thread: threading.Thread | None = None
         self._thread_done = False
         self._startup_error: BaseException | None = None
+        self._heartbeats = 0  # heartbeats (and boot-ups) heard
         self._waiting: str | None = None  # what the start-up thread waits for ("sdo", "heartbeat"): the loop's turn
         self._step = "not begun"
         self._ready = False
@@ -237,18 +238,15 @@ class Cia402Master(MasterSide):
             raise DriveFault(f"CiA 402 drive (node {n}) refused an SDO request during start-up: {exc}") from None
 
     def _wait_for_heartbeat(self, timeout: float) -> bool:
-        """A real master talks to a drive once it has booted: wait for its heartbeat (sends nothing)."""
+        """A real master talks to a drive once it has booted: wait for its heartbeat (sends nothing).
+        Counted under the handshake's lock, so a heartbeat that comes before the wait starts is not missed."""
         with self._lock:
+            before = self._heartbeats
             self._waiting = "heartbeat"
             self._lock.notify_all()
-        try:
-            self.node.nmt.wait_for_heartbeat(timeout)
-            return True
-        except canopen.nmt.NmtError:
-            return False  # no heartbeat configured (0x1017 = 0)? SDO decides
-        finally:
-            with self._lock:
-                self._waiting = None
+            heard = self._lock.wait_for(lambda: self._heartbeats != before, timeout)
+            self._waiting = None
+        return heard  # False: no heartbeat configured (0x1017 = 0)? SDO decides
 
     def _map_pdos(self) -> None:
         node = self.node
@@ -290,11 +288,20 @@ class Cia402Master(MasterSide):
                 state = canopen.nmt.NMT_STATES.get(frame.data[0] & 0x7F, f"state {frame.data[0]}")
                 self._fail(f"CiA 402 drive (node {self.node_id}) left NMT OPERATIONAL: its heartbeat says {state}")
         self._now = now
-        waited = {od.SDO_TX_BASE + self.node_id: "sdo", od.HEARTBEAT_BASE + self.node_id: "heartbeat"}.get(fid)
-        if waited is not None and waited == self._waiting:
+        # the handshake: once the answer the start-up thread waits for is in, it is the thread's turn
+        # (cyclic waits for it). An SDO answer is marked before it is fed (the thread may send its next
+        # request as soon as it has it), a heartbeat after (the thread counts heartbeats).
+        if fid == od.SDO_TX_BASE + self.node_id:
             with self._lock:
-                self._waiting = None  # the answer is in: the conversation's turn (cyclic waits for it)
+                if self._waiting == "sdo":
+                    self._waiting = None
         self.net.feed(frame, now)
+        if fid == od.HEARTBEAT_BASE + self.node_id:
+            with self._lock:
+                self._heartbeats += 1
+                if self._waiting == "heartbeat":
+                    self._waiting = None
+                self._lock.notify_all()
         if self._problem is not None:
             problem, self._problem = self._problem, None
             raise problem
