@@ -20,6 +20,7 @@ examples:
   hil plant scenarios/windup.toml --bus socketcan:vcan0 --mode realtime   emulator alone
   hil controller scenarios/windup.toml --bus pcan:PCAN_USBBUS1 --mode realtime   against a drive
   hil vcan exec -- pytest -m vcan                    SocketCAN even where the kernel has none
+  hil identify scenarios/identify.toml --dry-run     the identification programme, nothing moves
 
 bus specs: INTERFACE:CHANNEL[,key=value...], e.g. socketcan:vcan0, unixcan:rig, virtual:x,
   pcan:PCAN_USBBUS1,bitrate=500000. Default: socketcan:vcan0 where it is up, otherwise unixcan:canhil
@@ -107,6 +108,9 @@ def build_parser() -> argparse.ArgumentParser:
         replay.register(sub)
     except ImportError:  # pragma: no cover
         pass
+    from hil.run import identify
+
+    identify.register(sub)
     return ap
 
 

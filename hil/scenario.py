@@ -16,6 +16,7 @@ Layout::
     [metrics]    signal ("position" | "velocity"), settle_band, steady_window, rest_velocity,
                  table (the figures of the comparison table, names as in hil.metrics.METRICS)
     [realtime]   wait ("sleep" | "hybrid"), spin_us, start_delay
+    [identify]   the identification programme and its safety envelope (controller.identification.settings)
     [[variant]]  name = "...", then any of the tables above, overriding the base
 """
 
@@ -33,7 +34,7 @@ from hil.config import ConfigError, Section
 from plant_emulator.drive import DriveParams
 from plant_emulator.mechanics import MechanicsParams
 
-_TOP_LEVEL = ("scenario", "plant", "drive", "controller", "reference", "metrics", "realtime", "variant")
+_TOP_LEVEL = ("scenario", "plant", "drive", "controller", "reference", "metrics", "realtime", "identify", "variant")
 _VARIANT_NAME = re.compile(r"^[A-Za-z0-9_.=+\- ]{1,64}$")
 
 
@@ -195,7 +196,7 @@ def _build(raw: dict[str, Any], variant: str, vdesc: str, source: Path | None) -
         start_delay=r.number("start_delay", 0.2, min=0, max=10),
     )
     r.done()
-    root.done(ignore=["variant"])
+    root.done(ignore=["variant", "identify"])  # [identify] is read by `hil identify` (hil/run/identify.py)
 
     scn = Scenario(
         name=name, variant=variant, description=vdesc or description, duration=duration,

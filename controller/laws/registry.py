@@ -272,8 +272,12 @@ def build_law(section: Section, dt: float) -> ControlLaw:
     """The law of ``[controller]``: ``law`` selects the builder, ``compensation`` adds compensators."""
     if not dt > 0:
         raise ConfigError(f"dt: must be > 0, got {dt!r}")
-    name = section.choice("law", sorted(LAWS))
-    law = LAWS[name](section, dt)
+    # the programme laws of `hil identify` are imported here: they build on this package (no cycle)
+    from controller.identification.laws import PROGRAMME_LAWS
+
+    laws = {**LAWS, **PROGRAMME_LAWS}
+    name = section.choice("law", sorted(laws))
+    law = laws[name](section, dt)
     compensators = compensators_from_section(section, dt)
     section.done()
     return CompensatedLaw(law, compensators) if compensators else law

@@ -57,6 +57,7 @@ class RunRequest:
     bus_log: bool = True
     rt_priority: int = 0
     duration: float | None = None              # override the scenario's duration
+    emulator: bool = True                      # False: only the controller, against a real drive on the bus
 
 
 @dataclass
@@ -228,7 +229,8 @@ def _run_bus_variant(scn: Scenario, folder: Path, recording_id: str, req: RunReq
     problems: list[str] = []
     interrupted = False
     try:
-        for role in ("plant", "controller"):  # the drive first: the controller waits for its heartbeat
+        roles = ("plant", "controller") if req.emulator else ("controller",)
+        for role in roles:  # the drive first: the controller waits for its heartbeat
             procs[role] = subprocess.Popen(
                 node_command(role, scn, req, bus, folder, recording_id, names, first),
                 stdout=logs[role], stderr=subprocess.STDOUT, env=env, start_new_session=True)

@@ -1,0 +1,78 @@
+"""The static friction map from a velocity staircase (pure numpy/scipy).
+
+At a constant velocity the force the drive applies equals the friction force, so each plateau of the
+staircase gives one point (v, F_ss(v)) of the Stribeck curve. The map fitted is the one of the LuGre
+model's steady state (Canudas de Wit et al. 1995, eq. (5); exponent delta as in Olsson et al. 1998):
+
+    F_ss(v) = sgn(v) [Fc + (Fs - Fc) exp(-|v / vs|^delta)] + sigma2 v
+
+by least squares over both directions. A Lorentzian (Armstrong-Hélouvry 1991) or Tustin curve is not
+assumed; the free exponent lets the exponential form follow either closely over the measured speeds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controller.identification.fit_data import Series
+from controller.identification.fit_stats import FitResult, nonlinear_fit
+
+NAMES = ("Fc", "Fs", "vs", "delta", "sigma2")
+
+
+def stribeck(v: np.ndarray, Fc: float, Fs: float, vs: float, delta: float, sigma2: float) -> np.ndarray:
+    v = np.asarray(v, dtype=float)
+    return np.sign(v) * (Fc + (Fs - Fc) * np.exp(-(np.abs(v / vs) ** delta))) + sigma2 * v
+
+
+def plateau_means(data: Series, plateaus, window: float = 0.4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(mean velocity, mean applied force, standard deviation of the force) over the last ``window`` of
+    each plateau (the loop and the contact have settled by then)."""
+    vs, fs, sd = [], [], []
+    for p in plateaus:
+        a = data.index(p.end - window * (p.end - p.start))
+        b = data.index(p.end)
+        if b - a < 2 or b > len(data.u):
+            raise ValueError(
+                f"staircase: the plateau at {p.speed:g} ({p.start:g}..{p.end:g} s) is not in the "
+                f"trace of {len(data.u)} periods"
+            )
+        vs.append(float(np.mean(data.v[a:b])))
+        fs.append(float(np.mean(data.u[a:b])))
+        sd.append(float(np.std(data.u[a:b])))
+    return np.array(vs), np.array(fs), np.array(sd)
+
+
+def _initial(v: np.ndarray, F: np.ndarray) -> list[np.ndarray]:
+    speed, mag = np.abs(v), np.abs(F)
+    order = np.argsort(speed)
+    fast = order[-max(3, len(order) // 4) :]
+    sigma2, Fc = np.polyfit(speed[fast], mag[fast], 1)
+    sigma2, Fc = max(float(sigma2), 0.0), max(float(Fc), 1e-9)
+    Fs = max(float(mag.max()), Fc * 1.001)
+    excess = mag - (Fc + sigma2 * speed)
+    below = speed[excess < (Fs - Fc) / np.e]
+    vs = float(below.min()) if len(below) else float(np.median(speed))
+    return [np.array([Fc, Fs, vs, d, sigma2]) for d in (2.0, 1.0, 0.7)]
+
+
+def fit_static_map(v: np.ndarray, F: np.ndarray) -> FitResult:
+    """Least squares for (Fc, Fs, vs, delta, sigma2) from plateau points of both signs."""
+    v, F = np.asarray(v, dtype=float), np.asarray(F, dtype=float)
+    if len(v) < 6:
+        raise ValueError(f"static map: need at least 6 plateaus, got {len(v)}")
+
+    def residuals(p: np.ndarray) -> np.ndarray:
+        return stribeck(v, *p) - F
+
+    lower = [0.0, 0.0, 1e-12, 0.2, 0.0]
+    upper = [np.inf, np.inf, np.inf, 10.0, np.inf]
+    best = None
+    for p0 in _initial(v, F):
+        p0 = np.clip(p0, np.array(lower) + 1e-15, upper)
+        res = nonlinear_fit(residuals, p0, NAMES, bounds=(lower, upper))
+        if best is None or res.extra["cost"] < best.extra["cost"]:
+            best = res
+    assert best is not None
+    best.extra["v"], best.extra["F"] = v, F
+    return best

@@ -1,0 +1,313 @@
+"""``hil identify SCENARIO``: identify the inertia and LuGre friction of an axis, and hand them to the emulator.
+
+The programme (controller.identification.programme) runs as scenario variants through the ordinary
+runner (hil.run.runner.run): offline, or lockstep/realtime over a bus against the scenario's emulated
+drive (started here, as ``hil run`` does) or against a real drive (``--no-emulator``). Two stages: the
+relay and the break-away ramps first (their inertia and break-away force set the velocity loop's gain and
+the pre-sliding torques), then the velocity staircase and the pre-sliding steps. Each stage is a run
+folder OUT/stage1, OUT/stage2 with its programme.toml, traces and bus.log; OUT/bus.log is both logs in
+order. The fit reads only what the controller saw on the bus (encoder position and velocity, the
+applied torque the drive reports), so ``--from-log OUT/bus.log`` (or a ``candump -l`` of the same
+programme on a real bus) gives the same parameters without touching a bus.
+
+Writes OUT/identified.toml (the input scenario with [plant] replaced by the identified axis),
+OUT/summary.json (every parameter with its 95 % interval) and OUT/*.png (data against the fit).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import math
+import shutil
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controller.identification.fit_data import Series
+from controller.identification.programme import STAGE1, STAGE2, Experiment, describe, plan
+from controller.identification.settings import IdentifySettings, read_settings
+from hil.config import ConfigError, Section
+from hil.log.rerun_log import LiveSpec, add_rerun_argument
+from hil.run.identify_fit import Identified, IdentifyError, fit_programme, fit_stage_one
+from hil.scenario import Scenario, load_scenarios
+from hil.wire.protocol import DEFAULT_DBC
+
+MODES = ("offline", "lockstep", "realtime")
+PROFILES = ("canhil",)  # drive profiles the runner reaches on this branch (the profile seam adds more)
+ABORT_REASONS = {1: "it would leave identify.travel", 2: "it would exceed identify.torque_ceiling"}
+
+
+@dataclass
+class IdentifyRequest:
+    scenario: Path
+    mode: str = "lockstep"
+    bus: str | None = None
+    out_dir: Path | None = None
+    dry_run: bool = False
+    emulator: bool = True
+    from_log: Path | None = None
+    profile: str | None = None
+    node: int | None = None
+    rerun: LiveSpec = field(default_factory=lambda: LiveSpec(mode="off"))
+    dbc: Path = DEFAULT_DBC
+
+
+@dataclass
+class IdentifyOutcome:
+    out_dir: Path | None
+    settings: IdentifySettings
+    experiments: list[Experiment]
+    identified: Identified | None = None
+    truth: dict[str, float] | None = None
+    data: dict[str, Series] = field(default_factory=dict)
+
+
+def load_programme_scenario(path: Path) -> tuple[dict[str, Any], Scenario, IdentifySettings]:
+    """The raw file, its base configuration as a Scenario and its [identify] settings."""
+    scn = load_scenarios(path)[0]  # validates the whole file first
+    raw = tomllib.loads(path.read_text())
+    base = {k: v for k, v in raw.items() if k != "variant"}
+    from hil.scenario import scenarios_from_dict
+
+    base_scn = scenarios_from_dict(base, source=path)[0]
+    settings = read_settings(raw.get("identify"), f"{path}: identify")
+    del scn
+    return raw, base_scn, settings
+
+
+def programme_dict(raw: dict[str, Any], experiments: list[Experiment]) -> dict[str, Any]:
+    """A scenario file whose variants are the experiments (the base's plant, drive and rate stay)."""
+    base = copy.deepcopy({k: v for k, v in raw.items() if k != "variant"})
+    base["scenario"] = {**base["scenario"], "duration": experiments[0].duration}
+    base["scenario"]["description"] = "identification programme (written by hil identify)"
+    base["controller"] = {"law": "open_loop"}
+    base["reference"] = {"kind": "constant", "value": 0.0}
+    base["metrics"] = {"signal": "velocity", "table": ["rms_error", "saturated_frac"]}
+    base["variant"] = [
+        {"name": e.name, "description": e.purpose, "scenario": {"duration": e.duration}, "controller": e.law}
+        for e in experiments
+    ]
+    return base
+
+
+def _series_from_folder(folder: Path, dt: float, name: str) -> Series:
+    from hil.log.trace import load_trace
+
+    path = folder / "controller.npz"
+    if not path.exists():
+        raise IdentifyError(f"experiment {name}: no controller trace in {folder}")
+    tr = load_trace(path)
+    aborted = tr.get("law_aborted")
+    if aborted is not None and np.any(aborted > 0):
+        k = int(np.argmax(aborted > 0))
+        reason = ABORT_REASONS.get(int(aborted[k]), "of the safety envelope")
+        raise IdentifyError(
+            f"experiment {name} was aborted to zero torque at t = {k * dt:.3f} s because "
+            f"{reason} (position {tr['position'][k]:.6g}); adjust [identify] and run again"
+        )
+    keep = np.isfinite(tr["position"])
+    if not keep.all():
+        raise IdentifyError(
+            f"experiment {name}: {int((~keep).sum())} sample(s) missing in the trace "
+            "(overruns or lost feedback); fit from a complete run"
+        )
+    return Series.from_samples(dt, tr["position"], tr["velocity"], tr["applied"])
+
+
+def _run_stage(
+    req: IdentifyRequest, raw: dict, experiments: list[Experiment], folder: Path, dt: float, echo
+) -> dict[str, Series]:
+    from hil.run.runner import RunRequest, format_table, run
+
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "programme.toml"
+    from hil.run.toml_out import dumps
+
+    path.write_text(dumps(programme_dict(raw, experiments), "identification programme written by hil identify"))
+    result = run(
+        RunRequest(
+            scenario=path,
+            mode=req.mode,
+            bus=req.bus,
+            out_dir=folder,
+            rerun=req.rerun,
+            dbc=req.dbc,
+            emulator=req.emulator,
+        ),
+        echo=echo,
+    )
+    echo(format_table(result))
+    if result.interrupted:
+        raise KeyboardInterrupt
+    if not result.ok:
+        problems = "; ".join(p for v in result.variants for p in v.problems)
+        raise IdentifyError(f"the programme's run in {folder} failed: {problems}")
+    from hil.process.runtime import slug
+
+    return {e.name: _series_from_folder(folder / slug(e.name), dt, e.name) for e in experiments}
+
+
+def series_from_log(log: Path, dbc: Path, experiments: list[Experiment], scn: Scenario) -> dict[str, Series]:
+    """Cut a bus log of the programme into its experiments (each starts at SYNC 0) and decode them."""
+    from hil.log.replay import ReplayError, decode_log
+
+    try:
+        msgs, _, _ = decode_log(log, dbc)
+    except ReplayError as exc:
+        raise ConfigError(f"--from-log: {exc}") from exc
+    for name in ("Sync", "EncoderFb", "DriveStatus"):
+        if name not in msgs:
+            raise ConfigError(f"--from-log: {log} holds no {name} frames of {dbc.name}")
+    sync = msgs["Sync"]
+    cycle = np.asarray(sync["values"], dtype=float)[:, sync["signals"].index("Sync_Cycle")]
+    starts = np.asarray(sync["frame"])[cycle == 0]
+    if len(starts) != len(experiments):
+        raise ConfigError(
+            f"--from-log: {log} holds {len(starts)} run(s) (SYNC 0), the programme of "
+            f"{scn.source} has {len(experiments)} experiments ({', '.join(e.name for e in experiments)})"
+        )
+    bounds = [*starts.tolist(), math.inf]
+    cpu = scn.drive.encoder_counts_per_unit
+
+    def cut(name: str, signal: str, i: int) -> np.ndarray:
+        m = msgs[name]
+        frames = np.asarray(m["frame"])
+        col = np.asarray(m["values"], dtype=float)[:, m["signals"].index(signal)]
+        return col[(frames > bounds[i]) & (frames < bounds[i + 1])]
+
+    out = {}
+    for i, e in enumerate(experiments):
+        n = round(e.duration * scn.rate_hz)
+        pos, vel = cut("EncoderFb", "Position_Cnt", i), cut("EncoderFb", "Velocity_Cnt", i)
+        applied = cut("DriveStatus", "Applied_Torque", i)
+        if min(len(pos), len(applied)) < n:
+            have = min(len(pos), len(applied))
+            raise ConfigError(
+                f"--from-log: experiment {e.name} (run {i + 1} of {log}) has {have} samples, the programme needs {n}"
+            )
+        out[e.name] = Series.from_samples(scn.dt, pos[:n] / cpu, vel[:n] / cpu, applied[:n])
+    return out
+
+
+def _concat_logs(parts: list[Path], target: Path) -> None:
+    with target.open("wb") as dst:
+        for p in parts:
+            if p.exists():
+                with p.open("rb") as src:
+                    shutil.copyfileobj(src, dst)
+
+
+def identify(req: IdentifyRequest, echo=print) -> IdentifyOutcome:
+    if req.mode not in MODES:
+        raise ConfigError(f"--mode: expected one of {', '.join(MODES)}, got {req.mode!r}")
+    if req.profile is not None and req.profile not in PROFILES:
+        raise ConfigError(
+            f"--profile: {req.profile!r} is not available on this rig yet (have: "
+            f"{', '.join(PROFILES)}); the runner reaches drives through the canhil protocol only"
+        )
+    if not req.emulator and req.mode == "offline":
+        raise ConfigError("--no-emulator: needs a bus (--mode lockstep or realtime)")
+    raw, scn, st = load_programme_scenario(req.scenario)
+    experiments = plan(st, scn.dt)
+    if req.dry_run:
+        echo(
+            f"{req.scenario}: identification programme at {scn.rate_hz:g} Hz "
+            f"({scn.units['position']}, {scn.units['velocity']}, {scn.units['force']})"
+        )
+        echo(describe(experiments, st))
+        return IdentifyOutcome(None, st, experiments)
+    out = Path(req.out_dir) if req.out_dir else Path("runs") / f"{scn.name}-identify-{time.strftime('%Y%m%d-%H%M%S')}"
+    out.mkdir(parents=True, exist_ok=True)
+    stage1 = [e for e in experiments if e.name in STAGE1]
+    if req.from_log is not None:
+        data = series_from_log(req.from_log, req.dbc, experiments, scn)
+        one = fit_stage_one(data, experiments, st)
+    else:
+        echo(describe(experiments, st))
+        data = _run_stage(req, raw, stage1, out / "stage1", scn.dt, echo)
+        one = fit_stage_one(data, experiments, st)
+        echo(
+            f"stage 1: inertia {one.inertia.values[0]:.5g} {scn.units['inertia']}, smallest break-away "
+            f"{one.breakaway_min:.4g} {scn.units['force']}"
+        )
+    experiments = plan(st, scn.dt, inertia=float(one.inertia.values[0]), breakaway_force=one.breakaway_min)
+    if req.from_log is None:
+        stage2 = [e for e in experiments if e.name in STAGE2]
+        data.update(_run_stage(req, raw, stage2, out / "stage2", scn.dt, echo))
+        if req.mode != "offline":
+            _concat_logs([out / "stage1" / "bus.log", out / "stage2" / "bus.log"], out / "bus.log")
+    ident = fit_programme(data, experiments, st, 1.0 / scn.drive.encoder_counts_per_unit, scn.units)
+    from hil.run.identify_fit import truth_of
+    from plant_emulator.friction.registry import build_friction
+
+    truth = truth_of(raw.get("plant", {}), build_friction(Section(scn.friction, "plant.friction")))
+    outcome = IdentifyOutcome(out, st, experiments, ident, truth if req.emulator else None, data)
+    from hil.run.identify_report import write_outputs
+
+    write_outputs(outcome, raw, req, scn)
+    return outcome
+
+
+# -- command line ----------------------------------------------------------------------------------
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "identify",
+        help="identify inertia and LuGre friction of an axis; write a scenario of it",
+        description="Run the identification programme of SCENARIO's [identify] table against its emulated "
+        "drive (or a real drive with --no-emulator), fit inertia, the static map, pre-sliding stiffness and "
+        "damping with 95 %% intervals, and write OUT/identified.toml, OUT/summary.json and figures. "
+        "--dry-run prints the programme and exits; --from-log fits a recorded bus log of it.",
+    )
+    p.add_argument("scenario", type=Path, help="scenario file with an [identify] table, e.g. scenarios/identify.toml")
+    p.add_argument("--bus", help="bus spec (default: socketcan:vcan0 if up, else unixcan:canhil)")
+    p.add_argument("--profile", help="drive profile (only 'canhil' on this rig so far)")
+    p.add_argument("--node", type=int, help="node id of the drive on the bus (profiles with node ids)")
+    p.add_argument("--mode", choices=MODES, default="lockstep")
+    p.add_argument("--out", type=Path, help="output folder (default: runs/SCENARIO-identify-TIME)")
+    p.add_argument("--dry-run", action="store_true", help="print the programme (torques, speeds, durations) and exit")
+    p.add_argument("--no-emulator", action="store_true", help="do not start the emulated drive: a real drive answers")
+    p.add_argument("--from-log", type=Path, help="fit a recorded bus log (candump -l) of the programme; no bus")
+    p.add_argument("--dbc", type=Path, default=DEFAULT_DBC, help="DBC of the drive protocol")
+    add_rerun_argument(p)
+    p.set_defaults(func=cmd_identify, rerun=LiveSpec(mode="off"))
+
+
+def cmd_identify(args: argparse.Namespace) -> int:
+    from hil.process.runtime import install_stop_handlers
+    from hil.run.identify_report import format_parameters
+
+    install_stop_handlers()
+    req = IdentifyRequest(
+        scenario=args.scenario,
+        mode=args.mode,
+        bus=args.bus,
+        out_dir=args.out,
+        dry_run=args.dry_run,
+        emulator=not args.no_emulator,
+        from_log=args.from_log,
+        profile=args.profile,
+        node=args.node,
+        rerun=args.rerun,
+        dbc=args.dbc,
+    )
+    try:
+        outcome = identify(req)
+    except IdentifyError as exc:
+        print(f"hil identify: {exc}")
+        return 3
+    if outcome.identified is None:
+        return 0
+    print()
+    print(format_parameters(outcome.identified, outcome.truth))
+    print()
+    print(f"identified scenario: {outcome.out_dir / 'identified.toml'}")
+    print(f"summary:             {outcome.out_dir / 'summary.json'}")
+    return 0
+
+
+__all__ = ["IdentifyRequest", "identify", "register"]

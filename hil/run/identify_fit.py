@@ -1,0 +1,186 @@
+"""From the measured traces of the programme's experiments to the identified axis (inertia + LuGre).
+
+Order: stage 1 (relay: inertia; ramps: break-away forces) is fitted first because stage 2 needs it; the
+final fit takes the static map from the staircase (Fc, Fs, vs, delta, sigma2), the inertia from the relay
+at speeds far above the fitted Stribeck velocity, sigma0 and sigma1 from the pre-sliding response with
+everything else fixed, and compares measured with predicted break-away forces.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controller.identification.fit_breakaway import measured_breakaway, predicted_breakaway
+from controller.identification.fit_data import Series
+from controller.identification.fit_inertia import fit_inertia
+from controller.identification.fit_presliding import fit_presliding
+from controller.identification.fit_static import fit_static_map, plateau_means
+from controller.identification.fit_stats import Estimate, FitResult
+from controller.identification.lugre_sim import LuGreModel
+from controller.identification.programme import Experiment
+from controller.identification.settings import IdentifySettings
+
+#: the identified parameters in the order they are reported, with their [plant.friction] key
+PARAMETERS = ("m", "Fc", "Fs", "vs", "delta", "sigma2", "sigma0", "sigma1")
+FRICTION_KEYS = {
+    "sigma0": "sigma0",
+    "sigma1": "sigma1",
+    "sigma2": "sigma2",
+    "Fc": "Fc",
+    "Fs": "Fs",
+    "vs": "vs",
+    "delta": "d",
+}
+
+
+class IdentifyError(ValueError):
+    """The experiments do not allow a fit (no motion, no break-away, an aborted experiment ...)."""
+
+
+@dataclass
+class StageOne:
+    inertia: FitResult
+    breakaway: list[float]
+
+    @property
+    def breakaway_min(self) -> float:
+        finite = [abs(f) for f in self.breakaway if math.isfinite(f)]
+        return min(finite) if finite else math.nan
+
+
+@dataclass
+class Identified:
+    params: dict[str, Estimate]
+    checks: dict[str, Estimate]
+    breakaway: list[dict]
+    fits: dict[str, FitResult]
+    notes: list[str] = field(default_factory=list)
+
+    def model(self) -> LuGreModel:
+        p = {k: e.value for k, e in self.params.items()}
+        return LuGreModel(
+            p["m"], p["sigma0"], p["sigma1"], p["sigma2"], p["Fc"], max(p["Fs"], p["Fc"]), p["vs"], p["delta"]
+        )
+
+    def plant_table(self) -> dict:
+        """``[plant]`` keys of the identified axis: inertia and a LuGre ``[plant.friction]``."""
+        p = {k: e.value for k, e in self.params.items()}
+        friction = {"model": "lugre"}
+        for name, key in FRICTION_KEYS.items():
+            friction[key] = float(p[name])
+        friction["Fs"] = max(friction["Fs"], friction["Fc"])  # a map without a Stribeck peak: Fs = Fc
+        return {"inertia": float(p["m"]), "friction": friction}
+
+
+def _by_name(experiments: list[Experiment]) -> dict[str, Experiment]:
+    return {e.name: e for e in experiments}
+
+
+def fit_stage_one(data: dict[str, Series], experiments: list[Experiment], st: IdentifySettings) -> StageOne:
+    plan = _by_name(experiments)
+    try:
+        inertia = fit_inertia(data["relay"], min_speed=st.step_speed / 4)
+    except ValueError as exc:
+        raise IdentifyError(str(exc)) from exc
+    forces = measured_breakaway(data["breakaway"], plan["breakaway"].ramps, st.breakaway_velocity)
+    one = StageOne(inertia, forces)
+    if not math.isfinite(one.breakaway_min):
+        raise IdentifyError(
+            f"break-away: no ramp broke the axis away below identify.ramp_limit = "
+            f"{st.ramp_limit:g}; raise it (it must stay below torque_ceiling)"
+        )
+    return one
+
+
+def fit_programme(
+    data: dict[str, Series],
+    experiments: list[Experiment],
+    st: IdentifySettings,
+    resolution: float,
+    units: dict[str, str],
+) -> Identified:
+    """Every parameter with its 95 % interval, from the four experiments' traces."""
+    plan = _by_name(experiments)
+    f, v, p = units["force"], units["velocity"], units["position"]
+    notes: list[str] = []
+    # static map
+    v_pl, F_pl, _ = plateau_means(data["staircase"], plan["staircase"].plateaus)
+    static = fit_static_map(v_pl, F_pl)
+    sv = dict(zip(static.names, (float(x) for x in static.values), strict=True))
+    # inertia at speeds where the Stribeck term has died out
+    min_speed = max(st.step_speed / 4, 20 * sv["vs"])
+    try:
+        inertia = fit_inertia(data["relay"], min_speed=min_speed)
+    except ValueError as exc:
+        raise IdentifyError(str(exc)) from exc
+    mass = float(inertia.values[0])
+    # pre-sliding
+    pre = fit_presliding(data["presliding"], plan["presliding"].steps, sv, mass, resolution)
+    if not pre.extra["resolved"]:
+        notes.append(
+            f"pre-sliding: the displacement spans {pre.extra['span_counts']:.1f} counts only; sigma0 is "
+            f"a lower bound (the contact is stiffer than the encoder resolves), sigma1 a guess (zeta = 0.5)"
+        )
+    srcs = {
+        "staircase": "velocity staircase, static map least squares",
+        "relay": f"torque steps at |v| > {min_speed:.3g} {v}, least squares m a + sigma2 v + Fc sgn v = u",
+        "presliding": "pre-sliding response, LuGre output-error fit",
+    }
+    force_rate = f"{f}/s"
+    params = {
+        "m": inertia.estimate("m", units["inertia"], srcs["relay"]),
+        "Fc": static.estimate("Fc", f, srcs["staircase"]),
+        "Fs": static.estimate("Fs", f, srcs["staircase"]),
+        "vs": static.estimate("vs", v, srcs["staircase"]),
+        "delta": static.estimate("delta", "-", srcs["staircase"]),
+        "sigma2": static.estimate("sigma2", f"{f} s/{p}", srcs["staircase"]),
+        "sigma0": pre.estimate("sigma0", f"{f}/{p}", srcs["presliding"]),
+        "sigma1": pre.estimate("sigma1", f"{f} s/{p}", srcs["presliding"]),
+    }
+    checks = {
+        "sigma2_relay": inertia.estimate("sigma2", f"{f} s/{p}", srcs["relay"]),
+        "Fc_relay": inertia.estimate("Fc", f, srcs["relay"]),
+    }
+    ident = Identified(params, checks, [], {"static": static, "inertia": inertia, "presliding": pre}, notes)
+    # break-away: measured vs predicted by the fitted model
+    model = ident.model()
+    measured = measured_breakaway(data["breakaway"], plan["breakaway"].ramps, st.breakaway_velocity)
+    dt = data["breakaway"].dt
+    substeps = max(1, math.ceil(dt / 2e-4))
+    for ramp, fb in zip(plan["breakaway"].ramps, measured, strict=True):
+        pred = predicted_breakaway(model, ramp.rate, dt, st.ramp_limit, st.breakaway_velocity, substeps)
+        ident.breakaway.append(
+            {
+                "rate": ramp.rate,
+                "measured": fb,
+                "predicted": pred,
+                "error_pct": 100 * (pred - fb) / fb if math.isfinite(fb) and fb else math.nan,
+                "unit": f,
+                "rate_unit": force_rate,
+            }
+        )
+    return ident
+
+
+def truth_of(plant: dict, friction_model) -> dict[str, float] | None:
+    """The emulated truth in the identified parameters' names, when the truth is a LuGre model."""
+    params = getattr(friction_model, "params", None)
+    if getattr(friction_model, "name", "") != "lugre" or params is None:
+        return None
+    out = {"m": float(plant.get("inertia", 1.0))}
+    for name, key in FRICTION_KEYS.items():
+        out[name] = float(getattr(params, key))
+    return out
+
+
+def static_rms_error(ident: Identified, friction_model, speeds: np.ndarray) -> float:
+    """RMS over ``speeds`` of (fitted map - the truth's steady-state friction), relative to the truth's RMS."""
+    from controller.identification.fit_static import stribeck
+
+    p = {k: e.value for k, e in ident.params.items()}
+    fit = stribeck(speeds, p["Fc"], p["Fs"], p["vs"], p["delta"], p["sigma2"])
+    true = np.array([friction_model.steady_state_force(float(s)) for s in speeds])
+    return float(np.sqrt(np.mean((fit - true) ** 2)) / np.sqrt(np.mean(true**2)))
