@@ -60,7 +60,7 @@ def fit_presliding(
         return res
     s0_init = float(np.median(np.abs(dF[good] / dx[good])))
     a = data.index(steps[0].start)
-    b = data.index(steps[-1].end)
+    b = min(data.index(steps[-1].end), len(data.u))
     u = data.u[a:b]
     x_meas = data.x[a : b + 1] - data.x[a]
     v0 = float(data.v[a])

@@ -11,6 +11,7 @@ on top.
     ident_ramps      torque ramps u = rate (t - start) until |v| > breakaway_velocity or |u| > ramp_limit
     ident_staircase  PI velocity loop (feedback = measured velocity) on a piecewise-linear speed reference
     ident_steps      piecewise-constant torque (pre-sliding steps)
+    ident_sequence   several of these back to back (one stage of the programme in one run)
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Callable
+from dataclasses import replace
 
 from controller.laws.base import ControlLaw, Measurement
 from controller.laws.pid import PID
@@ -264,3 +266,58 @@ PROGRAMME_LAWS: dict[str, Callable[[Section, float], ControlLaw]] = {
     Staircase.name: staircase_from_section,
     Steps.name: steps_from_section,
 }
+
+
+class Sequence(ControlLaw):
+    """Programme laws back to back: part i runs from offsets[i] on, seeing time from its own start.
+    An abort of any part ends the whole sequence at zero torque."""
+
+    name = "ident_sequence"
+
+    def __init__(self, dt: float, parts: list[ProgrammeLaw], offsets: list[float]) -> None:
+        super().__init__(dt)
+        if len(parts) != len(offsets) or not parts:
+            raise ValueError(f"offsets: expected one offset per part ({len(parts)}), got {len(offsets)}")
+        if any(b <= a for a, b in itertools.pairwise(offsets)):
+            raise ValueError(f"offsets: must be strictly increasing, got {offsets!r}")
+        self.parts, self.offsets = parts, list(offsets)
+        self.reset()
+
+    def reset(self) -> None:
+        for p in self.parts:
+            p.reset()
+        self.index = 0
+        self.aborted = NOT_ABORTED
+        self.u = 0.0
+
+    def update(self, reference: float, meas: Measurement) -> float:
+        if self.aborted:
+            self.u = 0.0
+            return 0.0
+        while self.index + 1 < len(self.parts) and meas.t + 1e-9 >= self.offsets[self.index + 1]:
+            self.index += 1
+        part = self.parts[self.index]
+        self.u = part.update(reference, replace(meas, t=meas.t - self.offsets[self.index]))
+        self.aborted = part.aborted
+        return self.u
+
+    def signals(self) -> dict[str, float]:
+        return {"u": self.u, "aborted": float(self.aborted), "part": float(self.index)}
+
+
+def sequence_from_section(s: Section, dt: float) -> ControlLaw:
+    raw = s.raw("parts")
+    if not isinstance(raw, list) or not raw:
+        raise ConfigError(f"{s.key('parts')}: expected a list of programme-law tables, got {raw!r}")
+    parts = []
+    for i, item in enumerate(raw):
+        sub = Section(item, f"{s.key('parts')}[{i}]")
+        name = sub.choice("law", sorted(PROGRAMME_LAWS.keys() - {Sequence.name}))
+        law = PROGRAMME_LAWS[name](sub, dt)
+        sub.done()
+        parts.append(law)
+    offsets = s.numbers("offsets", length=len(parts))
+    return _build(s, lambda: Sequence(dt, parts, offsets))
+
+
+PROGRAMME_LAWS[Sequence.name] = sequence_from_section

@@ -62,6 +62,47 @@ STAGE1 = ("relay", "breakaway")
 STAGE2 = ("staircase", "presliding")
 
 
+@dataclass
+class Stage:
+    """One scenario variant: its experiments back to back (one process pair, one run on the bus)."""
+
+    name: str
+    experiments: list[Experiment]
+    offsets: list[int]  #: first control period of each experiment
+    periods: int
+    dt: float
+
+    @property
+    def duration(self) -> float:
+        return self.periods * self.dt
+
+    @property
+    def law(self) -> dict[str, Any]:
+        return {
+            "law": "ident_sequence",
+            "parts": [e.law for e in self.experiments],
+            "offsets": [k * self.dt for k in self.offsets],
+        }
+
+
+def periods(duration: float, dt: float) -> int:
+    """Control periods of an experiment (its duration rounded up to whole periods)."""
+    return math.ceil(duration / dt - 1e-9)
+
+
+def stages(experiments: list[Experiment], dt: float) -> list[Stage]:
+    """The experiments grouped by stage, each experiment starting on a whole control period."""
+    out = []
+    for number, names in ((1, STAGE1), (2, STAGE2)):
+        parts = [e for e in experiments if e.name in names]
+        offsets, k = [], 0
+        for e in parts:
+            offsets.append(k)
+            k += periods(e.duration, dt)
+        out.append(Stage(f"stage{number}", parts, offsets, k, dt))
+    return out
+
+
 def staircase_speeds(st: IdentifySettings) -> list[float]:
     """Log-spaced speeds from the fastest to the slowest (both ends included)."""
     lo, hi = st.speeds
@@ -199,5 +240,5 @@ def describe(experiments: list[Experiment], st: IdentifySettings) -> str:
         total += e.duration
         lines.append(f"stage {e.stage}  {e.name:10s} {e.duration:7.2f} s  {e.purpose}")
         lines += [f"    {n}" for n in e.notes]
-    lines.append(f"total: {total:.2f} s of motion in {len(experiments)} experiments")
+    lines.append(f"total: {total:.2f} s in {len(experiments)} experiments, two runs (stage 1, then stage 2)")
     return "\n".join(lines)

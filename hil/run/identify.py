@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from controller.identification.fit_data import Series
-from controller.identification.programme import STAGE1, STAGE2, Experiment, describe, plan
+from controller.identification.programme import Experiment, Stage, describe, periods, plan, stages
 from controller.identification.settings import IdentifySettings, read_settings
 from hil.config import ConfigError, Section
 from hil.log.rerun_log import LiveSpec, add_rerun_argument
@@ -80,28 +80,36 @@ def load_programme_scenario(path: Path) -> tuple[dict[str, Any], Scenario, Ident
     return raw, base_scn, settings
 
 
-def programme_dict(raw: dict[str, Any], experiments: list[Experiment]) -> dict[str, Any]:
-    """A scenario file whose variants are the experiments (the base's plant, drive and rate stay)."""
+def programme_dict(raw: dict[str, Any], stage: Stage) -> dict[str, Any]:
+    """A scenario file whose one variant is the stage (the base's plant, drive and rate stay)."""
     base = copy.deepcopy({k: v for k, v in raw.items() if k != "variant"})
-    base["scenario"] = {**base["scenario"], "duration": experiments[0].duration}
+    base["scenario"] = {**base["scenario"], "duration": stage.duration}
     base["scenario"]["description"] = "identification programme (written by hil identify)"
-    base["controller"] = {"law": "open_loop"}
+    base["controller"] = stage.law
     base["reference"] = {"kind": "constant", "value": 0.0}
     base["metrics"] = {"signal": "velocity", "table": ["rms_error", "saturated_frac"]}
-    base["variant"] = [
-        {"name": e.name, "description": e.purpose, "scenario": {"duration": e.duration}, "controller": e.law}
-        for e in experiments
-    ]
+    purposes = "; ".join(f"{e.name}: {e.purpose}" for e in stage.experiments)
+    base["variant"] = [{"name": stage.name, "description": purposes}]
     return base
 
 
-def _series_from_folder(folder: Path, dt: float, name: str) -> Series:
+def split_stage(series: Series, stage: Stage) -> dict[str, Series]:
+    """The stage's trace cut into its experiments (each from its own first period, time from zero)."""
+    out = {}
+    for e, k0 in zip(stage.experiments, stage.offsets, strict=True):
+        n = periods(e.duration, stage.dt)
+        out[e.name] = Series(series.dt, series.x[k0 : k0 + n], series.v[k0 : k0 + n], series.u[k0 : k0 + n - 1])
+    return out
+
+
+def _series_from_folder(folder: Path, stage: Stage, name: str) -> Series:
     from hil.log.trace import load_trace
 
     path = folder / "controller.npz"
     if not path.exists():
         raise IdentifyError(f"experiment {name}: no controller trace in {folder}")
     tr = load_trace(path)
+    dt = stage.dt
     aborted = tr.get("law_aborted")
     if aborted is not None and np.any(aborted > 0):
         k = int(np.argmax(aborted > 0))
@@ -119,41 +127,31 @@ def _series_from_folder(folder: Path, dt: float, name: str) -> Series:
     return Series.from_samples(dt, tr["position"], tr["velocity"], tr["applied"])
 
 
-def _run_stage(
-    req: IdentifyRequest, raw: dict, experiments: list[Experiment], folder: Path, dt: float, echo
-) -> dict[str, Series]:
+def _run_stage(req: IdentifyRequest, raw: dict, stage: Stage, folder: Path, echo) -> dict[str, Series]:
+    from hil.process.runtime import slug
     from hil.run.runner import RunRequest, format_table, run
+    from hil.run.toml_out import dumps
 
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / "programme.toml"
-    from hil.run.toml_out import dumps
-
-    path.write_text(dumps(programme_dict(raw, experiments), "identification programme written by hil identify"))
-    result = run(
-        RunRequest(
-            scenario=path,
-            mode=req.mode,
-            bus=req.bus,
-            out_dir=folder,
-            rerun=req.rerun,
-            dbc=req.dbc,
-            emulator=req.emulator,
-        ),
-        echo=echo,
+    path.write_text(dumps(programme_dict(raw, stage), f"{stage.name} of the identification programme (hil identify)"))
+    request = RunRequest(
+        scenario=path, mode=req.mode, bus=req.bus, out_dir=folder, rerun=req.rerun, dbc=req.dbc, emulator=req.emulator
     )
+    result = run(request, echo=echo)
     echo(format_table(result))
     if result.interrupted:
         raise KeyboardInterrupt
     if not result.ok:
         problems = "; ".join(p for v in result.variants for p in v.problems)
         raise IdentifyError(f"the programme's run in {folder} failed: {problems}")
-    from hil.process.runtime import slug
+    series = _series_from_folder(folder / slug(stage.name), stage, stage.name)
+    return split_stage(series, stage)
 
-    return {e.name: _series_from_folder(folder / slug(e.name), dt, e.name) for e in experiments}
 
-
-def series_from_log(log: Path, dbc: Path, experiments: list[Experiment], scn: Scenario) -> dict[str, Series]:
-    """Cut a bus log of the programme into its experiments (each starts at SYNC 0) and decode them."""
+def series_from_log(log: Path, dbc: Path, programme: list[Stage], scn: Scenario) -> dict[str, Series]:
+    """Cut a bus log of the programme into its stages (each run starts at SYNC 0), decode them and cut
+    each into its experiments."""
     from hil.log.replay import ReplayError, decode_log
 
     try:
@@ -166,10 +164,10 @@ def series_from_log(log: Path, dbc: Path, experiments: list[Experiment], scn: Sc
     sync = msgs["Sync"]
     cycle = np.asarray(sync["values"], dtype=float)[:, sync["signals"].index("Sync_Cycle")]
     starts = np.asarray(sync["frame"])[cycle == 0]
-    if len(starts) != len(experiments):
+    if len(starts) != len(programme):
         raise ConfigError(
-            f"--from-log: {log} holds {len(starts)} run(s) (SYNC 0), the programme of "
-            f"{scn.source} has {len(experiments)} experiments ({', '.join(e.name for e in experiments)})"
+            f"--from-log: {log} holds {len(starts)} run(s) (SYNC 0); the programme of {scn.source} "
+            f"has {len(programme)} stages ({', '.join(s.name for s in programme)})"
         )
     bounds = [*starts.tolist(), math.inf]
     cpu = scn.drive.encoder_counts_per_unit
@@ -180,17 +178,18 @@ def series_from_log(log: Path, dbc: Path, experiments: list[Experiment], scn: Sc
         col = np.asarray(m["values"], dtype=float)[:, m["signals"].index(signal)]
         return col[(frames > bounds[i]) & (frames < bounds[i + 1])]
 
-    out = {}
-    for i, e in enumerate(experiments):
-        n = round(e.duration * scn.rate_hz)
+    out: dict[str, Series] = {}
+    for i, stage in enumerate(programme):
+        n = stage.periods
         pos, vel = cut("EncoderFb", "Position_Cnt", i), cut("EncoderFb", "Velocity_Cnt", i)
         applied = cut("DriveStatus", "Applied_Torque", i)
-        if min(len(pos), len(applied)) < n:
-            have = min(len(pos), len(applied))
+        have = min(len(pos), len(vel), len(applied))
+        if have < n:
             raise ConfigError(
-                f"--from-log: experiment {e.name} (run {i + 1} of {log}) has {have} samples, the programme needs {n}"
+                f"--from-log: {stage.name} (run {i + 1} of {log}) has {have} samples, the programme needs {n}"
             )
-        out[e.name] = Series.from_samples(scn.dt, pos[:n] / cpu, vel[:n] / cpu, applied[:n])
+        series = Series.from_samples(scn.dt, pos[:n] / cpu, vel[:n] / cpu, applied[:n])
+        out.update(split_stage(series, stage))
     return out
 
 
@@ -223,13 +222,13 @@ def identify(req: IdentifyRequest, echo=print) -> IdentifyOutcome:
         return IdentifyOutcome(None, st, experiments)
     out = Path(req.out_dir) if req.out_dir else Path("runs") / f"{scn.name}-identify-{time.strftime('%Y%m%d-%H%M%S')}"
     out.mkdir(parents=True, exist_ok=True)
-    stage1 = [e for e in experiments if e.name in STAGE1]
     if req.from_log is not None:
-        data = series_from_log(req.from_log, req.dbc, experiments, scn)
+        # stage 2's timing does not depend on stage 1's results: the log is cut by the programme alone
+        data = series_from_log(req.from_log, req.dbc, stages(experiments, scn.dt), scn)
         one = fit_stage_one(data, experiments, st)
     else:
         echo(describe(experiments, st))
-        data = _run_stage(req, raw, stage1, out / "stage1", scn.dt, echo)
+        data = _run_stage(req, raw, stages(experiments, scn.dt)[0], out / "stage1", echo)
         one = fit_stage_one(data, experiments, st)
         echo(
             f"stage 1: inertia {one.inertia.values[0]:.5g} {scn.units['inertia']}, smallest break-away "
@@ -237,8 +236,7 @@ def identify(req: IdentifyRequest, echo=print) -> IdentifyOutcome:
         )
     experiments = plan(st, scn.dt, inertia=float(one.inertia.values[0]), breakaway_force=one.breakaway_min)
     if req.from_log is None:
-        stage2 = [e for e in experiments if e.name in STAGE2]
-        data.update(_run_stage(req, raw, stage2, out / "stage2", scn.dt, echo))
+        data.update(_run_stage(req, raw, stages(experiments, scn.dt)[1], out / "stage2", echo))
         if req.mode != "offline":
             _concat_logs([out / "stage1" / "bus.log", out / "stage2" / "bus.log"], out / "bus.log")
     ident = fit_programme(data, experiments, st, 1.0 / scn.drive.encoder_counts_per_unit, scn.units)
