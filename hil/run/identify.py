@@ -39,6 +39,7 @@ from hil.wire.protocol import DEFAULT_DBC
 
 MODES = ("offline", "lockstep", "realtime")
 PROFILES = ("canhil",)  # drive profiles the runner reaches on this branch (the profile seam adds more)
+MAX_MISSING = 0.25  # share of missing samples (realtime overruns) up to which a trace is still fitted
 ABORT_REASONS = {1: "it would leave identify.travel", 2: "it would exceed identify.torque_ceiling"}
 
 
@@ -102,7 +103,7 @@ def split_stage(series: Series, stage: Stage) -> dict[str, Series]:
     return out
 
 
-def _series_from_folder(folder: Path, stage: Stage, name: str) -> Series:
+def _series_from_folder(folder: Path, stage: Stage, name: str, echo=print) -> Series:
     from hil.log.trace import load_trace
 
     path = folder / "controller.npz"
@@ -118,13 +119,28 @@ def _series_from_folder(folder: Path, stage: Stage, name: str) -> Series:
             f"experiment {name} was aborted to zero torque at t = {k * dt:.3f} s because "
             f"{reason} (position {tr['position'][k]:.6g}); adjust [identify] and run again"
         )
-    keep = np.isfinite(tr["position"])
-    if not keep.all():
-        raise IdentifyError(
-            f"experiment {name}: {int((~keep).sum())} sample(s) missing in the trace "
-            "(overruns or lost feedback); fit from a complete run"
-        )
-    return Series.from_samples(dt, tr["position"], tr["velocity"], tr["applied"])
+    position, velocity, applied = (np.array(tr[c], dtype=float) for c in ("position", "velocity", "applied"))
+    missing = ~np.isfinite(position)
+    if missing.any():
+        # realtime: a period whose answer came late has no sample; the drive kept the previous command
+        share = float(missing.mean())
+        if share > MAX_MISSING:
+            raise IdentifyError(f"experiment {name}: {100 * share:.0f} % of the samples are missing (overruns or "
+                                f"lost feedback); lower scenario.rate_hz or fit from a complete run")
+        echo(f"note: {name}: {int(missing.sum())} missing sample(s) ({100 * share:.1f} %) interpolated")
+        k = np.arange(len(position))
+        for col in (position, velocity):
+            col[missing] = np.interp(k[missing], k[~missing], col[~missing])
+        applied = _hold(applied)
+    return Series.from_samples(dt, position, velocity, applied)
+
+
+def _hold(a: np.ndarray) -> np.ndarray:
+    """Forward-fill NaN (the drive holds its last command when a period's command is missing)."""
+    idx = np.where(np.isfinite(a), np.arange(len(a)), 0)
+    np.maximum.accumulate(idx, out=idx)
+    out = a[idx]
+    return np.where(np.isfinite(out), out, 0.0)
 
 
 def _run_stage(req: IdentifyRequest, raw: dict, stage: Stage, folder: Path, echo) -> dict[str, Series]:
@@ -145,7 +161,7 @@ def _run_stage(req: IdentifyRequest, raw: dict, stage: Stage, folder: Path, echo
     if not result.ok:
         problems = "; ".join(p for v in result.variants for p in v.problems)
         raise IdentifyError(f"the programme's run in {folder} failed: {problems}")
-    series = _series_from_folder(folder / slug(stage.name), stage, stage.name)
+    series = _series_from_folder(folder / slug(stage.name), stage, stage.name, echo)
     return split_stage(series, stage)
 
 

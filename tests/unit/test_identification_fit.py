@@ -1,0 +1,146 @@
+"""The identification fits on synthetic data whose truth is known (pure: no bus, no runner)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from controller.identification.fit_breakaway import measured_breakaway, predicted_breakaway
+from controller.identification.fit_data import Series
+from controller.identification.fit_inertia import fit_inertia
+from controller.identification.fit_presliding import fit_presliding
+from controller.identification.fit_static import fit_static_map, stribeck
+from controller.identification.fit_stats import linear_fit
+from controller.identification.lugre_sim import LuGreModel, simulate
+from controller.identification.programme import Ramp, Step
+from plant_emulator.friction.lugre import LuGre, LuGreParams
+
+STANDARD = dict(sigma0=1e5, sigma1=math.sqrt(1e5), sigma2=0.4, Fc=1.0, Fs=1.5, vs=1e-3)
+
+
+def test_linear_fit_interval_is_the_textbook_one() -> None:
+    """Straight line y = a x + b: the half-width of a is t(0.975, n-2) s / sqrt(sum (x - mean x)^2)."""
+    from scipy import stats
+
+    rng = np.random.default_rng(1)
+    x = np.linspace(0, 10, 50)
+    y = 2.0 * x + 1.0 + rng.normal(0, 0.3, x.size)
+    res = linear_fit(np.column_stack([x, np.ones_like(x)]), y, ("a", "b"))
+    r = y - (res.values[0] * x + res.values[1])
+    s = math.sqrt(float(r @ r) / (x.size - 2))
+    expected = stats.t.ppf(0.975, x.size - 2) * s / math.sqrt(float(np.sum((x - x.mean()) ** 2)))
+    assert res.half_widths[0] == pytest.approx(expected, rel=1e-9)
+
+
+def test_static_map_fit_recovers_the_stribeck_parameters_and_its_intervals_cover_them() -> None:
+    truth = dict(Fc=0.8, Fs=1.3, vs=2e-3, delta=1.6, sigma2=0.7)
+    speeds = np.logspace(-4, -1, 12)
+    v = np.concatenate([speeds, -speeds])
+    rng = np.random.default_rng(7)
+    F = stribeck(v, **truth) + rng.normal(0, 1e-3, v.size)
+    res = fit_static_map(v, F)
+    for name, value in truth.items():
+        est = res.estimate(name)
+        assert abs(est.value - value) < 3 * est.ci95, (name, est, value)
+        assert est.ci95 < 0.05 * value, name
+    # noise-free data: exact
+    exact = fit_static_map(v, stribeck(v, **truth))
+    np.testing.assert_allclose(exact.values, list(truth.values()), rtol=1e-6)
+
+
+def _coulomb_viscous_relay(m: float, Fc: float, sigma2: float, dt: float = 1e-3, substeps: int = 20):
+    """A mass with Coulomb + viscous friction (exact sign logic) under a velocity relay of ±U."""
+    h = dt / substeps
+    x = v = 0.0
+    xs, vs, us = [0.0], [0.0], []
+    u = 3.0
+    for _ in range(3000):
+        if u > 0 and v > 0.2:
+            u = -3.0
+        elif u < 0 and v < -0.2:
+            u = 3.0
+        us.append(u)
+        for _ in range(substeps):
+            F = Fc * np.sign(v) + sigma2 * v if v != 0 else max(min(u, Fc), -Fc)
+            v += h * (u - F) / m
+            x += h * v
+        xs.append(x)
+        vs.append(v)
+    return Series(dt, np.array(xs), np.array(vs), np.array(us))
+
+
+def test_inertia_fit_on_a_coulomb_viscous_axis() -> None:
+    data = _coulomb_viscous_relay(m=2.5, Fc=0.7, sigma2=0.9)
+    res = fit_inertia(data, min_speed=0.05)
+    np.testing.assert_allclose(res.values, [2.5, 0.9, 0.7], rtol=2e-3)
+
+
+def test_inertia_fit_without_fast_motion_is_a_clear_error() -> None:
+    data = Series(1e-3, np.zeros(101), np.zeros(101), np.zeros(100))
+    with pytest.raises(ValueError, match="step_torques"):
+        fit_inertia(data, min_speed=0.05)
+
+
+def _emulated_presliding(m: float, p: dict, forces: list[float], hold: float, dt: float, counts_per_m: float):
+    """The plant emulator's LuGre (an independent implementation) under force steps, encoder-quantised."""
+    model = LuGre(LuGreParams(**p))
+    substeps = 10
+    u = np.repeat(np.array([0.0, *forces]), round(hold / dt))
+    x = v = 0.0
+    xs, vs = [0.0], [0.0]
+    for f in u:
+        for _ in range(substeps):
+            v, _ = model.step(v, f, m, dt / substeps)
+            x += dt / substeps * v
+        xs.append(math.floor(x * counts_per_m + 0.5) / counts_per_m)
+        vs.append(v)
+    steps = [Step(hold * (i + 1), hold * (i + 2), f) for i, f in enumerate(forces)]
+    return Series(dt, np.array(xs), np.array(vs), u), steps
+
+
+@pytest.mark.parametrize("m, sigma0, zeta", [(1.0, 1e5, 0.5), (2.0, 4e4, 0.3)])
+def test_presliding_fit_finds_stiffness_and_damping(m: float, sigma0: float, zeta: float) -> None:
+    p = {**STANDARD, "sigma0": sigma0, "sigma1": 2 * zeta * math.sqrt(sigma0 * m) - STANDARD["sigma2"]}
+    forces = [f for level in (0.3, 0.6, 0.9) for f in (level, 0.0, -level, 0.0)]
+    data, steps = _emulated_presliding(m, p, forces, 0.1, 1e-3, 1e7)
+    static = {"Fc": p["Fc"], "Fs": p["Fs"], "vs": p["vs"], "delta": 2.0, "sigma2": p["sigma2"]}
+    res = fit_presliding(data, steps, static, m, resolution=1e-7)
+    assert res.extra["resolved"]
+    assert res.estimate("sigma0").value == pytest.approx(sigma0, rel=0.02)
+    assert res.estimate("sigma1").value == pytest.approx(p["sigma1"], rel=0.05)
+
+
+def test_presliding_below_the_encoder_resolution_gives_a_lower_bound() -> None:
+    data, steps = _emulated_presliding(1.0, STANDARD, [0.01, 0.0], 0.1, 1e-3, 1e5)  # 1e-7 m in 1e-5 m counts
+    res = fit_presliding(data, steps, {"Fc": 1, "Fs": 1.5, "vs": 1e-3, "delta": 2, "sigma2": 0.4}, 1.0, 1e-5)
+    assert not res.extra["resolved"]
+    assert res.values[0] == pytest.approx(0.01 / 1e-5)
+
+
+def test_own_simulation_matches_the_emulators_lugre() -> None:
+    """The fit's LuGre simulation and the emulator's model agree (a ramp through break-away)."""
+    dt, m = 1e-3, 1.0
+    u = 4.0 * dt * np.arange(600)
+    x_sim, v_sim = simulate(LuGreModel(m, **STANDARD), u, dt, 10)
+    model = LuGre(LuGreParams(**STANDARD))
+    v = 0.0
+    out = [0.0]
+    for f in u:
+        for _ in range(10):
+            v, _ = model.step(v, f, m, dt / 10)
+        out.append(v)
+    np.testing.assert_allclose(v_sim, out, rtol=1e-9, atol=1e-12)
+
+
+def test_breakaway_prediction_falls_with_the_rate_and_matches_a_measured_ramp() -> None:
+    model = LuGreModel(1.0, **STANDARD)
+    slow, fast = (predicted_breakaway(model, r, 1e-3, 2.5, 1e-3, 10) for r in (1.0, 30.0))
+    assert 1.3 < slow <= 1.5 and fast < slow
+    dt, rate = 1e-3, 4.0
+    u = rate * dt * np.arange(1000)
+    x, v = simulate(model, u, dt, 10)
+    data = Series(dt, x, v, u)
+    (measured,) = measured_breakaway(data, [Ramp(0.0, 0.999, rate)], 1e-3)
+    assert measured == pytest.approx(predicted_breakaway(model, rate, dt, 4.0, 1e-3, 10))

@@ -1,0 +1,130 @@
+"""The identification programme: its laws keep the axis inside the safety envelope, its timing holds."""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from controller.identification.laws import ABORT_TORQUE, ABORT_TRAVEL, Ramps, Relay, Sequence, Steps
+from controller.identification.programme import plan, stages
+from controller.identification.settings import read_settings
+from controller.laws.base import Measurement
+from controller.laws.registry import build_law
+from hil.config import ConfigError, Section
+from hil.run.toml_out import dumps
+
+ROOT = Path(__file__).resolve().parents[2]
+SAFE = dict(travel=(-0.1, 0.1), torque_ceiling=5.0, lookahead=0.05)
+
+
+def test_leaving_the_travel_aborts_to_zero_torque_for_good() -> None:
+    law = Steps(1e-3, [0.0], [2.0], **SAFE)
+    assert law.update(0, Measurement(0.0, 0.0, 0.0)) == 2.0
+    # at 0.09 m moving at 0.3 m/s: 0.05 s on it would be at 0.105, beyond the travel
+    assert law.update(0, Measurement(0.001, 0.09, 0.3)) == 0.0
+    assert law.aborted == ABORT_TRAVEL
+    assert law.update(0, Measurement(0.002, 0.0, 0.0)) == 0.0  # latched, even back inside
+
+
+def test_a_command_above_the_ceiling_aborts_instead_of_being_sent() -> None:
+    law = Steps(1e-3, [0.0, 0.5], [1.0, 6.0], **SAFE)
+    assert law.update(0, Measurement(0.0, 0.0, 0.0)) == 1.0
+    assert law.update(0, Measurement(0.5, 0.0, 0.0)) == 0.0
+    assert law.aborted == ABORT_TORQUE
+
+
+def test_relay_reverses_past_the_speed_and_brakes_to_rest() -> None:
+    law = Relay(1e-3, [3.0], speed=0.2, level_duration=1.0, **SAFE)
+    assert law.update(0, Measurement(0.0, 0.0, 0.1)) == 3.0
+    assert law.update(0, Measurement(0.1, 0.0, 0.21)) == -3.0
+    assert law.update(0, Measurement(0.2, 0.0, 0.0)) == -3.0
+    assert law.update(0, Measurement(0.3, 0.0, -0.21)) == 3.0
+    assert law.update(0, Measurement(1.0, 0.0, -0.1)) == 3.0  # braking against the motion
+    assert law.update(0, Measurement(1.1, 0.0, 0.0)) == 0.0  # stopped
+    assert law.update(0, Measurement(1.2, 0.0, -0.05)) == 0.0
+
+
+def test_ramp_stops_at_breakaway() -> None:
+    law = Ramps(1e-3, [0.0], [10.0], ramp_limit=3.0, breakaway_velocity=1e-3, **SAFE)
+    assert law.update(0, Measurement(0.1, 0.0, 0.0)) == pytest.approx(1.0)
+    assert law.update(0, Measurement(0.101, 0.0, 2e-3)) == 0.0
+    assert law.signals()["breakaway"] == pytest.approx(1.0)
+    assert law.update(0, Measurement(0.2, 0.0, 0.0)) == 0.0
+
+
+def test_sequence_gives_each_part_its_own_time_and_propagates_an_abort() -> None:
+    seq = Sequence(1e-3, [Steps(1e-3, [0.0], [1.0], **SAFE), Steps(1e-3, [0.0, 0.1], [0.5, 9.0], **SAFE)], [0.0, 1.0])
+    assert seq.update(0, Measurement(0.5, 0.0, 0.0)) == 1.0
+    assert seq.update(0, Measurement(1.05, 0.0, 0.0)) == 0.5
+    assert seq.update(0, Measurement(1.1, 0.0, 0.0)) == 0.0  # 9 N > ceiling
+    assert seq.aborted == ABORT_TORQUE
+    assert seq.update(0, Measurement(1.2, 0.0, 0.0)) == 0.0
+
+
+def _settings():
+    raw = tomllib.loads((ROOT / "scenarios" / "identify.toml").read_text())
+    return raw, read_settings(raw["identify"])
+
+
+def test_the_stage_laws_build_from_their_tables_and_survive_toml() -> None:
+    raw, st = _settings()
+    for stage in stages(plan(st, 1e-3, inertia=1.0, breakaway_force=1.4), 1e-3):
+        table = tomllib.loads(dumps({"controller": stage.law}))["controller"]
+        law = build_law(Section(table, "controller"), 1e-3)
+        assert isinstance(law, Sequence)
+        # every experiment starts on a whole period, in order, inside the stage
+        assert stage.offsets[0] == 0 and all(b > a for a, b in zip(stage.offsets, stage.offsets[1:], strict=False))
+        assert stage.periods * 1e-3 >= sum(e.duration for e in stage.experiments) - 1e-9
+
+
+def test_timing_does_not_depend_on_what_stage_one_measured() -> None:
+    _, st = _settings()
+    a = stages(plan(st, 1e-3, inertia=1.0, breakaway_force=1.4), 1e-3)
+    b = stages(plan(st, 1e-3, inertia=3.0, breakaway_force=0.2), 1e-3)
+    assert [s.offsets for s in a] == [s.offsets for s in b] and [s.periods for s in a] == [s.periods for s in b]
+
+
+def test_staircase_speeds_are_log_spaced_in_both_directions() -> None:
+    _, st = _settings()
+    (stair,) = [e for e in plan(st, 1e-3, inertia=1.0) if e.name == "staircase"]
+    speeds = [p.speed for p in stair.plateaus]
+    pos = [s for s in speeds if s > 0]
+    assert [-s for s in pos] == [s for s in speeds if s < 0]
+    ratios = [b / a for a, b in zip(pos, pos[1:], strict=False)]
+    assert (
+        max(ratios) == pytest.approx(min(ratios)) and pos[0] == st.speeds[1] and pos[-1] == pytest.approx(st.speeds[0])
+    )
+    assert stair.law["K"] == pytest.approx(1.0 / 1e-3)  # dead-beat for the identified inertia
+
+
+@pytest.mark.parametrize(
+    "key, value, message",
+    [
+        ("travel", [0.1, -0.1], "identify.travel: expected [lo, hi] with lo < hi"),
+        ("torque_ceiling", -1.0, "identify.torque_ceiling: must be > 0"),
+        ("step_torques", [3.0, 9.0], "identify.step_torques[1]: must not exceed torque_ceiling"),
+        ("presliding_fractions", [0.5, 1.2], "identify.presliding_fractions[1]: must be < 1"),
+        ("speedz", 1.0, "unknown key(s): identify.speedz"),
+    ],
+)
+def test_bad_settings_name_the_key(key: str, value, message: str) -> None:
+    raw, _ = _settings()
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        read_settings({**raw["identify"], key: value})
+
+
+def test_missing_identify_table_is_a_clear_error() -> None:
+    with pytest.raises(ConfigError, match=r"no \[identify\] table"):
+        read_settings(None)
+
+
+def test_toml_writer_round_trips_every_scenario_file() -> None:
+    for path in sorted((ROOT / "scenarios").glob("*.toml")):
+        raw = tomllib.loads(path.read_text())
+        assert tomllib.loads(dumps(raw)) == raw, path.name
+    odd = {"a": {"b c": [1, 2.5, math.inf], "s": 'q"\\\nü', "t": [{"x": 1}, {"y": {"z": True}}]}}
+    assert tomllib.loads(dumps(odd)) == odd
