@@ -2,7 +2,8 @@
 
 ``x[k]``, ``v[k]`` are the encoder position and velocity at sample k (t = k dt); ``u[k]`` is the force the
 drive reports having applied over the period from sample k to k + 1 (so ``u`` has one element fewer).
-Pure numpy.
+A sample that never arrived (a realtime overrun) is nan in x and v; u is always known (the drive holds
+its last command). Pure numpy.
 """
 
 from __future__ import annotations

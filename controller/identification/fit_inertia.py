@@ -22,7 +22,7 @@ NAMES = ("m", "sigma2", "Fc")
 
 def fit_inertia(data: Series, min_speed: float, window: int = 10) -> FitResult:
     """(m, sigma2, Fc) from all windows of ``window`` periods where |v| > min_speed with one sign."""
-    fast = np.abs(data.v) > min_speed
+    fast = (np.abs(data.v) > min_speed) & np.isfinite(data.x)  # nan (a missed sample) is never fast
     sgn = np.sign(data.v)
     rows, rhs = [], []
     k, n = 0, len(data.u)

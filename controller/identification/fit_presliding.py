@@ -33,7 +33,7 @@ def steady_stiffness(data: Series, steps) -> tuple[np.ndarray, np.ndarray]:
     prev_x = prev_f = None
     for s in steps:
         a, b = data.index(s.end - 0.2 * (s.end - s.start)), data.index(s.end)
-        xm = float(np.mean(data.x[a : b + 1]))
+        xm = float(np.nanmean(data.x[a : b + 1]))
         if prev_x is not None and s.force != prev_f:
             dF.append(s.force - prev_f)
             dx.append(xm - prev_x)
@@ -63,17 +63,20 @@ def fit_presliding(
     b = min(data.index(steps[-1].end), len(data.u))
     u = data.u[a:b]
     x_meas = data.x[a : b + 1] - data.x[a]
+    seen = np.isfinite(x_meas)
     v0 = float(data.v[a])
+    if not (np.isfinite(x_meas[0]) and np.isfinite(v0)):
+        raise ValueError("pre-sliding: the sample at the start of the steps is missing; run it again")
     if substeps is None:
         substeps = max(1, math.ceil(data.dt / 2e-4))  # well inside the stuck contact's period 2 pi sqrt(m/sigma0)
-    scale = max(float(np.max(np.abs(x_meas))), resolution)
+    scale = max(float(np.nanmax(np.abs(x_meas))), resolution)
 
     def model(p: np.ndarray) -> LuGreModel:
         return LuGreModel(mass, p[0], p[1], static["sigma2"], static["Fc"], static["Fs"], static["vs"], static["delta"])
 
     def residuals(p: np.ndarray) -> np.ndarray:
         x_sim, _ = simulate(model(p), u, data.dt, substeps, v0=v0)
-        return (x_sim - x_meas) / scale
+        return (x_sim[seen] - x_meas[seen]) / scale
 
     best = None
     for zeta in (0.5, 0.15, 1.5):

@@ -37,7 +37,7 @@ def plateau_means(data: Series, plateaus, window: float = 0.4) -> tuple[np.ndarr
                 f"staircase: the plateau at {p.speed:g} ({p.start:g}..{p.end:g} s) is not in the "
                 f"trace of {len(data.u)} periods"
             )
-        vs.append(float(np.mean(data.v[a:b])))
+        vs.append(float(np.nanmean(data.v[a:b])))
         fs.append(float(np.mean(data.u[a:b])))
         sd.append(float(np.std(data.u[a:b])))
     return np.array(vs), np.array(fs), np.array(sd)

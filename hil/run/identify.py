@@ -20,6 +20,7 @@ import argparse
 import copy
 import math
 import shutil
+import sys
 import time
 import tomllib
 from dataclasses import dataclass, field
@@ -115,6 +116,8 @@ def _series_from_folder(folder: Path, stage: Stage, name: str, echo=print) -> Se
     if aborted is not None and np.any(aborted > 0):
         k = int(np.argmax(aborted > 0))
         reason = ABORT_REASONS.get(int(aborted[k]), "of the safety envelope")
+        part = int(np.searchsorted(stage.offsets, k, side="right")) - 1
+        name = f"{stage.experiments[part].name} ({name})"
         raise IdentifyError(
             f"experiment {name} was aborted to zero torque at t = {k * dt:.3f} s because "
             f"{reason} (position {tr['position'][k]:.6g}); adjust [identify] and run again"
@@ -125,12 +128,12 @@ def _series_from_folder(folder: Path, stage: Stage, name: str, echo=print) -> Se
         # realtime: a period whose answer came late has no sample; the drive kept the previous command
         share = float(missing.mean())
         if share > MAX_MISSING:
-            raise IdentifyError(f"experiment {name}: {100 * share:.0f} % of the samples are missing (overruns or "
-                                f"lost feedback); lower scenario.rate_hz or fit from a complete run")
-        echo(f"note: {name}: {int(missing.sum())} missing sample(s) ({100 * share:.1f} %) interpolated")
-        k = np.arange(len(position))
-        for col in (position, velocity):
-            col[missing] = np.interp(k[missing], k[~missing], col[~missing])
+            raise IdentifyError(
+                f"experiment {name}: {100 * share:.0f} % of the samples are missing (overruns or "
+                f"lost feedback); lower scenario.rate_hz or fit from a complete run"
+            )
+        # the fits skip what is missing; the force is the drive's, which holds its last command
+        echo(f"note: {name}: {int(missing.sum())} missing sample(s) ({100 * share:.1f} %) left out of the fits")
         applied = _hold(applied)
     return Series.from_samples(dt, position, velocity, applied)
 
@@ -312,7 +315,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     try:
         outcome = identify(req)
     except IdentifyError as exc:
-        print(f"hil identify: {exc}")
+        print(f"hil identify: {exc}", file=sys.stderr)
         return 3
     if outcome.identified is None:
         return 0

@@ -79,10 +79,16 @@ def _by_name(experiments: list[Experiment]) -> dict[str, Experiment]:
     return {e.name: e for e in experiments}
 
 
+def _window(dt: float) -> int:
+    """Periods per inertia window: about 10 ms (long against the encoder's quantisation of the velocity
+    difference, short against a relay half-cycle)."""
+    return max(2, round(0.01 / dt))
+
+
 def fit_stage_one(data: dict[str, Series], experiments: list[Experiment], st: IdentifySettings) -> StageOne:
     plan = _by_name(experiments)
     try:
-        inertia = fit_inertia(data["relay"], min_speed=st.step_speed / 4)
+        inertia = fit_inertia(data["relay"], min_speed=st.step_speed / 4, window=_window(data["relay"].dt))
     except ValueError as exc:
         raise IdentifyError(str(exc)) from exc
     forces = measured_breakaway(data["breakaway"], plan["breakaway"].ramps, st.breakaway_velocity)
@@ -112,8 +118,14 @@ def fit_programme(
     sv = dict(zip(static.names, (float(x) for x in static.values), strict=True))
     # inertia at speeds where the Stribeck term has died out
     min_speed = max(st.step_speed / 4, 20 * sv["vs"])
+    if min_speed > st.step_speed / 2:
+        notes.append(
+            f"inertia: the relay's speed {st.step_speed:g} is not far above the fitted Stribeck velocity "
+            f"{sv['vs']:.3g} (20 vs); raise identify.step_speed for an inertia free of Stribeck friction"
+        )
+        min_speed = st.step_speed / 2
     try:
-        inertia = fit_inertia(data["relay"], min_speed=min_speed)
+        inertia = fit_inertia(data["relay"], min_speed=min_speed, window=_window(data["relay"].dt))
     except ValueError as exc:
         raise IdentifyError(str(exc)) from exc
     mass = float(inertia.values[0])

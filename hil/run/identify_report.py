@@ -163,7 +163,8 @@ def write_figures(outcome, units: dict[str, str]) -> None:
     else:
         a1.text(0.5, 0.5, "displacement below the encoder resolution", ha="center", transform=a1.transAxes)
     a1.set_ylabel(f"x - x0 [{x_u}]")
-    a1.legend(fontsize=8)
+    if pre.extra.get("resolved"):
+        a1.legend(fontsize=8)
     a2.set_ylabel(f"u [{f_u}]")
     a2.set_xlabel("t [s]")
     a1.set_title("pre-sliding response", fontsize=9)

@@ -123,7 +123,7 @@ def test_own_simulation_matches_the_emulators_lugre() -> None:
     """The fit's LuGre simulation and the emulator's model agree (a ramp through break-away)."""
     dt, m = 1e-3, 1.0
     u = 4.0 * dt * np.arange(600)
-    x_sim, v_sim = simulate(LuGreModel(m, **STANDARD), u, dt, 10)
+    _, v_sim = simulate(LuGreModel(m, **STANDARD), u, dt, 10)
     model = LuGre(LuGreParams(**STANDARD))
     v = 0.0
     out = [0.0]

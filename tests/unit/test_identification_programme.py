@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import re
 import tomllib
@@ -71,13 +72,13 @@ def _settings():
 
 
 def test_the_stage_laws_build_from_their_tables_and_survive_toml() -> None:
-    raw, st = _settings()
+    _, st = _settings()
     for stage in stages(plan(st, 1e-3, inertia=1.0, breakaway_force=1.4), 1e-3):
         table = tomllib.loads(dumps({"controller": stage.law}))["controller"]
         law = build_law(Section(table, "controller"), 1e-3)
         assert isinstance(law, Sequence)
         # every experiment starts on a whole period, in order, inside the stage
-        assert stage.offsets[0] == 0 and all(b > a for a, b in zip(stage.offsets, stage.offsets[1:], strict=False))
+        assert stage.offsets[0] == 0 and all(b > a for a, b in itertools.pairwise(stage.offsets))
         assert stage.periods * 1e-3 >= sum(e.duration for e in stage.experiments) - 1e-9
 
 
@@ -94,7 +95,7 @@ def test_staircase_speeds_are_log_spaced_in_both_directions() -> None:
     speeds = [p.speed for p in stair.plateaus]
     pos = [s for s in speeds if s > 0]
     assert [-s for s in pos] == [s for s in speeds if s < 0]
-    ratios = [b / a for a, b in zip(pos, pos[1:], strict=False)]
+    ratios = [b / a for a, b in itertools.pairwise(pos)]
     assert (
         max(ratios) == pytest.approx(min(ratios)) and pos[0] == st.speeds[1] and pos[-1] == pytest.approx(st.speeds[0])
     )

@@ -1,0 +1,273 @@
+"""`hil identify` against the emulated drive: the identified axis is the emulated one.
+
+The truth is the scenario's [plant]; the fit sees only what crossed the bus (encoder counts, the applied
+torque the drive reports). Tolerances are those of issue 11.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hil.process.runtime import read_json
+from hil.run.identify import IdentifyRequest, identify
+from hil.run.identify_report import with_plant
+from hil.run.runner import RunRequest, run
+from hil.run.toml_out import dumps
+from tests.rigutil import SCENARIOS, hil
+
+TOLERANCE = {"m": 0.02, "Fc": 0.02, "Fs": 0.02, "sigma2": 0.02, "vs": 0.05, "sigma0": 0.10, "sigma1": 0.25}
+IDENTIFY = SCENARIOS / "identify.toml"
+
+
+def _errors(parameters: dict, truth: dict) -> dict[str, float]:
+    return {k: abs(parameters[k]["value"] - truth[k]) / truth[k] for k in TOLERANCE}
+
+
+def _assert_within_tolerance(parameters: dict, truth: dict, label: str = "") -> None:
+    errors = _errors(parameters, truth)
+    bad = {k: f"{100 * e:.2f} % > {100 * TOLERANCE[k]:g} %" for k, e in errors.items() if e > TOLERANCE[k]}
+    assert not bad, f"{label}: {bad}"
+    for k in TOLERANCE:  # every parameter comes with a finite, positive 95 % interval
+        lo, hi = parameters[k]["ci95"]
+        assert math.isfinite(lo) and math.isfinite(hi) and lo < parameters[k]["value"] < hi, k
+
+
+@pytest.fixture(scope="module")
+def lockstep_run(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("identify") / "lockstep"
+    bus = f"unixcan:tid{np.random.default_rng().integers(1 << 40):x}"
+    hil("identify", str(IDENTIFY), "--mode", "lockstep", "--bus", bus, "--out", str(out), timeout=600)
+    return out
+
+
+@pytest.mark.bus
+def test_lockstep_identification_of_the_standard_set(lockstep_run: Path) -> None:
+    s = read_json(lockstep_run / "summary.json")
+    truth = {k: v["true"] for k, v in s["parameters"].items()}
+    assert truth["sigma0"] == 1e5 and truth["Fs"] == 1.5 and truth["m"] == 1.0  # the LuGre standard set
+    _assert_within_tolerance(s["parameters"], truth, "standard set, lockstep")
+    # break-away force falls with the rate, measured and in the fitted model
+    forces = [abs(b["measured"]) for b in s["breakaway"] if b["rate"] > 0]
+    assert forces == sorted(forces, reverse=True)
+    for b in s["breakaway"]:
+        assert abs(b["predicted"] - b["measured"]) < 0.05 * abs(b["measured"])
+    for name in ("stribeck.png", "presliding.png", "breakaway.png"):
+        assert (lockstep_run / name).stat().st_size > 10_000
+    # the identified scenario runs, and its plant is what the summary says
+    ident = tomllib.loads((lockstep_run / "identified.toml").read_text())
+    assert ident["plant"]["friction"]["sigma0"] == s["parameters"]["sigma0"]["value"]
+    hil("check", str(lockstep_run / "identified.toml"))
+
+
+@pytest.mark.bus
+def test_from_log_gives_the_live_parameters(lockstep_run: Path, tmp_path: Path) -> None:
+    live = read_json(lockstep_run / "summary.json")["parameters"]
+    hil("identify", str(IDENTIFY), "--from-log", str(lockstep_run / "bus.log"), "--out", str(tmp_path))
+    replayed = read_json(tmp_path / "summary.json")["parameters"]
+    for k, p in live.items():
+        assert replayed[k]["value"] == pytest.approx(p["value"], rel=0.01), k
+
+
+def _hunting(plant: dict, folder: Path) -> tuple[float, float]:
+    raw = tomllib.loads((SCENARIOS / "control_hunting.toml").read_text())
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "hunting.toml"
+    path.write_text(dumps(with_plant(raw, plant)))
+    res = run(
+        RunRequest(scenario=path, mode="offline", variants=["PID"], out_dir=folder, rerun=_off()), echo=lambda *a: None
+    )
+    (v,) = res.variants
+    return v.metrics["limit_cycle_amp"], v.metrics["limit_cycle_period_s"]
+
+
+def _off():
+    from hil.log.rerun_log import LiveSpec
+
+    return LiveSpec(mode="off")
+
+
+@pytest.mark.bus
+def test_hunting_on_the_identified_plant_is_the_true_hunting(lockstep_run: Path, tmp_path: Path) -> None:
+    identified = tomllib.loads((lockstep_run / "identified.toml").read_text())["plant"]
+    true = tomllib.loads(IDENTIFY.read_text())["plant"]
+    amp_i, per_i = _hunting(identified, tmp_path / "identified")
+    amp_t, per_t = _hunting(true, tmp_path / "true")
+    assert amp_t > 0.01 and math.isfinite(per_t)  # the true plant hunts
+    assert amp_i == pytest.approx(amp_t, rel=0.05)
+    assert per_i == pytest.approx(per_t, rel=0.05)
+
+
+# -- other axes, offline ---------------------------------------------------------------------------
+def _scenario_for(plant: dict, tmp: Path, name: str, **identify) -> Path:
+    """scenarios/identify.toml with another [plant] and an [identify] table scaled to it (what a user
+    sets from a rough idea of the axis: its friction level, its Stribeck speed, its bristle length)."""
+    raw = tomllib.loads(IDENTIFY.read_text())
+    raw = with_plant(raw, plant)
+    f, m = plant["friction"], plant["inertia"]
+    Fs = f.get("Fs", f.get("Fc", 1.0) + f.get("Fs_inf", 0.0))
+    vs = f.get("vs", 1e-3)
+    sigma0 = f.get("sigma0", 1e5)
+    ident = raw["identify"]
+    ident.update(
+        step_torques=[Fs + 1.5 * m, Fs + 3.0 * m],
+        torque_ceiling=2 * Fs + 4.0 * m,
+        speeds=[vs / 10, min(0.1, 100 * vs)],
+        plateau_travel=max(1e-4, 8 * Fs / sigma0),
+        ramp_limit=1.5 * Fs,
+        ramp_rates=[Fs, 4 * Fs, 16 * Fs],
+        travel=[-2.0, 2.0],
+    )
+    ident.update(identify)
+    path = tmp / f"{name}.toml"
+    path.write_text(dumps(raw))
+    return path
+
+
+def _random_lugre(rng: np.random.Generator, dt: float = 1e-3) -> dict:
+    while True:
+        m = float(rng.uniform(0.5, 3.0))
+        Fc = float(rng.uniform(0.5, 2.0))
+        Fs = Fc * float(rng.uniform(1.2, 1.8))
+        vs = float(rng.uniform(5e-4, 3e-3))
+        # the velocity loop (dead-beat gain m/dt) must dominate the steepest falling slope of the
+        # Stribeck curve, 0.86 (Fs - Fc)/vs, or the staircase cannot hold the speeds below vs
+        if 0.86 * (Fs - Fc) / vs < 0.4 * m / dt:
+            break
+    sigma0 = float(rng.uniform(3e4, 2e5))
+    zeta = float(rng.uniform(0.3, 0.8))
+    sigma2 = float(rng.uniform(0.1, 1.0))
+    sigma1 = 2 * zeta * math.sqrt(sigma0 * m) - sigma2
+    return {
+        "inertia": m,
+        "friction": {
+            "model": "lugre",
+            "sigma0": sigma0,
+            "sigma1": sigma1,
+            "sigma2": sigma2,
+            "Fc": Fc,
+            "Fs": Fs,
+            "vs": vs,
+        },
+    }
+
+
+RANDOM_SETS = [_random_lugre(np.random.default_rng(20261215 + i)) for i in range(3)]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("plant", RANDOM_SETS, ids=[f"set{i}" for i in range(len(RANDOM_SETS))])
+def test_other_parameter_sets_and_inertias_offline(plant: dict, tmp_path: Path) -> None:
+    path = _scenario_for(plant, tmp_path, "axis")
+    outcome = identify(IdentifyRequest(scenario=path, mode="offline", out_dir=tmp_path / "out"), echo=lambda *a: None)
+    s = read_json(tmp_path / "out" / "summary.json")
+    truth = {"m": plant["inertia"], **{k: v for k, v in plant["friction"].items() if k != "model"}}
+    assert outcome.truth == pytest.approx({**truth, "delta": 2.0})
+    _assert_within_tolerance(s["parameters"], truth, str(plant))
+
+
+STATIC_TRUTHS = {
+    "stribeck tustin": {
+        "inertia": 1.5,
+        "friction": {"model": "stribeck", "Fc": 1.0, "Fs": 1.5, "Fv": 0.4, "vs": 1e-3, "d": 1.0},
+    },
+    # gamma = 0: static friction rises at once, so every slide has the long-dwell Stribeck level and the
+    # steady-state map is the model's F_ss (with gamma > 0 it depends on how long the axis stood before)
+    "armstrong": {
+        "inertia": 1.0,
+        "friction": {"model": "armstrong", "Fc": 1.0, "Fs_inf": 0.5, "Fv": 0.4, "vs": 1e-3, "gamma": 0.0},
+    },
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(STATIC_TRUTHS))
+def test_a_truth_the_fit_does_not_assume_is_reproduced_in_steady_state(name: str, tmp_path: Path) -> None:
+    from hil.config import Section
+    from hil.run.identify_fit import static_rms_error
+    from plant_emulator.friction.registry import build_friction
+
+    plant = STATIC_TRUTHS[name]
+    path = _scenario_for(plant, tmp_path, "axis")
+    outcome = identify(IdentifyRequest(scenario=path, mode="offline", out_dir=tmp_path / "out"), echo=lambda *a: None)
+    assert outcome.truth is None  # not a LuGre: there is no true sigma0 to compare with
+    speeds = outcome.identified.fits["static"].extra["v"]
+    truth = build_friction(Section(copy.deepcopy(plant["friction"]), "plant.friction"))
+    assert static_rms_error(outcome.identified, truth, speeds) < 0.02
+    m = outcome.identified.params["m"].value
+    assert m == pytest.approx(plant["inertia"], rel=0.02)
+
+
+# -- realtime, safety, dry run, bad input ----------------------------------------------------------
+@pytest.mark.bus
+def test_short_programme_in_realtime_over_a_bus(tmp_path: Path, private_bus: str) -> None:
+    """The same programme, shortened and at 100 Hz (the shared host cannot hold 1 kHz), in realtime."""
+    raw = tomllib.loads(IDENTIFY.read_text())
+    raw["scenario"].update(rate_hz=100, substeps=50)
+    raw["drive"]["watchdog_timeout"] = 0.5
+    raw["identify"].update(
+        speeds=[2e-3, 0.05],
+        speeds_per_decade=6,
+        step_torques=[3.0],
+        step_speed=0.5,
+        step_duration=1.5,
+        ramp_rates=[8.0],
+        presliding_fractions=[0.5],
+        plateau_time=0.2,
+    )
+    path = tmp_path / "short.toml"
+    path.write_text(dumps(raw))
+    hil("identify", str(path), "--mode", "realtime", "--bus", private_bus, "--out", str(tmp_path / "rt"), timeout=300)
+    p = read_json(tmp_path / "rt" / "summary.json")["parameters"]
+    # function over the bus, not precision: the loaded host misses periods (they are left out of the fits)
+    # and 100 Hz barely samples the pre-sliding ringing; the steady states of the staircase hold anyway
+    assert all(math.isfinite(v["value"]) for v in p.values())
+    assert p["Fc"]["value"] == pytest.approx(1.0, rel=0.1)
+    assert p["m"]["value"] == pytest.approx(1.0, rel=0.3)
+    assert p["sigma0"]["value"] == pytest.approx(1e5, rel=0.3)
+    assert (tmp_path / "rt" / "identified.toml").exists()
+
+
+def test_dry_run_prints_the_programme_and_moves_nothing(tmp_path: Path) -> None:
+    res = hil("identify", str(IDENTIFY), "--dry-run", "--out", str(tmp_path / "out"))
+    for text in ("torque ceiling 6", "travel [-0.5, 0.5]", "torque ±3", "plateau +0.0001", "ramp +32/s", "total:"):
+        assert text in res.stdout, text
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_experiment_that_would_leave_the_travel_is_aborted(tmp_path: Path) -> None:
+    path = tmp_path / "tight.toml"
+    raw = tomllib.loads(IDENTIFY.read_text())
+    raw["identify"]["travel"] = [-0.5, 0.002]  # the relay needs about 8 mm
+    path.write_text(dumps(raw))
+    res = hil("identify", str(path), "--mode", "offline", "--out", str(tmp_path / "out"), check=False)
+    assert res.returncode == 3
+    assert "relay (stage1) was aborted to zero torque" in res.stderr and "identify.travel" in res.stderr
+    from hil.log.trace import load_trace
+
+    tr = load_trace(tmp_path / "out" / "stage1" / "stage1" / "controller.npz")
+    k = int(np.argmax(tr["law_aborted"] > 0))
+    assert k > 0 and np.all(tr["command"][k:] == 0.0)
+    assert np.max(tr["position"][:k]) <= 0.002
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--profile", "odrive"], "--profile: 'odrive' is not available"),
+        (["--no-emulator", "--mode", "offline"], "--no-emulator: needs a bus"),
+    ],
+)
+def test_bad_options_are_one_line_errors(args: list[str], message: str) -> None:
+    res = hil("identify", str(IDENTIFY), *args, check=False)
+    assert res.returncode == 2 and message in res.stderr and "Traceback" not in res.stderr
+
+
+def test_scenario_without_identify_table_is_a_one_line_error() -> None:
+    res = hil("identify", str(SCENARIOS / "windup.toml"), "--dry-run", check=False)
+    assert res.returncode == 2 and "no [identify] table" in res.stderr and "Traceback" not in res.stderr
