@@ -44,7 +44,7 @@ def format_parameters(ident: Identified, truth: dict[str, float] | None = None) 
     for name in PARAMETERS:
         e = ident.params[name]
         lo, hi = e.interval
-        row = [LABELS[name], f"{e.value:.6g}", f"[{lo:.5g}, {hi:.5g}]" if math.isfinite(e.ci95) else "-", e.unit]
+        row = [LABELS[name], f"{e.value:.6g}", f"[{lo:.6g}, {hi:.6g}]" if math.isfinite(e.ci95) else "-", e.unit]
         if truth:
             t = truth.get(name, math.nan)
             row += [f"{t:.6g}", f"{100 * (e.value - t) / t:+.2f}" if t else "-"]

@@ -16,7 +16,7 @@ import pytest
 
 from hil.process.runtime import read_json
 from hil.run.identify import IdentifyRequest, identify
-from hil.run.identify_report import with_plant
+from hil.run.identify_report import format_parameters, with_plant
 from hil.run.runner import RunRequest, run
 from hil.run.toml_out import dumps
 from tests.rigutil import SCENARIOS, hil
@@ -55,8 +55,8 @@ def test_lockstep_identification_of_the_standard_set(lockstep_run: Path) -> None
     # break-away force falls with the rate, measured and in the fitted model
     forces = [abs(b["measured"]) for b in s["breakaway"] if b["rate"] > 0]
     assert forces == sorted(forces, reverse=True)
-    for b in s["breakaway"]:
-        assert abs(b["predicted"] - b["measured"]) < 0.05 * abs(b["measured"])
+    for b in s["breakaway"]:  # within 5 %, or one sample of the ramp (the detection's resolution)
+        assert abs(b["predicted"] - b["measured"]) < 0.05 * abs(b["measured"]) + abs(b["rate"]) * 1e-3
     for name in ("stribeck.png", "presliding.png", "breakaway.png"):
         assert (lockstep_run / name).stat().st_size > 10_000
     # the identified scenario runs, and its plant is what the summary says
@@ -168,6 +168,7 @@ def test_other_parameter_sets_and_inertias_offline(plant: dict, tmp_path: Path) 
     s = read_json(tmp_path / "out" / "summary.json")
     truth = {"m": plant["inertia"], **{k: v for k, v in plant["friction"].items() if k != "model"}}
     assert outcome.truth == pytest.approx({**truth, "delta": 2.0})
+    print(f"\n{plant}\n{format_parameters(outcome.identified, outcome.truth)}")  # pytest -s shows the table
     _assert_within_tolerance(s["parameters"], truth, str(plant))
 
 
@@ -198,7 +199,9 @@ def test_a_truth_the_fit_does_not_assume_is_reproduced_in_steady_state(name: str
     assert outcome.truth is None  # not a LuGre: there is no true sigma0 to compare with
     speeds = outcome.identified.fits["static"].extra["v"]
     truth = build_friction(Section(copy.deepcopy(plant["friction"]), "plant.friction"))
-    assert static_rms_error(outcome.identified, truth, speeds) < 0.02
+    error = static_rms_error(outcome.identified, truth, speeds)
+    print(f"\n{name}: static map RMS error {100 * error:.3f} % over {len(speeds)} speeds")
+    assert error < 0.02
     m = outcome.identified.params["m"].value
     assert m == pytest.approx(plant["inertia"], rel=0.02)
 
