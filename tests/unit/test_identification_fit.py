@@ -12,7 +12,7 @@ from controller.identification.fit_data import Series
 from controller.identification.fit_inertia import fit_inertia
 from controller.identification.fit_presliding import fit_presliding
 from controller.identification.fit_static import fit_static_map, stribeck
-from controller.identification.fit_stats import linear_fit
+from controller.identification.fit_stats import half_widths, lag_one_correlation, linear_fit
 from controller.identification.lugre_sim import LuGreModel, simulate
 from controller.identification.programme import Ramp, Step
 from plant_emulator.friction.lugre import LuGre, LuGreParams
@@ -27,11 +27,25 @@ def test_linear_fit_interval_is_the_textbook_one() -> None:
     rng = np.random.default_rng(1)
     x = np.linspace(0, 10, 50)
     y = 2.0 * x + 1.0 + rng.normal(0, 0.3, x.size)
-    res = linear_fit(np.column_stack([x, np.ones_like(x)]), y, ("a", "b"))
+    res = linear_fit(np.column_stack([x, np.ones_like(x)]), y, ("a", "b"), correlated=False)
     r = y - (res.values[0] * x + res.values[1])
     s = math.sqrt(float(r @ r) / (x.size - 2))
     expected = stats.t.ppf(0.975, x.size - 2) * s / math.sqrt(float(np.sum((x - x.mean()) ** 2)))
     assert res.half_widths[0] == pytest.approx(expected, rel=1e-9)
+
+
+def test_correlated_residuals_widen_the_interval_by_the_ar1_factor() -> None:
+    """AR(1) residuals with rho = 0.9: the variance factor (1 + rho)/(1 - rho) = 19, so about sqrt(19) wider."""
+    rng = np.random.default_rng(3)
+    n, rho = 4000, 0.9
+    e = np.zeros(n)
+    for i in range(1, n):
+        e[i] = rho * e[i - 1] + rng.normal()
+    A = np.column_stack([np.linspace(0, 1, n), np.ones(n)])
+    white = half_widths(A, e, correlated=False)
+    ar1 = half_widths(A, e, correlated=True)
+    assert lag_one_correlation(e) == pytest.approx(rho, abs=0.02)
+    np.testing.assert_allclose(ar1 / white, math.sqrt(19), rtol=0.15)
 
 
 def test_static_map_fit_recovers_the_stribeck_parameters_and_its_intervals_cover_them() -> None:
