@@ -26,6 +26,8 @@ Keys (units of the scenario: m, m/s, N for a linear axis; rad, rad/s, Nm for a r
     presliding_fractions = [0.2, 0.4, 0.6]   of the smallest break-away force measured
     presliding_forces = []     explicit levels instead (then the fractions are not used)
     presliding_hold = 0.1      s per step
+    # realtime
+    max_missing = 0.25         share of samples (missed periods) up to which an experiment is still fitted
 """
 
 from __future__ import annotations
@@ -58,6 +60,7 @@ class IdentifySettings:
     presliding_fractions: tuple[float, ...] = (0.2, 0.4, 0.6)
     presliding_forces: tuple[float, ...] = ()
     presliding_hold: float = 0.1
+    max_missing: float = 0.25
 
     @property
     def safety(self) -> dict[str, Any]:
@@ -109,6 +112,7 @@ def read_settings(table: Any, where: str = "identify") -> IdentifySettings:
         presliding_fractions=_positive_list(s, "presliding_fractions", [0.2, 0.4, 0.6]),
         presliding_forces=_positive_list(s, "presliding_forces", [], min_length=0),
         presliding_hold=s.number("presliding_hold", 0.1, **pos),
+        max_missing=s.number("max_missing", 0.25, min=0, max=0.9),
     )
     s.done()
     s.check(

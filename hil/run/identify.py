@@ -40,7 +40,6 @@ from hil.wire.protocol import DEFAULT_DBC
 
 MODES = ("offline", "lockstep", "realtime")
 PROFILES = ("canhil",)  # drive profiles the runner reaches on this branch (the profile seam adds more)
-MAX_MISSING = 0.25  # share of missing samples (realtime overruns) up to which a trace is still fitted
 ABORT_REASONS = {1: "it would leave identify.travel", 2: "it would exceed identify.torque_ceiling"}
 
 
@@ -104,7 +103,7 @@ def split_stage(series: Series, stage: Stage) -> dict[str, Series]:
     return out
 
 
-def _series_from_folder(folder: Path, stage: Stage, name: str, echo=print) -> Series:
+def _series_from_folder(folder: Path, stage: Stage, name: str, max_missing: float, echo=print) -> Series:
     from hil.log.trace import load_trace
 
     path = folder / "controller.npz"
@@ -127,7 +126,7 @@ def _series_from_folder(folder: Path, stage: Stage, name: str, echo=print) -> Se
     if missing.any():
         # realtime: a period whose answer came late has no sample; the drive kept the previous command
         share = float(missing.mean())
-        if share > MAX_MISSING:
+        if share > max_missing:
             raise IdentifyError(
                 f"experiment {name}: {100 * share:.0f} % of the samples are missing (overruns or "
                 f"lost feedback); lower scenario.rate_hz or fit from a complete run"
@@ -146,7 +145,9 @@ def _hold(a: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(out), out, 0.0)
 
 
-def _run_stage(req: IdentifyRequest, raw: dict, stage: Stage, folder: Path, echo) -> dict[str, Series]:
+def _run_stage(
+    req: IdentifyRequest, raw: dict, stage: Stage, folder: Path, max_missing: float, echo
+) -> dict[str, Series]:
     from hil.process.runtime import slug
     from hil.run.runner import RunRequest, format_table, run
     from hil.run.toml_out import dumps
@@ -164,7 +165,7 @@ def _run_stage(req: IdentifyRequest, raw: dict, stage: Stage, folder: Path, echo
     if not result.ok:
         problems = "; ".join(p for v in result.variants for p in v.problems)
         raise IdentifyError(f"the programme's run in {folder} failed: {problems}")
-    series = _series_from_folder(folder / slug(stage.name), stage, stage.name, echo)
+    series = _series_from_folder(folder / slug(stage.name), stage, stage.name, max_missing, echo)
     return split_stage(series, stage)
 
 
@@ -247,7 +248,7 @@ def identify(req: IdentifyRequest, echo=print) -> IdentifyOutcome:
         one = fit_stage_one(data, experiments, st)
     else:
         echo(describe(experiments, st))
-        data = _run_stage(req, raw, stages(experiments, scn.dt)[0], out / "stage1", echo)
+        data = _run_stage(req, raw, stages(experiments, scn.dt)[0], out / "stage1", st.max_missing, echo)
         one = fit_stage_one(data, experiments, st)
         echo(
             f"stage 1: inertia {one.inertia.values[0]:.5g} {scn.units['inertia']}, smallest break-away "
@@ -255,7 +256,7 @@ def identify(req: IdentifyRequest, echo=print) -> IdentifyOutcome:
         )
     experiments = plan(st, scn.dt, inertia=float(one.inertia.values[0]), breakaway_force=one.breakaway_min)
     if req.from_log is None:
-        data.update(_run_stage(req, raw, stages(experiments, scn.dt)[1], out / "stage2", echo))
+        data.update(_run_stage(req, raw, stages(experiments, scn.dt)[1], out / "stage2", st.max_missing, echo))
         if req.mode != "offline":
             _concat_logs([out / "stage1" / "bus.log", out / "stage2" / "bus.log"], out / "bus.log")
     ident = fit_programme(data, experiments, st, 1.0 / scn.drive.encoder_counts_per_unit, scn.units)
@@ -263,7 +264,7 @@ def identify(req: IdentifyRequest, echo=print) -> IdentifyOutcome:
     from plant_emulator.friction.registry import build_friction
 
     truth = truth_of(raw.get("plant", {}), build_friction(Section(scn.friction, "plant.friction")))
-    outcome = IdentifyOutcome(out, st, experiments, ident, truth if req.emulator else None, data)
+    outcome = IdentifyOutcome(out, st, experiments, ident, truth if req.emulator and req.from_log is None else None, data)
     from hil.run.identify_report import write_outputs
 
     write_outputs(outcome, raw, req, scn)
