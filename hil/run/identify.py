@@ -56,6 +56,7 @@ class IdentifyRequest:
     node: int | None = None
     rerun: LiveSpec = field(default_factory=lambda: LiveSpec(mode="off"))
     dbc: Path = DEFAULT_DBC
+    rt_priority: int = 0
 
 
 @dataclass
@@ -156,7 +157,14 @@ def _run_stage(
     path = folder / "programme.toml"
     path.write_text(dumps(programme_dict(raw, stage), f"{stage.name} of the identification programme (hil identify)"))
     request = RunRequest(
-        scenario=path, mode=req.mode, bus=req.bus, out_dir=folder, rerun=req.rerun, dbc=req.dbc, emulator=req.emulator
+        scenario=path,
+        mode=req.mode,
+        bus=req.bus,
+        out_dir=folder,
+        rerun=req.rerun,
+        dbc=req.dbc,
+        emulator=req.emulator,
+        rt_priority=req.rt_priority,
     )
     result = run(request, echo=echo)
     echo(format_table(result))
@@ -264,7 +272,8 @@ def identify(req: IdentifyRequest, echo=print) -> IdentifyOutcome:
     from plant_emulator.friction.registry import build_friction
 
     truth = truth_of(raw.get("plant", {}), build_friction(Section(scn.friction, "plant.friction")))
-    outcome = IdentifyOutcome(out, st, experiments, ident, truth if req.emulator and req.from_log is None else None, data)
+    emulated = req.emulator and req.from_log is None  # a log may come from a real drive: no "true" column
+    outcome = IdentifyOutcome(out, st, experiments, ident, truth if emulated else None, data)
     from hil.run.identify_report import write_outputs
 
     write_outputs(outcome, raw, req, scn)
@@ -291,6 +300,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-emulator", action="store_true", help="do not start the emulated drive: a real drive answers")
     p.add_argument("--from-log", type=Path, help="fit a recorded bus log (candump -l) of the programme; no bus")
     p.add_argument("--dbc", type=Path, default=DEFAULT_DBC, help="DBC of the drive protocol")
+    p.add_argument("--rt-priority", type=int, default=0, help="try SCHED_FIFO with this priority for the controller")
     add_rerun_argument(p)
     p.set_defaults(func=cmd_identify, rerun=LiveSpec(mode="off"))
 
@@ -312,6 +322,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
         node=args.node,
         rerun=args.rerun,
         dbc=args.dbc,
+        rt_priority=args.rt_priority,
     )
     try:
         outcome = identify(req)

@@ -74,6 +74,12 @@ def test_from_log_gives_the_live_parameters(lockstep_run: Path, tmp_path: Path) 
         assert replayed[k]["value"] == pytest.approx(p["value"], rel=0.01), k
 
 
+@pytest.mark.bus
+def test_from_log_of_another_programme_is_a_one_line_error(lockstep_run: Path) -> None:
+    res = hil("identify", str(IDENTIFY), "--from-log", str(lockstep_run / "stage1" / "bus.log"), check=False)
+    assert res.returncode == 2 and "holds 1 run(s) (SYNC 0)" in res.stderr and "Traceback" not in res.stderr
+
+
 def _hunting(plant: dict, folder: Path) -> tuple[float, float]:
     raw = tomllib.loads((SCENARIOS / "control_hunting.toml").read_text())
     folder.mkdir(parents=True, exist_ok=True)
