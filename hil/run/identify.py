@@ -249,7 +249,6 @@ def identify(req: IdentifyRequest, echo=print) -> IdentifyOutcome:
         echo(describe(experiments, st))
         return IdentifyOutcome(None, st, experiments)
     out = Path(req.out_dir) if req.out_dir else Path("runs") / f"{scn.name}-identify-{time.strftime('%Y%m%d-%H%M%S')}"
-    out.mkdir(parents=True, exist_ok=True)
     if req.from_log is not None:
         # stage 2's timing does not depend on stage 1's results: the log is cut by the programme alone
         data = series_from_log(req.from_log, req.dbc, stages(experiments, scn.dt), scn)
@@ -275,6 +274,8 @@ def identify(req: IdentifyRequest, echo=print) -> IdentifyOutcome:
     emulated = req.emulator and req.from_log is None  # a log may come from a real drive: no "true" column
     outcome = IdentifyOutcome(out, st, experiments, ident, truth if emulated else None, data)
     from hil.run.identify_report import write_outputs
+
+    out.mkdir(parents=True, exist_ok=True)
 
     write_outputs(outcome, raw, req, scn)
     return outcome
