@@ -196,7 +196,11 @@ def _build(raw: dict[str, Any], variant: str, vdesc: str, source: Path | None) -
         start_delay=r.number("start_delay", 0.2, min=0, max=10),
     )
     r.done()
-    root.done(ignore=["variant", "identify"])  # [identify] is read by `hil identify` (hil/run/identify.py)
+    root.done(ignore=["variant", "identify"])
+    if "identify" in raw:  # run by `hil identify` (hil/run/identify.py); checked here so `hil check` sees typos
+        from controller.identification.settings import read_settings
+
+        read_settings(raw["identify"])
 
     scn = Scenario(
         name=name, variant=variant, description=vdesc or description, duration=duration,

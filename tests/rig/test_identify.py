@@ -280,3 +280,13 @@ def test_bad_options_are_one_line_errors(args: list[str], message: str) -> None:
 def test_scenario_without_identify_table_is_a_one_line_error() -> None:
     res = hil("identify", str(SCENARIOS / "windup.toml"), "--dry-run", check=False)
     assert res.returncode == 2 and "no [identify] table" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_hil_check_reports_a_bad_identify_key_with_file_and_variant(tmp_path: Path) -> None:
+    raw = tomllib.loads(IDENTIFY.read_text())
+    raw["identify"]["torque_ceiling"] = -2.0
+    path = tmp_path / "bad.toml"
+    path.write_text(dumps(raw))
+    res = hil("check", str(path), check=False)
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert f"{path} [variant 'base']: identify.torque_ceiling: must be > 0, got -2.0" in res.stderr
