@@ -290,3 +290,68 @@ def test_hil_check_reports_a_bad_identify_key_with_file_and_variant(tmp_path: Pa
     res = hil("check", str(path), check=False)
     assert res.returncode == 2 and "Traceback" not in res.stderr
     assert f"{path} [variant 'base']: identify.torque_ceiling: must be > 0, got -2.0" in res.stderr
+
+
+@pytest.mark.bus
+def test_no_emulator_identifies_a_drive_that_is_already_on_the_bus(tmp_path: Path, private_bus: str) -> None:
+    """`--no-emulator` starts only the controller; here the "real drive" is an emulator process started
+    beforehand (and again after each stage, as a drive stays on the bus)."""
+    import subprocess
+    import sys
+    import threading
+
+    from tests.rigutil import ROOT
+
+    stop = threading.Event()
+    current: list[subprocess.Popen] = []
+
+    def drive() -> None:
+        n = 0
+        while not stop.is_set():
+            n += 1
+            cmd = [
+                sys.executable,
+                "-m",
+                "hil.cli",
+                "plant",
+                str(IDENTIFY),
+                "--mode",
+                "lockstep",
+                "--bus",
+                private_bus,
+                "--out",
+                str(tmp_path / f"drive{n}"),
+                "--rerun",
+                "off",
+                "--startup-timeout",
+                "120",
+            ]
+            proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            current[:] = [proc]
+            proc.wait()
+
+    thread = threading.Thread(target=drive, daemon=True)
+    thread.start()
+    try:
+        hil(
+            "identify",
+            str(IDENTIFY),
+            "--no-emulator",
+            "--mode",
+            "lockstep",
+            "--bus",
+            private_bus,
+            "--out",
+            str(tmp_path / "out"),
+            timeout=600,
+        )
+    finally:
+        stop.set()
+        while thread.is_alive():  # the drive may just be starting again: stop whichever runs now
+            for proc in current:
+                proc.terminate()
+            thread.join(timeout=5)
+    s = read_json(tmp_path / "out" / "summary.json")["parameters"]
+    assert "true" not in s["m"]  # nothing is known about a real drive
+    truth = {"m": 1.0, "Fc": 1.0, "Fs": 1.5, "sigma2": 0.4, "vs": 1e-3, "sigma0": 1e5, "sigma1": math.sqrt(1e5)}
+    _assert_within_tolerance(s, truth, "separately started drive")
