@@ -17,6 +17,7 @@ Layout::
     [metrics]    signal ("position" | "velocity"), settle_band, steady_window, rest_velocity,
                  table (the figures of the comparison table, names as in hil.metrics.METRICS)
     [realtime]   wait ("sleep" | "hybrid"), spin_us, start_delay
+    [identify]   the identification programme and its safety envelope (controller.identification.settings)
     [[variant]]  name = "...", then any of the tables above, overriding the base
 """
 
@@ -35,7 +36,7 @@ from plant_emulator.drive import DriveParams
 from plant_emulator.mechanics import MechanicsParams
 from plant_emulator.params import check_fields, param
 
-_TOP_LEVEL = ("scenario", "plant", "drive", "controller", "reference", "metrics", "realtime", "variant")
+_TOP_LEVEL = ("scenario", "plant", "drive", "controller", "reference", "metrics", "realtime", "identify", "variant")
 _VARIANT_NAME = re.compile(r"^[A-Za-z0-9_.=+\- ]{1,64}$")
 
 
@@ -198,7 +199,11 @@ def _build(raw: dict[str, Any], variant: str, vdesc: str, source: Path | None) -
     r = root.section("realtime")
     realtime = r.build(RealtimeConfig)
     r.done()
-    root.done(ignore=["variant"])
+    root.done(ignore=["variant", "identify"])
+    if "identify" in raw:  # run by `hil identify` (hil/run/identify.py); checked here so `hil check` sees typos
+        from controller.identification.settings import read_settings
+
+        read_settings(raw["identify"])
 
     scn = Scenario(
         name=name, variant=variant, description=vdesc or description, duration=duration,
