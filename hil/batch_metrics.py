@@ -140,4 +140,26 @@ def summarize_batch(controller: Mapping[str, np.ndarray], plant: Mapping[str, np
     out["breakaway_force"] = np.where(moving >= 0, np.abs(plant["f_ext"][np.maximum(moving, 0), np.arange(n)]),
                                       math.nan)
     out["x_max"] = np.nanmax(np.abs(plant["x"]), axis=0)
+    out.update(steady_figures(controller, plant, steady_window))
+    return out
+
+
+def steady_figures(controller: Mapping[str, np.ndarray], plant: Mapping[str, np.ndarray],
+                   window: float) -> dict[str, np.ndarray]:
+    """hil.metrics.steady_figures per column: error r - x on the true position and the integrator's
+    mean and spread over the last ``window`` fraction of the run."""
+    x, ref = plant["x"], controller["reference"]
+    n = min(len(x), len(ref))
+    start = int(n * (1 - window))
+    e = (ref[:n] - x[:n])[start:]
+    nan = np.full(x.shape[1], math.nan)
+    out = {"steady_error": e.mean(axis=0) if len(e) else nan,
+           "steady_rms_error": np.sqrt(np.mean(e * e, axis=0)) if len(e) else nan,
+           "integrator_mean": nan, "integrator_std": nan}
+    for key in INTEGRATOR_COLUMNS:
+        if key in controller:
+            i = controller[key][start:n]
+            if len(i):
+                out["integrator_mean"], out["integrator_std"] = i.mean(axis=0), i.std(axis=0)
+            break
     return out

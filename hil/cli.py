@@ -20,6 +20,7 @@ examples:
   hil plant scenarios/windup.toml --bus socketcan:vcan0 --mode realtime   emulator alone
   hil controller scenarios/windup.toml --bus pcan:PCAN_USBBUS1 --mode realtime   against a drive
   hil vcan exec -- pytest -m vcan                    SocketCAN even where the kernel has none
+  hil identify scenarios/identify.toml --dry-run     the identification programme, nothing moves
   hil compare runs/*/                                finished runs in one table (--check: rc 1 on failures)
   hil report runs/RUN ; hil view runs/RUN            redraw report.html and its PNGs; open the viewer
 
@@ -146,6 +147,9 @@ def build_parser() -> argparse.ArgumentParser:
         replay.register(sub)
     except ImportError:  # pragma: no cover
         pass
+    from hil.run import identify
+
+    identify.register(sub)
     from hil.run import commands
 
     commands.register(sub)

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from controller.laws import rst_design
 from controller.laws.base import ControlLaw
 from controller.laws.cascade import Cascade
 from controller.laws.composite import CompensatedLaw, Compensator
@@ -22,10 +23,11 @@ from controller.laws.coulomb_feedforward import CoulombFeedforward
 from controller.laws.dither import Dither
 from controller.laws.knocker import Knocker
 from controller.laws.lugre_observer import LuGreObserver
+from controller.laws.model_following import ModelFollowing
 from controller.laws.open_loop import OpenLoop
 from controller.laws.params import ConfigError, Section
 from controller.laws.pid import PID
-from controller.laws.placement import observer_gain, poly_from_roots
+from controller.laws.placement import feedback_gain, observer_gain, poly_from_roots
 from controller.laws.rst import RST
 from controller.laws.state_feedback import StateFeedbackObserver, double_integrator, gains_by_placement
 from controller.laws.statespace import StateSpaceController
@@ -116,6 +118,35 @@ def state_feedback_from_section(s: Section, dt: float) -> StateFeedbackObserver:
                        Nx=_array(s, "Nx"), antiwindup=antiwindup)
 
 
+def model_following_from_section(s: Section, dt: float) -> ModelFollowing:
+    """Keys: model = 'double_integrator' (mass = 1); poles (n, or n + 1 with integral = true) of the
+    feedback; observer_poles (n); model_poles (n) of the reference model; integral = false; then the
+    constructor's own keys: feedforward, model_limit, antiwindup, Tt (required with integral action and
+    tracking), source, u_min, u_max, feedback."""
+    s.choice("model", ("double_integrator",), "double_integrator")
+    with s.errors():
+        Phi, Gamma = double_integrator(dt, s.arg(double_integrator, "mass"))
+        n = Phi.shape[0]
+        C = np.eye(n)[0]
+        integral = s.boolean("integral", False)
+        poles = _array(s, "poles")
+        s.check(poles is not None, "poles", "required key is missing")
+        assert poles is not None
+        L, Li = gains_by_placement(Phi, Gamma, C, dt, list(poles), integral)
+        obs_poles, model_poles = _array(s, "observer_poles"), _array(s, "model_poles")
+        for name, value in (("observer_poles", obs_poles), ("model_poles", model_poles)):
+            s.check(value is not None and len(value) == n, name, f"expected {n} eigenvalues, got "
+                    f"{None if value is None else value.tolist()!r}")
+        assert obs_poles is not None and model_poles is not None
+        K = observer_gain(Phi, C, poly_from_roots(list(obs_poles)))
+        Lm = feedback_gain(Phi, Gamma, poly_from_roots(list(model_poles)))
+        antiwindup = s.arg(ModelFollowing, "antiwindup")
+        if integral and antiwindup == "tracking":
+            s.check(s.has("Tt"), "Tt", "required key is missing (integral action with tracking)")
+        return s.build(ModelFollowing, dt, Phi=Phi, Gamma=Gamma, L=L, K=K, Lm=Lm, C=C, Li=Li,
+                       antiwindup=antiwindup)
+
+
 def rst_from_section(s: Section, dt: float) -> RST:
     """Keys: R, S, T (coefficients in q^-1, R monic after normalisation), Aaw = R (no anti-windup),
     source, u_min, u_max, feedback."""
@@ -123,6 +154,41 @@ def rst_from_section(s: Section, dt: float) -> RST:
     for name, value in (("R", R), ("S", S), ("T", T)):
         s.check(value is not None, name, "required key is missing")
     return s.build(RST, dt, R=R, S=S, T=T, Aaw=_array(s, "Aaw"))
+
+
+def _design_poles(s: Section, prefix: str, dt: float) -> np.ndarray:
+    """A monic polynomial from ``<prefix>_poles`` (discrete roots) or ``<prefix>_omega`` and
+    ``<prefix>_zeta`` (s^2 + 2 zeta omega s + omega^2, sampled: roots exp(s h))."""
+    poles = _array(s, f"{prefix}_poles")
+    if poles is not None:
+        s.check(not s.has(f"{prefix}_omega"), f"{prefix}_omega", f"give {prefix}_poles or {prefix}_omega, not both")
+        s.check(bool(np.all(np.abs(poles) < 1.0)), f"{prefix}_poles", f"must lie inside the unit circle, "
+                f"got {poles.tolist()!r}")
+        return rst_design.poly_from_roots(list(poles))
+    omega = s.number(f"{prefix}_omega", min=0.0, min_exclusive=True)
+    zeta = s.number(f"{prefix}_zeta", 1.0, min=0.0, min_exclusive=True)
+    return rst_design.poly_from_roots(rst_design.continuous_poles(omega, zeta, dt))
+
+
+def rst_design_from_section(s: Section, dt: float) -> RST:
+    """RST designed from specifications (controller.laws.rst_design). Keys: process =
+    'double_integrator' (mass = 1) | 'transfer_function' (process_num, process_den in s); am_omega,
+    am_zeta = 1 or am_poles (closed loop); ao_omega, ao_zeta = 1 or ao_poles (observer); integral = true;
+    aw = 'R' | 'Ao' | 'blend' (aw_blend in [0, 1]) | 'poles' (aw_poles); source, u_min, u_max, feedback."""
+    process = s.choice("process", ("double_integrator", "transfer_function"), "double_integrator")
+    if process == "double_integrator":
+        num, den = [1.0], [s.arg(double_integrator, "mass"), 0.0, 0.0]
+    else:
+        num, den = s.numbers("process_num", min_length=1), s.numbers("process_den", min_length=2)
+    with s.errors():
+        B, A = rst_design.zoh(num, den, dt)
+        Am, Ao = _design_poles(s, "am", dt), _design_poles(s, "ao", dt)
+        d = rst_design.design(B, A, Am, Ao, integral=s.boolean("integral", True))
+        aw = s.choice("aw", ("R", "Ao", "blend", "poles"), "Ao")
+        blend = s.number("aw_blend", 1.0, min=0.0, max=1.0)
+        aw_poles = _array(s, "aw_poles")
+        Aaw = rst_design.antiwindup_polynomial(d, aw, blend, None if aw_poles is None else list(aw_poles))
+        return s.build(RST, dt, R=d.R, S=d.S, T=d.T, Aaw=Aaw)
 
 
 def cascade_from_section(s: Section, dt: float) -> Cascade:
@@ -143,6 +209,8 @@ LAWS: dict[str, Callable[[Section, float], ControlLaw]] = {
     "statespace": statespace_from_section,
     "state_feedback": state_feedback_from_section,
     "rst": rst_from_section,
+    "rst_design": rst_design_from_section,
+    "model_following": model_following_from_section,
     "cascade": cascade_from_section,
     "open_loop": open_loop_from_section,
 }
@@ -193,8 +261,12 @@ def build_law(section: Section, dt: float) -> ControlLaw:
     """The law of ``[controller]``: ``law`` selects the builder, ``compensation`` adds compensators."""
     if not dt > 0:
         raise ConfigError(f"dt: must be > 0, got {dt!r}")
-    name = section.choice("law", sorted(LAWS))
-    law = LAWS[name](section, dt)
+    # the programme laws of `hil identify` are imported here: they build on this package (no cycle)
+    from controller.identification.laws import PROGRAMME_LAWS
+
+    laws = {**LAWS, **PROGRAMME_LAWS}
+    name = section.choice("law", sorted(laws))
+    law = laws[name](section, dt)
     compensators = compensators_from_section(section, dt)
     section.done()
     return CompensatedLaw(law, compensators) if compensators else law

@@ -109,6 +109,9 @@ def run_batch(scenarios: Sequence[Scenario], protocol: CanhilCodec | None = None
     cycles = _shared("scenario.duration", [s.cycles for s in scenarios])
     substeps = _shared("scenario.substeps", [s.substeps for s in scenarios])
     proto = protocol or CanhilCodec()
+    inputs = [s.label for s in scenarios if s.noise or s.disturbance]
+    if inputs:  # plant_emulator.inputs has no batch form yet
+        raise Unbatchable(f"[plant.noise] / [plant.disturbance] have no batch form ({inputs[0]})")
     try:
         law = batch_law([build_law(Section(s.controller, "controller"), dt) for s in scenarios])
         frictions = [build_friction(Section(s.friction, "plant.friction")) for s in scenarios]
