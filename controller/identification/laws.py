@@ -309,11 +309,12 @@ def sequence_from_section(s: Section, dt: float) -> ControlLaw:
     raw = s.raw("parts")
     if not isinstance(raw, list) or not raw:
         raise ConfigError(f"{s.key('parts')}: expected a list of programme-law tables, got {raw!r}")
-    parts = []
+    parts: list[ProgrammeLaw] = []
     for i, item in enumerate(raw):
         sub = Section(item, f"{s.key('parts')}[{i}]")
         name = sub.choice("law", sorted(PROGRAMME_LAWS.keys() - {Sequence.name}))
         law = PROGRAMME_LAWS[name](sub, dt)
+        assert isinstance(law, ProgrammeLaw)
         sub.done()
         parts.append(law)
     offsets = s.numbers("offsets", length=len(parts))

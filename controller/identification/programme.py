@@ -168,9 +168,8 @@ def staircase(st: IdentifySettings, dt: float, inertia: float | None) -> Experim
     times.append(t)
     values.append(0.0)
     duration = t + st.rest
-    if st.velocity_gain > 0:
-        K = st.velocity_gain
-    else:
+    K: float | None = st.velocity_gain
+    if st.velocity_gain <= 0:
         K = inertia / dt if inertia is not None else None  # dead-beat for the identified inertia
     law = {"law": "ident_staircase", "times": times, "speeds": values, "K": K, "Ti": 2.0 * dt, **st.safety}
     gain = f"K = {K:.4g}" if K is not None else "K = inertia / dt (from stage 1)"

@@ -91,27 +91,26 @@ def read_settings(table: Any, where: str = "identify") -> IdentifySettings:
     travel = s.numbers("travel", length=2)
     s.check(travel[0] < travel[1], "travel", f"expected [lo, hi] with lo < hi, got {travel!r}")
     ceiling = s.number("torque_ceiling", min=0, min_exclusive=True)
-    pos = dict(min=0, min_exclusive=True)
     st = IdentifySettings(
         travel=(travel[0], travel[1]),
         torque_ceiling=ceiling,
         step_torques=_positive_list(s, "step_torques"),
-        step_speed=s.number("step_speed", **pos),
+        step_speed=s.number("step_speed", min=0, min_exclusive=True),
         speeds=tuple(_positive_list(s, "speeds", min_length=2)),  # type: ignore[arg-type]
-        ramp_limit=s.number("ramp_limit", **pos),
+        ramp_limit=s.number("ramp_limit", min=0, min_exclusive=True),
         lookahead=s.number("lookahead", 0.05, min=0),
         rest=s.number("rest", 0.2, min=0),
-        step_duration=s.number("step_duration", 0.5, **pos),
+        step_duration=s.number("step_duration", 0.5, min=0, min_exclusive=True),
         speeds_per_decade=s.integer("speeds_per_decade", 3, min=1, max=20),
-        plateau_time=s.number("plateau_time", 0.3, **pos),
+        plateau_time=s.number("plateau_time", 0.3, min=0, min_exclusive=True),
         plateau_travel=s.number("plateau_travel", 1e-4, min=0),
-        accel=s.number("accel", 1.0, **pos),
+        accel=s.number("accel", 1.0, min=0, min_exclusive=True),
         velocity_gain=s.number("velocity_gain", 0.0, min=0),
         ramp_rates=_positive_list(s, "ramp_rates", [2.0, 8.0, 32.0]),
-        breakaway_velocity=s.number("breakaway_velocity", 1e-3, **pos),
+        breakaway_velocity=s.number("breakaway_velocity", 1e-3, min=0, min_exclusive=True),
         presliding_fractions=_positive_list(s, "presliding_fractions", [0.2, 0.4, 0.6]),
         presliding_forces=_positive_list(s, "presliding_forces", [], min_length=0),
-        presliding_hold=s.number("presliding_hold", 0.1, **pos),
+        presliding_hold=s.number("presliding_hold", 0.1, min=0, min_exclusive=True),
         max_missing=s.number("max_missing", 0.25, min=0, max=0.9),
     )
     s.done()

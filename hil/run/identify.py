@@ -36,10 +36,10 @@ from hil.config import ConfigError, Section
 from hil.log.rerun_log import LiveSpec, add_rerun_argument
 from hil.run.identify_fit import Identified, IdentifyError, fit_programme, fit_stage_one
 from hil.scenario import Scenario, load_scenarios
-from hil.wire.protocol import DEFAULT_DBC
+from hil.wire.profile import registered_profiles
+from hil.wire.profiles.canhil import DBC as CANHIL_DBC
 
 MODES = ("offline", "lockstep", "realtime")
-PROFILES = ("canhil",)  # drive profiles the runner reaches on this branch (the profile seam adds more)
 ABORT_REASONS = {1: "it would leave identify.travel", 2: "it would exceed identify.torque_ceiling"}
 
 
@@ -55,7 +55,7 @@ class IdentifyRequest:
     profile: str | None = None
     node: int | None = None
     rerun: LiveSpec = field(default_factory=lambda: LiveSpec(mode="off"))
-    dbc: Path = DEFAULT_DBC
+    dbc: Path | None = None  # None: the profile's own
     rt_priority: int = 0
 
 
@@ -163,6 +163,8 @@ def _run_stage(
         out_dir=folder,
         rerun=req.rerun,
         dbc=req.dbc,
+        profile=req.profile or "canhil",
+        node=req.node,
         emulator=req.emulator,
         rt_priority=req.rt_priority,
     )
@@ -232,11 +234,11 @@ def _concat_logs(parts: list[Path], target: Path) -> None:
 def identify(req: IdentifyRequest, echo=print) -> IdentifyOutcome:
     if req.mode not in MODES:
         raise ConfigError(f"--mode: expected one of {', '.join(MODES)}, got {req.mode!r}")
-    if req.profile is not None and req.profile not in PROFILES:
-        raise ConfigError(
-            f"--profile: {req.profile!r} is not available on this rig yet (have: "
-            f"{', '.join(PROFILES)}); the runner reaches drives through the canhil protocol only"
-        )
+    if req.profile is not None and req.profile not in registered_profiles():
+        raise ConfigError(f"--profile: no drive profile {req.profile!r} (registered: "
+                          f"{', '.join(sorted(registered_profiles()))})")
+    if req.from_log is not None and (req.profile or "canhil") != "canhil":
+        raise ConfigError(f"--from-log: decodes canhil bus logs only, not {req.profile!r} ones")
     if not req.emulator and req.mode == "offline":
         raise ConfigError("--no-emulator: needs a bus (--mode lockstep or realtime)")
     raw, scn, st = load_programme_scenario(req.scenario)
@@ -251,7 +253,7 @@ def identify(req: IdentifyRequest, echo=print) -> IdentifyOutcome:
     out = Path(req.out_dir) if req.out_dir else Path("runs") / f"{scn.name}-identify-{time.strftime('%Y%m%d-%H%M%S')}"
     if req.from_log is not None:
         # stage 2's timing does not depend on stage 1's results: the log is cut by the programme alone
-        data = series_from_log(req.from_log, req.dbc, stages(experiments, scn.dt), scn)
+        data = series_from_log(req.from_log, req.dbc or CANHIL_DBC, stages(experiments, scn.dt), scn)
         one = fit_stage_one(data, experiments, st)
     else:
         echo(describe(experiments, st))
@@ -293,14 +295,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("scenario", type=Path, help="scenario file with an [identify] table, e.g. scenarios/identify.toml")
     p.add_argument("--bus", help="bus spec (default: socketcan:vcan0 if up, else unixcan:canhil)")
-    p.add_argument("--profile", help="drive profile (only 'canhil' on this rig so far)")
+    p.add_argument("--profile", help="drive profile (hil profiles lists them; default canhil)")
     p.add_argument("--node", type=int, help="node id of the drive on the bus (profiles with node ids)")
     p.add_argument("--mode", choices=MODES, default="lockstep")
     p.add_argument("--out", type=Path, help="output folder (default: runs/SCENARIO-identify-TIME)")
     p.add_argument("--dry-run", action="store_true", help="print the programme (torques, speeds, durations) and exit")
     p.add_argument("--no-emulator", action="store_true", help="do not start the emulated drive: a real drive answers")
     p.add_argument("--from-log", type=Path, help="fit a recorded bus log (candump -l) of the programme; no bus")
-    p.add_argument("--dbc", type=Path, default=DEFAULT_DBC, help="DBC of the drive protocol")
+    p.add_argument("--dbc", type=Path, help="DBC of the drive protocol (default: the profile's own)")
     p.add_argument("--rt-priority", type=int, default=0, help="try SCHED_FIFO with this priority for the controller")
     add_rerun_argument(p)
     p.set_defaults(func=cmd_identify, rerun=LiveSpec(mode="off"))
@@ -330,7 +332,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     except IdentifyError as exc:
         print(f"hil identify: {exc}", file=sys.stderr)
         return 3
-    if outcome.identified is None:
+    if outcome.identified is None or outcome.out_dir is None:
         return 0
     print()
     print(format_parameters(outcome.identified, outcome.truth))

@@ -68,10 +68,10 @@ class Identified:
     def plant_table(self) -> dict:
         """``[plant]`` keys of the identified axis: inertia and a LuGre ``[plant.friction]``."""
         p = {k: e.value for k, e in self.params.items()}
-        friction = {"model": "lugre"}
+        friction: dict[str, str | float] = {"model": "lugre"}
         for name, key in FRICTION_KEYS.items():
             friction[key] = float(p[name])
-        friction["Fs"] = max(friction["Fs"], friction["Fc"])  # a map without a Stribeck peak: Fs = Fc
+        friction["Fs"] = max(float(friction["Fs"]), float(friction["Fc"]))  # a map without a Stribeck peak: Fs = Fc
         return {"inertia": float(p["m"]), "friction": friction}
 
 

@@ -58,9 +58,9 @@ def format_parameters(ident: Identified, truth: dict[str, float] | None = None) 
         lines.append("rate          measured     predicted    error %")
         for b in ident.breakaway:
             lines.append(f"{b['rate']:<+12.4g}  {b['measured']:<11.5g}  {b['predicted']:<11.5g}  {b['error_pct']:+.2f}")
-    for e in ("sigma2_relay", "Fc_relay"):
-        c = ident.checks[e]
-        lines.append(f"check: {e} = {c.value:.5g} ± {c.ci95:.2g} {c.unit} ({c.source})")
+    for check_name in ("sigma2_relay", "Fc_relay"):
+        c = ident.checks[check_name]
+        lines.append(f"check: {check_name} = {c.value:.5g} ± {c.ci95:.2g} {c.unit} ({c.source})")
     lines += [f"note: {n}" for n in ident.notes]
     return "\n".join(lines)
 

@@ -268,7 +268,7 @@ def test_an_experiment_that_would_leave_the_travel_is_aborted(tmp_path: Path) ->
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["--profile", "odrive"], "--profile: 'odrive' is not available"),
+        (["--profile", "odrive"], "--profile: no drive profile 'odrive'"),
         (["--no-emulator", "--mode", "offline"], "--no-emulator: needs a bus"),
     ],
 )
