@@ -57,8 +57,7 @@ def test_plain_pid_hunts(hunting: dict[str, VariantOutcome]) -> None:
     # today: half-amplitude 0.065, period 24 s
     assert m["limit_cycle_amp"] > 0.03
     _, plant = _traces(hunting["PID"])
-    # the period from the last 80 s (three cycles; the table's 60 s window holds fewer than two, so
-    # it leaves the period out)
+    # the period from most of the run (many cycles, whatever the table's window holds)
     ok = np.isfinite(plant["x"])
     _, period = limit_cycle(plant["t"][ok], plant["x"][ok], window=0.8)
     assert 5.0 < period < 50.0
