@@ -1,38 +1,97 @@
 """The drive-profile seam: what the rig needs from a drive protocol, on the drive side and the master side.
 
 A *profile* is everything about one drive protocol, found from one name (``canhil``, ``odrive-0.6``,
-``cia402``, ``mit``): its DBC (or EDS), its frames, the emulated drive's side of the protocol and the
-controller's (master's) side. Profiles are registered in the ``canhil.profiles`` entry-point group, as
-python-can registers interfaces in ``can.interface``, so a third-party package adds one without editing
-canhil::
+``cia402``, ``mit``): one module plus its DBC (or EDS) under ``dbc/``, holding the emulated drive's side
+of the protocol (:class:`DriveSide`) and the controller's, the master's, side (:class:`MasterSide`).
+The module exposes a :class:`Profile` value; it is registered in the ``canhil.profiles`` entry-point
+group, as python-can registers interfaces in ``can.interface``, so a third-party package adds one
+without editing canhil::
 
     [project.entry-points."canhil.profiles"]
     mydrive = "mypackage.mydrive:PROFILE"
 
-Both sides speak SI units of the scenario (position in m or rad, velocity in m/s or rad/s, torque in
-N or Nm) and convert at this edge; the wire quantisation (encoder counts, a 12-bit MIT torque) is the
-profile's. Nothing here knows physics, a clock or Rerun: the emulated power stage is reached through the
-small :class:`PowerStage` protocol, the plant's time through :class:`PlantPort`.
+canhil's own profiles are also listed in :data:`BUILTIN` (found without an installed entry point); an
+entry point of the same name wins, as in python-can. ``hil profiles`` lists them; ``--profile NAME``
+(default ``canhil``) and ``--node N`` choose one on ``hil run``, ``hil plant`` and ``hil controller``.
 
-How a period is clocked (:class:`Clocking`) is the profile's: in lockstep a period advances only when
-the drive side says so (it calls :meth:`PlantPort.advance_period`), which keeps a lockstep run over a
-bus equal to the offline run that exchanges the same frames in memory.
+**Units.** Both sides speak the scenario's SI units (position in m or rad, velocity in m/s or rad/s,
+torque in N or Nm) and convert at this edge; the wire quantisation (encoder counts, a 12-bit MIT torque)
+is the profile's. Nothing here knows physics, Rerun or a clock: time is passed in.
+
+**Frames.** Both sides exchange :class:`Frame` values (a python-can ``Message`` is built only at the
+bus). Every frame a side sends is returned from one of its methods; the loop sends it. A side never
+sleeps or blocks; it is asked, at every pass of the loop, what it has to send (:meth:`DriveSide.cyclic`,
+:meth:`MasterSide.cyclic`).
+
+**The one loop** (``hil.process.loop``) is the same in every mode; a mode only picks its clock and its
+transport. On the master it runs::
+
+    master.attach(bus)                       # bus modes: the python-can bus; offline: None
+    send(master.startup(now))
+    until master.ready(now):   send(master.cyclic(now)); master.on_frame(received, now)
+    for k in 0 .. cycles-1:                  # realtime: k opens at the absolute deadline t0 + k*dt
+        send(master.open_period(k)); send(master.cyclic(now))
+        feedback = master.on_frame(...) until it returns the Feedback of period k
+        send(master.command(k, law(feedback)))
+    send(master.open_period(cycles)); wait for its Feedback   # the final period: the last command
+                                                              # is applied over a whole period too
+    send(master.stop(cycles))                # on every exit path once ready() was reached
+
+and on the drive, for every received frame it ``accepts()``: ``send(drive.on_frame(frame, plant,
+now))``, plus ``send(drive.cyclic(plant, now))`` on every pass, until ``drive.done``.
+
+**Clocking** (:class:`Clocking`) is the profile's: whichever frame opens period k on the drive side,
+the drive side calls :meth:`PlantPort.open_period` (k) for it and answers with the feedback of period k
+(built from :meth:`PlantPort.sample`). In lockstep ``open_period`` runs one control period of physics
+(and the watchdog at every period start); in realtime the wall clock moves the physics and
+``open_period`` only starts it. *offline* is lockstep without a bus: the master's frames are handed to
+the drive side in memory and its answers back (a virtual clock runs start-up), so a profile's offline
+run exchanges the very frames of its lockstep run, and lockstep equals offline bit for bit.
+
+**Time.** ``now`` passed to either side is the node's liveness clock in seconds (monotonic wall time on
+a bus, a virtual clock offline): for heartbeats, start-up and timeouts only. The drive side stamps
+commands with :attr:`PlantPort.time` (the plant's time, which the watchdog uses); control time on the
+master is ``cycle * period``.
+
+**Errors.** A frame that does not decode raises ``ValueError`` (the codec's ``FrameError`` is one) from
+``MasterSide.on_frame``; the loop logs and ignores it. A drive side reports a refused frame with
+:meth:`PlantPort.reject` (the drive counts it) and does not raise. :class:`BusBusy` (another node of the
+same role is on the bus), :class:`DriveFault` and :class:`DriveSilent` end a run with a one-line error.
+
+**Owning bus I/O.** A profile whose start-up needs a library of its own on the bus (the ``canopen``
+library's ``Network`` with its SDO client and notifier threads) gets the python-can bus the process
+opened from ``attach(bus)`` before ``startup``. Set ``needs_notifier = True`` on the side: the process
+then reads the bus through one ``can.Notifier`` and calls ``attach(bus, notifier)``; add your listeners
+to that notifier (``network.bus = bus; network.notifier = notifier;
+notifier.add_listener(network.listeners[0])``) instead of starting a second reader on the same bus.
+Frames keep reaching ``on_frame`` as well. Offline ``attach(None, None)`` is called.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 from importlib import metadata
-from typing import Any, Protocol
+from pathlib import Path
+from typing import Any, ClassVar, Protocol
+
+from hil.wire.frames import DriveState
 
 ENTRY_POINT_GROUP = "canhil.profiles"
 
+#: canhil's own profiles, found without an installed entry point (name -> "module:attribute")
+BUILTIN: dict[str, str] = {
+    "canhil": "hil.wire.profiles.canhil:PROFILE",
+    "odrive-0.5": "hil.wire.profiles.odrive:PROFILE_05",
+    "odrive-0.6": "hil.wire.profiles.odrive:PROFILE_06",
+    "mit": "hil.wire.profiles.mit:PROFILE",
+}
+
 
 class Clocking(StrEnum):
-    """What opens a period in lockstep."""
+    """What opens a period in lockstep (and what ``hil profiles`` prints)."""
 
     SYNC_ECHO = "sync-echo"  # master sends SYNC(k), the drive answers with feedback for k (canhil)
     SYNC_PDO = "sync-pdo"  # CANopen SYNC; TPDOs answer, RPDOs take effect at the next SYNC (cia402)
@@ -52,8 +111,10 @@ class Frame:
 
     def __post_init__(self) -> None:
         if not 0 <= self.arbitration_id < (1 << (29 if self.is_extended_id else 11)):
-            raise ValueError(f"frame id 0x{self.arbitration_id:X} does not fit a "
-                             f"{'29' if self.is_extended_id else '11'}-bit identifier")
+            raise ValueError(
+                f"frame id 0x{self.arbitration_id:X} does not fit a "
+                f"{'29' if self.is_extended_id else '11'}-bit identifier"
+            )
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,10 +124,12 @@ class Feedback:
     cycle: int
     position: float
     velocity: float
-    applied_torque: float | None  # None: the profile does not report it (anti-windup then models it)
-    saturated: bool | None  # None: not reported
-    enabled: bool
-    faults: tuple[str, ...] = ()
+    applied_torque: float | None  # over the period that just ended; None: not reported (anti-windup models it)
+    saturated: bool | None  # the drive limited the last command; None: not reported
+    state: DriveState  # the power stage, mapped onto the four generic states
+    faults: tuple[str, ...] = ()  # latched faults by name ("watchdog", ...); empty: none
+    rejected_frames: int | None = None  # frames the drive refused, as it reports them; None: not reported
+    command_echo: int | None = None  # the cycle whose command the drive applied, if the wire tells
     extra: Mapping[str, float] = field(default_factory=dict)  # profile-specific values worth logging
 
 
@@ -75,23 +138,30 @@ class DriveFault(RuntimeError):
 
 
 class DriveSilent(RuntimeError):
-    """Lost feedback: no heartbeat or no encoder frame within the profile's timeout."""
+    """Lost feedback: no heartbeat or no feedback within the timeout."""
+
+
+class BusBusy(RuntimeError):
+    """Another node of the same role (a master, a drive with this node id) is already on the bus."""
 
 
 class PowerStage(Protocol):
-    """The emulated drive's power stage (limits, watchdog, fault latch), as a drive side drives it."""
+    """The emulated drive's power stage (limits, watchdog, fault latch), as a drive side drives it.
+
+    ``plant_emulator.drive.EmulatedDrive`` is the one implementation: its torque limit, encoder and
+    watchdog are the scenario's ``[drive]`` table, whatever the profile."""
 
     @property
-    def enabled(self) -> bool: ...
+    def state(self) -> DriveState: ...
     @property
-    def fault(self) -> str | None: ...  # latched fault name ("watchdog", "estop", ...), None if none
+    def fault(self) -> str | None: ...  # latched fault name ("watchdog", ...), None if none
 
-    def enable(self) -> None: ...
-    def disable(self) -> None: ...
-    def set_torque(self, torque: float, now: float) -> None: ...  # feeds the watchdog
-    def feed_watchdog(self, now: float) -> None: ...
+    def enable(self) -> None: ...  # DISABLED -> ENABLED; no effect while a fault is latched
+    def disable(self) -> None: ...  # zero torque, DISABLED; no effect on a latched fault
+    def set_torque(self, torque: float, now: float) -> None: ...  # before the limit; feeds the watchdog
+    def feed_watchdog(self, now: float) -> None: ...  # an accepted frame that carries no torque
     def trip(self, fault: str) -> None: ...  # latch a fault: zero torque
-    def clear_fault(self) -> None: ...
+    def clear_fault(self) -> None: ...  # FAULT -> DISABLED with zero torque, never straight to ENABLED
 
 
 @dataclass(frozen=True, slots=True)
@@ -99,50 +169,83 @@ class DriveSample:
     """What the emulated encoder and power stage report at one sampling instant."""
 
     cycle: int
-    t: float
-    position_counts: int  # encoder counts (quantised, wrapped by the profile if its field is narrower)
+    t: float  # plant time of the sample [s]
+    position_counts: int  # encoder counts (quantised; the profile wraps them if its field is narrower)
     velocity_counts: int  # counts per second
     counts_per_unit: float
     applied_torque: float  # over the period that just ended
-    saturated: bool
-    enabled: bool
-    fault: str | None
-    rejected_frames: int
+    saturated: bool  # ... and whether the limit cut it
+    state: DriveState
+    fault: str | None  # latched fault name, None if none
+    bad_frame: bool  # a frame was rejected since the previous sample
+    rejected_frames: int  # all rejected so far
 
 
 class PlantPort(Protocol):
-    """The emulated plant as a drive side sees it."""
+    """The emulated plant as a drive side sees it (one per mode: lockstep physics or the wall clock)."""
 
-    stage: PowerStage
+    @property
+    def stage(self) -> PowerStage: ...
+    @property
+    def time(self) -> float: ...  # plant time now [s]: stamp commands with it (the watchdog's time)
+    @property
+    def period(self) -> int: ...  # control periods completed
+    @property
+    def started(self) -> bool: ...  # the first period was opened
 
-    def advance_period(self) -> None:
-        """Lockstep: one control period of physics. Realtime: nothing (the wall clock moves it)."""
+    def expected_period(self) -> int | None:
+        """Lockstep: the period the next opening frame must open (0, then ``period + 1``); anything else
+        must not move the plant (reject it). Realtime: None, any."""
 
-    def sample(self, cycle: int) -> DriveSample: ...
+    def open_period(self, cycle: int) -> None:
+        """Lockstep: physics up to the start of period ``cycle`` (the watchdog checked at every period
+        start). Realtime: the first call starts the wall clock; later ones change nothing."""
+
+    def sample(self, cycle: int) -> DriveSample:
+        """The encoder and status answering period ``cycle`` (once per period: clears ``bad_frame``)."""
 
     def reject(self, reason: str) -> None:
         """Count a frame addressed to the drive that it refuses (bad length, range, sequence)."""
+
+    def event(self, text: str, level: str = "INFO") -> None:
+        """Put a line in the drive's log (WARN/ERROR for what a user should see)."""
+
+
+Filters = list[dict[str, Any]] | None  # python-can can_filters for the frames a side consumes; None: all
 
 
 class DriveSide(ABC):
     """The emulated drive's end of the protocol for one node: frames in, the power stage and frames out."""
 
-    clocking: Clocking
+    clocking: ClassVar[Clocking]
+    needs_notifier: ClassVar[bool] = False  # see "Owning bus I/O" above
+    done: bool = False  # the master ended the run (the drive process then exits cleanly)
+    exit_reason: str = ""  # why ``done`` became True
+
+    def attach(self, bus: Any, notifier: Any = None) -> None:
+        """Bus modes: the python-can bus (and notifier), once before the first frame; offline: None."""
+        return None
+
+    @abstractmethod
+    def can_filters(self) -> Filters:
+        """The frames this drive consumes (kernel/driver filters; :meth:`accepts` still decides)."""
 
     @abstractmethod
     def accepts(self, frame: Frame) -> bool:
-        """Is this frame addressed to this drive (its node)? Everything it accepts is counted."""
+        """Is this frame addressed to this drive (its node)? Only accepted frames reach on_frame."""
 
     @abstractmethod
     def on_frame(self, frame: Frame, plant: PlantPort, now: float) -> Sequence[Frame]:
-        """Act on one frame addressed to the drive; return the frames to send in answer."""
+        """Act on one frame addressed to the drive; return the frames to send in answer. May raise
+        :class:`BusBusy` (e.g. another drive with this node id answers)."""
 
     def cyclic(self, plant: PlantPort, now: float) -> Sequence[Frame]:
-        """Realtime: the frames due at ``now`` on the drive's own clock (heartbeats, cyclic estimates)."""
+        """Frames due at ``now`` on the drive's own clock (heartbeats, cyclic estimates). Called on every
+        pass of the loop; return () when nothing is due."""
         return ()
 
     def next_due(self, now: float) -> float | None:
-        """When :meth:`cyclic` next has something to send, or None."""
+        """When :meth:`cyclic` next has something to send (the loop sleeps at most until then), or None."""
         return None
 
     def shutdown(self, plant: PlantPort, now: float) -> Sequence[Frame]:
@@ -153,40 +256,75 @@ class DriveSide(ABC):
 class MasterSide(ABC):
     """The controller's end of the protocol for one drive: start-up, per-period exchange, stop."""
 
-    clocking: Clocking
+    clocking: ClassVar[Clocking]
+    needs_notifier: ClassVar[bool] = False  # see "Owning bus I/O" above
+    torque_range: tuple[float, float]  # what the wire carries; the controller clamps to it and counts
+    stale_frames: int = 0  # answers to an earlier period, dropped (reported in the result)
+
+    def attach(self, bus: Any, notifier: Any = None) -> None:
+        """Bus modes: the python-can bus (and notifier), once before :meth:`startup`; offline: None."""
+        return None
+
+    @abstractmethod
+    def can_filters(self) -> Filters:
+        """The frames this master consumes (kernel/driver filters; :meth:`accepts` still decides)."""
 
     @abstractmethod
     def accepts(self, frame: Frame) -> bool:
-        """Is this frame from our drive?"""
+        """Is this frame from our drive (or one the start-up must see, e.g. another master)?"""
 
     @abstractmethod
-    def startup(self) -> Sequence[Frame]:
+    def startup(self, now: float) -> Sequence[Frame]:
         """The first frames of the start-up sequence (e.g. clear errors, set mode, request enable)."""
 
     @abstractmethod
-    def on_frame(self, frame: Frame, now: float) -> Feedback | None:
-        """Decode one frame from the drive; return the period's feedback once it is complete.
-        Raises :class:`DriveFault` on a fault the drive reports."""
+    def ready(self, now: float) -> bool:
+        """Start-up done: the drive is ours, enabled or enabling, and may receive torque."""
+
+    def waiting_for(self) -> str:
+        """What start-up is waiting for, for the timeout message (e.g. "a drive heartbeat (frame 0x701)")."""
+        return "an answer from the drive"
+
+    def cyclic(self, now: float) -> Sequence[Frame]:
+        """Frames due at ``now`` on the master's own clock (heartbeats); called on every pass of the loop."""
+        return ()
 
     @abstractmethod
-    def ready(self) -> bool:
-        """Start-up done: the drive is enabled and may receive torque."""
+    def on_frame(self, frame: Frame, now: float) -> Feedback | None:
+        """Decode one accepted frame; return the feedback of the open period once it is complete.
+        Raises ValueError for a frame that does not decode (logged, ignored), :class:`BusBusy` or
+        :class:`DriveFault`."""
 
     @abstractmethod
     def open_period(self, cycle: int) -> Sequence[Frame]:
-        """Frames that open period ``cycle`` (SYNC, polls; nothing for reply-clocked profiles)."""
+        """Frames that open period ``cycle`` (SYNC, polls; nothing for reply-clocked profiles). From now
+        on, :meth:`on_frame` completes the feedback of ``cycle`` (older answers are stale)."""
 
     @abstractmethod
     def command(self, cycle: int, torque: float) -> Sequence[Frame]:
-        """The frames that carry this period's torque command."""
+        """The frames that carry this period's torque command (already within :attr:`torque_range`)."""
 
     @abstractmethod
-    def stop(self) -> Sequence[Frame]:
-        """Zero torque, then disable: sent on every exit path."""
+    def stop(self, cycle: int) -> Sequence[Frame]:
+        """Zero torque, then disable (and tell the drive the run is over): sent on every exit path once
+        :meth:`ready` was reached. ``cycle`` is the number of periods done."""
 
     def check(self, now: float) -> None:
-        """Raise :class:`DriveSilent` when the drive's heartbeat or feedback is overdue."""
+        """Raise :class:`DriveSilent` when the drive's heartbeat or feedback is overdue (profile timeouts)."""
         return None
+
+
+@dataclass(frozen=True, slots=True)
+class ProfileSettings:
+    """What both sides of a profile are built from (``Profile.make_drive`` / ``make_master``)."""
+
+    mode: str = "lockstep"  # "offline", "lockstep" or "realtime"
+    node: int | None = None  # the drive's node id; None: the profile's default
+    dbc: Path | None = None  # None: the profile's own file under dbc/
+    period: float = 0.01  # control period [s]
+    counts_per_unit: float = 1e5  # the emulated encoder's counts per scenario unit (scenario drive table)
+    bus: str = ""  # the bus spec, for messages only ("unixcan:rig"; "" offline)
+    options: Mapping[str, Any] = field(default_factory=dict)  # profile-specific
 
 
 @dataclass(frozen=True)
@@ -194,33 +332,49 @@ class Profile:
     """A registered drive profile."""
 
     name: str
-    summary: str
-    make_drive: Any  # Callable[[ProfileSettings], DriveSide]
-    make_master: Any  # Callable[[ProfileSettings], MasterSide]
-    settings: Mapping[str, Any] = field(default_factory=dict)  # defaults: node id, rates, ranges ...
+    summary: str  # one line for ``hil profiles``
+    clocking: Clocking
+    make_drive: Callable[[ProfileSettings], DriveSide]
+    make_master: Callable[[ProfileSettings], MasterSide]
+    dbc: Path | None = None  # its DBC (or EDS) under dbc/
+    default_node: int | None = None  # None: the protocol has no node id
 
 
 class ProfileError(ValueError):
     """An unknown profile name, or a profile entry point that does not load."""
 
 
-def available_profiles() -> dict[str, Profile]:
-    """Every registered profile by name (entry-point group ``canhil.profiles``)."""
-    found: dict[str, Profile] = {}
+def registered_profiles() -> dict[str, str]:
+    """Every registered profile name with where it lives ("module:attribute"), built-in ones included."""
+    found = dict(BUILTIN)
     for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
-        try:
-            profile = ep.load()
-        except Exception as exc:  # a broken third-party profile must not hide the others
-            raise ProfileError(f"profile {ep.name!r} ({ep.value}) does not load: {exc}") from exc
-        if not isinstance(profile, Profile):
-            raise ProfileError(f"profile {ep.name!r} ({ep.value}) is a {type(profile).__name__}, not a Profile")
-        found[ep.name] = profile
-    return found
+        found[ep.name] = ep.value
+    return dict(sorted(found.items()))
+
+
+def _load(name: str, target: str) -> Profile:
+    module, _, attr = target.partition(":")
+    try:
+        import importlib
+
+        obj: Any = importlib.import_module(module.strip())
+        for part in attr.strip().split(".") if attr else ():
+            obj = getattr(obj, part)
+    except Exception as exc:  # a broken third-party profile: say which, and why
+        raise ProfileError(f"profile {name!r} ({target}) does not load: {type(exc).__name__}: {exc}") from exc
+    if not isinstance(obj, Profile):
+        raise ProfileError(f"profile {name!r} ({target}) is a {type(obj).__name__}, not a Profile")
+    return obj
+
+
+def available_profiles() -> dict[str, Profile]:
+    """Every registered profile by name, loaded (raises ProfileError naming one that does not load)."""
+    return {name: _load(name, target) for name, target in registered_profiles().items()}
 
 
 def get_profile(name: str) -> Profile:
-    profiles = available_profiles()
-    try:
-        return profiles[name]
-    except KeyError:
-        raise ProfileError(f"no drive profile {name!r} (registered: {', '.join(sorted(profiles)) or 'none'})") from None
+    """The profile registered as ``name``; ProfileError naming the registered ones if there is none."""
+    registered = registered_profiles()
+    if name not in registered:
+        raise ProfileError(f"--profile: no drive profile {name!r} (registered: {', '.join(registered) or 'none'})")
+    return _load(name, registered[name])

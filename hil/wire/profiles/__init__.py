@@ -1,0 +1,1 @@
+"""canhil's own drive profiles, one module each (see ``hil.wire.profile`` for the contract)."""

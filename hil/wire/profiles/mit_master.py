@@ -1,0 +1,151 @@
+"""The controller's end of MIT mode: enter motor mode, torque by t_ff with kp = kd = 0, exit.
+
+Start-up: send "enter motor mode"; the drive answers every frame, so its reply confirms it is there
+(and, with the CubeMars 8-byte reply, that its error byte is clear — else :class:`DriveFault`). The
+6-byte Katz reply carries no state: an answering motor counts as enabled.
+
+Per period (reply-clocked): :meth:`open_period` sends "enter motor mode" again — the firmware ignores
+it in motor mode but answers it like every frame, so its reply is the state at the start of the period
+(the emulated motor opens the period on it). Replies are matched to requests by order (each frame gets
+exactly one reply); replies to commands are not feedback. Each command is clamped to
+``torque_ceiling`` (the controller's own limit) and ±t_max, and quantised to 12 bits as the wire carries
+it. The reply's torque is what the drive applied (12-bit); ``saturated`` is derived against the
+quantised command.
+
+Safety: an error byte raises DriveFault; no reply within ``reply_timeout`` raises DriveSilent (the loop's
+liveness timeout covers a motor that answers nothing at all); :meth:`stop` sends zero torque, then "exit
+motor mode".
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Sequence
+
+from hil.wire.frames import DriveState
+from hil.wire.profile import Clocking, DriveFault, DriveSilent, Feedback, Filters, Frame, MasterSide, ProfileSettings
+from hil.wire.profiles.mit_drive import mit_settings
+from hil.wire.profiles.mit_wire import (
+    ENTER_MOTOR_MODE,
+    ERROR_CODES,
+    EXIT_MOTOR_MODE,
+    MitCommand,
+    pack_command,
+    unpack_command,
+    unpack_reply,
+)
+
+_STARTUP, _COMMAND = -1, -2  # reply tags that are not a period's feedback
+
+
+class MitMaster(MasterSide):
+    clocking = Clocking.REPLY
+
+    def __init__(self, profile: ProfileSettings) -> None:
+        self.s = mit_settings(profile)
+        self.r = self.s.ranges
+        limit = min(self.s.torque_ceiling, self.r.t_max)
+        self.torque_range = (-limit, limit)
+        self.realtime = profile.mode == "realtime"
+        self.stale_frames = 0
+        self.phase = "starting"  # -> "running" -> "stopped"
+        self.started_at: float | None = None
+        self.pending: deque[int] = deque()  # what each reply still to come answers (a cycle or a tag)
+        self.last_reply: float | None = None
+        self.open_cycle: int | None = None
+        self.last_command = 0.0  # as quantised on the wire
+        self.clamped = 0
+
+    def can_filters(self) -> Filters:
+        return [{"can_id": self.s.master_id, "can_mask": 0x7FF, "extended": False}]
+
+    def accepts(self, frame: Frame) -> bool:
+        return (
+            not (frame.is_extended_id or frame.is_remote_frame)
+            and frame.arbitration_id == self.s.master_id
+            and len(frame.data) in (6, 8)
+            and frame.data[0] == self.s.motor_id
+        )
+
+    def _send(self, data: bytes, tag: int) -> Frame:
+        self.pending.append(tag)
+        return Frame(self.s.motor_id, data)
+
+    # -- start-up ------------------------------------------------------------------------------------
+    def startup(self, now: float) -> Sequence[Frame]:
+        self.started_at = now
+        return (self._send(ENTER_MOTOR_MODE, _STARTUP),)
+
+    def ready(self, now: float) -> bool:
+        return self.phase == "running"
+
+    def waiting_for(self) -> str:
+        return (
+            f"no reply from MIT motor {self.s.motor_id} (to 'enter motor mode', replies on id 0x{self.s.master_id:03X})"
+        )
+
+    # -- feedback ------------------------------------------------------------------------------------
+    def on_frame(self, frame: Frame, now: float) -> Feedback | None:
+        reply = unpack_reply(bytes(frame.data), self.r)  # ValueError: the loop logs and ignores it
+        self.last_reply = now
+        tag = self.pending.popleft() if self.pending else _COMMAND
+        if reply.error:
+            self.phase = "stopped"
+            raise DriveFault(
+                f"MIT motor {self.s.motor_id} reports error {reply.error} "
+                f"({ERROR_CODES.get(reply.error, 'unknown')}), temperature {reply.temperature} °C"
+            )
+        if self.phase == "starting":
+            if tag == _STARTUP:
+                self.phase = "running"
+            return None
+        if tag < 0 or tag != self.open_cycle:
+            if tag >= 0:
+                self.stale_frames += 1
+            return None
+        self.open_cycle = None
+        return Feedback(
+            cycle=tag,
+            position=reply.position * self.s.units_per_rad,
+            velocity=reply.velocity * self.s.units_per_rad,
+            applied_torque=reply.torque,
+            saturated=abs(reply.torque - self.last_command) > 1.5 * self.r.torque_lsb,
+            state=DriveState.ENABLED,
+            extra={"temperature": float(reply.temperature)} if reply.temperature is not None else {},
+        )
+
+    # -- per period ----------------------------------------------------------------------------------
+    def open_period(self, cycle: int) -> Sequence[Frame]:
+        if self.realtime and self.open_cycle is not None:
+            # the previous period got no reply (lost: the firmware does not retransmit): start counting
+            # afresh, or every later reply would be matched to the wrong request
+            self.pending.clear()
+        self.open_cycle = cycle
+        return (self._send(ENTER_MOTOR_MODE, cycle),)
+
+    def command(self, cycle: int, torque: float) -> Sequence[Frame]:
+        if not math.isfinite(torque):
+            raise DriveFault(f"torque command {torque!r} at cycle {cycle} is not a number; not sent")
+        lo, hi = self.torque_range
+        if not lo <= torque <= hi:  # the loop clamps already; this side never trusts it
+            torque = min(max(torque, lo), hi)
+            self.clamped += 1
+        data = pack_command(MitCommand(0.0, 0.0, 0.0, 0.0, torque), self.r)
+        self.last_command = unpack_command(data, self.r).t_ff
+        return (self._send(data, _COMMAND),)
+
+    def stop(self, cycle: int) -> Sequence[Frame]:
+        self.phase = "stopped"
+        zero = pack_command(MitCommand(0.0, 0.0, 0.0, 0.0, 0.0), self.r)
+        return (self._send(zero, _COMMAND), self._send(EXIT_MOTOR_MODE, _COMMAND))
+
+    def check(self, now: float) -> None:
+        if self.phase != "running" or self.last_reply is None:
+            return
+        if self.pending and now - self.last_reply > self.s.reply_timeout:
+            self.phase = "stopped"
+            raise DriveSilent(
+                f"MIT motor {self.s.motor_id}: no reply for {now - self.last_reply:.3g} s "
+                f"(timeout {self.s.reply_timeout:g} s)"
+            )
