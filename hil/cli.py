@@ -107,6 +107,9 @@ def build_parser() -> argparse.ArgumentParser:
         replay.register(sub)
     except ImportError:  # pragma: no cover
         pass
+    from hil.run import monitor
+
+    monitor.register(sub)
     return ap
 
 

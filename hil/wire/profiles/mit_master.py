@@ -115,6 +115,19 @@ class MitMaster(MasterSide):
             extra={"temperature": float(reply.temperature)} if reply.temperature is not None else {},
         )
 
+    def describe(self, frame: Frame) -> tuple[str, dict[str, float | str]]:
+        """A reply as ``hil monitor`` shows it: message name and values (no side effects)."""
+        r = unpack_reply(bytes(frame.data), self.r)
+        out: dict[str, float | str] = {
+            "position": r.position * self.s.units_per_rad,
+            "velocity": r.velocity * self.s.units_per_rad,
+            "torque": r.torque,
+        }
+        if r.error is not None:
+            out["errors"] = "none" if not r.error else f"{r.error} ({ERROR_CODES.get(r.error, 'unknown')})"
+            out["temperature"] = float(r.temperature or 0)
+        return "Reply", out
+
     # -- per period ----------------------------------------------------------------------------------
     def open_period(self, cycle: int) -> Sequence[Frame]:
         if self.realtime and self.open_cycle is not None:

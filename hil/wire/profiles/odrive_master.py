@@ -218,6 +218,46 @@ class OdriveMaster(MasterSide):
             },
         )
 
+    def describe(self, frame: Frame) -> tuple[str, dict[str, float | str]]:
+        """A frame from the axis as ``hil monitor`` shows it: message name and values (no side effects)."""
+        cmd = split_id(frame.arbitration_id)[1]
+        name = self.codec.message(cmd).name
+        values = self.codec.decode(cmd, frame.data)
+        if cmd == Cmd.HEARTBEAT:
+            error, state = int(values[0]), int(values[1])
+            out: dict[str, float | str] = {
+                "state": AxisState(state).name if state in AxisState._value2member_map_ else str(state),
+                "errors": ", ".join(error_names(error, self.gen.errors)) or "none",
+                "axis_error": float(error),
+            }
+            if self.gen.name == "0.5":
+                out["motor_error_flag"] = float(values[2])
+            else:
+                out["procedure_result"] = float(values[2])
+            return name, out
+        if cmd == Cmd.GET_ENCODER_ESTIMATES:
+            upt = self.s.units_per_turn
+            return name, {
+                "position": values[0] * upt,
+                "velocity": values[1] * upt,
+                "pos_turns": values[0],
+                "vel_turns": values[1],
+            }
+        if cmd == Cmd.GET_IQ:
+            return name, {
+                "torque": values[0] * self.s.torque_constant,
+                "iq_setpoint": values[0],
+                "iq_measured": values[1],
+            }
+        if cmd == Cmd.GET_TORQUES:
+            return name, {"torque": values[0], "torque_estimate": values[1]}
+        if cmd == Cmd.GET_ERROR:
+            return name, {
+                "errors": ", ".join(error_names(int(values[0]), self.gen.errors)) or "none",
+                "disarm_reason": ", ".join(error_names(int(values[1]), self.gen.errors)) or "none",
+            }
+        return name, dict(zip(self.codec.message(cmd).signals, (float(v) for v in values), strict=True))
+
     # -- per period ----------------------------------------------------------------------------------
     def open_period(self, cycle: int) -> Sequence[Frame]:
         if self.open_cycle is not None:
