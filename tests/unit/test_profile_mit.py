@@ -214,3 +214,34 @@ def test_settings_are_checked_with_a_clear_message() -> None:
         prof.make_master(ProfileSettings(options={"tmax": 3}))
     with pytest.raises(ValueError, match="motor_id and master_id must differ"):
         prof.make_drive(ProfileSettings(node=0))
+
+
+def test_our_mit_dbc_decodes_the_frames_of_a_run_as_the_profile_does() -> None:
+    """dbc/mit-ak80-9.dbc (big-endian signals, the AK80-9 scaling) is what can-utils users decode with."""
+    import cantools
+
+    from hil.wire.profiles.mit import DBC
+
+    db = cantools.database.load_file(str(DBC))
+    ex = make(limit=1.0)
+    ex.run(25, lambda fb: 0.6 - fb.position)
+    n_cmd = n_reply = 0
+    for direction, f in ex.wire:
+        if f.data in (ENTER_MOTOR_MODE, EXIT_MOTOR_MODE, SET_ZERO):
+            continue
+        msg = db.get_message_by_frame_id(f.arbitration_id)
+        d = msg.decode(f.data)
+        if direction == "m>d":
+            c = unpack_command(f.data, AK80_9)
+            ours, theirs = (c.p_des, c.v_des, c.kp, c.kd, c.t_ff), (d["P_des"], d["V_des"], d["Kp"], d["Kd"], d["T_ff"])
+            n_cmd += 1
+        else:
+            r = unpack_reply(f.data, AK80_9)
+            ours, theirs = (
+                (r.motor_id, r.position, r.velocity, r.torque),
+                (d["Motor_ID"], d["Position"], d["Velocity"], d["Torque"]),
+            )
+            n_reply += 1
+        # the firmware computes in single precision, cantools in double: equal to f32 rounding
+        assert theirs == pytest.approx(ours, rel=2e-6, abs=2e-5)
+    assert n_cmd == 25 and n_reply > 25
