@@ -112,21 +112,13 @@ def make(*, limit: float = 5.0, timeout: float = 0.05, mode: str = "offline", **
     return Exchange(prof.make_drive(s), prof.make_master(s), StubPlant(StubStage(limit, timeout)))
 
 
-def test_startup_enters_motor_mode_and_each_period_is_polled_then_commanded() -> None:
+def test_startup_probes_enters_motor_mode_and_each_period_is_polled_then_commanded() -> None:
     ex = make(t_max=2.0)
     ex.run(3, lambda fb: 0.5)
     to_motor = [f.data for d, f in ex.wire if d == "m>d"]
     cmd = pack_command(MitCommand(0, 0, 0, 0, 0.5), ex.master.r)
-    assert to_motor == [
-        ENTER_MOTOR_MODE,
-        ENTER_MOTOR_MODE,
-        cmd,
-        ENTER_MOTOR_MODE,
-        cmd,
-        ENTER_MOTOR_MODE,
-        cmd,
-        ENTER_MOTOR_MODE,
-    ]
+    # a probe (exit motor mode: harmless), enter motor mode, then per period: poll, command; the final poll
+    assert to_motor == [EXIT_MOTOR_MODE, ENTER_MOTOR_MODE] + [ENTER_MOTOR_MODE, cmd] * 3 + [ENTER_MOTOR_MODE]
     replies = [f for d, f in ex.wire if d == "d>m"]
     assert len(replies) == len(to_motor)  # every frame answered
     assert all(f.arbitration_id == 0 and f.data[0] == 1 and len(f.data) == 6 for f in replies)

@@ -33,6 +33,7 @@ from hil.wire.profiles.mit_wire import (
     MitSettings,
     pack_reply,
     unpack_command,
+    unpack_reply,
 )
 
 # stage faults as the CubeMars error byte reports them (the CAN timeout is no fault in MIT mode)
@@ -80,6 +81,9 @@ class MitDrive(DriveSide):
                 plant.open_period(k)
                 self.polls += 1
                 self.last = plant.sample(k)
+                reply = self._reply(self.last, plant)
+                self._report(k, reply, plant)
+                return (reply,)
             else:
                 self.motor_mode = True
                 stage.enable()
@@ -89,7 +93,7 @@ class MitDrive(DriveSide):
                 stage.set_torque(0.0, plant.time)
                 stage.disable()
             self.motor_mode = False
-            if plant.started and not self.done:
+            if plant.started and not self.done:  # not the master's start-up probes
                 self.done = True
                 self.exit_reason = "the master left motor mode"
         elif data == SET_ZERO:
@@ -114,6 +118,15 @@ class MitDrive(DriveSide):
             else:
                 stage.feed_watchdog(plant.time)
         return (self._reply(self._latest(plant), plant),)
+
+    def _report(self, k: int, reply: Frame, plant: PlantPort) -> None:
+        """The plant's trace records what the wire carried: 16-bit position, 12-bit velocity."""
+        reported = getattr(plant, "reported", None)
+        if reported is None or self.last is None:
+            return
+        r = unpack_reply(reply.data, self.r)
+        per_unit = self.last.counts_per_unit * self.s.units_per_rad
+        reported(k, round((r.position + self.zero_offset) * per_unit), round(r.velocity * per_unit))
 
     def _latest(self, plant: PlantPort) -> DriveSample:
         """The latest period's sample (sampling again would count as a period of its own)."""

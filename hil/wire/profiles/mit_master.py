@@ -1,8 +1,10 @@
 """The controller's end of MIT mode: enter motor mode, torque by t_ff with kp = kd = 0, exit.
 
-Start-up: send "enter motor mode"; the drive answers every frame, so its reply confirms it is there
-(and, with the CubeMars 8-byte reply, that its error byte is clear — else :class:`DriveFault`). The
-6-byte Katz reply carries no state: an answering motor counts as enabled.
+Start-up: probe with "exit motor mode" (harmless: it zeroes the commands) every ``probe_period`` until
+the motor answers — the firmware answers every frame, so a reply says it is there and, with the
+CubeMars 8-byte reply, that its error byte is clear (else :class:`DriveFault`); wait a moment for
+answers to earlier probes, then send "enter motor mode" once and start on its reply. The 6-byte Katz
+reply carries no state: an answering motor counts as enabled.
 
 Per period (reply-clocked): :meth:`open_period` sends "enter motor mode" again — the firmware ignores
 it in motor mode but answers it like every frame, so its reply is the state at the start of the period
@@ -36,7 +38,9 @@ from hil.wire.profiles.mit_wire import (
     unpack_reply,
 )
 
-_STARTUP, _COMMAND = -1, -2  # reply tags that are not a period's feedback
+_STARTUP, _COMMAND, _PROBE = -1, -2, -3  # reply tags that are not a period's feedback
+PROBE_PERIOD = 0.1  # s between start-up probes
+SETTLE = 0.1  # s after the first answer before entering motor mode (late answers to probes arrive)
 
 
 class MitMaster(MasterSide):
@@ -49,7 +53,9 @@ class MitMaster(MasterSide):
         self.torque_range = (-limit, limit)
         self.realtime = profile.mode == "realtime"
         self.stale_frames = 0
-        self.phase = "starting"  # -> "running" -> "stopped"
+        self.phase = "probing"  # -> "settling" -> "entering" -> "running" -> "stopped"
+        self.next_probe = 0.0
+        self.settle_until = 0.0
         self.started_at: float | None = None
         self.pending: deque[int] = deque()  # what each reply still to come answers (a cycle or a tag)
         self.last_reply: float | None = None
@@ -75,7 +81,17 @@ class MitMaster(MasterSide):
     # -- start-up ------------------------------------------------------------------------------------
     def startup(self, now: float) -> Sequence[Frame]:
         self.started_at = now
-        return (self._send(ENTER_MOTOR_MODE, _STARTUP),)
+        return self.cyclic(now)
+
+    def cyclic(self, now: float) -> Sequence[Frame]:
+        if self.phase == "probing" and now >= self.next_probe:
+            self.next_probe = now + PROBE_PERIOD
+            return (self._send(EXIT_MOTOR_MODE, _PROBE),)
+        if self.phase == "settling" and now >= self.settle_until:
+            self.phase = "entering"
+            self.pending.clear()  # every probe is answered by now (or lost)
+            return (self._send(ENTER_MOTOR_MODE, _STARTUP),)
+        return ()
 
     def ready(self, now: float) -> bool:
         return self.phase == "running"
@@ -96,7 +112,11 @@ class MitMaster(MasterSide):
                 f"MIT motor {self.s.motor_id} reports error {reply.error} "
                 f"({ERROR_CODES.get(reply.error, 'unknown')}), temperature {reply.temperature} °C"
             )
-        if self.phase == "starting":
+        if self.phase == "probing":
+            self.phase = "settling"
+            self.settle_until = now + SETTLE
+            return None
+        if self.phase in ("settling", "entering"):
             if tag == _STARTUP:
                 self.phase = "running"
             return None

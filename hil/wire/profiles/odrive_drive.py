@@ -227,7 +227,13 @@ class OdriveDrive(DriveSide):
             self.polls += 1
             self.last_sample = sample
             self._follow_stage(plant)
-            return (self._encoder_frame(sample),)
+            frame = self._encoder_frame(sample)
+            reported = getattr(plant, "reported", None)
+            if reported is not None:  # the plant's trace records what the wire carried (f32 turns)
+                pos, vel = self.codec.decode(Cmd.GET_ENCODER_ESTIMATES, frame.data)
+                per_turn = sample.counts_per_unit * self.s.units_per_turn
+                reported(k, round(pos * per_turn), round(vel * per_turn))
+            return (frame,)
         if cmd == Cmd.GET_ERROR:
             if self.gen.name != "0.6":
                 return ()  # 0.5's 0x03 is Get_Motor_Error, which the emulator does not model
