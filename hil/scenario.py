@@ -33,7 +33,7 @@ from hil.config import ConfigError, Section
 from plant_emulator.drive import DriveParams
 from plant_emulator.mechanics import MechanicsParams
 
-_TOP_LEVEL = ("scenario", "plant", "drive", "controller", "reference", "metrics", "realtime", "variant")
+_TOP_LEVEL = ("scenario", "plant", "drive", "controller", "reference", "metrics", "realtime", "profile", "variant")
 _VARIANT_NAME = re.compile(r"^[A-Za-z0-9_.=+\- ]{1,64}$")
 
 
@@ -195,7 +195,7 @@ def _build(raw: dict[str, Any], variant: str, vdesc: str, source: Path | None) -
         start_delay=r.number("start_delay", 0.2, min=0, max=10),
     )
     r.done()
-    root.done(ignore=["variant"])
+    root.done(ignore=["variant", "profile"])  # [profile.NAME]: options of that drive profile
 
     scn = Scenario(
         name=name, variant=variant, description=vdesc or description, duration=duration,
@@ -280,3 +280,15 @@ def scenarios_from_dict(raw: dict[str, Any], variants: list[str] | None = None,
         except (ConfigError, ValueError) as exc:
             raise ConfigError(f"{where} [variant {name!r}]: {exc}") from exc
     return out
+
+
+def profile_options(scn: Scenario, profile: str) -> dict[str, Any]:
+    """The scenario's ``[profile.NAME]`` table: options of drive profile NAME (the profile checks them)."""
+    tables = scn.raw.get("profile", {})
+    where = f"{scn.source or '<scenario>'} [variant {scn.variant!r}]"
+    if not isinstance(tables, dict):
+        raise ConfigError(f"{where}: profile must be a table of [profile.NAME] tables")
+    options = tables.get(profile, {})
+    if not isinstance(options, dict):
+        raise ConfigError(f"{where}: profile.{profile} must be a table of options, got {options!r}")
+    return dict(options)
