@@ -40,7 +40,7 @@ class NodeOptions:
     rt_priority: int = 0           # >0: try SCHED_FIFO with this priority
 
 
-def open_node_bus(opts: NodeOptions, filters: list[dict[str, Any]] | None) -> can.BusABC:
+def open_node_bus(opts: NodeOptions, filters: list[Any] | None) -> can.BusABC:
     """The bus with kernel/driver filters for exactly the frames this node consumes (None: all)."""
     return open_bus(opts.bus, can_filters=filters)
 
