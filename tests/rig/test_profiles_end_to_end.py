@@ -37,8 +37,9 @@ def scenario_file(tmp_path: Path, case: str, profile: str) -> Path:
 
 @pytest.mark.parametrize("case", list(CASES))
 @pytest.mark.parametrize("profile", PROFILES)
-def test_lockstep_over_the_bus_equals_offline_bit_for_bit(tmp_path: Path, private_bus: str, profile: str,
-                                                          case: str) -> None:
+def test_lockstep_over_the_bus_equals_offline_bit_for_bit(
+    tmp_path: Path, private_bus: str, profile: str, case: str
+) -> None:
     scn = scenario_file(tmp_path, case, profile)
     variant = CASES[case][1]
     common = ["run", str(scn), "--profile", profile, "--variant", variant, "--duration", "4", "--rerun", "off"]
@@ -58,8 +59,24 @@ def test_realtime_over_the_bus_runs_the_scenario(tmp_path: Path, private_bus: st
     """Function only (the host is shared): the run completes, the drive never faults, the mass moves."""
     scn = scenario_file(tmp_path, case, profile)
     variant = CASES[case][1]
-    hil("run", str(scn), "--profile", profile, "--variant", variant, "--duration", "2", "--rerun", "off",
-        "--mode", "realtime", "--bus", private_bus, "--out", str(tmp_path))
+    hil(
+        "run",
+        str(scn),
+        "--profile",
+        profile,
+        "--variant",
+        variant,
+        "--duration",
+        "2",
+        "--rerun",
+        "off",
+        "--mode",
+        "realtime",
+        "--bus",
+        private_bus,
+        "--out",
+        str(tmp_path),
+    )
     summary = read_json(tmp_path / "summary.json")
     assert summary["ok"], summary
     ctrl_result = summary["variants"][0]["controller"]
@@ -72,8 +89,18 @@ def test_realtime_over_the_bus_runs_the_scenario(tmp_path: Path, private_bus: st
 def test_odrive_units_round_trip_gives_canhil_s_windup_to_single_precision(tmp_path: Path) -> None:
     """The same windup through canhil (encoder counts) and ODrive 0.6 (f32 turns, Nm): the turns/rad
     conversion is right when the controller sees the same positions, up to f32 rounding of turns."""
-    common = ["run", str(SCENARIOS / "windup.toml"), "--variant", "Tt=1", "--duration", "20", "--rerun", "off",
-              "--mode", "offline"]
+    common = [
+        "run",
+        str(SCENARIOS / "windup.toml"),
+        "--variant",
+        "Tt=1",
+        "--duration",
+        "20",
+        "--rerun",
+        "off",
+        "--mode",
+        "offline",
+    ]
     hil(*common, "--out", str(tmp_path / "canhil"))
     hil(*common, "--profile", "odrive-0.6", "--out", str(tmp_path / "odrive"))
     a = load_trace(tmp_path / "canhil" / "Tt=1" / "controller.npz")

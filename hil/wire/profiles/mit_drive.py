@@ -71,6 +71,9 @@ class MitDrive(DriveSide):
     def accepts(self, frame: Frame) -> bool:
         return not (frame.is_extended_id or frame.is_remote_frame) and frame.arbitration_id == self.s.motor_id
 
+    def waiting_for(self) -> str:
+        return f"no poll from a controller for MIT motor {self.s.motor_id} (frames to id 0x{self.s.motor_id:03X})"
+
     def on_frame(self, frame: Frame, plant: PlantPort, now: float) -> Sequence[Frame]:
         data = bytes(frame.data)
         stage = plant.stage

@@ -103,6 +103,10 @@ class OdriveDrive(DriveSide):
     def accepts(self, frame: Frame) -> bool:
         return not frame.is_extended_id and split_id(frame.arbitration_id)[0] == self.node
 
+    def waiting_for(self) -> str:
+        enc = frame_id(self.node, Cmd.GET_ENCODER_ESTIMATES)
+        return f"no Get_Encoder_Estimates poll (RTR 0x{enc:03X}) from a controller for ODrive node {self.node}"
+
     def _frame(self, cmd: Cmd, data: bytes) -> Frame:
         return Frame(frame_id(self.node, cmd), data)
 
