@@ -8,7 +8,6 @@ the MIT runs use a motor with ranges that suit the scenarios, given in a [profil
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -88,24 +87,16 @@ def test_realtime_over_the_bus_runs_the_scenario(tmp_path: Path, private_bus: st
 
 def test_odrive_units_round_trip_gives_canhil_s_windup_to_single_precision(tmp_path: Path) -> None:
     """The same windup through canhil (encoder counts) and ODrive 0.6 (f32 turns, Nm): the turns/rad
-    conversion is right when the controller sees the same positions, up to f32 rounding of turns."""
-    common = [
-        "run",
-        str(SCENARIOS / "windup.toml"),
-        "--variant",
-        "Tt=1",
-        "--duration",
-        "20",
-        "--rerun",
-        "off",
-        "--mode",
-        "offline",
-    ]
+    conversion is right when the controller sees the same positions. f32 rounding of turns nudges the
+    law's output by ~1e-8, which may move a sample across an encoder count: at most a count apart."""
+    common = ["run", str(SCENARIOS / "windup.toml"), "--variant", "Tt=1", "--duration", "20", "--rerun", "off",
+              "--mode", "offline"]
     hil(*common, "--out", str(tmp_path / "canhil"))
     hil(*common, "--profile", "odrive-0.6", "--out", str(tmp_path / "odrive"))
     a = load_trace(tmp_path / "canhil" / "Tt=1" / "controller.npz")
     b = load_trace(tmp_path / "odrive" / "Tt=1" / "controller.npz")
-    turns = np.max(np.abs(a["position"])) / (2 * math.pi)
-    f32_step = np.spacing(np.float32(turns)) * 2 * math.pi  # one f32 step of the largest position, in m
-    assert np.max(np.abs(a["position"] - b["position"])) <= 4 * f32_step
-    assert np.max(np.abs(a["applied"] - b["applied"])) < 1e-6
+    count = 1e-5  # scenarios/windup.toml: 100000 counts per m
+    assert np.max(np.abs(a["position"] - b["position"])) <= count + 1e-7  # a count plus f32 of ~1 turn
+    assert np.mean(np.abs(a["position"] - b["position"])) < 0.01 * count
+    assert np.max(np.abs(a["applied"] - b["applied"])) < 1e-4
+    assert np.max(np.abs(a["position"])) > 0.9  # it went to the set-point
