@@ -80,6 +80,7 @@ class StubPlant:
         self.events: list[tuple[str, str]] = []
         self.samples: list[int] = []
         self.commands: list[float] = []  # the stage's command at each period start
+        self.wire_counts: dict[int, tuple[int, int]] = {}  # what the drive side says the wire carried
 
     @property
     def time(self) -> float:
@@ -114,6 +115,9 @@ class StubPlant:
             bad_frame=False,
             rejected_frames=len(self.rejected),
         )
+
+    def reported(self, cycle: int, position_counts: int, velocity_counts: int) -> None:
+        self.wire_counts[cycle] = (position_counts, velocity_counts)
 
     def reject(self, reason: str) -> None:
         self.rejected.append(reason)

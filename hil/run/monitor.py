@@ -163,11 +163,11 @@ class Monitor:
         print(line, file=self.out, flush=True)
 
     def status(self, rel: float, span: float) -> None:
+        keys = [k for k in _SHOWN if k in self.values] or list(self.values)[:10]  # DBC fallback: its signals
         parts = []
-        for key in _SHOWN:
-            if key in self.values:
-                v = self.values[key]
-                parts.append(f"{key} {v:.6g}" if isinstance(v, float) else f"{key} {v}")
+        for key in keys:
+            v = self.values[key]
+            parts.append(f"{key} {v:.6g}" if isinstance(v, float) else f"{key} {v}")
         rates = "  ".join(f"{name} {n / span:.1f}/s" for name, n in sorted(self.window.items()))
         self.print(f"{rel:9.3f} s  {'  '.join(parts) or 'nothing from the drive yet'}  |  {rates or 'no frames'}")
         self.window.clear()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import math
 from pathlib import Path
 
 import can
@@ -50,6 +51,23 @@ def test_log_of_an_estop_shows_the_state_and_error_transitions(tmp_path: Path) -
     last = [line for line in text.splitlines() if "position" in line][-1]
     assert float(last.split("position ")[1].split()[0]) == pytest.approx(x, abs=2e-5)
     assert "sent: 0" in text
+
+
+def test_a_profile_without_describe_is_decoded_with_its_dbc(tmp_path: Path) -> None:
+    """canhil's master has no describe(): the monitor falls back to the profile's DBC by frame id."""
+    prof = get_profile("canhil")
+    s = ProfileSettings(mode="offline")
+    ex = Exchange(prof.make_drive(s), prof.make_master(s), StubPlant(StubStage(1.0, 0.05)))
+    ex.run(20, lambda fb: 0.2)
+    log = tmp_path / "bus.log"
+    write_candump(log, [f for _, f in ex.wire])
+    out = io.StringIO()
+    assert run_monitor("canhil", log=log, out=out, interval=0.005) == 0
+    text = out.getvalue()
+    last = [line for line in text.splitlines() if "Position_Cnt" in line][-1]
+    counts = int(float(last.split("Position_Cnt ")[1].split()[0]))
+    assert counts == math.floor(ex.plant.x * ex.plant.cpu + 0.5)  # the final period's encoder reading
+    assert "Applied_Torque 0.2" in last and "sent: 0" in text
 
 
 def test_options_parse_as_toml_values_and_bad_ones_are_named() -> None:

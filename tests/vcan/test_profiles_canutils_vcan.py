@@ -28,8 +28,10 @@ pytestmark = [
     pytest.mark.skipif(shutil.which("cansend") is None, reason="can-utils not installed (apt-get install can-utils)"),
 ]
 WINDUP = str(SCENARIOS / "windup.toml")
-ODRIVE_DBC = {"odrive-0.5": ROOT / "dbc" / "odrive-cansimple-0.5.dbc",
-              "odrive-0.6": ROOT / "dbc" / "odrive-cansimple-0.6.dbc"}
+ODRIVE_DBC = {
+    "odrive-0.5": ROOT / "dbc" / "odrive-cansimple-0.5.dbc",
+    "odrive-0.6": ROOT / "dbc" / "odrive-cansimple-0.6.dbc",
+}
 MIT_DBC = ROOT / "dbc" / "mit-ak80-9.dbc"
 ENTER, EXIT = "FFFFFFFFFFFFFFFC", "FFFFFFFFFFFFFFFD"
 DT = 0.01  # scenarios/windup.toml: 100 Hz
@@ -46,9 +48,30 @@ def _send(channel: str, frame_id: int, data: bytes) -> None:
 
 def _plant(profile: str, channel: str, tmp_path: Path) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "hil.cli", "plant", WINDUP, "--variant", "Tt=1", "--profile", profile, "--mode",
-         "lockstep", "--bus", f"socketcan:{channel}", "--out", str(tmp_path), "--rerun", "off"],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        [
+            sys.executable,
+            "-m",
+            "hil.cli",
+            "plant",
+            WINDUP,
+            "--variant",
+            "Tt=1",
+            "--profile",
+            profile,
+            "--mode",
+            "lockstep",
+            "--bus",
+            f"socketcan:{channel}",
+            "--out",
+            str(tmp_path),
+            "--rerun",
+            "off",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
 
 
 def _end(plant: subprocess.Popen) -> None:
@@ -58,8 +81,9 @@ def _end(plant: subprocess.Popen) -> None:
 
 
 @pytest.mark.parametrize("profile", ["odrive-0.5", "odrive-0.6"])
-def test_cansend_frames_from_the_dbc_move_the_emulated_odrive(tmp_path: Path, vcan_channel: str, socketcan_bus,
-                                                              recv_until, profile: str) -> None:
+def test_cansend_frames_from_the_dbc_move_the_emulated_odrive(
+    tmp_path: Path, vcan_channel: str, socketcan_bus, recv_until, profile: str
+) -> None:
     db = cantools.database.load_file(str(ODRIVE_DBC[profile]))
     msg = db.get_message_by_name
     listener = socketcan_bus()
@@ -71,8 +95,13 @@ def test_cansend_frames_from_the_dbc_move_the_emulated_odrive(tmp_path: Path, vc
         torque = msg("Set_Input_Torque").encode({"Input_Torque": 0.05})
         _send(vcan_channel, 0x00E, torque)
         _send(vcan_channel, 0x007, msg("Set_Axis_State").encode({"Axis_Requested_State": 8}))
-        recv_until(listener, lambda m: m.arbitration_id == 0x001
-                   and msg("Heartbeat").decode(m.data, decode_choices=False)["Axis_State"] == 8, 30)
+        recv_until(
+            listener,
+            lambda m: (
+                m.arbitration_id == 0x001 and msg("Heartbeat").decode(m.data, decode_choices=False)["Axis_State"] == 8
+            ),
+            30,
+        )
         turns = []
         for _ in range(40):
             _send(vcan_channel, 0x00E, torque)  # also feeds the watchdog
@@ -94,8 +123,9 @@ def test_cansend_frames_from_the_dbc_move_the_emulated_odrive(tmp_path: Path, vc
         _end(plant)
 
 
-def test_cansend_frames_from_the_dbc_move_the_emulated_mit_motor(tmp_path: Path, vcan_channel: str, socketcan_bus,
-                                                                 recv_until) -> None:
+def test_cansend_frames_from_the_dbc_move_the_emulated_mit_motor(
+    tmp_path: Path, vcan_channel: str, socketcan_bus, recv_until
+) -> None:
     db = cantools.database.load_file(str(MIT_DBC))
     command, reply = db.get_message_by_name("Command"), db.get_message_by_name("Reply")
     listener = socketcan_bus(can_filters=[{"can_id": 0x000, "can_mask": 0x7FF, "extended": False}])
@@ -136,8 +166,22 @@ def _candump_run(tmp_path: Path, channel: str, profile: str) -> list[tuple[int, 
     dump = subprocess.Popen(["candump", "-L", channel], stdout=subprocess.PIPE, text=True)
     try:
         time.sleep(0.5)
-        hil("run", WINDUP, "--variant", "Tt=1", "--duration", "2", "--rerun", "off", "--profile", profile,
-            "--bus", f"socketcan:{channel}", "--out", str(tmp_path))
+        hil(
+            "run",
+            WINDUP,
+            "--variant",
+            "Tt=1",
+            "--duration",
+            "2",
+            "--rerun",
+            "off",
+            "--profile",
+            profile,
+            "--bus",
+            f"socketcan:{channel}",
+            "--out",
+            str(tmp_path),
+        )
         time.sleep(0.5)
     finally:
         dump.send_signal(signal.SIGINT)
