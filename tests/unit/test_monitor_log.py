@@ -7,6 +7,7 @@ import math
 from pathlib import Path
 
 import can
+import numpy as np
 import pytest
 
 from hil.run.monitor import parse_options, run_monitor
@@ -79,3 +80,17 @@ def test_options_parse_as_toml_values_and_bad_ones_are_named() -> None:
     }
     with pytest.raises(ValueError, match="--option 'oops': expected KEY=VALUE"):
         parse_options(["oops"])
+
+
+def test_rrd_holds_the_decoded_values(tmp_path: Path) -> None:
+    from hil.log.recording import read_scalars
+
+    prof = get_profile("odrive-0.6")
+    s = ProfileSettings(mode="offline")
+    ex = Exchange(prof.make_drive(s), prof.make_master(s), StubPlant(StubStage(1.0, 0.05)))
+    fbs = ex.run(10, lambda fb: 0.3)
+    log, rrd = tmp_path / "bus.log", tmp_path / "monitor.rrd"
+    write_candump(log, [f for _, f in ex.wire])
+    assert run_monitor("odrive-0.6", log=log, rrd=rrd, out=io.StringIO()) == 0
+    _, position = read_scalars(rrd, "monitor/Get_Encoder_Estimates/position", timeline="bus_time")
+    np.testing.assert_allclose(position.ravel(), [fb.position for fb in fbs], rtol=0, atol=1e-12)
