@@ -288,6 +288,13 @@ def profile_options(scn: Scenario, profile: str) -> dict[str, Any]:
     where = f"{scn.source or '<scenario>'} [variant {scn.variant!r}]"
     if not isinstance(tables, dict):
         raise ConfigError(f"{where}: profile must be a table of [profile.NAME] tables")
+    from hil.wire.profile import registered_profiles
+
+    known = registered_profiles()
+    for name in tables:
+        if name not in known:  # [profile.odrive-0.6] unquoted is profile -> odrive-0 -> 6: say so
+            raise ConfigError(f"{where}: [profile.{name}]: no drive profile {name!r} (registered: "
+                              f"{', '.join(known)}); quote names with a dot: [profile.\"odrive-0.6\"]")
     options = tables.get(profile, {})
     if not isinstance(options, dict):
         raise ConfigError(f"{where}: profile.{profile} must be a table of options, got {options!r}")

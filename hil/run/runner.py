@@ -39,8 +39,8 @@ from hil.log.trace import load_trace
 from hil.metrics import summarize
 from hil.process.runtime import read_json, slug, write_json
 from hil.run.offline import run_offline
-from hil.scenario import Scenario, load_scenarios
-from hil.wire.profile import ProfileSettings, get_profile
+from hil.scenario import Scenario, load_scenarios, profile_options
+from hil.wire.profile import ProfileError, ProfileSettings, get_profile
 
 MODES = ("offline", "lockstep", "realtime")
 
@@ -136,8 +136,14 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
         req = replace(req, rerun=server.peer_spec)
     outcomes: list[VariantOutcome] = []
     interrupted = False
-    # an unknown profile, or a DBC that lacks what it needs, fails here, before any process starts
-    get_profile(req.profile).make_master(ProfileSettings(node=req.node, dbc=req.dbc))
+    # an unknown profile, a bad [profile.NAME] option, or a DBC that lacks what it needs, fails here,
+    # before any process starts
+    prof = get_profile(req.profile)
+    for scn in scenarios:
+        try:
+            prof.make_master(ProfileSettings(node=req.node, dbc=req.dbc, options=profile_options(scn, req.profile)))
+        except ProfileError as exc:
+            raise ConfigError(f"{scn.source} [profile.{req.profile}] (variant {scn.variant!r}): {exc}") from None
     monitor = BusMonitor(bus, out / "bus.log", lossless=req.mode == "lockstep") if bus and req.bus_log else None
     if monitor:
         monitor.start()  # also proves that the bus opens, with a clear error if it does not

@@ -243,3 +243,23 @@ def test_realtime_cyclic_messages_follow_their_configured_rates(gen: str) -> Non
     lockstep.plant.open_period(0)
     ids = {f.arbitration_id for t in times for f in lockstep.drive.cyclic(lockstep.plant, t)}
     assert ids == {hb}  # lockstep: an axis configured for polling (encoder rate 0)
+
+
+@pytest.mark.parametrize("gen", GENS)
+def test_a_drive_that_comes_up_late_is_still_enabled(gen: str) -> None:
+    """The closed-loop timeout counts from the enable request, not from the controller's start."""
+    ex = make(gen, startup_timeout=2.0)
+    ex.master.startup(0.0)
+    ex.master.startup = lambda now: ()  # started once, at t = 0
+    ex.now = 10.0  # the drive's first heartbeat comes 10 s later (a slow machine, a drive powered late)
+    ex.start()
+    assert ex.master.ready(ex.now) and ex.drive.state == AxisState.CLOSED_LOOP_CONTROL
+
+
+@pytest.mark.parametrize("gen", GENS)
+def test_an_axis_that_never_reaches_closed_loop_is_a_drive_fault(gen: str) -> None:
+    ex = make(gen, startup_timeout=0.5)
+    ex.drive.control_mode = 0
+    ex.drive._request_state = lambda requested, plant: None  # an axis that ignores the request
+    with pytest.raises(DriveFault, match=r"not in CLOSED_LOOP_CONTROL after 0.5 s"):
+        ex.start()

@@ -185,11 +185,14 @@ class MitSettings:
         for name in ("motor_id", "master_id"):
             value = getattr(self, name)
             if not (isinstance(value, int) and 0 <= value <= 0x7FF):
-                raise ValueError(f"profile setting {name}: expected an 11-bit CAN id 0..2047, got {value!r}")
+                what = "motor_id (--node)" if name == "motor_id" else name
+                raise ValueError(f"profile setting {what}: expected an 11-bit CAN id 0..2047, got {value!r}")
         if self.motor_id == self.master_id:
             raise ValueError(f"profile settings motor_id and master_id must differ, both are {self.motor_id}")
         if self.motor_id > 0xFF:
-            raise ValueError(f"profile setting motor_id: the reply's id byte holds 0..255, got {self.motor_id}")
+            raise ValueError(
+                f"profile setting motor_id (--node): the reply's id byte holds 0..255, got {self.motor_id}"
+            )
         if self.reply_length not in (6, 8):
             raise ValueError(f"profile setting reply_length: expected 6 or 8, got {self.reply_length!r}")
         for name in ("units_per_rad", "torque_ceiling", "reply_timeout", "startup_timeout"):

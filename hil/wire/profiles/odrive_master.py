@@ -76,6 +76,7 @@ class OdriveMaster(MasterSide):
         self.stale_frames = 0
         self.phase = "wait-heartbeat"  # -> "enabling" -> "running" -> "stopped"
         self.started_at: float | None = None
+        self.enable_at: float | None = None
         self.last_heartbeat: float | None = None
         self.axis_state: int | None = None
         self.axis_error = 0
@@ -120,7 +121,8 @@ class OdriveMaster(MasterSide):
         return f"{self._fault_text()}: not in CLOSED_LOOP_CONTROL"
 
     def cyclic(self, now: float) -> Sequence[Frame]:
-        if self.phase == "enabling" and self.started_at is not None and now - self.started_at > self.s.startup_timeout:
+        # counted from the enable request: the loop's own start-up timeout covers waiting for the drive
+        if self.phase == "enabling" and self.enable_at is not None and now - self.enable_at > self.s.startup_timeout:
             self.phase = "stopped"
             raise DriveFault(f"{self._fault_text()}: not in CLOSED_LOOP_CONTROL after {self.s.startup_timeout:g} s")
         out, self._outbox = self._outbox, []
@@ -175,6 +177,7 @@ class OdriveMaster(MasterSide):
                     "option clear_errors = true to clear them at start-up)"
                 )
             self.phase = "enabling"
+            self.enable_at = now
             self._outbox += self._enable_sequence()
             return
         if self.phase == "enabling":

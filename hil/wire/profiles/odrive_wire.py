@@ -209,7 +209,7 @@ class OdriveSettings:
 
     def __post_init__(self) -> None:
         if not (isinstance(self.node_id, int) and 0 <= self.node_id <= MAX_NODE_ID):
-            raise ValueError(f"profile setting node_id: expected an integer 0..{MAX_NODE_ID}, got {self.node_id!r}")
+            raise ValueError(f"node id (--node): expected an integer 0..{MAX_NODE_ID}, got {self.node_id!r}")
         for name in (
             "units_per_turn",
             "torque_constant",
