@@ -287,3 +287,51 @@ def test_killed_plant_process_stops_the_controller(tmp_path: Path, profile: str)
     ]
     from_controller = [f for f in frames if not master_id(f)]
     _stop_sequence_ok(profile, from_controller)
+
+
+@pytest.mark.parametrize("profile", ["odrive-0.6", "mit"])
+def test_ctrl_c_on_the_controller_stops_with_zero_torque_then_disable(tmp_path: Path, profile: str) -> None:
+    channel = f"si{os.getpid()}{profile.replace('.', '')}"
+    drive = HostedDrive(profile, channel, str(tmp_path), {})
+    drive.start()
+    ctrl = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "hil.cli",
+            "controller",
+            str(WINDUP),
+            "--profile",
+            profile,
+            "--bus",
+            f"unixcan:{channel}",
+            "--mode",
+            "lockstep",
+            "--duration",
+            "60",
+            "--rerun",
+            "off",
+            "--out",
+            str(tmp_path / "ctrl"),
+        ],
+        cwd=ROOT,
+        env=_env(tmp_path),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while drive.plant.period < 100 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert drive.plant.period >= 100, "the run did not start"
+        ctrl.send_signal(signal.SIGINT)
+        ctrl.communicate(timeout=60)
+        time.sleep(0.2)
+    finally:
+        if ctrl.poll() is None:
+            ctrl.kill()
+        drive.close()
+    assert ctrl.returncode == 130
+    _stop_sequence_ok(profile, drive.received)
+    assert drive.plant.stage.command == 0.0 and drive.drive.done
