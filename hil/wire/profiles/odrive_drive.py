@@ -1,8 +1,8 @@
 """The emulated ODrive axis: CAN Simple 0.5 (v3.x firmware) or 0.6 (Pro/S1), driving the rig's power stage.
 
 Behaviour follows ODrive's firmware (``Firmware/communication/can/can_simple.cpp``, ``MotorControl/axis.cpp``
-of odriverobotics/ODrive, 0.5 line; the 0.6 firmware is not public, its documented differences are in
-``hil.wire.odrive``):
+of odriverobotics/ODrive, 0.5 line; the 0.6 firmware is not public: its documented differences are in
+``odrive_wire``, and otherwise it is emulated like 0.5):
 
 - every frame addressed to the axis feeds the watchdog (``do_command`` calls ``watchdog_feed()`` first);
   expiry latches WATCHDOG_TIMER_EXPIRED and the axis falls back to IDLE;
@@ -16,6 +16,10 @@ of odriverobotics/ODrive, 0.5 line; the 0.6 firmware is not public, its document
 - Get_* requests are answered on RTR; 0.5 also answers a DLC-0 data frame (``msg.rtr || msg.len == 0``);
 - the cyclic Heartbeat and Get_Encoder_Estimates go out on the drive's own clock at their configured
   rates (``now - last >= rate``, the firmware's ``service_stack``).
+
+Not emulated: calibration (the motor is calibrated; calibration requests end in IDLE at once), the
+position/velocity loops and input filters, Get_Motor_Error/Get_Encoder_Error (0.5's 0x03/0x04), and 0.5's
+watchdog running down while IDLE (here it runs in closed loop, as the power stage's watchdog).
 
 Timing: the master's RTR poll of Get_Encoder_Estimates opens a period (``PlantPort.open_period``): in
 lockstep the plant runs one control period of physics up to it, which keeps a lockstep run equal to the
