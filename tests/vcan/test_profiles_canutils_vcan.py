@@ -9,6 +9,7 @@ the slow clock of the user-mode Linux guest cannot change the result.
 from __future__ import annotations
 
 import math
+import re
 import shutil
 import signal
 import subprocess
@@ -163,35 +164,39 @@ def test_cansend_frames_from_the_dbc_move_the_emulated_mit_motor(
 
 def _candump_run(tmp_path: Path, channel: str, profile: str) -> list[tuple[int, bytes | None]]:
     """(id, data or None for an RTR) of every frame candump saw during a rig run of ``profile``."""
-    dump = subprocess.Popen(["candump", "-L", channel], stdout=subprocess.PIPE, text=True)
-    try:
-        time.sleep(0.5)
-        hil(
-            "run",
-            WINDUP,
-            "--variant",
-            "Tt=1",
-            "--duration",
-            "2",
-            "--rerun",
-            "off",
-            "--profile",
-            profile,
-            "--bus",
-            f"socketcan:{channel}",
-            "--out",
-            str(tmp_path),
-        )
-        time.sleep(0.5)
-    finally:
-        dump.send_signal(signal.SIGINT)
-        out, _ = dump.communicate(timeout=10)
+    dumped = tmp_path / "candump.log"
+    with dumped.open("w") as sink:  # a file, not a pipe: a full pipe would stall candump and drop frames
+        dump = subprocess.Popen(["candump", "-L", channel], stdout=sink)
+        try:
+            time.sleep(0.5)
+            hil(
+                "run",
+                WINDUP,
+                "--variant",
+                "Tt=1",
+                "--duration",
+                "2",
+                "--rerun",
+                "off",
+                "--profile",
+                profile,
+                "--bus",
+                f"socketcan:{channel}",
+                "--out",
+                str(tmp_path / "run"),
+            )
+            time.sleep(0.5)
+        finally:
+            dump.send_signal(signal.SIGINT)
+            dump.wait(timeout=10)
+    lines = [line.split()[2] for line in dumped.read_text().splitlines() if line.strip()]
     frames = []
-    for line in out.splitlines():
-        fid, data = line.split()[2].split("#")
+    for text in lines:
+        fid, data = text.split("#")
         frames.append((int(fid, 16), None if data.startswith("R") else bytes.fromhex(data)))
-    logged = [line.split()[2] for line in (tmp_path / "bus.log").read_text().splitlines()]
-    assert [line.split()[2] for line in out.splitlines()] == logged  # the rig's bus log saw the same
+    # the rig's own bus log holds the same frames (python-can writes an RTR without its length digit)
+    logged = [line.split()[2] for line in (tmp_path / "run" / "bus.log").read_text().splitlines()]
+    assert [re.sub(r"#R\d$", "#R", t) for t in lines] == logged
     return frames
 
 
@@ -212,7 +217,7 @@ def test_candump_of_an_odrive_run_decodes_with_the_dbc(tmp_path: Path, vcan_chan
     cycles = 200
     assert counts["Get_Encoder_Estimates"] == cycles + 1  # plus the final period's
     assert counts["Heartbeat"] >= 1 and counts["Set_Axis_State"] == 2  # closed loop, then IDLE
-    ctrl = load_trace(tmp_path / "Tt=1" / "controller.npz")
+    ctrl = load_trace(tmp_path / "run" / "Tt=1" / "controller.npz")
     # start-up zero, one per period, the stop's zero; f32 on the wire
     assert torques[0] == 0.0 and torques[-1] == 0.0 and len(torques) == cycles + 2
     np.testing.assert_array_equal(np.float32(torques[1:-1]), np.float32(ctrl["command"]))
@@ -234,7 +239,7 @@ def test_candump_of_a_mit_run_decodes_with_the_dbc(tmp_path: Path, vcan_channel:
         else:
             replies += 1
     cycles = 200
-    ctrl = load_trace(tmp_path / "Tt=1" / "controller.npz")
+    ctrl = load_trace(tmp_path / "run" / "Tt=1" / "controller.npz")
     assert len(commands) == cycles + 1  # plus the stop's zero
     np.testing.assert_allclose(commands[:cycles], ctrl["command"], atol=36 / 4095)  # 12 bits over +-18 Nm
     assert replies >= 2 * cycles  # every frame to the motor is answered
