@@ -20,6 +20,7 @@ examples:
   hil plant scenarios/windup.toml --bus socketcan:vcan0 --mode realtime   emulator alone
   hil controller scenarios/windup.toml --bus pcan:PCAN_USBBUS1 --mode realtime   against a drive
   hil vcan exec -- pytest -m vcan                    SocketCAN even where the kernel has none
+  hil monitor --profile odrive-0.6 --node 0 --bus socketcan:can0   watch a drive; sends nothing
 
 bus specs: INTERFACE:CHANNEL[,key=value...], e.g. socketcan:vcan0, unixcan:rig, virtual:x,
   pcan:PCAN_USBBUS1,bitrate=500000. Default: socketcan:vcan0 where it is up, otherwise unixcan:canhil
