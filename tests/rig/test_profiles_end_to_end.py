@@ -89,8 +89,18 @@ def test_odrive_units_round_trip_gives_canhil_s_windup_to_single_precision(tmp_p
     """The same windup through canhil (encoder counts) and ODrive 0.6 (f32 turns, Nm): the turns/rad
     conversion is right when the controller sees the same positions. f32 rounding of turns nudges the
     law's output by ~1e-8, which may move a sample across an encoder count: at most a count apart."""
-    common = ["run", str(SCENARIOS / "windup.toml"), "--variant", "Tt=1", "--duration", "20", "--rerun", "off",
-              "--mode", "offline"]
+    common = [
+        "run",
+        str(SCENARIOS / "windup.toml"),
+        "--variant",
+        "Tt=1",
+        "--duration",
+        "20",
+        "--rerun",
+        "off",
+        "--mode",
+        "offline",
+    ]
     hil(*common, "--out", str(tmp_path / "canhil"))
     hil(*common, "--profile", "odrive-0.6", "--out", str(tmp_path / "odrive"))
     a = load_trace(tmp_path / "canhil" / "Tt=1" / "controller.npz")
