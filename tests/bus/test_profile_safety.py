@@ -116,7 +116,7 @@ def controller(profile: str, channel: str, env: dict, scn: Path = WINDUP) -> sub
             "--mode",
             "lockstep",
             "--duration",
-            "2",
+            "30",  # long enough (lockstep is fast) for the heartbeat after the fault: ODrive tells errors only there
             "--rerun",
             "off",
             "--startup-timeout",

@@ -17,6 +17,10 @@ arrived after the period was opened (in realtime the axis's cyclic estimate may 
 anti-windup gets the torque the drive applied; ``saturated`` is derived by comparing it with the last
 command (CAN Simple has no such flag).
 
+CAN Simple reports the axis state and errors only in the Heartbeat, so a fault reaches the controller
+within a heartbeat period (100 ms by default) of wall time — in lockstep that may be many periods; the
+drive itself has zeroed the torque by then.
+
 Safety: the torque range the controller may send is ±``torque_ceiling`` (the controller's own limit,
 independent of the drive's; commands are clamped to it here too); a Heartbeat with an error or out of
 closed loop while running raises DriveFault; no Heartbeat within ``heartbeat_timeout`` raises
