@@ -222,9 +222,9 @@ def run_monitor(
             ro, how = open_listen_only(bus)
             mon.print(f"monitor: profile {profile.name}, bus {bus}: {how}")
             try:
-                for msg, t in _live(ro, duration):
-                    if msg is not None:
-                        mon.feed(msg, t)
+                for frame, t in _live(ro, duration):
+                    if frame is not None:
+                        mon.feed(frame, t)
                     elif mon.last_line is not None and t - mon.last_line >= interval:
                         mon.status(t - (mon.t0 or t), t - mon.last_line)
                         mon.last_line = t

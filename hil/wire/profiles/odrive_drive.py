@@ -89,8 +89,8 @@ class OdriveDrive(DriveSide):
         self.axis_error = 0
         self.motor_error = False  # 0.5 heartbeat flag
         self.procedure_result = ProcedureResult.SUCCESS
-        self.control_mode = ControlMode.POSITION_CONTROL  # firmware default
-        self.input_mode = InputMode.PASSTHROUGH
+        self.control_mode: int = ControlMode.POSITION_CONTROL  # firmware default
+        self.input_mode: int = InputMode.PASSTHROUGH
         self.input_torque = 0.0
         self.polls = 0
         self.last_sample: DriveSample | None = None

@@ -145,7 +145,8 @@ class OdriveMaster(MasterSide):
 
     def _fault_text(self) -> str:
         names = ", ".join(error_names(self.axis_error, self.gen.errors)) or "none"
-        state = AxisState(self.axis_state).name if self.axis_state in AxisState._value2member_map_ else self.axis_state
+        known = self.axis_state is not None and self.axis_state in AxisState._value2member_map_
+        state = AxisState(self.axis_state).name if known and self.axis_state is not None else self.axis_state
         return f"ODrive {self.gen.name} node {self.node}: axis error 0x{self.axis_error:X} ({names}), state {state}"
 
     # -- feedback ------------------------------------------------------------------------------------
