@@ -21,6 +21,7 @@ examples:
   hil controller scenarios/windup.toml --bus pcan:PCAN_USBBUS1 --mode realtime   against a drive
   hil vcan exec -- pytest -m vcan                    SocketCAN even where the kernel has none
   hil identify scenarios/identify.toml --dry-run     the identification programme, nothing moves
+  hil monitor --profile odrive-0.6 --node 0 --bus socketcan:can0   watch a drive; sends nothing
   hil compare runs/*/                                finished runs in one table (--check: rc 1 on failures)
   hil report runs/RUN ; hil view runs/RUN            redraw report.html and its PNGs; open the viewer
 
@@ -150,6 +151,9 @@ def build_parser() -> argparse.ArgumentParser:
     from hil.run import identify
 
     identify.register(sub)
+    from hil.run import monitor
+
+    monitor.register(sub)
     from hil.run import commands
 
     commands.register(sub)

@@ -36,7 +36,8 @@ from plant_emulator.drive import DriveParams
 from plant_emulator.mechanics import MechanicsParams
 from plant_emulator.params import check_fields, param
 
-_TOP_LEVEL = ("scenario", "plant", "drive", "controller", "reference", "metrics", "realtime", "identify", "variant")
+_TOP_LEVEL = ("scenario", "plant", "drive", "controller", "reference", "metrics", "realtime", "identify",
+              "profile", "variant")
 _VARIANT_NAME = re.compile(r"^[A-Za-z0-9_.=+\- ]{1,64}$")
 
 
@@ -201,7 +202,7 @@ def _build(raw: dict[str, Any], variant: str, vdesc: str, source: Path | None) -
     r = root.section("realtime")
     realtime = r.build(RealtimeConfig)
     r.done()
-    root.done(ignore=["variant", "identify"])
+    root.done(ignore=["variant", "identify", "profile"])  # [profile.NAME]: options of that drive profile
     if "identify" in raw:  # run by `hil identify` (hil/run/identify.py); checked here so `hil check` sees typos
         from controller.identification.settings import read_settings
 
@@ -304,3 +305,22 @@ def _culprit(base: dict[str, Any], variant: str, exc: Exception, source: Path | 
             if str(base_exc) == str(exc):
                 return "(base tables, every variant)"
     return f"[variant {variant!r}]"
+
+
+def profile_options(scn: Scenario, profile: str) -> dict[str, Any]:
+    """The scenario's ``[profile.NAME]`` table: options of drive profile NAME (the profile checks them)."""
+    tables = scn.raw.get("profile", {})
+    where = f"{scn.source or '<scenario>'} [variant {scn.variant!r}]"
+    if not isinstance(tables, dict):
+        raise ConfigError(f"{where}: profile must be a table of [profile.NAME] tables")
+    from hil.wire.profile import registered_profiles
+
+    known = registered_profiles()
+    for name in tables:
+        if name not in known:  # [profile.odrive-0.6] unquoted is profile -> odrive-0 -> 6: say so
+            raise ConfigError(f"{where}: [profile.{name}]: no drive profile {name!r} (registered: "
+                              f"{', '.join(known)}); quote names with a dot: [profile.\"odrive-0.6\"]")
+    options = tables.get(profile, {})
+    if not isinstance(options, dict):
+        raise ConfigError(f"{where}: profile.{profile} must be a table of options, got {options!r}")
+    return dict(options)

@@ -47,8 +47,11 @@ def open_node_bus(opts: NodeOptions, filters: list[Any] | None) -> can.BusABC:
 
 def profile_settings(scn: Any, opts: NodeOptions) -> ProfileSettings:
     """What a profile's sides are built from, for this scenario and these options."""
+    from hil.scenario import profile_options
+
     return ProfileSettings(mode=opts.mode, node=opts.node, dbc=opts.dbc, period=scn.dt,
-                           counts_per_unit=scn.drive.encoder_counts_per_unit, bus=opts.bus)
+                           counts_per_unit=scn.drive.encoder_counts_per_unit, bus=opts.bus,
+                           options=profile_options(scn, opts.profile))
 
 
 def make_recorder(role: str, opts: NodeOptions, groups: dict[str, list[str]], period_s: float,

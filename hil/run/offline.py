@@ -12,7 +12,7 @@ from pathlib import Path
 
 from controller.node import ControllerNode
 from hil.process.loop import MasterLoop, MemoryLink, VirtualClock, attach
-from hil.scenario import Scenario
+from hil.scenario import Scenario, profile_options
 from hil.wire.profile import Profile, ProfileSettings, get_profile
 from plant_emulator.node import LockstepPlant, PlantNode
 
@@ -29,7 +29,8 @@ def run_offline(
 ) -> OfflineResult:
     prof = get_profile(profile) if isinstance(profile, str) else profile
     settings = ProfileSettings(
-        mode="offline", node=node, dbc=dbc, period=scn.dt, counts_per_unit=scn.drive.encoder_counts_per_unit
+        mode="offline", node=node, dbc=dbc, period=scn.dt, counts_per_unit=scn.drive.encoder_counts_per_unit,
+        options=profile_options(scn, prof.name),
     )
     master, drive = prof.make_master(settings), prof.make_drive(settings)
     plant = PlantNode(scn)

@@ -85,6 +85,9 @@ ENTRY_POINT_GROUP = "canhil.profiles"
 BUILTIN: dict[str, str] = {
     "canhil": "hil.wire.profiles.canhil:PROFILE",
     "cia402": "hil.wire.profiles.cia402:PROFILE",
+    "odrive-0.5": "hil.wire.profiles.odrive:PROFILE_05",
+    "odrive-0.6": "hil.wire.profiles.odrive:PROFILE_06",
+    "mit": "hil.wire.profiles.mit:PROFILE",
 }
 
 
