@@ -170,10 +170,13 @@ def staircase(st: IdentifySettings, dt: float, inertia: float | None) -> Experim
     duration = t + st.rest
     K: float | None = st.velocity_gain
     if st.velocity_gain <= 0:
-        K = inertia / dt if inertia is not None else None  # dead-beat for the identified inertia
-    law = {"law": "ident_staircase", "times": times, "speeds": values, "K": K, "Ti": 2.0 * dt, **st.safety}
-    gain = f"K = {K:.4g}" if K is not None else "K = inertia / dt (from stage 1)"
-    notes = [f"PI velocity loop, {gain}, Ti = {2 * dt:g} s; accel {st.accel:g}"] + [
+        # a quarter of dead-beat for the identified inertia: stable with a period or two of transport
+        # delay in the loop (CiA 402 applies a torque at the next SYNC), still settled within a plateau
+        K = 0.25 * inertia / dt if inertia is not None else None
+    Ti = 8.0 * dt
+    law = {"law": "ident_staircase", "times": times, "speeds": values, "K": K, "Ti": Ti, **st.safety}
+    gain = f"K = {K:.4g}" if K is not None else "K = 0.25 inertia / dt (from stage 1)"
+    notes = [f"PI velocity loop, {gain}, Ti = {Ti:g} s; accel {st.accel:g}"] + [
         f"plateau {p.speed:+.3g} for {p.end - p.start:.2f} s" for p in plateaus
     ]
     return Experiment(

@@ -99,7 +99,8 @@ def test_staircase_speeds_are_log_spaced_in_both_directions() -> None:
     assert (
         max(ratios) == pytest.approx(min(ratios)) and pos[0] == st.speeds[1] and pos[-1] == pytest.approx(st.speeds[0])
     )
-    assert stair.law["K"] == pytest.approx(1.0 / 1e-3)  # dead-beat for the identified inertia
+    # a quarter of dead-beat for the identified inertia: stable with the extra period of delay of CiA 402
+    assert stair.law["K"] == pytest.approx(0.25 * 1.0 / 1e-3)
 
 
 @pytest.mark.parametrize(
