@@ -133,6 +133,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_node(args: argparse.Namespace) -> int:
+    from hil.process.lifeline import bind_to_parent
+
+    bind_to_parent()  # started by hil run: die with it (SIGTERM: zero torque, flush), never drive on alone
     from dataclasses import replace
 
     from hil.bus.spec import default_bus_spec

@@ -5,6 +5,7 @@ Everything here is at the edge (bus, clock, Rerun, files); the nodes themselves 
 
 from __future__ import annotations
 
+import contextlib
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -102,8 +103,15 @@ def run_node(role: str, opts: NodeOptions, make_run, expected: tuple[type[BaseEx
     install_stop_handlers()
     if opts.mode == "realtime":
         sys.setswitchinterval(1e-4)  # the loop gets the GIL back quickly from the Rerun worker thread
+    created = not opts.out_dir.exists()
     opts.out_dir.mkdir(parents=True, exist_ok=True)
-    run = make_run()
+    try:
+        run = make_run()
+    except BaseException:
+        if created:  # the bus or the DBC did not open: leave no empty folder behind
+            with contextlib.suppress(OSError):
+                opts.out_dir.rmdir()
+        raise
     code = 1
     try:
         if opts.mode == "lockstep":
@@ -112,15 +120,28 @@ def run_node(role: str, opts: NodeOptions, make_run, expected: tuple[type[BaseEx
             run.run_realtime()
         code = run.finished()
     except KeyboardInterrupt as exc:
+        shield_from_stop_signals()
         run.stop(f"interrupted ({exc or 'Ctrl-C'})")
         code = 130
     except expected as exc:
+        shield_from_stop_signals()
         run.stop(f"error: {exc}")
         print(f"hil {role}: error: {exc}", file=sys.stderr)
         code = 4
     except Exception as exc:
+        shield_from_stop_signals()
         run.stop(f"error: {type(exc).__name__}: {exc}")
         raise
     finally:
+        shield_from_stop_signals()  # a second Ctrl-C / SIGTERM must not cut the flush short
         run.close()
     return code
+
+
+def shield_from_stop_signals() -> None:
+    """From here on SIGINT and SIGTERM are ignored: the process is already stopping (zero torque,
+    flush). A supervisor that cannot wait any longer still has SIGKILL."""
+    import signal
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)

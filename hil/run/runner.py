@@ -37,7 +37,9 @@ from hil.log.layout import (
 from hil.log.rerun_log import LiveServer, LiveSpec, RigRecorder, merge_recordings, new_recording_id, rig_blueprint
 from hil.log.trace import load_trace
 from hil.metrics import summarize
+from hil.process.lifeline import child_env
 from hil.process.runtime import read_json, slug, write_json
+from hil.run.interrupts import Interrupts
 from hil.run.offline import run_offline
 from hil.scenario import Scenario, load_scenarios
 from hil.wire.protocol import DEFAULT_DBC, RigProtocol
@@ -84,10 +86,29 @@ class RunOutcome:
     bus_log: dict | None = None
     columns: tuple[str, ...] = ()
     units: dict = field(default_factory=dict)
+    error: str | None = None                   # what ended the run early (an exception), if anything
+    planned: int | None = None                 # variants the run was asked for (None: as many as ran)
+    signal: str = ""                           # the signal that interrupted it
 
     @property
     def ok(self) -> bool:
-        return not self.interrupted and all(v.ok for v in self.variants)
+        return self.reason is None
+
+    @property
+    def reason(self) -> str | None:
+        """Why the run is not a success; None if it is. A run that did not run all it was asked to
+        (interrupted, crashed, a variant missing or failed) is never a success."""
+        if self.error:
+            return f"crashed: {self.error}"
+        if self.interrupted:
+            return f"interrupted ({self.signal or 'Ctrl-C'})"
+        planned = len(self.variants) if self.planned is None else self.planned
+        if len(self.variants) < planned or not self.variants:
+            return f"{len(self.variants)} of {planned} variant(s) ran"
+        bad = [v for v in self.variants if not v.ok]
+        if bad:
+            return "; ".join(f"{v.name}: {'; '.join(v.problems) or 'failed'}" for v in bad)
+        return None
 
 
 def default_out_dir(scn_name: str, mode: str) -> Path:
@@ -113,7 +134,8 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
     scenarios = _override_duration(load_scenarios(req.scenario, req.variants), req.duration)
     name = scenarios[0].name
     out = Path(req.out_dir) if req.out_dir else default_out_dir(name, req.mode)
-    out.mkdir(parents=True, exist_ok=True)
+    check_out_dir(out)
+    RigProtocol(req.dbc)  # a DBC that lacks what the rig needs fails here, before any folder or process
     recording_id = new_recording_id()
     bus, reason = (None, "offline: no bus")
     if req.mode != "offline":
@@ -127,6 +149,14 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
                 reason += "; a unixcan channel of this run alone"
         echo(f"bus: {bus} ({reason})")
     names = [s.variant for s in scenarios]
+    created = _make_out_dir(out)
+    monitor = BusMonitor(bus, out / "bus.log", lossless=req.mode == "lockstep") if bus and req.bus_log else None
+    if monitor:
+        try:
+            monitor.start()  # also proves that the bus opens, with a clear error if it does not
+        except BaseException:
+            _remove_if_empty(out, created)  # nothing ran: leave no empty run folder behind
+            raise
     server = None
     if req.rerun.mode == "serve":
         # one endpoint for the whole run: node processes come and go per variant, the viewer stays
@@ -134,50 +164,78 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
         req = replace(req, rerun=server.peer_spec)
     outcomes: list[VariantOutcome] = []
     interrupted = False
-    RigProtocol(req.dbc)  # a DBC that lacks what the rig needs fails here, before any process starts
-    monitor = BusMonitor(bus, out / "bus.log", lossless=req.mode == "lockstep") if bus and req.bus_log else None
-    if monitor:
-        monitor.start()  # also proves that the bus opens, with a clear error if it does not
-    try:
-        for i, scn in enumerate(scenarios):
-            folder = out / slug(scn.variant)
-            folder.mkdir(parents=True, exist_ok=True)
-            u = scn.units
-            echo(f"[{i + 1}/{len(scenarios)}] {scn.label}: {req.mode}, {scn.cycles} cycles at "
-                 f"{scn.rate_hz:g} Hz ({u['position']}, {u['velocity']}, {u['force']})")
-            if req.mode == "offline":
-                outcome = _run_offline_variant(scn, folder, recording_id, req, names, first=i == 0)
-            else:
-                outcome = _run_bus_variant(scn, folder, recording_id, req, bus, names, first=i == 0)
-            outcomes.append(outcome)
-            if outcome.interrupted:
-                raise KeyboardInterrupt
-            if not outcome.ok:
-                echo(f"    problem: {'; '.join(outcome.problems)}")
-    except KeyboardInterrupt:
-        interrupted = True
-        echo("interrupted: keeping what was recorded so far")
-    finally:
-        bus_log = None
-        if monitor:
-            monitor.stop()
-            bus_log = {"path": str(monitor.path), "frames": monitor.frames, "lost": monitor.lost,
-                       "error": monitor.error}
-            if monitor.lost:
-                echo(f"bus log: {monitor.lost} frame(s) lost (the logger fell behind; the rig did not wait)")
-        recording = _merge(out, outcomes, echo)
-        if server is not None:
-            _linger(server, echo)
-        result = RunOutcome(name, req.mode, bus, reason, out, recording, outcomes, interrupted, bus_log,
-                            scenarios[0].metrics.table, scenarios[0].units)
-        write_summary(result)
+    error: str | None = None
+    with Interrupts() as stop:
+        try:
+            for i, scn in enumerate(scenarios):
+                if stop.requested:
+                    break
+                folder = out / slug(scn.variant)
+                folder.mkdir(parents=True, exist_ok=True)
+                u = scn.units
+                echo(f"[{i + 1}/{len(scenarios)}] {scn.label}: {req.mode}, {scn.cycles} cycles at "
+                     f"{scn.rate_hz:g} Hz ({u['position']}, {u['velocity']}, {u['force']})")
+                if req.mode == "offline":
+                    outcome = _run_offline_variant(scn, folder, recording_id, req, names, i == 0, stop)
+                else:
+                    outcome = _run_bus_variant(scn, folder, recording_id, req, bus, names, i == 0, stop)
+                outcomes.append(outcome)
+                if outcome.interrupted:
+                    break
+                if not outcome.ok:
+                    echo(f"    problem: {'; '.join(outcome.problems)}")
+        except KeyboardInterrupt:
+            pass  # stop.requested says so
+        except BaseException as exc:
+            error = f"{type(exc).__name__}: {exc}"
+            raise
+        finally:
+            interrupted = stop.requested
+            if interrupted:
+                echo(f"interrupted ({stop.name}): keeping what was recorded so far")
+            bus_log = None
+            if monitor:
+                monitor.stop()
+                bus_log = {"path": str(monitor.path), "frames": monitor.frames, "lost": monitor.lost,
+                           "error": monitor.error}
+                if monitor.lost:
+                    echo(f"bus log: {monitor.lost} frame(s) lost (the logger fell behind; the rig did not wait)")
+            recording = _merge(out, outcomes, echo)
+            if server is not None:
+                _linger(server, echo, stop)
+            result = RunOutcome(name, req.mode, bus, reason, out, recording, outcomes, interrupted, bus_log,
+                                scenarios[0].metrics.table, scenarios[0].units, error=error,
+                                planned=len(scenarios), signal=stop.name)
+            write_summary(result)
     return result
+
+
+def check_out_dir(out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out: {str(out)!r} exists and is not a folder")
+
+
+def _make_out_dir(out: Path) -> bool:
+    """Create the run folder; True if this run created it (so it may remove it again if empty)."""
+    existed = out.exists()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--out: cannot create folder {str(out)!r}: {exc.strerror}") from exc
+    return not existed
+
+
+def _remove_if_empty(out: Path, created: bool) -> None:
+    if created:
+        with contextlib.suppress(OSError):
+            out.rmdir()  # fails, as it should, if anything was written
 
 
 # -- offline ---------------------------------------------------------------------------------------
 def _run_offline_variant(scn: Scenario, folder: Path, recording_id: str, req: RunRequest,
-                         names: list[str], first: bool) -> VariantOutcome:
-    res = run_offline(scn, RigProtocol(req.dbc))
+                         names: list[str], first: bool, stop: Interrupts) -> VariantOutcome:
+    with stop.raising():  # a computation with no loop to poll: the first Ctrl-C raises here, only here
+        res = run_offline(scn, RigProtocol(req.dbc))
     res.plant.trace.save(folder / "plant.npz")
     res.controller.trace.save(folder / "controller.npz")
     prefix = slug(scn.variant)
@@ -221,8 +279,8 @@ def node_command(role: str, scn: Scenario, req: RunRequest, bus: str, folder: Pa
 
 
 def _run_bus_variant(scn: Scenario, folder: Path, recording_id: str, req: RunRequest, bus: str,
-                     names: list[str], first: bool) -> VariantOutcome:
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+                     names: list[str], first: bool, stop: Interrupts) -> VariantOutcome:
+    env = child_env({**os.environ, "PYTHONUNBUFFERED": "1"})  # the children die with this process
     logs = {role: open(folder / f"{role}.log", "w") for role in ("plant", "controller")}  # noqa: SIM115
     procs: dict[str, subprocess.Popen] = {}
     problems: list[str] = []
@@ -233,14 +291,15 @@ def _run_bus_variant(scn: Scenario, folder: Path, recording_id: str, req: RunReq
                 node_command(role, scn, req, bus, folder, recording_id, names, first),
                 stdout=logs[role], stderr=subprocess.STDOUT, env=env, start_new_session=True)
         budget = 60.0 + (scn.duration * 3 if req.mode == "realtime" else scn.cycles * 0.05)
-        _wait_all(procs, budget, problems)
-    except BaseException as exc:
-        # Ctrl-C / SIGTERM (or anything else): the children stop cleanly (zero torque, flush) and
-        # their results are still collected; nothing is left running
-        _stop_all(procs, problems)
-        if not isinstance(exc, KeyboardInterrupt):
-            raise
-        interrupted = True
+        _wait_all(procs, budget, problems, stop)
+        if stop.requested:
+            # Ctrl-C / SIGTERM: the children stop cleanly (zero torque, flush) and their results are
+            # still collected; further signals are ignored meanwhile (see hil.run.interrupts)
+            interrupted = True
+            _stop_all(procs, problems)
+    except BaseException:
+        _stop_all(procs, problems)  # anything else: nothing is left running
+        raise
     finally:
         for f in logs.values():
             f.close()
@@ -257,15 +316,38 @@ def _run_bus_variant(scn: Scenario, folder: Path, recording_id: str, req: RunReq
         if trips and not problems:
             problems.append(f"the drive's watchdog tripped {trips} time(s): torque was zero after that")
         problems += [f for f in results.get("controller", {}).get("drive_faults", []) if not trips]
-    metrics = _metrics(scn, folder) if (folder / "controller.npz").exists() else {}
+        problems += _incomplete(scn, results)
+    metrics = {}
+    if (folder / "controller.npz").exists():
+        try:
+            metrics = _metrics(scn, folder)
+        except Exception as exc:  # e.g. a trace cut short by a killed process: report, keep the rest
+            problems.append(f"metrics: cannot read the traces: {type(exc).__name__}: {exc}")
     ok = not problems and not interrupted and all(p.returncode == 0 for p in procs.values())
     return VariantOutcome(scn.variant, folder, metrics, results.get("plant", {}),
                           results.get("controller", {}), ok, problems, interrupted)
 
 
-def _wait_all(procs: dict[str, subprocess.Popen], budget: float, problems: list[str]) -> None:
+def _incomplete(scn: Scenario, results: dict) -> list[str]:
+    """A variant whose processes did not complete every period is not a success, whatever they say."""
+    problems = []
+    ctrl, plant = results.get("controller", {}), results.get("plant", {})
+    done = ctrl.get("cycles_done")
+    if done is None or done < scn.cycles:
+        problems.append(f"the controller completed {done if done is not None else 'no'} of {scn.cycles} cycles"
+                        f" ({ctrl.get('exit', 'no result')})")
+    periods = plant.get("periods")
+    if periods is None or periods < scn.cycles:
+        problems.append(f"the drive completed {periods if periods is not None else 'no'} of {scn.cycles} "
+                        f"periods ({plant.get('exit', 'no result')})")
+    return problems
+
+
+def _wait_all(procs: dict[str, subprocess.Popen], budget: float, problems: list[str], stop: Interrupts) -> None:
     end = time.monotonic() + budget
     while any(p.poll() is None for p in procs.values()):
+        if stop.requested:
+            return
         if time.monotonic() > end:
             problems.append(f"timeout: still running after {budget:.0f} s, stopped")
             _stop_all(procs, problems)
@@ -304,15 +386,13 @@ def _metrics(scn: Scenario, folder: Path) -> dict:
     return out
 
 
-def _linger(server: LiveServer, echo) -> None:
+def _linger(server: LiveServer, echo, stop: Interrupts) -> None:
     """Keep the live endpoint up for the viewer after the run, until Ctrl-C (interactive only)."""
     try:
-        if sys.stdin is not None and sys.stdin.isatty():
+        if sys.stdin is not None and sys.stdin.isatty() and not stop.requested:
             echo(f"run finished; still serving {server.url} for the viewer: Ctrl-C to stop")
-            while True:
-                time.sleep(1)
-    except KeyboardInterrupt:
-        pass
+            while not stop.requested:
+                time.sleep(0.2)
     finally:
         server.close()
 
@@ -335,7 +415,7 @@ def write_summary(result: RunOutcome) -> None:
         "scenario": result.scenario, "mode": result.mode, "bus": result.bus, "bus_reason": result.bus_reason,
         "recording": str(result.recording) if result.recording else None, "interrupted": result.interrupted,
         "bus_log": result.bus_log, "columns": list(result.columns), "units": result.units,
-        "ok": result.ok,
+        "ok": result.ok, "reason": result.reason, "variants_planned": result.planned,
         "variants": [
             {"name": v.name, "ok": v.ok, "problems": v.problems, "metrics": v.metrics,
              "timing": v.controller.get("timing", {}), "plant": v.plant, "controller": v.controller}
