@@ -142,7 +142,7 @@ def cmd_node(args: argparse.Namespace) -> int:
     from hil.log.rerun_log import new_recording_id
     from hil.process.node_io import NodeOptions
     from hil.process.runtime import slug
-    from hil.run.runner import check_duration, default_out_dir
+    from hil.run.runner import check_duration, check_out_dir, default_out_dir
     from hil.scenario import load_scenarios
 
     scenarios = load_scenarios(args.scenario, [args.variant] if args.variant else None)
@@ -150,6 +150,8 @@ def cmd_node(args: argparse.Namespace) -> int:
     if args.duration is not None:
         check_duration(args.duration)
         scn = replace(scn, duration=args.duration)
+    if args.out is not None:
+        check_out_dir(args.out)
     bus = args.bus
     if not bus:
         bus, reason = default_bus_spec()
@@ -210,14 +212,19 @@ def cmd_compare(args: argparse.Namespace) -> int:
         if not summary.exists():
             print(f"{summary}: no summary.json", file=sys.stderr)
             return 1
-        data = read_json(summary)
-        variants = [VariantOutcome(v["name"], summary.parent, {k: (x if x is not None else float("nan"))
-                                                               for k, x in v["metrics"].items()},
-                                   v.get("plant", {}), v.get("controller", {}), v["ok"], v["problems"])
-                    for v in data["variants"]]
-        res = RunOutcome(data["scenario"], data["mode"], data["bus"], data["bus_reason"], summary.parent,
-                         None, variants, data.get("interrupted", False), data.get("bus_log"),
-                         tuple(data.get("columns", ())))
+        try:
+            data = read_json(summary)
+            variants = [VariantOutcome(v["name"], summary.parent, {k: (x if x is not None else float("nan"))
+                                                                   for k, x in v["metrics"].items()},
+                                       v.get("plant", {}), v.get("controller", {}), v["ok"], v["problems"])
+                        for v in data["variants"]]
+            res = RunOutcome(data["scenario"], data["mode"], data["bus"], data["bus_reason"], summary.parent,
+                             None, variants, data.get("interrupted", False), data.get("bus_log"),
+                             tuple(data.get("columns", ())))
+        except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError, AttributeError) as exc:
+            what = f"missing key {exc}" if isinstance(exc, KeyError) else f"{type(exc).__name__}: {exc}"
+            print(f"hil compare: error: {summary}: not a summary.json of hil run ({what})", file=sys.stderr)
+            return 2
         print(f"{data['scenario']} ({data['mode']}, bus {data['bus']}):")
         print(format_table(res))
         print()

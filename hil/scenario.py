@@ -35,6 +35,11 @@ from plant_emulator.mechanics import MechanicsParams
 
 _TOP_LEVEL = ("scenario", "plant", "drive", "controller", "reference", "metrics", "realtime", "variant")
 _VARIANT_NAME = re.compile(r"^[A-Za-z0-9_.=+\- ]{1,64}$")
+# Traces are preallocated per cycle (a few hundred bytes each, in both processes): beyond this a run
+# would ask for gigabytes and die with MemoryError after the checks said "ok". Two hours at 500 Hz.
+MAX_CYCLES = 3_600_000
+# Magnitudes beyond these are typos (1e308 N), and they overflow the physics to inf mid-run.
+_BIG = 1e9
 
 
 @dataclass(frozen=True)
@@ -93,6 +98,13 @@ class Scenario:
     def label(self) -> str:
         return f"{self.name}/{self.variant}"
 
+    def __post_init__(self) -> None:
+        # here, not only in the file reader: ``--duration`` replaces the duration after loading
+        cycles = self.duration * self.rate_hz
+        if not cycles <= MAX_CYCLES:
+            raise ConfigError(f"scenario.duration: {self.duration!r} s at {self.rate_hz:g} Hz is {cycles:.3g} "
+                              f"cycles, more than {MAX_CYCLES:,} (the traces are kept in memory)")
+
 
 def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     out = copy.deepcopy(base)
@@ -146,13 +158,13 @@ def _build(raw: dict[str, Any], variant: str, vdesc: str, source: Path | None) -
     p = root.section("plant")
     spring = p.section("spring")
     mech_kwargs = dict(
-        inertia=p.number("inertia", 1.0, min=0, min_exclusive=True),
-        x0=p.number("x0", 0.0),
-        v0=p.number("v0", 0.0),
-        load_force=p.number("load_force", 0.0),
-        spring_stiffness=spring.number("stiffness", 0.0, min=0),
-        anchor_position=spring.number("anchor_position", 0.0),
-        anchor_velocity=spring.number("anchor_velocity", 0.0),
+        inertia=p.number("inertia", 1.0, min=0, min_exclusive=True, max=_BIG),
+        x0=p.number("x0", 0.0, min=-_BIG, max=_BIG),
+        v0=p.number("v0", 0.0, min=-_BIG, max=_BIG),
+        load_force=p.number("load_force", 0.0, min=-_BIG, max=_BIG),
+        spring_stiffness=spring.number("stiffness", 0.0, min=0, max=_BIG * 1e3),
+        anchor_position=spring.number("anchor_position", 0.0, min=-_BIG, max=_BIG),
+        anchor_velocity=spring.number("anchor_velocity", 0.0, min=-_BIG, max=_BIG),
     )
     spring.done()
     friction = p.raw("friction", {"model": "none"})
@@ -162,9 +174,9 @@ def _build(raw: dict[str, Any], variant: str, vdesc: str, source: Path | None) -
 
     d = root.section("drive")
     drive = DriveParams(
-        torque_limit=d.number("torque_limit", 1.0, min=0, min_exclusive=True),
-        encoder_counts_per_unit=d.number("encoder_counts_per_unit", 1e5, min=0, min_exclusive=True),
-        watchdog_timeout=d.number("watchdog_timeout", 0.05, min=0, min_exclusive=True),
+        torque_limit=d.number("torque_limit", 1.0, min=0, min_exclusive=True, max=_BIG),
+        encoder_counts_per_unit=d.number("encoder_counts_per_unit", 1e5, min=0, min_exclusive=True, max=_BIG),
+        watchdog_timeout=d.number("watchdog_timeout", 0.05, min=0, min_exclusive=True, max=3600),
         velocity_estimate=d.choice("velocity_estimate", ["true", "difference"], "true"),
     )
     d.check(drive.watchdog_timeout >= 2 / rate_hz, "watchdog_timeout",
@@ -249,9 +261,15 @@ def load_scenarios(path: str | Path, variants: list[str] | None = None) -> list[
     if not path.is_file():
         raise ConfigError(f"scenario file {path} does not exist")
     try:
-        raw = tomllib.loads(path.read_text())
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+    except UnicodeDecodeError as exc:
+        line = path.read_bytes()[: exc.start].count(b"\n") + 1
+        raise ConfigError(f"{path}: line {line}: not UTF-8 text (byte 0x{exc.object[exc.start]:02X}); "
+                          "TOML files are UTF-8") from exc
+    except OSError as exc:
+        raise ConfigError(f"scenario file {path}: cannot read: {exc.strerror}") from exc
     return scenarios_from_dict(raw, variants, source=path)
 
 

@@ -25,12 +25,14 @@ Semantics follow python-can's ``socketcan`` interface:
   controller would retry and go error-passive, which is not useful for a test rig).
 
 Full receive queue (Linux caps an AF_UNIX datagram queue at ``net.unix.max_dgram_qlen`` frames, 10 by
-default, 512 on systemd hosts): the sender waits for that receiver to read, up to the send timeout
-(``send(msg, timeout)``, else the bus's ``peer_timeout``, 0.5 s: longer than the scheduling stalls of a
-busy CI host, so bursts stay lossless while the receiver is alive). After a timeout the frame is
-dropped *for that receiver only* and counted (``stats.dropped_full``); the receiver is then marked
-congested and later frames to it are dropped without waiting until it reads again, so one stuck member
-(e.g. a send-only tool that never reads) costs one timeout, not one per frame. The receiver learns how
+default, 512 on systemd hosts): a sender never waits for a slow or silent receiver (a send-only tool
+that never reads must not hold up the rig). The frame is held for that receiver alone, in a backlog of
+up to ``BACKLOG`` frames that later sends and receives hand over as soon as it has room, in order;
+beyond that the frame is dropped *for that receiver only* and counted (``stats.dropped_full``), like a
+SocketCAN socket whose receive buffer is full. ``shutdown()`` waits at most 0.2 s for held frames.
+Opt-in: ``peer_timeout`` > 0 makes the sender wait up to that long for a full receiver instead (a tool
+replaying a log that must not lose frames); after one timeout that receiver is marked congested and not
+waited for again until a frame gets through. The receiver learns how
 many frames it missed from the next frame's trailer (``stats.rx_lost``), like SO_RXQ_OVFL.
 A member opened with ``drop_when_full=True`` (a bus monitor, a logger) asks never to be waited for:
 senders drop its frames at once when its queue is full, exactly like a SocketCAN socket, so a slow
@@ -47,6 +49,7 @@ of one channel must run as the same user.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import logging
 import os
@@ -166,16 +169,28 @@ def _ensure_private_dir(path: str) -> None:
             f"unixcan: socket directory {path!r} belongs to uid {st.st_uid}, not to us "
             f"(uid {os.getuid()}); set {ENV_DIR} to a directory of your own"
         )
+    if st.st_mode & 0o022:
+        # another user could plant socket files (frames from a rogue "drive") or remove ours
+        raise UnixCanError(
+            f"unixcan: socket directory {path!r} has mode {stat.S_IMODE(st.st_mode):04o}: others may "
+            f"write to it; make it 0700 (chmod 700 it, or set {ENV_DIR} to a private directory)"
+        )
+
+
+BACKLOG = 256  # frames held per receiver whose queue is full (the kernel holds only max_dgram_qlen)
 
 
 class _Peer:
-    __slots__ = ("congested", "lossy", "lost", "path")
+    __slots__ = ("backlog", "congested", "lossy", "lost", "path")
 
     def __init__(self, path: str) -> None:
         self.path = path
         self.lossy = path.endswith(_DROP_SUFFIX)  # it prefers drops to making us wait
-        self.lost = 0  # frames dropped for this peer since the last delivered one
+        self.lost = 0  # frames dropped for this peer since the last delivered (or queued) one
         self.congested = False  # last frame timed out: do not wait again until one gets through
+        # frames for this receiver that did not fit its socket queue, oldest first; handed over on
+        # later sends/receives without ever waiting (a slow reader gets them late, nobody else waits)
+        self.backlog: collections.deque[bytes] = collections.deque()
 
 
 class UnixCanBus(can.BusABC):
@@ -188,7 +203,7 @@ class UnixCanBus(can.BusABC):
         receive_own_messages: bool = False,
         fd: bool = False,
         ignore_rx_error_frames: bool = False,
-        peer_timeout: float = 0.5,
+        peer_timeout: float = 0.0,
         drop_when_full: bool = False,
         socket_dir: str | None = None,
         **kwargs: Any,
@@ -230,6 +245,8 @@ class UnixCanBus(can.BusABC):
         self._tx_lock = threading.Lock()  # one sender at a time keeps per-peer order and counters sane
         self._tx_timeout = -1.0  # SO_SNDTIMEO currently set on self._tx
         self._peers: dict[str, _Peer] = {}
+        self._backlogged = 0  # frames in all peers' backlogs
+        self._flusher: threading.Thread | None = None
         self._dir_mtime = -1
         self._racy = True
         self._prune_stale()
@@ -245,6 +262,12 @@ class UnixCanBus(can.BusABC):
         for _ in range(5):
             with contextlib.suppress(FileExistsError):
                 os.mkdir(self.directory, 0o700)
+            try:
+                _ensure_private_dir(self.directory)  # the channel directory too, not only the root
+            except UnixCanError:
+                if not os.path.lexists(self.directory):
+                    continue  # removed by a member's shutdown between mkdir and the check
+                raise
             try:
                 self._rx.bind(self.path)
                 return
@@ -370,10 +393,15 @@ class UnixCanBus(can.BusABC):
                 if peer.lost:  # tell the receiver how many frames it missed
                     data = body + _TRAILER.pack(ts, self._id, min(peer.lost, 0xFFFF), _MAGIC, 0)
                 try:
+                    if peer.backlog and not self._flush_peer(peer):
+                        raise BlockingIOError  # still full: behind the older frames, in order
                     self._tx.sendto(data, socket.MSG_DONTWAIT, peer.path)
                 except BlockingIOError:
-                    if peer.congested or peer.lossy or wait <= 0:
+                    if peer.lossy or (wait > 0 and peer.congested):
                         self._drop(peer)
+                        continue
+                    if wait <= 0 or peer.backlog:
+                        self._hold(peer, data)  # never wait: a slow reader must not stall the sender
                         continue
                     if deadline is None:
                         deadline = time.monotonic() + wait
@@ -424,6 +452,60 @@ class UnixCanBus(can.BusABC):
             return False
         return True
 
+    def _hold(self, peer: _Peer, data: bytes) -> None:
+        """Keep a frame for a full receiver; beyond BACKLOG frames it is dropped (for it alone)."""
+        if len(peer.backlog) >= BACKLOG:
+            self._drop(peer)
+            return
+        peer.backlog.append(data)
+        peer.lost = 0  # the held frame's trailer already tells the receiver
+        self._backlogged += 1
+        if self._flusher is None or not self._flusher.is_alive():
+            # a sender that goes quiet after a burst must still get its held frames out
+            self._flusher = threading.Thread(target=self._flush_in_background, name="unixcan-backlog",
+                                             daemon=True)
+            self._flusher.start()
+
+    def _flush_in_background(self) -> None:
+        """While frames are held: hand them over every millisecond or so, without ever waiting."""
+        while not self._is_shutdown:
+            time.sleep(0.001)
+            with self._tx_lock:
+                if self._is_shutdown:
+                    return
+                self._flush_backlogs()
+                if not self._backlogged:
+                    self._flusher = None
+                    return
+
+    def _flush_peer(self, peer: _Peer) -> bool:
+        """Hand over held frames while the receiver has room; True when none is left. Never waits."""
+        while peer.backlog:
+            try:
+                self._tx.sendto(peer.backlog[0], socket.MSG_DONTWAIT, peer.path)
+            except BlockingIOError:
+                return False
+            except OSError:  # gone: its frames go with it
+                self._backlogged -= len(peer.backlog)
+                peer.backlog.clear()
+                return True
+            peer.backlog.popleft()
+            self._backlogged -= 1
+            self.stats.delivered += 1
+            peer.congested = False
+        return True
+
+    def _flush_backlogs(self, wait: float = 0.0) -> None:
+        """Hand over what the receivers have room for; with ``wait`` > 0 wait up to that long in all."""
+        deadline = time.monotonic() + wait
+        for peer in list(self._peers.values()):
+            while not self._flush_peer(peer):
+                if not (wait > 0 and self._send_blocking(peer.backlog[0], peer.path, deadline)):
+                    break
+                peer.backlog.popleft()
+                self._backlogged -= 1
+                self.stats.delivered += 1
+
     def _drop(self, peer: _Peer) -> None:
         peer.lost += 1
         if not peer.congested and not peer.lossy:
@@ -435,11 +517,18 @@ class UnixCanBus(can.BusABC):
         self.stats.dropped_full += 1
 
     def flush_tx_buffer(self) -> None:
-        """Nothing to flush: frames are handed to the receivers' queues inside send()."""
+        """Hand frames held for full receivers over to those that have room now (never waits)."""
+        with self._tx_lock:
+            self._flush_backlogs()
 
     # ---- receiving --------------------------------------------------------------------------------
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if self._backlogged and self._tx_lock.acquire(blocking=False):  # a receive is a chance too
+            try:
+                self._flush_backlogs()
+            finally:
+                self._tx_lock.release()
         try:
             data = self._rx.recv(_FD_SIZE + 1, socket.MSG_DONTWAIT)
         except BlockingIOError:
@@ -519,6 +608,11 @@ class UnixCanBus(can.BusABC):
         """Close the sockets, remove our socket file, and the channel directory if now empty."""
         if self._is_shutdown:
             return
+        if self._backlogged:
+            # the last frames (a Done heartbeat, Enable = 0) must still reach a receiver that is merely
+            # slow; one that never reads costs this bounded wait once, at the end
+            with self._tx_lock, contextlib.suppress(OSError):
+                self._flush_backlogs(wait=0.2)
         super().shutdown()
         owner = os.getpid() == self._pid  # a forked child closing its copy must not unlink ours
         if owner:

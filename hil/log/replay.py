@@ -10,8 +10,11 @@ as events, never silently dropped.
 from __future__ import annotations
 
 import argparse
+import io
+import math
 import sys
 from collections import Counter, defaultdict
+from collections.abc import Iterator
 from pathlib import Path
 
 import can
@@ -35,11 +38,10 @@ def decode_log(log: Path, dbc: Path = DEFAULT_DBC) -> tuple[dict[str, dict], Cou
     unknown: Counter = Counter()
     errors: list[str] = []
     t0 = None
-    try:
-        reader = can.LogReader(str(log))
-    except Exception as exc:
-        raise ReplayError(f"cannot read {log}: {exc}") from exc
-    for i, msg in enumerate(reader):
+    for i, (where, msg) in enumerate(_frames(log)):
+        if not math.isfinite(msg.timestamp):
+            # a NaN time would silently drop the message's whole series from every time-based view
+            raise ReplayError(f"{log}: {where}: timestamp {msg.timestamp!r} is not a finite number")
         if msg.is_error_frame or msg.is_remote_frame:
             continue
         t0 = msg.timestamp if t0 is None else t0
@@ -58,6 +60,41 @@ def decode_log(log: Path, dbc: Path = DEFAULT_DBC) -> tuple[dict[str, dict], Cou
         s["frame"].append(i)
         s["values"].append([float(v) for v in values])
     return dict(series), unknown, errors
+
+
+def _frames(log: Path) -> Iterator[tuple[str, can.Message]]:
+    """(where, frame) for every frame; a line or record that does not parse is a ReplayError naming it.
+
+    candump -l logs are read line by line so that an error names the line; other formats through
+    python-can's readers, naming the frame's index."""
+    if log.suffix.lower() == ".log":
+        try:
+            lines = log.read_text(encoding="utf-8").splitlines()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ReplayError(f"cannot read {log}: {exc}") from exc
+        for n, line in enumerate(lines, 1):
+            if not line.strip():
+                continue
+            try:
+                msgs = list(can.CanutilsLogReader(io.StringIO(line + "\n")))
+            except Exception as exc:
+                raise ReplayError(f"{log}: line {n}: not a candump -l line ({type(exc).__name__}: {exc}): "
+                                  f"{line[:80]!r}") from exc
+            for msg in msgs:
+                yield f"line {n}", msg
+        return
+    try:
+        reader = can.LogReader(str(log))
+    except Exception as exc:
+        raise ReplayError(f"cannot read {log}: {exc}") from exc
+    i = 0
+    try:
+        for i, msg in enumerate(reader):
+            yield f"frame {i}", msg
+    except ReplayError:
+        raise
+    except Exception as exc:
+        raise ReplayError(f"{log}: after frame {i}: cannot parse ({type(exc).__name__}: {exc})") from exc
 
 
 def replay_to_rerun(log: Path, out: Path, dbc: Path = DEFAULT_DBC, application_id: str = "canhil") -> dict:
@@ -98,6 +135,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     out = args.out or args.log.with_suffix(".rrd")
+    if out.is_dir():
+        print(f"hil replay: error: -o {str(out)!r} is a folder; name the recording file to write", file=sys.stderr)
+        return 2
+    if not out.parent.is_dir():
+        print(f"hil replay: error: -o {str(out)!r}: folder {str(out.parent)!r} does not exist", file=sys.stderr)
+        return 2
     try:
         stats = replay_to_rerun(args.log, out, args.dbc)
     except ReplayError as exc:

@@ -46,7 +46,7 @@ bus.shutdown()
 FLOOD = r"""
 import sys, can
 from hil.bus.unixcan import UnixCanBus
-bus = UnixCanBus("rig")
+bus = UnixCanBus("rig", peer_timeout=0.5)  # a flood that asks to wait for its reader rather than drop
 print("ready", flush=True)
 sys.stdin.readline()  # go
 for k in range(5000):

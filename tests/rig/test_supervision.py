@@ -28,10 +28,30 @@ def start_run(out: Path, bus: str, duration: str = "60", mode: str = "realtime")
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     env.pop("CANHIL_PARENT_PID", None)
     return subprocess.Popen(
-        [sys.executable, "-m", "hil.cli", "run", WINDUP, "--variant", "Tt=1", "--mode", mode,
-         "--duration", duration, "--bus", bus, "--out", str(out)],
-        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        start_new_session=True)
+        [
+            sys.executable,
+            "-m",
+            "hil.cli",
+            "run",
+            WINDUP,
+            "--variant",
+            "Tt=1",
+            "--mode",
+            mode,
+            "--duration",
+            duration,
+            "--bus",
+            bus,
+            "--out",
+            str(out),
+        ],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
 
 
 def children_of(pid: int) -> list[int]:
@@ -96,8 +116,9 @@ def test_sigkill_of_hil_run_takes_both_children_down_within_a_second(tmp_path: P
 
 
 @pytest.mark.parametrize("trial", [(2, 0), (3, 1), (2, 2), (3, 3)])
-def test_two_or_three_interrupts_keep_summary_and_recording(tmp_path: Path, private_bus: str,
-                                                            trial: tuple[int, int]) -> None:
+def test_two_or_three_interrupts_keep_summary_and_recording(
+    tmp_path: Path, private_bus: str, trial: tuple[int, int]
+) -> None:
     """Item 5: Ctrl-C pressed two or three times at random moments while the run stops."""
     count, seed = trial
     rng = random.Random(seed)
@@ -128,8 +149,9 @@ def test_a_crash_of_the_runner_is_recorded_as_a_failure(tmp_path: Path, monkeypa
 
     monkeypatch.setattr(runner, "_run_offline_variant", crash)
     with pytest.raises(RuntimeError):
-        runner.run(runner.RunRequest(Path(WINDUP), mode="offline", variants=["Tt=1"], out_dir=tmp_path),
-                   echo=lambda *a: None)
+        runner.run(
+            runner.RunRequest(Path(WINDUP), mode="offline", variants=["Tt=1"], out_dir=tmp_path), echo=lambda *a: None
+        )
     summary = read_json(tmp_path / "summary.json")
     assert summary["ok"] is False
     assert "the physics exploded" in summary["reason"]

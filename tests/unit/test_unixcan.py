@@ -168,7 +168,7 @@ def test_fd_frames_are_ignored_by_a_classical_bus_and_refused_on_send(buses: lis
 
 
 def test_ordering_and_no_loss_over_10k_frames(buses: list[UnixCanBus]) -> None:
-    a, b = make(buses), make(buses)
+    a, b = make(buses, peer_timeout=0.5), make(buses)  # a sender that asks to wait rather than drop
     n = 10_000
     got: list[int] = []
 
@@ -312,3 +312,58 @@ def test_too_long_socket_path_is_explained(monkeypatch: pytest.MonkeyPatch, root
     monkeypatch.setenv(unixcan.ENV_DIR, os.path.join(root, "d" * 100))
     with pytest.raises(UnixCanError, match="longer than AF_UNIX allows"):
         UnixCanBus("rig")
+
+
+def test_a_member_that_never_reads_holds_up_nobody(buses: list[UnixCanBus], monkeypatch: pytest.MonkeyPatch) -> None:
+    """Issue 15 item 11: a send-only tool on the channel (it never reads) used to make every sender
+    wait for it; now its frames are held, then dropped and counted for it alone, and nobody waits."""
+    a, b, silent = make(buses), make(buses), make(buses)
+
+    def no_waiting(*args: object) -> bool:
+        raise AssertionError("send() waited for a full receiver")
+
+    monkeypatch.setattr(a, "_send_blocking", no_waiting)
+    n = 2000
+    got = []
+    for i in range(n):
+        a.send(can.Message(arbitration_id=0x10, data=i.to_bytes(4, "little")))
+        m = b.recv(5.0)
+        assert m is not None, f"frame {i} did not arrive"
+        got.append(int.from_bytes(m.data, "little"))
+    assert got == list(range(n))  # the reading member lost nothing
+    held = len(a._peers[silent.path].backlog)
+    assert held == unixcan.BACKLOG
+    queued = [int.from_bytes(m.data, "little") for m in iter(lambda: silent.recv(0), None)]
+    assert a.stats.dropped_full == n - len(queued) - held > 0  # the rest: dropped for it alone, counted
+    assert queued == list(range(len(queued)))
+    monkeypatch.undo()  # shutdown may wait (bounded) for the held frames
+
+
+def test_a_slow_reader_gets_its_held_frames_late_and_in_order(buses: list[UnixCanBus]) -> None:
+    a, slow = make(buses), make(buses)
+    n = 200  # more than the socket queue, less than the backlog
+    for i in range(n):
+        a.send(can.Message(arbitration_id=0x10, data=i.to_bytes(4, "little")))
+    assert a.stats.dropped_full == 0
+    got = []
+    while len(got) < n:
+        m = slow.recv(0.5)
+        if m is None:
+            a.flush_tx_buffer()  # what a later send or receive of the sender does as well
+            continue
+        got.append(int.from_bytes(m.data, "little"))
+    assert got == list(range(n)) and slow.stats.rx_lost == 0
+
+
+def test_channel_directory_of_another_mode_is_refused(root: str) -> None:
+    """Issue 15 item 10: the channel sub-directory was not checked, only the root."""
+    channel_dir = os.path.join(root, "open")
+    os.mkdir(channel_dir)
+    os.chmod(channel_dir, 0o777)
+    with pytest.raises(UnixCanError, match=r"mode 0777: others may write to it"):
+        UnixCanBus("open")
+    os.chmod(channel_dir, 0o700)
+    os.rmdir(channel_dir)
+    os.symlink(root, channel_dir)  # a symlink planted where the channel directory goes
+    with pytest.raises(UnixCanError, match="not a directory"):
+        UnixCanBus("open")
