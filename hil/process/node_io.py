@@ -5,7 +5,7 @@ Everything here is at the edge (bus, clock, Rerun, files); the nodes themselves 
 
 from __future__ import annotations
 
-import contextlib
+import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -108,9 +108,8 @@ def run_node(role: str, opts: NodeOptions, make_run, expected: tuple[type[BaseEx
     try:
         run = make_run()
     except BaseException:
-        if created:  # the bus or the DBC did not open: leave no empty folder behind
-            with contextlib.suppress(OSError):
-                opts.out_dir.rmdir()
+        if created:  # the bus or the DBC did not open: leave no folder with an empty recording behind
+            shutil.rmtree(opts.out_dir, ignore_errors=True)
         raise
     code = 1
     try:
