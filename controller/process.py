@@ -24,6 +24,7 @@ from hil.process.node_io import (
     BusBusy,
     Heartbeat,
     NodeOptions,
+    bus_counters,
     make_recorder,
     open_node_bus,
     run_all,
@@ -32,6 +33,7 @@ from hil.process.node_io import (
     write_result,
 )
 from hil.scenario import Scenario
+from hil.wire.census import FrameCensus
 from hil.wire.codec import FrameError
 from hil.wire.protocol import DriveStatus, EncoderFb, Mode, NodeState, RigProtocol
 from hil.wire.protocol import Heartbeat as HeartbeatFrame
@@ -53,6 +55,7 @@ class _ControllerRun:
         # the other controllers' heartbeats too: two SYNC masters on one bus must never run together
         self.other_ctrl_id = p.ctrl_hb.frame_id
         self._bus_ids = [self.fb_id, self.st_id, self.hb_id, self.other_ctrl_id]
+        self.census = FrameCensus(set(self._bus_ids))  # what arrives for nobody here, by kind
         realtime = opts.mode == "realtime"
         self.layout = controller_layout(self.node.signal_names, realtime)  # built once, used every cycle
         self.groups = prefixed(opts.prefix, labels(self.layout))
@@ -131,10 +134,12 @@ class _ControllerRun:
             if msg is None:
                 return None
             fid = msg.arbitration_id
+            if self.census.ignore(msg):  # error, RTR, extended, FD or unknown id: counted, never used
+                continue
             if fid == self.hb_id:
                 self.drive_heard = time.monotonic()  # alive, even if its answers come late
                 continue
-            if fid == self.other_ctrl_id or msg.is_error_frame:
+            if fid == self.other_ctrl_id:
                 continue
             self.drive_heard = time.monotonic()
             try:
@@ -270,6 +275,7 @@ class _ControllerRun:
             "exit": self.exit_reason, "cycles_planned": self.scn.cycles, "cycles_done": self.cycles_done,
             "overruns": self.overruns, "stale_frames": self.stale_frames, "clamped": self.node.clamped,
             "drive_faults": self.drive_faults, "priority": self.priority, "timing": timing,
+            "ignored_frames": self.census.as_dict(), "bus_counters": bus_counters(self.bus),
         }
 
     def close(self) -> None:

@@ -12,6 +12,7 @@ from collections.abc import Callable
 from hil.config import Section
 from hil.log.trace import Trace
 from hil.scenario import Scenario
+from hil.wire.census import ErrorLog
 from hil.wire.codec import FrameError
 from hil.wire.protocol import DriveState, DriveStatus, RigProtocol, TorqueCmd
 from plant_emulator.drive import EmulatedDrive
@@ -40,7 +41,7 @@ class PlantNode:
         self.friction_state_names = tuple(self.friction.state())
         self.trace = Trace(PLANT_COLUMNS + tuple(f"fs_{n}" for n in self.friction_state_names),
                            capacity=scn.cycles + 2)
-        self.errors: list[str] = []
+        self.errors = ErrorLog()  # bounded: a flood of bad frames must not grow memory
         self.on_period_done: Callable[[int], None] | None = None
         self.cmd_id = protocol.cmd.frame_id
         lo, hi = protocol.fb.limits["Position_Cnt"]

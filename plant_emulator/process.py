@@ -22,6 +22,7 @@ from hil.process.node_io import (
     BusBusy,
     Heartbeat,
     NodeOptions,
+    bus_counters,
     make_recorder,
     open_node_bus,
     run_all,
@@ -30,6 +31,7 @@ from hil.process.node_io import (
     write_result,
 )
 from hil.scenario import Scenario
+from hil.wire.census import FrameCensus
 from hil.wire.codec import FrameError
 from hil.wire.protocol import DriveState, Mode, NodeState, RigProtocol, Sync
 from hil.wire.protocol import Heartbeat as HeartbeatFrame
@@ -45,6 +47,7 @@ class _PlantRun:
         # drive heartbeats too: a second drive answering the same SYNCs would corrupt both runs
         self.ids = {"cmd": p.cmd.frame_id, "sync": p.sync.frame_id, "ctrl_hb": p.ctrl_hb.frame_id,
                     "drive_hb": p.drive_hb.frame_id}
+        self.census = FrameCensus(set(self.ids.values()))  # what arrives for nobody here, by kind
         self.layout = plant_layout(self.node.friction_state_names)  # built once, used every period
         self.groups = prefixed(opts.prefix, labels(self.layout))
         self.rec = make_recorder("plant", opts, self.groups, scn.dt)
@@ -89,7 +92,7 @@ class _PlantRun:
     def on_frame(self, msg: can.Message, sim_now: float) -> Sync | None:
         """Commands go to the drive; returns a decoded SYNC for the caller's timing policy."""
         fid = msg.arbitration_id
-        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+        if self.census.ignore(msg):  # error, RTR, extended, FD or unknown id: counted, never used
             return None
         if fid == self.ids["cmd"]:
             before = len(self.node.errors)
@@ -233,7 +236,10 @@ class _PlantRun:
             "role": "plant", "mode": self.opts.mode, "bus": self.opts.bus, "exit": self.exit_reason,
             "periods": self.node.period, "syncs_answered": self.syncs,
             "rejected_frames": d.rejected_frames, "watchdog_trips": d.watchdog_trips,
-            "errors": self.node.errors[:50], "final_state": DriveState(d.state).name,
+            "errors": self.node.errors[:], "rejections": {"total": self.node.errors.total,
+                                                          "by_reason": dict(self.node.errors.by_reason)},
+            "ignored_frames": self.census.as_dict(), "bus_counters": bus_counters(self.bus),
+            "final_state": DriveState(d.state).name,
         }
 
     def close(self) -> None:

@@ -37,9 +37,18 @@ class NodeOptions:
 
 
 def open_node_bus(opts: NodeOptions, frame_ids: list[int]) -> can.BusABC:
-    """The bus with kernel/driver filters for exactly the frames this node consumes."""
-    filters = [{"can_id": fid, "can_mask": 0x7FF, "extended": False} for fid in frame_ids]
-    return open_bus(opts.bus, can_filters=filters)
+    """The bus, unfiltered: a node counts what arrives for nobody (hil.wire.census) instead of letting
+    a driver filter hide it; ``frame_ids`` are the frames it consumes."""
+    return open_bus(opts.bus)
+
+
+def bus_counters(bus: can.BusABC) -> dict[str, int]:
+    """The interface's own counters where it has them (unixcan: FD frames a classical bus ignored,
+    frames lost for a full queue...); {} where it cannot tell."""
+    stats = getattr(bus, "stats", None)
+    if stats is None or not hasattr(stats, "__dataclass_fields__"):
+        return {}
+    return {k: int(getattr(stats, k)) for k in stats.__dataclass_fields__}
 
 
 def make_recorder(role: str, opts: NodeOptions, groups: dict[str, list[str]], period_s: float,
