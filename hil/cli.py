@@ -32,6 +32,10 @@ def _common_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bus", help="bus spec (default: socketcan:vcan0 if up, else unixcan:canhil)")
     p.add_argument("--dbc", type=Path, default=DEFAULT_DBC, help="DBC of the drive protocol")
     p.add_argument("--duration", type=float, help="override the scenario's duration [s]")
+    p.add_argument("--faults", metavar="SPEC",
+                   help="inject bus faults, e.g. drop=0.01,delay=2ms,jitter=1ms,duplicate=0.001,corrupt=0.001,"
+                   "burst=5@0.0005,busoff=3s@20s,seed=7 (see hil/bus/faults.py; seeded, reproducible)")
+    p.add_argument("--faults-seed-offset", type=int, default=0, help=argparse.SUPPRESS)
     add_rerun_argument(p)
 
 
@@ -117,7 +121,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     install_stop_handlers()  # SIGTERM stops the children and keeps the results, like Ctrl-C
     req = RunRequest(scenario=args.scenario, mode=args.mode, bus=args.bus, variants=args.variant,
                      out_dir=args.out, rerun=args.rerun, dbc=args.dbc, bus_log=not args.no_bus_log,
-                     rt_priority=args.rt_priority, duration=args.duration)
+                     rt_priority=args.rt_priority, duration=args.duration, faults=args.faults)
     result = run(req)
     print()
     print(format_table(result))
@@ -162,7 +166,12 @@ def cmd_node(args: argparse.Namespace) -> int:
         recording_id=args.recording_id or new_recording_id(), rerun=args.rerun,
         prefix=args.prefix if args.prefix is not None else slug(scn.variant), dbc=args.dbc,
         startup_timeout=args.startup_timeout, liveness_timeout=args.liveness_timeout,
+        faults=args.faults, faults_seed_offset=args.faults_seed_offset,
     )
+    if opts.faults:
+        from hil.bus.faults import FaultSpec
+
+        FaultSpec.parse(opts.faults)  # a bad spec is a one-line error before anything opens
     if args.role == "controller":
         from controller.process import run_controller
 

@@ -34,21 +34,37 @@ class NodeOptions:
     send_blueprint: bool = False
     blueprint_variants: list[str] = field(default_factory=list)
     rt_priority: int = 0           # >0: try SCHED_FIFO with this priority
+    faults: str | None = None      # --faults SPEC (hil.bus.faults): injected on this node's bus
+    faults_seed_offset: int = 0    # hil run gives its two nodes different seeds
 
 
 def open_node_bus(opts: NodeOptions, frame_ids: list[int]) -> can.BusABC:
     """The bus, unfiltered: a node counts what arrives for nobody (hil.wire.census) instead of letting
     a driver filter hide it; ``frame_ids`` are the frames it consumes."""
-    return open_bus(opts.bus)
+    bus = open_bus(opts.bus)
+    if opts.faults:
+        from hil.bus.faults import FaultSpec, FaultyBus
+
+        try:
+            spec = FaultSpec.parse(opts.faults).derive(opts.faults_seed_offset)
+        except BaseException:
+            bus.shutdown()
+            raise
+        bus = FaultyBus(bus, spec)
+    return bus
 
 
 def bus_counters(bus: can.BusABC) -> dict[str, int]:
     """The interface's own counters where it has them (unixcan: FD frames a classical bus ignored,
     frames lost for a full queue...); {} where it cannot tell."""
+    out: dict = {}
     stats = getattr(bus, "stats", None)
-    if stats is None or not hasattr(stats, "__dataclass_fields__"):
-        return {}
-    return {k: int(getattr(stats, k)) for k in stats.__dataclass_fields__}
+    if stats is not None and hasattr(stats, "__dataclass_fields__"):
+        out = {k: int(getattr(stats, k)) for k in stats.__dataclass_fields__}
+    faults = getattr(bus, "counts", None)
+    if isinstance(faults, dict):
+        out["faults"] = faults  # what --faults injected, per direction
+    return out
 
 
 def make_recorder(role: str, opts: NodeOptions, groups: dict[str, list[str]], period_s: float,

@@ -59,6 +59,7 @@ class RunRequest:
     bus_log: bool = True
     rt_priority: int = 0
     duration: float | None = None              # override the scenario's duration
+    faults: str | None = None                  # --faults SPEC for both nodes (hil.bus.faults)
 
 
 @dataclass
@@ -135,6 +136,12 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
     name = scenarios[0].name
     out = Path(req.out_dir) if req.out_dir else default_out_dir(name, req.mode)
     check_out_dir(out)
+    if req.faults:
+        from hil.bus.faults import FaultSpec
+
+        FaultSpec.parse(req.faults)  # a bad spec fails here, before any folder or process
+        if req.mode == "offline":
+            raise ConfigError("--faults: offline runs have no bus to inject faults into; use lockstep or realtime")
     RigProtocol(req.dbc)  # a DBC that lacks what the rig needs fails here, before any folder or process
     recording_id = new_recording_id()
     bus, reason = (None, "offline: no bus")
@@ -270,6 +277,9 @@ def node_command(role: str, scn: Scenario, req: RunRequest, bus: str, folder: Pa
            "--prefix", slug(scn.variant), "--rerun", str(req.rerun), "--dbc", str(req.dbc)]
     if req.duration is not None:
         cmd += ["--duration", repr(req.duration)]
+    if req.faults:
+        # the same faults on both nodes' transmissions, from different seeds (no mirrored losses)
+        cmd += ["--faults", req.faults, "--faults-seed-offset", "1" if role == "controller" else "0"]
     if role == "controller":
         if first:
             cmd += ["--send-blueprint", "--blueprint-variants", ",".join(slug(n) for n in names)]
@@ -316,7 +326,7 @@ def _run_bus_variant(scn: Scenario, folder: Path, recording_id: str, req: RunReq
         if trips and not problems:
             problems.append(f"the drive's watchdog tripped {trips} time(s): torque was zero after that")
         problems += [f for f in results.get("controller", {}).get("drive_faults", []) if not trips]
-        problems += _incomplete(scn, results)
+        problems += _incomplete(scn, results, req.mode)
     metrics = {}
     if (folder / "controller.npz").exists():
         try:
@@ -328,16 +338,22 @@ def _run_bus_variant(scn: Scenario, folder: Path, recording_id: str, req: RunReq
                           results.get("controller", {}), ok, problems, interrupted)
 
 
-def _incomplete(scn: Scenario, results: dict) -> list[str]:
-    """A variant whose processes did not complete every period is not a success, whatever they say."""
+def _incomplete(scn: Scenario, results: dict, mode: str = "lockstep") -> list[str]:
+    """A variant whose processes did not complete every period is not a success, whatever they say.
+
+    lockstep: the drive advances exactly one period per SYNC, so it must reach every one. realtime: its
+    periods follow the wall clock from SYNC 0 to the Done heartbeat, which arrives about one period
+    after the last SYNC was answered, and SYNC 0 reached it a little after the controller's cycle 0: up to
+    two periods short is complete."""
     problems = []
+    slack = 2 if mode == "realtime" else 0
     ctrl, plant = results.get("controller", {}), results.get("plant", {})
     done = ctrl.get("cycles_done")
     if done is None or done < scn.cycles:
         problems.append(f"the controller completed {done if done is not None else 'no'} of {scn.cycles} cycles"
                         f" ({ctrl.get('exit', 'no result')})")
     periods = plant.get("periods")
-    if periods is None or periods < scn.cycles:
+    if periods is None or periods < scn.cycles - slack:
         problems.append(f"the drive completed {periods if periods is not None else 'no'} of {scn.cycles} "
                         f"periods ({plant.get('exit', 'no result')})")
     return problems
