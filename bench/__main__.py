@@ -2,6 +2,8 @@
 
     python -m bench            rig (realtime 1 kHz, lockstep, offline), bus, friction models
     python -m bench rig|bus|friction [ARGS]   one of them
+    python -m bench soak --minutes N          long realtime run: memory, losses, overruns (not in the default set)
+    python -m bench fuzz --frames N           random frames into the drive: crashes, counts, memory (idem)
 """
 
 from __future__ import annotations
@@ -10,18 +12,21 @@ import importlib
 import sys
 
 SUITES = {"rig": "bench.bench_rig", "bus": "bench.bench_bus", "friction": "bench.bench_friction"}
+# long runs: only when named
+EXTRA = {"soak": "bench.bench_soak", "fuzz": "bench.bench_fuzz"}
 
 
 def main(argv: list[str]) -> int:
     if argv and argv[0] in ("-h", "--help"):
         print(__doc__)
         return 0
-    names = [argv[0]] if argv and argv[0] in SUITES else list(SUITES)
-    rest = argv[1:] if argv and argv[0] in SUITES else []
+    every = {**SUITES, **EXTRA}
+    names = [argv[0]] if argv and argv[0] in every else list(SUITES)
+    rest = argv[1:] if argv and argv[0] in every else []
     for name in names:
-        mod = importlib.import_module(SUITES[name])
+        mod = importlib.import_module(every[name])
         print(f"\n######## {name} ########", flush=True)
-        sys.argv = [SUITES[name], *rest]  # each suite parses its own arguments
+        sys.argv = [every[name], *rest]  # each suite parses its own arguments
         mod.main()
     return 0
 

@@ -1,0 +1,151 @@
+"""Soak benchmark: a long realtime run at 500 Hz with logging on, watched from outside.
+
+    python -m bench soak --minutes N [--rate 500] [--bus SPEC] [--sample 10]
+
+Runs ``hil run`` (realtime, recording on, bus log on) on the 1 kHz bench scenario at ``--rate`` for
+N minutes and prints, every ``--sample`` seconds, the resident memory of the runner and of both node
+processes; at the end the frames lost (bus log, both nodes' interfaces), overruns, watchdog trips and
+the memory growth of each process from the first sample after warm-up to the last. Baseline in the
+same run: the first sample (what the processes need once they run), against which growth is measured.
+Figures only: nothing passes or fails.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIO = ROOT / "scenarios" / "bench_1khz.toml"
+
+
+def rss_kib(pid: int) -> int | None:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def children(pid: int) -> dict[str, int]:
+    """The runner's node processes by role (from /proc: their command lines name the role)."""
+    found = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            if ppid != pid:
+                continue
+            argv = (entry / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        for role in ("plant", "controller"):
+            if role.encode() in argv:
+                found[role] = int(entry.name)
+    return found
+
+
+def soak_scenario(folder: Path, rate: float, seconds: float) -> Path:
+    text = SCENARIO.read_text()
+    lines = []
+    for line in text.splitlines():
+        if line.startswith("rate_hz ="):
+            line = f"rate_hz = {rate:g}"
+        elif line.startswith("duration ="):
+            line = f"duration = {seconds:g}"
+        lines.append(line)
+    path = folder / "soak.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(prog="python -m bench soak", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--minutes", type=float, default=60.0)
+    ap.add_argument("--rate", type=float, default=500.0, help="control rate [Hz]")
+    ap.add_argument("--bus", help="bus spec (default: the run's own unixcan channel)")
+    ap.add_argument("--sample", type=float, default=10.0, help="s between memory samples")
+    ap.add_argument("--out", type=Path, help="run folder (default: a temporary one)")
+    args = ap.parse_args(sys.argv[1:])
+    seconds = args.minutes * 60.0
+    with tempfile.TemporaryDirectory(prefix="soak-") as tmp:
+        folder = Path(tmp)
+        out = args.out or folder / "run"
+        scenario = soak_scenario(folder, args.rate, seconds)
+        cmd = [sys.executable, "-m", "hil.cli", "run", str(scenario), "--mode", "realtime", "--out", str(out)]
+        if "[[variant]]" in scenario.read_text():
+            cmd += ["--variant", _first_variant(scenario)]
+        if args.bus:
+            cmd += ["--bus", args.bus]
+        print(f"soak: realtime {args.rate:g} Hz for {args.minutes:g} min, logging on -> {out}", flush=True)
+        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        samples: list[tuple[float, dict[str, int | None]]] = []
+        t0 = time.monotonic()
+        print(f"{'t s':>7} {'runner MiB':>11} {'plant MiB':>10} {'controller MiB':>15}", flush=True)
+        while proc.poll() is None:
+            time.sleep(args.sample)
+            kids = children(proc.pid)
+            row = {"runner": rss_kib(proc.pid), **{r: rss_kib(p) for r, p in kids.items()}}
+            if len(kids) == 2:
+                samples.append((time.monotonic() - t0, row))
+                print(f"{samples[-1][0]:7.0f} " + " ".join(
+                    f"{(row.get(k) or 0) / 1024:{w}.1f}" for k, w in (("runner", 11), ("plant", 10),
+                                                                       ("controller", 15))), flush=True)
+        output = proc.stdout.read() if proc.stdout else ""
+        summary_path = out / "summary.json"
+        if not summary_path.exists():
+            print(output)
+            print("soak: no summary.json")
+            return
+        summary = json.loads(summary_path.read_text())
+        report(summary, samples)
+        if proc.returncode:
+            print(f"soak: hil run exited {proc.returncode}: {summary.get('reason')}")
+
+
+def _first_variant(scenario: Path) -> str:
+    from hil.scenario import load_scenarios
+
+    return load_scenarios(scenario)[0].variant
+
+
+def report(summary: dict, samples: list[tuple[float, dict[str, int | None]]]) -> None:
+    (variant,) = summary["variants"] or [{}]
+    plant, ctrl = variant.get("plant", {}), variant.get("controller", {})
+    bus_log = summary.get("bus_log") or {}
+    print()
+    print(f"cycles done       {ctrl.get('cycles_done')} of {ctrl.get('cycles_planned')}")
+    print(f"overruns          {ctrl.get('overruns')}")
+    print(f"watchdog trips    {plant.get('watchdog_trips')}")
+    print(f"frames lost       bus log {bus_log.get('lost')} of {bus_log.get('frames')}; "
+          f"plant rx {plant.get('bus_counters', {}).get('rx_lost')}, "
+          f"controller rx {ctrl.get('bus_counters', {}).get('rx_lost')}; "
+          f"dropped for full queues: plant {plant.get('bus_counters', {}).get('dropped_full')}, "
+          f"controller {ctrl.get('bus_counters', {}).get('dropped_full')}")
+    print(f"stale answers     {ctrl.get('stale_frames')}")
+    timing = ctrl.get("timing", {})
+    for key in ("wake_late_us", "rtt_us"):
+        s = timing.get(key, {})
+        print(f"{key:17s} p50 {s.get('p50')}  p99 {s.get('p99')}  max {s.get('max')}")
+    if len(samples) >= 2:
+        (ta, first), (tb, last) = samples[0], samples[-1]
+        for role in ("runner", "plant", "controller"):
+            a, b = first.get(role), last.get(role)
+            if a and b:
+                print(f"RSS {role:11s}   {a / 1024:.1f} MiB at {ta:.0f} s -> {b / 1024:.1f} MiB at {tb:.0f} s "
+                      f"({(b - a) / 1024:+.1f} MiB)")
+    print(f"ok                {summary.get('ok')}  {summary.get('reason') or ''}")
+
+
+if __name__ == "__main__":
+    main()
