@@ -91,9 +91,7 @@ def _skipped_nodes(tree: ast.AST) -> set[int]:
             mark(node)
         elif isinstance(node, ast.Raise):
             mark(node.exc)
-        elif isinstance(node, ast.AnnAssign):
-            mark(node.annotation)
-        elif isinstance(node, ast.arg):
+        elif isinstance(node, ast.AnnAssign | ast.arg):
             mark(node.annotation)
         elif isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
             mark(node.returns)

@@ -42,7 +42,7 @@ from hil.process.runtime import read_json, slug, write_json
 from hil.run.interrupts import Interrupts
 from hil.run.offline import run_offline
 from hil.scenario import Scenario, load_scenarios
-from hil.wire.protocol import DEFAULT_DBC, RigProtocol
+from hil.wire.profile import ProfileSettings, get_profile
 
 MODES = ("offline", "lockstep", "realtime")
 
@@ -55,7 +55,9 @@ class RunRequest:
     variants: list[str] | None = None
     out_dir: Path | None = None                # None: runs/<scenario>-<mode>-<time>
     rerun: LiveSpec = field(default_factory=LiveSpec)
-    dbc: Path = DEFAULT_DBC
+    dbc: Path | None = None                    # None: the profile's own DBC
+    profile: str = "canhil"
+    node: int | None = None                    # the drive's node id; None: the profile's default
     bus_log: bool = True
     rt_priority: int = 0
     duration: float | None = None              # override the scenario's duration
@@ -142,7 +144,8 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
         FaultSpec.parse(req.faults)  # a bad spec fails here, before any folder or process
         if req.mode == "offline":
             raise ConfigError("--faults: offline runs have no bus to inject faults into; use lockstep or realtime")
-    RigProtocol(req.dbc)  # a DBC that lacks what the rig needs fails here, before any folder or process
+    # an unknown profile, or a DBC that lacks what it needs, fails here, before any folder or process
+    get_profile(req.profile).make_master(ProfileSettings(node=req.node, dbc=req.dbc))
     recording_id = new_recording_id()
     bus, reason = (None, "offline: no bus")
     if req.mode != "offline":
@@ -242,7 +245,7 @@ def _remove_if_empty(out: Path, created: bool) -> None:
 def _run_offline_variant(scn: Scenario, folder: Path, recording_id: str, req: RunRequest,
                          names: list[str], first: bool, stop: Interrupts) -> VariantOutcome:
     with stop.raising():  # a computation with no loop to poll: the first Ctrl-C raises here, only here
-        res = run_offline(scn, RigProtocol(req.dbc))
+        res = run_offline(scn, req.profile, node=req.node, dbc=req.dbc)
     res.plant.trace.save(folder / "plant.npz")
     res.controller.trace.save(folder / "controller.npz")
     prefix = slug(scn.variant)
@@ -274,7 +277,11 @@ def node_command(role: str, scn: Scenario, req: RunRequest, bus: str, folder: Pa
                  names: list[str], first: bool) -> list[str]:
     cmd = [sys.executable, "-m", "hil.cli", role, str(scn.source), "--variant", scn.variant,
            "--mode", req.mode, "--bus", bus, "--out", str(folder), "--recording-id", recording_id,
-           "--prefix", slug(scn.variant), "--rerun", str(req.rerun), "--dbc", str(req.dbc)]
+           "--prefix", slug(scn.variant), "--rerun", str(req.rerun), "--profile", req.profile]
+    if req.dbc is not None:
+        cmd += ["--dbc", str(req.dbc)]
+    if req.node is not None:
+        cmd += ["--node", str(req.node)]
     if req.duration is not None:
         cmd += ["--duration", repr(req.duration)]
     if req.faults:

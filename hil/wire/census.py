@@ -19,18 +19,18 @@ KINDS = ("error", "remote", "extended", "fd", "unknown_id")
 
 class _FrameLike(Protocol):
     arbitration_id: int
-    is_error_frame: bool
     is_remote_frame: bool
     is_extended_id: bool
     is_fd: bool
 
 
-def kind_of(msg: _FrameLike, known_ids: frozenset[int] | set[int]) -> str | None:
+def kind_of(msg: _FrameLike, known_ids: frozenset[int] | set[int] | None = None) -> str | None:
     """Why ``msg`` is addressed to nobody here (one of KINDS), or None if a handler wants it.
 
     The rig's frames are classical CAN data frames with 11-bit ids: an RTR, extended or FD frame with
-    a known id is still not one of ours (an FD frame's 64 bytes must not be cut to a command)."""
-    if msg.is_error_frame:
+    a known id is still not one of ours (an FD frame's 64 bytes must not be cut to a command).
+    ``known_ids`` None: the caller already knows nobody wants it, only its kind is asked."""
+    if getattr(msg, "is_error_frame", False):
         return "error"
     if msg.is_remote_frame:
         return "remote"
@@ -38,7 +38,7 @@ def kind_of(msg: _FrameLike, known_ids: frozenset[int] | set[int]) -> str | None
         return "extended"
     if msg.is_fd:
         return "fd"
-    if msg.arbitration_id not in known_ids:
+    if known_ids is None or msg.arbitration_id not in known_ids:
         return "unknown_id"
     return None
 
@@ -48,20 +48,25 @@ class FrameCensus:
 
     MAX_IDS = 64  # distinct unknown ids remembered (a fuzzer sends thousands; the total still counts)
 
-    def __init__(self, known_ids: set[int] | frozenset[int]) -> None:
-        self.known = frozenset(known_ids)
+    def __init__(self, known_ids: set[int] | frozenset[int] | None = None) -> None:
+        self.known = None if known_ids is None else frozenset(known_ids)
         self.counts: Counter[str] = Counter()
         self.unknown_ids: Counter[int] = Counter()
 
     def ignore(self, msg: _FrameLike) -> bool:
-        """True (and counted) if no handler here wants ``msg``."""
+        """True (and counted) if no handler here wants ``msg`` (by ``known_ids``)."""
         kind = kind_of(msg, self.known)
         if kind is None:
             return False
+        self.count(msg, kind)
+        return True
+
+    def count(self, msg: _FrameLike, kind: str | None = None) -> None:
+        """Count a frame that nobody here took, by its kind."""
+        kind = kind or kind_of(msg) or "unknown_id"
         self.counts[kind] += 1
         if kind == "unknown_id" and (msg.arbitration_id in self.unknown_ids or len(self.unknown_ids) < self.MAX_IDS):
             self.unknown_ids[msg.arbitration_id] += 1
-        return True
 
     @property
     def total(self) -> int:

@@ -19,8 +19,9 @@ from hil.bus.spec import open_bus
 from hil.process.runtime import read_json
 from hil.scenario import load_scenarios
 from hil.wire.census import FrameCensus, kind_of
-from hil.wire.protocol import RigProtocol
-from plant_emulator.node import PlantNode
+from hil.wire.profile import Frame, ProfileSettings
+from hil.wire.profiles.canhil import CanhilCodec, CanhilDrive
+from plant_emulator.node import LockstepPlant, PlantNode
 from tests.rigutil import ROOT, SCENARIOS
 
 WINDUP = SCENARIOS / "windup.toml"
@@ -28,15 +29,17 @@ WINDUP = SCENARIOS / "windup.toml"
 
 def test_a_flood_of_rejected_commands_costs_bounded_memory() -> None:
     scn = load_scenarios(WINDUP, ["Tt=1"])[0]
-    proto = RigProtocol()
-    node = PlantNode(scn, proto)
+    node = PlantNode(scn)
+    plant = LockstepPlant(node)
+    side = CanhilDrive(ProfileSettings(period=scn.dt, counts_per_unit=scn.drive.encoder_counts_per_unit))
+    cmd_id = side.codec.cmd.frame_id
     for i in range(2000):  # warm up: caches, the kept messages at their bound
-        node.handle_command(bytes([i & 0xFF]) * 7, 0.0)
+        side.on_frame(Frame(cmd_id, bytes([i & 0xFF]) * 7), plant, 0.0)
     tracemalloc.start()
     before = tracemalloc.get_traced_memory()[0]
     n = 50_000
     for i in range(n):
-        node.handle_command(bytes([i & 0xFF]) * (i % 8), 0.0)  # every length but the right one
+        side.on_frame(Frame(cmd_id, bytes([i & 0xFF]) * (i % 8)), plant, 0.0)  # every length but the right one
     grown = tracemalloc.get_traced_memory()[0] - before
     tracemalloc.stop()
     assert node.drive.rejected_frames == n + 2000
@@ -74,7 +77,7 @@ def test_census_remembers_a_bounded_number_of_ids_but_counts_all() -> None:
 
 @pytest.mark.bus
 def test_a_running_drive_counts_frames_addressed_to_nobody_by_kind(tmp_path: Path, private_bus: str) -> None:
-    proto = RigProtocol()
+    proto = CanhilCodec()
     plant = subprocess.Popen(
         [
             sys.executable,
