@@ -289,12 +289,15 @@ def main(argv: list[str] | None = None) -> int:
     killed_all = 0
     survivors: list[Mutant] = []
     per_file: list[tuple[str, int, int]] = []
+    baselines: dict[tuple[str, ...], float] = {}  # one clean run per set of tests, not per file
     for rel, ms in groups.items():
         tests = tests_for(rel)
-        failed, base = run_mutant(None, tests, 3600)
-        if failed:
-            print(f"{rel}: the tests fail without any mutant: fix them first ({' '.join(tests)})")
-            return 2
+        if tuple(tests) not in baselines:
+            failed, baselines[tuple(tests)] = run_mutant(None, tests, 3600)
+            if failed:
+                print(f"{rel}: the tests fail without any mutant: fix them first ({' '.join(tests)})")
+                return 2
+        base = baselines[tuple(tests)]
         timeout = args.timeout or 3 * base + 10
         killed = 0
         for m in ms:
