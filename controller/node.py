@@ -34,7 +34,7 @@ class ControllerNode:
         self.reference = build_reference(Section(scn.reference, "reference"))
         self.signal_names = tuple(self.law.signals())
         self.trace = Trace(CONTROLLER_COLUMNS + tuple(f"law_{n}" for n in self.signal_names),
-                           capacity=scn.cycles + 1)
+                           capacity=scn.cycles + 1, limit=scn.cycles + 1)
         self.torque_lo, self.torque_hi = torque_range
         self.clamped = 0
         self.last_command = 0.0

@@ -109,7 +109,8 @@ class _ControllerRun:
         return {
             "role": "controller", "mode": self.opts.mode, "bus": self.opts.bus, "profile": self.opts.profile,
             "exit": self.exit_reason, "cycles_planned": self.scn.cycles, "cycles_done": loop.cycles_done,
-            "overruns": loop.overruns, "stale_frames": self.master.stale_frames, "clamped": self.node.clamped,
+            "overruns": loop.overruns, "periods_reopened": loop.retries,
+            "stale_frames": self.master.stale_frames, "clamped": self.node.clamped,
             "drive_faults": loop.drive_faults, "priority": self.priority, "timing": timing,
             "ignored_frames": self.link.census.as_dict(), "bus_counters": bus_counters(self.bus),
         }

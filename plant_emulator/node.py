@@ -42,7 +42,7 @@ class PlantNode:
         self._friction_sum = 0.0
         self.friction_state_names = tuple(self.friction.state())
         self.trace = Trace(PLANT_COLUMNS + tuple(f"fs_{n}" for n in self.friction_state_names),
-                           capacity=scn.cycles + 2)
+                           capacity=scn.cycles + 2, limit=scn.cycles + 2)  # rows come from the bus
         self.errors = ErrorLog()  # bounded: a flood of bad frames must not grow memory
         self.samples = 0  # periods answered
         self.on_period_done: Callable[[int], None] | None = None

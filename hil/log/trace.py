@@ -13,13 +13,19 @@ import numpy as np
 
 
 class Trace:
-    """Rows indexed by cycle; columns are float64 (NaN where a row was never written)."""
+    """Rows indexed by cycle; columns are float64 (NaN where a row was never written).
 
-    def __init__(self, columns: Iterable[str], capacity: int = 1024) -> None:
+    ``limit``: rows at or beyond it are not kept (counted in ``beyond``). A row index comes from the
+    bus (a SYNC's cycle number); without a limit one frame saying 0xFFFFFFFF would make the trace
+    allocate hundreds of GiB."""
+
+    def __init__(self, columns: Iterable[str], capacity: int = 1024, limit: int | None = None) -> None:
         self.columns = tuple(columns)
         self._index = {c: i for i, c in enumerate(self.columns)}
         self._data = np.full((max(capacity, 1), len(self.columns)), np.nan)
         self.length = 0
+        self.limit = limit
+        self.beyond = 0  # writes refused because the row was at or past the limit
 
     def _grow(self, need: int) -> None:
         new = np.full((max(need, 2 * self._data.shape[0]), len(self.columns)), np.nan)
@@ -27,6 +33,9 @@ class Trace:
         self._data = new
 
     def set(self, row: int, column: str, value: float) -> None:
+        if self.limit is not None and not 0 <= row < self.limit:
+            self.beyond += 1
+            return
         if row >= self._data.shape[0]:
             self._grow(row + 1)
         self._data[row, self._index[column]] = value
@@ -34,6 +43,9 @@ class Trace:
             self.length = row + 1
 
     def put(self, row: int, values: dict[str, float]) -> None:
+        if self.limit is not None and not 0 <= row < self.limit:
+            self.beyond += 1
+            return
         if row >= self._data.shape[0]:
             self._grow(row + 1)
         r = self._data[row]
@@ -44,6 +56,8 @@ class Trace:
             self.length = row + 1
 
     def get(self, row: int, column: str) -> float:
+        if not 0 <= row < self._data.shape[0]:
+            return float("nan")
         return float(self._data[row, self._index[column]])
 
     def column(self, name: str) -> np.ndarray:

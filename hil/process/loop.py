@@ -195,6 +195,7 @@ class MemoryLink:
 
 
 # -- the master's loop ------------------------------------------------------------------------------
+RETRY_S = 0.2  # lockstep: no answer for this long -> open the period again
 Event = Callable[[str, str, int], None]  # (text, level, cycle)
 
 
@@ -226,6 +227,7 @@ class MasterLoop:
         self.timing = timing
         self.cycles_done = 0
         self.overruns = 0
+        self.retries = 0  # lockstep: periods opened again because no answer came (a frame was lost)
         self.drive_faults: list[str] = []
         self.owns_drive = False  # start-up succeeded; only then may we stop the drive
         self.heard = 0.0  # liveness time of the last frame from the drive
@@ -281,10 +283,14 @@ class MasterLoop:
             self.link.send(m.open_period(k))
             self.link.send(m.cyclic(clock.now()))
             budget = clock.budget(k)
-            got = self.collect(k, self.liveness_timeout if budget is None else budget)
+            if budget is None:  # lockstep: the opening frame or its answer may be lost: open the period again
+                got = self._collect_retrying(k)
+            else:
+                got = self.collect(k, budget)
             if got is None:
                 if not clock.realtime:
-                    raise DriveSilent(f"the drive did not answer period {k} within {self.liveness_timeout:g} s")
+                    raise DriveSilent(f"the drive did not answer period {k} within {self.liveness_timeout:g} s "
+                                      f"({self.retries} period(s) opened again so far)")
                 # late answers are overruns; only a drive that sends nothing at all is gone
                 self.overruns += 1
                 self._timing(k, {"wake_late_us": late / 1e3, "overrun": 1.0})
@@ -302,6 +308,20 @@ class MasterLoop:
             self.link.send(m.open_period(self.cycles))
             budget = clock.budget(self.cycles)
             self.collect(self.cycles, self.liveness_timeout if budget is None else budget)
+
+    def _collect_retrying(self, k: int) -> tuple[Feedback, int] | None:
+        """Lockstep: a lost SYNC (or a lost answer) must not stall the run for good. No answer within
+        RETRY_S: open period k again (the drive answers a repeated opening again without moving time);
+        after liveness_timeout in all: None."""
+        clock = self.clock
+        end = clock.now() + self.liveness_timeout
+        while True:
+            got = self.collect(k, min(RETRY_S, max(0.0, end - clock.now())))
+            if got is not None or clock.now() >= end:
+                return got
+            self.retries += 1
+            self.event(f"no answer to period {k} within {RETRY_S:g} s: opened again", "WARN", k)
+            self.link.send(self.master.open_period(k))
 
     def collect(self, k: int, timeout: float) -> tuple[Feedback, int] | None:
         """The feedback of period ``k`` and when it arrived (ns); None when the time is up."""

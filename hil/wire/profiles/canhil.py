@@ -16,6 +16,7 @@ controller heartbeat are bus-wide.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
@@ -289,6 +290,11 @@ class CanhilDrive(DriveSide):
         self.warned_mode = False
         self.done = False
         self.exit_reason = ""
+        self.last_sync: int | None = None  # the last SYNC answered
+        self._last_answer: Sequence[Frame] = ()
+        self.repeated_syncs = 0  # lockstep: SYNCs the master sent again (its answer was lost): re-answered
+        # realtime: how far a SYNC may lead the drive's own clock (first SYNC late, jitter) and still be real
+        self._sync_lead = max(50, math.ceil(0.25 / settings.period)) if settings.period else 50
         # drive heartbeats too: a second drive answering the same SYNCs would corrupt both runs
         self._ids = (c.cmd.frame_id, c.sync.frame_id, c.ctrl_hb.frame_id, c.drive_hb.frame_id)
         lo, hi = c.fb.limits["Position_Cnt"]
@@ -326,7 +332,24 @@ class CanhilDrive(DriveSide):
         # lockstep time is the SYNC count: exactly SYNC 0, 1, 2, ...; anything else (a stray frame, a
         # second controller) must not move the plant
         expected = plant.expected_period()
-        if expected is not None and k != expected:
+        if expected is not None and k != expected and k == self.last_sync:
+            # the master sent SYNC k again: our answer to it was lost. Answer again, do not advance
+            self.repeated_syncs += 1
+            plant.event(f"SYNC {k} again (the answer was lost): answered again", "WARN")
+            return self._last_answer
+        if expected is None:
+            # realtime: SYNCs only move forward (overruns skip some), and never far ahead of the drive's
+            # own clock: SYNC 0xFFFFFFFF or 3,000,000 from a stray node is not a period of this run
+            first = self.last_sync is None
+            lead = plant.period + self._sync_lead
+            if (not first and k <= self.last_sync) or k > lead:
+                why = (f"not after SYNC {self.last_sync}" if not first and k <= self.last_sync
+                       else f"more than {self._sync_lead} periods ahead of the drive's period {plant.period}")
+                reason = f"SYNC {k} out of sequence ({why}): ignored"
+                plant.reject(reason)
+                plant.event(reason, "WARN")
+                return ()
+        elif k != expected:
             reason = f"SYNC {k} out of sequence (expected {expected}): ignored"
             plant.reject(reason)
             plant.event(reason, "WARN")
@@ -335,7 +358,9 @@ class CanhilDrive(DriveSide):
             self.started = True
             plant.event(f"SYNC 0: {self.mode_name} run started", "INFO")
         plant.open_period(k)
-        return self._answer(plant.sample(k), k, plant)
+        self.last_sync = k
+        self._last_answer = self._answer(plant.sample(k), k, plant)
+        return self._last_answer
 
     def _answer(self, s: DriveSample, k: int, plant: PlantPort) -> Sequence[Frame]:
         c = self.codec
