@@ -84,7 +84,9 @@ class _PlantRun:
             "errors": self.node.errors[:50], "final_state": DriveState(d.state).name,
             "rejections": {"total": self.node.errors.total, "by_reason": dict(self.node.errors.by_reason)},
             "ignored_frames": self.link.census.as_dict(), "bus_counters": bus_counters(self.bus),
-            "syncs_repeated": getattr(self.drive, "repeated_syncs", 0), "trace_rows_refused": self.node.trace.beyond,
+            "syncs_repeated": getattr(self.drive, "repeated_syncs", 0),
+            "counter_errors": getattr(self.drive, "counter_errors", 0),
+            "commands_lost": getattr(self.drive, "commands_lost", 0), "trace_rows_refused": self.node.trace.beyond,
         }
 
     def close(self) -> None:

@@ -274,6 +274,10 @@ def _wrap(value: int, lo: int, hi: int) -> int:
     return (value - lo) % span + lo
 
 
+COUNTER_MAX_DELTA = 3  # lockstep: a counter may move on by up to this (two commands lost in between)
+COUNTER_ERRORS_TO_FAULT = 3  # rejections for the counter in a row that latch a fault
+
+
 class CanhilDrive(DriveSide):
     """The emulated drive's side: SYNC echo, TorqueCmd, EncoderFb + DriveStatus, heartbeats."""
 
@@ -291,6 +295,21 @@ class CanhilDrive(DriveSide):
         self.done = False
         self.exit_reason = ""
         self.last_sync: int | None = None  # the last SYNC answered
+        # TorqueCmd's rolling counter, checked the way AUTOSAR E2E profiles do: a duplicate, a stale
+        # (older) or a jumped counter is rejected and counted; N rejections in a row latch a fault
+        opts = settings.options
+        # realtime: an overrun skips whole periods, so their commands never exist; only duplicates and
+        # stale (older) counters are errors there
+        default_delta = COUNTER_MAX_DELTA if self.mode == Mode.LOCKSTEP else 127
+        self.counter_max_delta = int(opts.get("counter_max_delta", default_delta))
+        self.counter_errors_to_fault = int(opts.get("counter_errors_to_fault", COUNTER_ERRORS_TO_FAULT))
+        if not 1 <= self.counter_max_delta < 128 or self.counter_errors_to_fault < 1:
+            raise ValueError(f"canhil: counter_max_delta must be 1..127 and counter_errors_to_fault >= 1, got "
+                             f"{self.counter_max_delta!r} and {self.counter_errors_to_fault!r}")
+        self._last_counter: int | None = None
+        self.counter_errors = 0  # commands rejected for their counter
+        self.commands_lost = 0  # gaps in the counter of accepted commands
+        self._counter_errors_in_row = 0
         self._last_answer: Sequence[Frame] = ()
         self.repeated_syncs = 0  # lockstep: SYNCs the master sent again (its answer was lost): re-answered
         # realtime: how far a SYNC may lead the drive's own clock (first SYNC late, jitter) and still be real
@@ -319,6 +338,11 @@ class CanhilDrive(DriveSide):
             plant.event(f"rejected {what}: {exc}", "WARN")
             return ()
         if isinstance(decoded, TorqueCmd):
+            problem = self._check_counter(decoded.counter)
+            if problem:
+                self._counter_rejected(decoded.counter, problem, plant)
+                return ()
+            self._counter_errors_in_row = 0
             self.counter = decoded.counter
             apply_command(plant.stage, decoded, plant.time)
             return ()
@@ -327,6 +351,36 @@ class CanhilDrive(DriveSide):
         if isinstance(decoded, Heartbeat):
             self._on_heartbeat(decoded, fid, plant)
         return ()
+
+    def _check_counter(self, counter: int) -> str | None:
+        """Why a command with this counter must not be applied; None if it may."""
+        last = self._last_counter
+        if last is None:  # the first command of the run: nothing to compare
+            self._last_counter = counter
+            return None
+        delta = (counter - last) % 256
+        if delta == 0:
+            return "duplicate of the last accepted command (a repeated or replayed frame)"
+        if delta >= 128:
+            return f"stale: behind the last accepted counter {last}"
+        if delta > self.counter_max_delta:
+            self._last_counter = counter  # resynchronise: the next one in order is accepted again
+            return f"jumped by {delta} from {last} (more than {self.counter_max_delta - 1} command(s) lost)"
+        self._last_counter = counter
+        self.commands_lost += delta - 1  # accepted, but the ones in between never arrived
+        return None
+
+    def _counter_rejected(self, counter: int, problem: str, plant: PlantPort) -> None:
+        self.counter_errors += 1
+        self._counter_errors_in_row += 1
+        reason = f"TorqueCmd counter {counter}: {problem}: not applied"
+        plant.reject(reason)
+        plant.event(reason, "WARN")
+        stage = plant.stage
+        if self._counter_errors_in_row >= self.counter_errors_to_fault and stage.state == DriveState.ENABLED:
+            stage.trip("counter")
+            plant.event(f"{self._counter_errors_in_row} command counter errors in a row: fault, torque -> 0",
+                        "ERROR")
 
     def _on_sync(self, k: int, plant: PlantPort) -> Sequence[Frame]:
         # lockstep time is the SYNC count: exactly SYNC 0, 1, 2, ...; anything else (a stray frame, a
@@ -531,7 +585,8 @@ class CanhilMaster(MasterSide):
             applied_torque=st.applied_torque,
             saturated=st.saturated,
             state=DriveState(st.state) if st.state in DriveState._value2member_map_ else DriveState.FAULT,
-            faults=("watchdog",) if st.fault_watchdog else (),
+            # a latched fault other than the watchdog (e.g. command counter errors) says only FAULT
+            faults=("watchdog",) if st.fault_watchdog else ("latched",) if st.state == DriveState.FAULT else (),
             rejected_frames=st.rejected_frames,
             # the counter is the cycle modulo 256: the latest cycle up to k with that low byte
             command_echo=k - ((k - st.cmd_counter) % self.codec.counter_modulus),
