@@ -63,7 +63,7 @@ def test_a_duplicated_or_replayed_command_is_rejected_and_counted() -> None:
 
 
 def test_a_jump_is_rejected_then_the_counter_resynchronises() -> None:
-    node, side, cmd = drive()
+    node, _side, cmd = drive()
     cmd(0.01, 0)
     cmd(0.04, 10)  # 9 commands missing: more than the 2 a delta of 3 allows
     assert applied_command(node, 0.01) and "jumped by 10" in node.errors[-1]
@@ -80,7 +80,7 @@ def test_lost_commands_within_the_allowed_delta_are_applied_and_counted_as_lost(
 
 @pytest.mark.parametrize("n", [1, 3, 5])
 def test_n_counter_errors_in_a_row_latch_a_fault_at_zero_torque(n: int) -> None:
-    node, side, cmd = drive(counter_errors_to_fault=n)
+    node, _side, cmd = drive(counter_errors_to_fault=n)
     cmd(0.05, 1)
     for i in range(n - 1):
         cmd(0.05, 1)  # duplicates
@@ -91,7 +91,7 @@ def test_n_counter_errors_in_a_row_latch_a_fault_at_zero_torque(n: int) -> None:
 
 
 def test_a_good_command_between_errors_resets_the_run_of_errors() -> None:
-    node, side, cmd = drive(counter_errors_to_fault=2)
+    node, _side, cmd = drive(counter_errors_to_fault=2)
     cmd(0.05, 1)
     cmd(0.05, 1)  # error 1
     cmd(0.05, 2)  # good
@@ -100,5 +100,5 @@ def test_a_good_command_between_errors_resets_the_run_of_errors() -> None:
 
 
 def test_bad_counter_settings_name_themselves() -> None:
-    with pytest.raises(ValueError, match="counter_max_delta must be 1..127"):
+    with pytest.raises(ValueError, match=r"counter_max_delta must be 1\.\.127"):
         drive(counter_max_delta=0)
