@@ -24,8 +24,9 @@ def drive(**options):
     scn = load_scenarios(WINDUP, ["Tt=1"])[0]
     node = PlantNode(scn)
     plant = LockstepPlant(node)
-    side = CanhilDrive(ProfileSettings(period=scn.dt, counts_per_unit=scn.drive.encoder_counts_per_unit,
-                                       options=options))
+    side = CanhilDrive(
+        ProfileSettings(period=scn.dt, counts_per_unit=scn.drive.encoder_counts_per_unit, options=options)
+    )
     c = side.codec
     side.on_frame(Frame(c.sync.frame_id, c.encode_sync(0)), plant, 0.0)
 

@@ -17,6 +17,7 @@ controller heartbeat are bus-wide.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
@@ -27,6 +28,7 @@ from hil.wire.frames import DriveState, Mode
 from hil.wire.profile import (
     BusBusy,
     Clocking,
+    DriveFault,
     DriveSample,
     DriveSide,
     Feedback,
@@ -274,6 +276,8 @@ def _wrap(value: int, lo: int, hi: int) -> int:
     return (value - lo) % span + lo
 
 
+HB_WINDOW = 10  # drive heartbeats looked at for a second source
+HB_ANOMALIES = 3  # counter going back or standing still this often in the window: two drives
 COUNTER_MAX_DELTA = 3  # lockstep: a counter may move on by up to this (two commands lost in between)
 COUNTER_ERRORS_TO_FAULT = 3  # rejections for the counter in a row that latch a fault
 
@@ -314,8 +318,11 @@ class CanhilDrive(DriveSide):
         self.repeated_syncs = 0  # lockstep: SYNCs the master sent again (its answer was lost): re-answered
         # realtime: how far a SYNC may lead the drive's own clock (first SYNC late, jitter) and still be real
         self._sync_lead = max(50, math.ceil(0.25 / settings.period)) if settings.period else 50
-        # drive heartbeats too: a second drive answering the same SYNCs would corrupt both runs
-        self._ids = (c.cmd.frame_id, c.sync.frame_id, c.ctrl_hb.frame_id, c.drive_hb.frame_id)
+        # drive heartbeats and answers too: a second drive answering the same SYNCs would corrupt both runs
+        # (our own frames never come back to us: whoever sends these is another drive)
+        self._ids = (c.cmd.frame_id, c.sync.frame_id, c.ctrl_hb.frame_id, c.drive_hb.frame_id,
+                     c.fb.frame_id, c.status.frame_id)
+        self.second_drive: str | None = None  # what gave another drive away, once seen
         lo, hi = c.fb.limits["Position_Cnt"]
         self._pos_range = (int(lo), int(hi))
         vlo, vhi = c.fb.limits["Velocity_Cnt"]
@@ -350,7 +357,20 @@ class CanhilDrive(DriveSide):
             return self._on_sync(decoded.cycle, plant)
         if isinstance(decoded, Heartbeat):
             self._on_heartbeat(decoded, fid, plant)
+        elif isinstance(decoded, EncoderFb | DriveStatus):
+            self._another_drive(f"its {type(decoded).__name__} 0x{fid:X}", plant)
         return ()
+
+    def _another_drive(self, evidence: str, plant: PlantPort) -> None:
+        """A second source of this drive's frames is on the bus: neither answer can be trusted. Before the
+        run: refuse to start; during it: latch a fault (zero torque), which the master sees in our status."""
+        if not self.started:
+            raise BusBusy(f"another drive is already on bus {self.bus_name!r} ({evidence} is on the bus); "
+                          "stop it or use another bus/channel")
+        if self.second_drive is None:
+            self.second_drive = evidence
+            plant.stage.trip("second drive")
+            plant.event(f"another drive answers on this bus ({evidence}): fault, torque -> 0", "ERROR")
 
     def _check_counter(self, counter: int) -> str | None:
         """Why a command with this counter must not be applied; None if it may."""
@@ -436,11 +456,7 @@ class CanhilDrive(DriveSide):
 
     def _on_heartbeat(self, hb: Heartbeat, fid: int, plant: PlantPort) -> None:
         if hb.sender == "drive":
-            if not self.started:
-                raise BusBusy(
-                    f"another drive is already on bus {self.bus_name!r} (its heartbeat 0x{fid:X} is on "
-                    "the bus); stop it or use another bus/channel"
-                )
+            self._another_drive(f"its heartbeat 0x{fid:X}", plant)
             return
         if hb.state == NodeState.DONE:
             self.done = True
@@ -491,6 +507,11 @@ class CanhilMaster(MasterSide):
         self._complete = True
         self._fb: EncoderFb | None = None
         self._st: DriveStatus | None = None
+        # a second source of the drive's frames: a different answer for the same period, or the drive's
+        # heartbeat counter going backwards or standing still again and again (two counters interleaved)
+        self._answer_data: dict[int, bytes] = {}
+        self._hb_counter: int | None = None
+        self._hb_anomalies: deque[bool] = deque(maxlen=HB_WINDOW)
         self.fb_id, self.st_id, self.hb_id = c.fb.frame_id, c.status.frame_id, c.drive_hb.frame_id
         # the other controllers' heartbeats too: two SYNC masters on one bus must never run together
         self.other_ctrl_id = c.ctrl_hb.frame_id
@@ -536,8 +557,16 @@ class CanhilMaster(MasterSide):
         if fid == self.hb_id:
             if not self.running:
                 self._check_drive(frame)
+            else:
+                self._check_heartbeat_sequence(frame)
             return None
         decoded = self.codec.decode(fid, frame.data)  # FrameError: the loop logs and ignores it
+        if self._want is not None and getattr(decoded, "sync", None) == self._want & 0xFF:
+            seen = self._answer_data.get(fid)
+            if seen is not None and seen != frame.data:
+                raise DriveFault(f"two drives answer on bus {self.bus_name!r}: period {self._want} got two "
+                                 f"different {type(decoded).__name__} frames (0x{fid:X}); stopped")
+            self._answer_data[fid] = frame.data
         if self._want is None or self._complete:
             self.stale_frames += 1
             return None
@@ -556,6 +585,23 @@ class CanhilMaster(MasterSide):
             return None
         self._complete = True
         return self._feedback(self._want, self._fb, self._st)
+
+    def _check_heartbeat_sequence(self, frame: Frame) -> None:
+        try:
+            hb = self.codec.decode(frame.arbitration_id, frame.data)
+        except FrameError:
+            return
+        if not isinstance(hb, Heartbeat):
+            return
+        last, self._hb_counter = self._hb_counter, hb.counter
+        if last is None:
+            return
+        delta = (hb.counter - last) % 256
+        self._hb_anomalies.append(delta == 0 or delta >= 128)  # lost ones only jump forward
+        if sum(self._hb_anomalies) >= HB_ANOMALIES:
+            raise DriveFault(f"two drives on bus {self.bus_name!r}: the drive heartbeat's counter went back or "
+                             f"repeated {sum(self._hb_anomalies)} times in its last {len(self._hb_anomalies)} "
+                             "beats; stopped")
 
     def _check_drive(self, frame: Frame) -> None:
         try:
@@ -594,6 +640,8 @@ class CanhilMaster(MasterSide):
 
     def open_period(self, cycle: int) -> Sequence[Frame]:
         self.running = True
+        if cycle != self._want:
+            self._answer_data.clear()
         self._want, self._complete, self._fb, self._st = cycle, False, None, None
         return (Frame(self.codec.sync.frame_id, self.codec.encode_sync(cycle)),)
 
