@@ -25,7 +25,7 @@ from hil.scenario import load_scenarios
 from hil.wire.census import FrameCensus
 from hil.wire.codec import FrameError
 from hil.wire.frames import DriveState
-from hil.wire.profile import Frame, ProfileSettings
+from hil.wire.profile import BusBusy, DriveFault, Frame, ProfileSettings
 from hil.wire.profiles.canhil import CanhilCodec, CanhilDrive, CanhilMaster, NodeState, TorqueCmd
 from plant_emulator.node import LockstepPlant, PlantNode, RealtimePlant
 
@@ -147,12 +147,16 @@ class MasterUnderFuzz:
     """A canhil master side in a period, taking frames as MasterLoop.collect does."""
 
     def __init__(self, mode: str = "lockstep") -> None:
-        self.side = CanhilMaster(ProfileSettings(mode=mode, period=0.01, counts_per_unit=1e5))
-        self.codec = self.side.codec
+        self.mode = mode
         self.census = FrameCensus()
+        self.frames = self.used = self.bad = self.stopped = 0
+        self._new_side()
+
+    def _new_side(self) -> None:
+        self.side = CanhilMaster(ProfileSettings(mode=self.mode, period=0.01, counts_per_unit=1e5))
+        self.codec = self.side.codec
         self.k = 0
         self.side.open_period(self.k)
-        self.frames = self.used = self.bad = 0
 
     def deliver(self, frame: Frame) -> None:
         self.frames += 1
@@ -163,6 +167,10 @@ class MasterUnderFuzz:
             fb = self.side.on_frame(frame, 0.0)
         except ValueError:  # FrameError: MasterLoop logs it and never uses the frame
             self.bad += 1
+            return
+        except (DriveFault, BusBusy):  # a second drive detected: the run stops (correctly); start anew
+            self.stopped += 1
+            self._new_side()
             return
         self.used += 1
         if fb is not None:
