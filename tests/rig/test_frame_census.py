@@ -145,3 +145,59 @@ def test_a_running_drive_counts_frames_addressed_to_nobody_by_kind(tmp_path: Pat
     assert ignored["unknown_id"] == 3 and set(ignored["unknown_ids"]) == {"0x7E0", "0x7E1", "0x7E2"}
     assert result["bus_counters"]["rx_ignored"] == 1  # the FD frame: a classical bus never delivers it
     assert result["rejected_frames"] == 0  # none of them was taken for a bad command
+
+
+@pytest.mark.bus
+def test_a_plant_stopped_by_sigterm_sends_a_final_heartbeat(tmp_path: Path, private_bus: str) -> None:
+    """Issue 15, item 10: a plant stopped by SIGTERM used to leave without a word."""
+    import signal
+
+    proto = CanhilCodec()
+    plant = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "hil.cli",
+            "plant",
+            str(WINDUP),
+            "--variant",
+            "Tt=1",
+            "--mode",
+            "lockstep",
+            "--bus",
+            private_bus,
+            "--out",
+            str(tmp_path),
+            "--rerun",
+            "off",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    bus = open_bus(private_bus)
+    hb_id = proto.drive_hb.frame_id
+    try:
+        end = time.monotonic() + 30
+        while time.monotonic() < end:
+            msg = bus.recv(timeout=0.5)
+            if msg is not None and msg.arbitration_id == hb_id:
+                break
+        else:
+            raise AssertionError("no drive heartbeat")
+        plant.send_signal(signal.SIGTERM)
+        states = []
+        end = time.monotonic() + 20
+        while plant.poll() is None or time.monotonic() < end:
+            msg = bus.recv(timeout=0.2)
+            if msg is None and plant.poll() is not None:
+                break
+            if msg is not None and msg.arbitration_id == hb_id:
+                states.append(proto.decode(hb_id, msg.data).state)
+    finally:
+        bus.shutdown()
+        if plant.poll() is None:
+            plant.kill()
+    assert plant.returncode == 130
+    assert states and states[-1] == 3, states  # the last word: DONE, the drive left

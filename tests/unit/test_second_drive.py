@@ -81,3 +81,37 @@ def test_the_master_faults_on_interleaved_drive_heartbeats() -> None:
         for a, b in zip(range(6, 20), range(100, 120), strict=False):  # ours and a rogue's, interleaved
             m.on_frame(hb(a), 0.0)
             m.on_frame(hb(b), 0.0)
+
+
+# -- issue 15, item 10: who may end the drive's run, and the drive's last word ----------------------------
+
+
+def ctrl_hb(c, state: int, counter: int) -> Frame:
+    return Frame(c.ctrl_hb.frame_id, c.encode_heartbeat("controller", state, counter, 0))
+
+
+def test_only_the_running_controllers_done_ends_the_drive() -> None:
+    _node, plant, side, c = running_drive()
+    side.on_frame(ctrl_hb(c, NodeState.RUNNING, 10), plant, 0.0)
+    side.on_frame(ctrl_hb(c, NodeState.DONE, 100), plant, 0.0)  # someone else's Done
+    assert not side.done and side.foreign_done == 1
+    side.on_frame(ctrl_hb(c, NodeState.DONE, 10), plant, 0.0)  # ours repeats its last counter
+    assert side.done
+
+
+def test_a_done_before_the_run_started_does_not_end_the_drive() -> None:
+    scn = load_scenarios(WINDUP, ["Tt=1"])[0]
+    plant = LockstepPlant(PlantNode(scn))
+    side = CanhilDrive(ProfileSettings(period=scn.dt, counts_per_unit=scn.drive.encoder_counts_per_unit))
+    side.on_frame(ctrl_hb(side.codec, NodeState.DONE, 0), plant, 0.0)  # a controller that gave up its handshake
+    assert not side.done
+
+
+def test_the_drive_says_it_leaves_and_a_running_master_stops_at_once() -> None:
+    from hil.wire.profile import DriveSilent
+
+    _node, plant, side, _c = running_drive()
+    (last,) = side.shutdown(plant, 0.0)
+    m, _ = master_in_period()
+    with pytest.raises(DriveSilent, match="left the run"):
+        m.on_frame(last, 0.0)

@@ -31,6 +31,7 @@ from hil.wire.profile import (
     DriveFault,
     DriveSample,
     DriveSide,
+    DriveSilent,
     Feedback,
     Filters,
     Frame,
@@ -323,6 +324,8 @@ class CanhilDrive(DriveSide):
         self._ids = (c.cmd.frame_id, c.sync.frame_id, c.ctrl_hb.frame_id, c.drive_hb.frame_id,
                      c.fb.frame_id, c.status.frame_id)
         self.second_drive: str | None = None  # what gave another drive away, once seen
+        self._ctrl_counter: int | None = None  # the running controller's heartbeat counter, last seen
+        self.foreign_done = 0  # Done heartbeats not from the controller running us: ignored
         lo, hi = c.fb.limits["Position_Cnt"]
         self._pos_range = (int(lo), int(hi))
         vlo, vhi = c.fb.limits["Velocity_Cnt"]
@@ -459,15 +462,40 @@ class CanhilDrive(DriveSide):
             self._another_drive(f"its heartbeat 0x{fid:X}", plant)
             return
         if hb.state == NodeState.DONE:
-            self.done = True
-            self.exit_reason = "controller finished"
-        elif hb.mode != self.mode and not self.warned_mode:
+            if self._from_our_controller(hb):
+                self.done = True
+                self.exit_reason = "controller finished"
+            else:
+                # a tool, or a second controller that gave up its handshake, says Done: not ours to end
+                self.foreign_done += 1
+                plant.event(f"a Done heartbeat (counter {hb.counter}) not from the controller running this "
+                            "drive: ignored", "WARN")
+            return
+        if self.started and hb.state == NodeState.RUNNING:
+            self._ctrl_counter = hb.counter
+        if hb.mode != self.mode and not self.warned_mode:
             # the controller refuses by itself when it sees our heartbeat; the drive stays up
             self.warned_mode = True
             plant.event(
                 f"a controller in {Mode(hb.mode).name.lower()} mode is on the bus; this drive runs {self.mode_name}",
                 "WARN",
             )
+
+    def _from_our_controller(self, hb: Heartbeat) -> bool:
+        """Only the controller that runs this drive ends the run: it has started it (SYNC 0), and its
+        Done continues its own heartbeat counter (it repeats the last one, or a few were lost)."""
+        if not self.started:
+            return False
+        if self._ctrl_counter is None:  # no heartbeat of it seen yet (a test playing controller): trust it
+            return True
+        return (hb.counter - self._ctrl_counter) % 256 <= 3
+
+    def shutdown(self, plant: PlantPort, now: float) -> Sequence[Frame]:
+        """A last heartbeat on every exit path (SIGTERM, Ctrl-C, the master gone, done): DONE, the drive
+        left. A master still running learns it at once instead of after its liveness timeout."""
+        c = self.codec
+        counter = (self.hb.counter + 1) & 0xFF
+        return (Frame(c.drive_hb.frame_id, c.encode_heartbeat("drive", NodeState.DONE, counter, self.mode)),)
 
     def waiting_for(self) -> str:
         return "no SYNC from a controller"
@@ -593,6 +621,9 @@ class CanhilMaster(MasterSide):
             return
         if not isinstance(hb, Heartbeat):
             return
+        if hb.state == NodeState.DONE:
+            raise DriveSilent(f"the drive on bus {self.bus_name!r} left the run (its last heartbeat says so) at "
+                              f"period {self._want}")
         last, self._hb_counter = self._hb_counter, hb.counter
         if last is None:
             return
