@@ -4,6 +4,7 @@
     python -m bench rig|bus|friction [ARGS]   one of them
     python -m bench soak --minutes N          long realtime run: memory, losses, overruns (not in the default set)
     python -m bench fuzz --frames N           random frames into the drive: crashes, counts, memory (idem)
+    python -m bench supervision --trials 20   kill -9 / repeated Ctrl-C trials (idem)
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import sys
 
 SUITES = {"rig": "bench.bench_rig", "bus": "bench.bench_bus", "friction": "bench.bench_friction"}
 # long runs: only when named
-EXTRA = {"soak": "bench.bench_soak", "fuzz": "bench.bench_fuzz"}
+EXTRA = {"soak": "bench.bench_soak", "fuzz": "bench.bench_fuzz", "supervision": "bench.bench_supervision"}
 
 
 def main(argv: list[str]) -> int:
