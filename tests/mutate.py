@@ -305,6 +305,7 @@ def main(argv: list[str] | None = None) -> int:
             killed += caught
             if not caught:
                 survivors.append(m)
+                print(f"    survived: {m.path}:{m.line}: {m.what}", flush=True)
         killed_all += killed
         per_file.append((rel, killed, len(ms)))
         print(f"  {rel:48s} {killed:4d}/{len(ms):<4d} killed  ({base:.0f} s per clean run)", flush=True)
