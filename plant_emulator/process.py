@@ -86,6 +86,8 @@ class _PlantRun:
             "ignored_frames": self.link.census.as_dict(), "bus_counters": bus_counters(self.bus),
             "syncs_repeated": getattr(self.drive, "repeated_syncs", 0),
             "counter_errors": getattr(self.drive, "counter_errors", 0),
+            "second_drive": getattr(self.drive, "second_drive", None),
+            "foreign_done": getattr(self.drive, "foreign_done", 0),
             "commands_lost": getattr(self.drive, "commands_lost", 0), "trace_rows_refused": self.node.trace.beyond,
         }
 
