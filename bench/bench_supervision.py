@@ -47,11 +47,12 @@ def runner_kill(out: Path) -> tuple[bool, str]:
         proc.kill()
         proc.wait(10)
         t0 = time.monotonic()
-        while time.monotonic() - t0 < 1.0 and any(alive(k) for k in kids):
-            time.sleep(0.01)
+        while time.monotonic() - t0 < 10.0 and any(alive(k) for k in kids):
+            time.sleep(0.005)
         gone_after = time.monotonic() - t0
         left = [k for k in kids if alive(k)]
-        return (not left and len(kids) == 2), f"{len(kids)} children, gone after {gone_after * 1000:.0f} ms"
+        ok = not left and len(kids) == 2 and gone_after <= 1.0
+        return ok, f"{len(kids)} children, gone after {gone_after * 1000:.0f} ms"
     finally:
         for k in kids:
             if alive(k):

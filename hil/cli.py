@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -145,7 +146,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_node(args: argparse.Namespace) -> int:
     from hil.process.lifeline import bind_to_parent
 
-    bind_to_parent()  # started by hil run: die with it (SIGTERM: zero torque, flush), never drive on alone
+    supervised = bind_to_parent()  # started by hil run: die with it (SIGTERM: zero torque, flush)
     from dataclasses import replace
 
     from hil.bus.spec import default_bus_spec
@@ -187,10 +188,21 @@ def cmd_node(args: argparse.Namespace) -> int:
         opts.send_blueprint = args.send_blueprint or args.recording_id is None
         opts.blueprint_variants = [v for v in args.blueprint_variants.split(",") if v]
         opts.rt_priority = args.rt_priority
-        return run_controller(scn, opts)
+        return _leave(run_controller(scn, opts), supervised)
     from plant_emulator.process import run_plant
 
-    return run_plant(scn, opts)
+    return _leave(run_plant(scn, opts), supervised)
+
+
+def _leave(code: int, supervised: bool) -> int:
+    """A node started by hil run has flushed everything when its run returns (trace, result, the .rrd
+    footer): it leaves at once instead of spending a second or more in interpreter teardown (Rerun's
+    and numpy's exit hooks), so a supervisor that died is followed within a second."""
+    if not supervised:
+        return code
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 def cmd_profiles(args: argparse.Namespace) -> int:
