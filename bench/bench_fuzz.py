@@ -40,8 +40,14 @@ def fuzz(mode: str, frames: int, seed: int) -> dict:
     rng = random.Random(seed)
     fz = DriveUnderFuzz(mode)
     master = MasterUnderFuzz(mode)
-    known = (fz.codec.sync.frame_id, fz.codec.cmd.frame_id, fz.codec.fb.frame_id, fz.codec.status.frame_id,
-             fz.codec.drive_hb.frame_id, fz.codec.ctrl_hb.frame_id)
+    known = (
+        fz.codec.sync.frame_id,
+        fz.codec.cmd.frame_id,
+        fz.codec.fb.frame_id,
+        fz.codec.status.frame_id,
+        fz.codec.drive_hb.frame_id,
+        fz.codec.ctrl_hb.frame_id,
+    )
     crashes: list[str] = []
     broken: list[str] = []
     totals = {"frames": 0, "used": 0, "rejected": 0, "ignored": 0, "error_frames": 0, "runs": 1}
@@ -69,8 +75,11 @@ def fuzz(mode: str, frames: int, seed: int) -> dict:
             crashes.append(traceback.format_exc(limit=3))
         # a run has a planned length; and a fuzzed frame that looks like a second drive latches a fault,
         # after which nothing is applied any more: start the next run either way
-        if (fz.plant.period >= limit or (mode == "realtime" and fz.node.trace.length >= limit)
-                or fz.side.second_drive is not None):
+        if (
+            fz.plant.period >= limit
+            or (mode == "realtime" and fz.node.trace.length >= limit)
+            or fz.side.second_drive is not None
+        ):
             _add(totals, fz)
             totals["runs"] += 1
             fz = DriveUnderFuzz(mode)  # a run has a planned length: start the next one
@@ -78,11 +87,21 @@ def fuzz(mode: str, frames: int, seed: int) -> dict:
     seconds = time.perf_counter() - t0
     gc.collect()
     rss1 = rss_kib()
-    return {"mode": mode, "crashes": crashes, "broken": broken, "totals": totals, "seconds": seconds,
-            "rate": (frames - WARMUP) / seconds if seconds > 0 else float("nan"),
-            "rss_warm_kib": rss0, "rss_end_kib": rss1, "master_frames": master.frames, "master_used": master.used,
-            "master_bad": master.bad, "master_ignored": master.census.total,
-            "master_stopped": master.stopped}
+    return {
+        "mode": mode,
+        "crashes": crashes,
+        "broken": broken,
+        "totals": totals,
+        "seconds": seconds,
+        "rate": (frames - WARMUP) / seconds if seconds > 0 else float("nan"),
+        "rss_warm_kib": rss0,
+        "rss_end_kib": rss1,
+        "master_frames": master.frames,
+        "master_used": master.used,
+        "master_bad": master.bad,
+        "master_ignored": master.census.total,
+        "master_stopped": master.stopped,
+    }
 
 
 def _add(totals: dict, fz: DriveUnderFuzz) -> None:
@@ -107,14 +126,20 @@ def main() -> None:
         print(f"fuzz {mode}: {args.frames:,} frames (seed {args.seed}), {r['rate']:,.0f} frames/s")
         print(f"  crashes            {len(r['crashes'])}")
         print(f"  invariants broken  {len(r['broken'])}")
-        print(f"  drive: checked {t['frames']:,} = used {t['used']:,} + rejected {t['rejected']:,} + ignored "
-              f"{t['ignored']:,} ({'all counted' if counted == t['frames'] else 'NOT all counted'}); error frames "
-              f"{t['error_frames']:,}; runs {t['runs']}")
-        print(f"  master: {r['master_frames']:,} frames = used {r['master_used']:,} + bad {r['master_bad']:,} + "
-              f"ignored {r['master_ignored']:,} + stopped on a second drive {r['master_stopped']:,}")
+        print(
+            f"  drive: checked {t['frames']:,} = used {t['used']:,} + rejected {t['rejected']:,} + ignored "
+            f"{t['ignored']:,} ({'all counted' if counted == t['frames'] else 'NOT all counted'}); error frames "
+            f"{t['error_frames']:,}; runs {t['runs']}"
+        )
+        print(
+            f"  master: {r['master_frames']:,} frames = used {r['master_used']:,} + bad {r['master_bad']:,} + "
+            f"ignored {r['master_ignored']:,} + stopped on a second drive {r['master_stopped']:,}"
+        )
         if r["rss_warm_kib"]:
-            print(f"  RSS {r['rss_warm_kib'] / 1024:.1f} MiB after {WARMUP:,} frames -> {r['rss_end_kib'] / 1024:.1f} "
-                  f"MiB at the end ({(r['rss_end_kib'] - r['rss_warm_kib']) / 1024:+.2f} MiB)")
+            print(
+                f"  RSS {r['rss_warm_kib'] / 1024:.1f} MiB after {WARMUP:,} frames -> {r['rss_end_kib'] / 1024:.1f} "
+                f"MiB at the end ({(r['rss_end_kib'] - r['rss_warm_kib']) / 1024:+.2f} MiB)"
+            )
         for text in (r["crashes"] + r["broken"])[:5]:
             print("  " + text.strip().replace("\n", "\n  "))
 

@@ -87,8 +87,14 @@ def main() -> None:
         if args.bus:
             cmd += ["--bus", args.bus]
         print(f"soak: realtime {args.rate:g} Hz for {args.minutes:g} min, logging on -> {out}", flush=True)
-        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        proc = subprocess.Popen(
+            cmd,
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
         samples: list[tuple[float, dict[str, int | None]]] = []
         t0 = time.monotonic()
         print(f"{'t s':>7} {'runner MiB':>11} {'plant MiB':>10} {'controller MiB':>15}", flush=True)
@@ -98,9 +104,14 @@ def main() -> None:
             row = {"runner": rss_kib(proc.pid), **{r: rss_kib(p) for r, p in kids.items()}}
             if len(kids) == 2:
                 samples.append((time.monotonic() - t0, row))
-                print(f"{samples[-1][0]:7.0f} " + " ".join(
-                    f"{(row.get(k) or 0) / 1024:{w}.1f}" for k, w in (("runner", 11), ("plant", 10),
-                                                                       ("controller", 15))), flush=True)
+                print(
+                    f"{samples[-1][0]:7.0f} "
+                    + " ".join(
+                        f"{(row.get(k) or 0) / 1024:{w}.1f}"
+                        for k, w in (("runner", 11), ("plant", 10), ("controller", 15))
+                    ),
+                    flush=True,
+                )
         output = proc.stdout.read() if proc.stdout else ""
         summary_path = out / "summary.json"
         if not summary_path.exists():
@@ -127,11 +138,13 @@ def report(summary: dict, samples: list[tuple[float, dict[str, int | None]]]) ->
     print(f"cycles done       {ctrl.get('cycles_done')} of {ctrl.get('cycles_planned')}")
     print(f"overruns          {ctrl.get('overruns')}")
     print(f"watchdog trips    {plant.get('watchdog_trips')}")
-    print(f"frames lost       bus log {bus_log.get('lost')} of {bus_log.get('frames')}; "
-          f"plant rx {plant.get('bus_counters', {}).get('rx_lost')}, "
-          f"controller rx {ctrl.get('bus_counters', {}).get('rx_lost')}; "
-          f"dropped for full queues: plant {plant.get('bus_counters', {}).get('dropped_full')}, "
-          f"controller {ctrl.get('bus_counters', {}).get('dropped_full')}")
+    print(
+        f"frames lost       bus log {bus_log.get('lost')} of {bus_log.get('frames')}; "
+        f"plant rx {plant.get('bus_counters', {}).get('rx_lost')}, "
+        f"controller rx {ctrl.get('bus_counters', {}).get('rx_lost')}; "
+        f"dropped for full queues: plant {plant.get('bus_counters', {}).get('dropped_full')}, "
+        f"controller {ctrl.get('bus_counters', {}).get('dropped_full')}"
+    )
     print(f"stale answers     {ctrl.get('stale_frames')}")
     timing = ctrl.get("timing", {})
     for key in ("wake_late_us", "rtt_us"):
@@ -142,8 +155,10 @@ def report(summary: dict, samples: list[tuple[float, dict[str, int | None]]]) ->
         for role in ("runner", "plant", "controller"):
             a, b = first.get(role), last.get(role)
             if a and b:
-                print(f"RSS {role:11s}   {a / 1024:.1f} MiB at {ta:.0f} s -> {b / 1024:.1f} MiB at {tb:.0f} s "
-                      f"({(b - a) / 1024:+.1f} MiB)")
+                print(
+                    f"RSS {role:11s}   {a / 1024:.1f} MiB at {ta:.0f} s -> {b / 1024:.1f} MiB at {tb:.0f} s "
+                    f"({(b - a) / 1024:+.1f} MiB)"
+                )
     print(f"ok                {summary.get('ok')}  {summary.get('reason') or ''}")
 
 

@@ -104,6 +104,7 @@ def controller_kill(out: Path) -> tuple[bool, str]:
     bound = 0.1 + 0.01  # watchdog timeout + one period (scenarios/windup.toml)
     return latency <= bound + 1e-9, f"torque zero from {latency * 1000:.0f} ms after the last command (bound 110 ms)"
 
+
 def main() -> None:
     ap = argparse.ArgumentParser(prog="python -m bench supervision", description=__doc__.split("\n\n")[0])
     ap.add_argument("--trials", type=int, default=20)

@@ -35,10 +35,24 @@ FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
 
 # float patterns that break naive code: NaN (quiet, signalling, negative), infinities, denormals,
 # the extremes, negative zero
-HOSTILE_F32 = [struct.pack("<I", b) for b in (0x7FC00000, 0x7F800001, 0xFFC00000, 0x7F800000, 0xFF800000,
-                                               0x00000001, 0x807FFFFF, 0x7F7FFFFF, 0xFF7FFFFF, 0x80000000)]
-HOSTILE_F64 = [struct.pack("<d", x) for x in (math.nan, math.inf, -math.inf, 5e-324, -5e-324, 1.7976931348623157e308,
-                                              -0.0)]
+HOSTILE_F32 = [
+    struct.pack("<I", b)
+    for b in (
+        0x7FC00000,
+        0x7F800001,
+        0xFFC00000,
+        0x7F800000,
+        0xFF800000,
+        0x00000001,
+        0x807FFFFF,
+        0x7F7FFFFF,
+        0xFF7FFFFF,
+        0x80000000,
+    )
+]
+HOSTILE_F64 = [
+    struct.pack("<d", x) for x in (math.nan, math.inf, -math.inf, 5e-324, -5e-324, 1.7976931348623157e308, -0.0)
+]
 HOSTILE_INT = [struct.pack("<i", x) for x in (-(2**31), 2**31 - 1, -1, 0)] + [b"\xff" * 4, b"\x80\x00\x00\x00"]
 
 
@@ -49,10 +63,10 @@ class InvariantBroken(AssertionError):
 @dataclass
 class Tally:
     frames: int = 0
-    used: int = 0       # decoded and acted on (or deliberately ignored as harmless, e.g. a peer heartbeat)
-    rejected: int = 0   # the drive counted it as bad
-    ignored: int = 0    # nobody here takes it: in the census
-    commands: int = 0   # valid TorqueCmd applied
+    used: int = 0  # decoded and acted on (or deliberately ignored as harmless, e.g. a peer heartbeat)
+    rejected: int = 0  # the drive counted it as bad
+    ignored: int = 0  # nobody here takes it: in the census
+    commands: int = 0  # valid TorqueCmd applied
     kinds: dict[str, int] = field(default_factory=dict)
 
 
@@ -64,8 +78,9 @@ class DriveUnderFuzz:
         self.node = PlantNode(scn)
         self.mode = mode
         self.plant = RealtimePlant(self.node) if mode == "realtime" else LockstepPlant(self.node)
-        self.side = CanhilDrive(ProfileSettings(mode=mode, period=scn.dt,
-                                                counts_per_unit=scn.drive.encoder_counts_per_unit))
+        self.side = CanhilDrive(
+            ProfileSettings(mode=mode, period=scn.dt, counts_per_unit=scn.drive.encoder_counts_per_unit)
+        )
         self.codec: CanhilCodec = self.side.codec
         self.census = FrameCensus()
         self.tally = Tally()
@@ -117,8 +132,9 @@ class DriveUnderFuzz:
             t.used += 1
         if decoded is None or not isinstance(decoded, TorqueCmd):
             if d.command != before_cmd and d.state == DriveState.ENABLED:
-                raise InvariantBroken(f"{frame}: changed the command {before_cmd!r} -> {d.command!r} without "
-                                      "being a valid TorqueCmd")
+                raise InvariantBroken(
+                    f"{frame}: changed the command {before_cmd!r} -> {d.command!r} without being a valid TorqueCmd"
+                )
         elif isinstance(decoded, TorqueCmd):
             t.commands += 1
         if not (math.isfinite(d.command) and self.lo <= d.command <= self.hi):
@@ -216,8 +232,10 @@ def valid_controller_frames(codec: CanhilCodec, rng: random.Random) -> Frame:
     """Well-formed frames mixed in: a fuzzer that only sends garbage never reaches the decoded paths."""
     r = rng.random()
     if r < 0.4:
-        return Frame(codec.cmd.frame_id, codec.encode_cmd(rng.uniform(-2000, 2000), rng.randrange(256),
-                                                          rng.random() < 0.8, rng.random() < 0.1))
+        return Frame(
+            codec.cmd.frame_id,
+            codec.encode_cmd(rng.uniform(-2000, 2000), rng.randrange(256), rng.random() < 0.8, rng.random() < 0.1),
+        )
     if r < 0.7:
         return Frame(codec.sync.frame_id, codec.encode_sync(rng.randrange(1 << 32)))
     state = rng.choice([NodeState.READY, NodeState.RUNNING, NodeState.FAULT, NodeState.BOOT])

@@ -59,21 +59,54 @@ WARM = ("numpy", "scipy.integrate", "scipy.linalg", "scipy.signal", "cantools", 
 
 @dataclass(frozen=True)
 class Mutant:
-    path: str        # repository-relative file
-    index: int       # the index-th mutation point of that file
+    path: str  # repository-relative file
+    index: int  # the index-th mutation point of that file
     line: int
     what: str
 
 
 # -- mutation points -----------------------------------------------------------------------------
 
-_BINOP = {ast.Add: ast.Sub, ast.Sub: ast.Add, ast.Mult: ast.Div, ast.Div: ast.Mult, ast.Pow: ast.Mult,
-          ast.FloorDiv: ast.Div, ast.Mod: ast.Mult}
-_CMP = {ast.Lt: ast.LtE, ast.LtE: ast.Lt, ast.Gt: ast.GtE, ast.GtE: ast.Gt, ast.Eq: ast.NotEq,
-        ast.NotEq: ast.Eq, ast.Is: ast.IsNot, ast.IsNot: ast.Is, ast.In: ast.NotIn, ast.NotIn: ast.In}
-_SYMBOL = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.Pow: "**", ast.FloorDiv: "//",
-           ast.Mod: "%", ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=", ast.Eq: "==",
-           ast.NotEq: "!=", ast.Is: "is", ast.IsNot: "is not", ast.In: "in", ast.NotIn: "not in"}
+_BINOP = {
+    ast.Add: ast.Sub,
+    ast.Sub: ast.Add,
+    ast.Mult: ast.Div,
+    ast.Div: ast.Mult,
+    ast.Pow: ast.Mult,
+    ast.FloorDiv: ast.Div,
+    ast.Mod: ast.Mult,
+}
+_CMP = {
+    ast.Lt: ast.LtE,
+    ast.LtE: ast.Lt,
+    ast.Gt: ast.GtE,
+    ast.GtE: ast.Gt,
+    ast.Eq: ast.NotEq,
+    ast.NotEq: ast.Eq,
+    ast.Is: ast.IsNot,
+    ast.IsNot: ast.Is,
+    ast.In: ast.NotIn,
+    ast.NotIn: ast.In,
+}
+_SYMBOL = {
+    ast.Add: "+",
+    ast.Sub: "-",
+    ast.Mult: "*",
+    ast.Div: "/",
+    ast.Pow: "**",
+    ast.FloorDiv: "//",
+    ast.Mod: "%",
+    ast.Lt: "<",
+    ast.LtE: "<=",
+    ast.Gt: ">",
+    ast.GtE: ">=",
+    ast.Eq: "==",
+    ast.NotEq: "!=",
+    ast.Is: "is",
+    ast.IsNot: "is not",
+    ast.In: "in",
+    ast.NotIn: "not in",
+}
 
 
 def _skipped_nodes(tree: ast.AST) -> set[int]:
@@ -191,8 +224,7 @@ class _MutantFinder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
 
     def find_spec(self, name, path, target=None):
         if name == self.module:
-            return importlib.util.spec_from_file_location(name, self.path, loader=self,
-                                                          submodule_search_locations=None)
+            return importlib.util.spec_from_file_location(name, self.path, loader=self, submodule_search_locations=None)
         return None
 
     def create_module(self, spec):
@@ -232,8 +264,7 @@ def run_mutant(m: Mutant | None, tests: list[str], timeout: float) -> tuple[bool
                 sys.meta_path.insert(0, _MutantFinder(module_name(m.path), path, mutated_code(path, m.index)))
             import pytest
 
-            code = pytest.main(["-x", "-q", "-p", "no:cacheprovider", "-p", "no:warnings", "-m", "not slow",
-                                *tests])
+            code = pytest.main(["-x", "-q", "-p", "no:cacheprovider", "-p", "no:warnings", "-m", "not slow", *tests])
             os._exit(0 if code == 0 else 1)
         except BaseException:
             os._exit(1)
@@ -273,8 +304,7 @@ def main(argv: list[str] | None = None) -> int:
             mutants.append(Mutant(rel, i, line, what))
     total = len(mutants)
     if args.sample and args.sample < total:
-        mutants = sorted(random.Random(args.seed).sample(mutants, args.sample),
-                         key=lambda m: (m.path, m.index))
+        mutants = sorted(random.Random(args.seed).sample(mutants, args.sample), key=lambda m: (m.path, m.index))
     if args.list:
         for m in mutants:
             print(f"{m.path}:{m.line}: {m.what}")
@@ -314,8 +344,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\nkilled {killed_all} of {n} mutants: {100 * share:.1f} %", end="")
     if args.sample and n < total:
         half = 1.96 * math.sqrt(share * (1 - share) / n) if n else math.nan
-        print(f"  (a sample of {n} of {total}; 95 % interval {100 * (share - half):.1f}-"
-              f"{100 * min(1.0, share + half):.1f} %)", end="")
+        print(
+            f"  (a sample of {n} of {total}; 95 % interval {100 * (share - half):.1f}-"
+            f"{100 * min(1.0, share + half):.1f} %)",
+            end="",
+        )
     print()
     if survivors:
         print("survivors:")

@@ -20,8 +20,7 @@ from tests.fuzzkit import FD_LENGTHS, HOSTILE_F32, HOSTILE_F64, HOSTILE_INT, Dri
 pytestmark = pytest.mark.fuzz
 
 RIG_IDS = (0x080, 0x101, 0x181, 0x281, 0x701, 0x710)  # canhil's frames (node 1): hit the decoders often
-FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow],
-                database=None)
+FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow], database=None)
 
 
 @st.composite
@@ -82,8 +81,12 @@ def test_fuzzed_frames_never_reach_the_law_unchecked(batch: list) -> None:
 
 
 @FUZZ
-@given(torque=st.floats(allow_nan=True, allow_infinity=True, width=32), counter=st.integers(0, 255),
-       enable=st.booleans(), reset=st.booleans())
+@given(
+    torque=st.floats(allow_nan=True, allow_infinity=True, width=32),
+    counter=st.integers(0, 255),
+    enable=st.booleans(),
+    reset=st.booleans(),
+)
 def test_hostile_command_values_encoded_raw(torque: float, counter: int, enable: bool, reset: bool) -> None:
     """The torque field's raw bits from any float32 pattern: out-of-range values are rejected."""
     import struct
