@@ -26,6 +26,12 @@ PLANT_COLUMNS = ("t", "x", "v", "x_meas", "v_meas", "friction", "f_ext", "anchor
                  "command", "applied", "saturated", "state", "fault_watchdog", "rejected", "last_cmd_t")
 
 
+def _overrun_rows(dt: float) -> int:
+    """Rows past the planned run a realtime drive may still fill (its periods follow the wall clock until
+    the master's Done or its liveness timeout); beyond them rows from the bus are refused."""
+    return min(100_000, math.ceil(5.0 / dt))
+
+
 class PlantNode:
     """Emulated drive + mechanics. ``sample`` answers a SYNC, ``advance_period`` moves time on."""
 
@@ -42,7 +48,7 @@ class PlantNode:
         self._friction_sum = 0.0
         self.friction_state_names = tuple(self.friction.state())
         self.trace = Trace(PLANT_COLUMNS + tuple(f"fs_{n}" for n in self.friction_state_names),
-                           capacity=scn.cycles + 2, limit=scn.cycles + 2)  # rows come from the bus
+                           capacity=scn.cycles + 2, limit=scn.cycles + 2 + _overrun_rows(scn.dt))
         self.errors = ErrorLog()  # bounded: a flood of bad frames must not grow memory
         self.samples = 0  # periods answered
         self.on_period_done: Callable[[int], None] | None = None
@@ -119,12 +125,15 @@ class PlantNode:
         """Torque applied over the period that just ended (what DriveStatus reports)."""
         if self.period == 0:
             return 0.0
-        return self.trace.get(self.period - 1, "applied")
+        value = self.trace.get(self.period - 1, "applied")
+        # past the trace's limit (a realtime drive running on after the plan) the row is not kept
+        return value if value == value else self.drive.applied()[0]
 
     def _last_saturated(self) -> bool:
         if self.period == 0:
             return False
-        return bool(self.trace.get(self.period - 1, "saturated"))
+        value = self.trace.get(self.period - 1, "saturated")
+        return bool(value) if value == value else self.drive.applied()[1]
 
     def zero_torque(self) -> None:
         """Safe state: power stage off (used when the controller vanished)."""
