@@ -2,6 +2,9 @@
 
     python -m bench            rig (realtime 1 kHz, lockstep, offline), bus, friction models
     python -m bench rig|bus|friction|sweep [ARGS]   one of them
+    python -m bench soak --minutes N          long realtime run: memory, losses, overruns (not in the default set)
+    python -m bench fuzz --frames N           random frames into the drive: crashes, counts, memory (idem)
+    python -m bench supervision --trials 20   kill -9 / repeated Ctrl-C trials (idem)
 """
 
 from __future__ import annotations
@@ -11,18 +14,21 @@ import sys
 
 SUITES = {"rig": "bench.bench_rig", "bus": "bench.bench_bus", "friction": "bench.bench_friction",
           "sweep": "bench.bench_sweep"}
+# long runs: only when named
+EXTRA = {"soak": "bench.bench_soak", "fuzz": "bench.bench_fuzz", "supervision": "bench.bench_supervision"}
 
 
 def main(argv: list[str]) -> int:
     if argv and argv[0] in ("-h", "--help"):
         print(__doc__)
         return 0
-    names = [argv[0]] if argv and argv[0] in SUITES else list(SUITES)
-    rest = argv[1:] if argv and argv[0] in SUITES else []
+    every = {**SUITES, **EXTRA}
+    names = [argv[0]] if argv and argv[0] in every else list(SUITES)
+    rest = argv[1:] if argv and argv[0] in every else []
     for name in names:
-        mod = importlib.import_module(SUITES[name])
+        mod = importlib.import_module(every[name])
         print(f"\n######## {name} ########", flush=True)
-        sys.argv = [SUITES[name], *rest]  # each suite parses its own arguments
+        sys.argv = [every[name], *rest]  # each suite parses its own arguments
         mod.main()
     return 0
 

@@ -23,6 +23,7 @@ from hil.log.trace import Trace
 from hil.process.loop import TIMING_COLUMNS, BusLink, LockstepClock, MasterLoop, WallClock, attach
 from hil.process.node_io import (
     NodeOptions,
+    bus_counters,
     make_recorder,
     open_node_bus,
     profile_settings,
@@ -109,8 +110,10 @@ class _ControllerRun:
         return {
             "role": "controller", "mode": self.opts.mode, "bus": self.opts.bus, "profile": self.opts.profile,
             "exit": self.exit_reason, "cycles_planned": self.scn.cycles, "cycles_done": loop.cycles_done,
-            "overruns": loop.overruns, "stale_frames": self.master.stale_frames, "clamped": self.node.clamped,
+            "overruns": loop.overruns, "periods_reopened": loop.retries,
+            "stale_frames": self.master.stale_frames, "clamped": self.node.clamped,
             "drive_faults": loop.drive_faults, "priority": self.priority, "timing": timing,
+            "ignored_frames": self.link.census.as_dict(), "bus_counters": bus_counters(self.bus),
         }
 
     def close(self) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -61,6 +62,10 @@ def _common_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--node", type=int, help="the drive's node id on the bus (default: the profile's)")
     p.add_argument("--dbc", type=Path, help="DBC of the drive protocol (default: the profile's own)")
     p.add_argument("--duration", type=float, help="override the scenario's duration [s]")
+    p.add_argument("--faults", metavar="SPEC",
+                   help="inject bus faults, e.g. drop=0.01,delay=2ms,jitter=1ms,duplicate=0.001,corrupt=0.001,"
+                   "burst=5@0.0005,busoff=3s@20s,seed=7 (see hil/bus/faults.py; seeded, reproducible)")
+    p.add_argument("--faults-seed-offset", type=int, default=0, help=argparse.SUPPRESS)
     add_rerun_argument(p)
 
 
@@ -168,7 +173,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     req = RunRequest(scenario=args.scenario, mode=args.mode, bus=args.bus, variants=args.variant,
                      out_dir=args.out, rerun=args.rerun, dbc=args.dbc, profile=args.profile, node=args.node,
                      bus_log=not args.no_bus_log,
-                     rt_priority=args.rt_priority, duration=args.duration)
+                     rt_priority=args.rt_priority, duration=args.duration, faults=args.faults)
     result = run(req)
     print()
     print(format_table(result))
@@ -189,13 +194,16 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_node(args: argparse.Namespace) -> int:
+    from hil.process.lifeline import bind_to_parent
+
+    supervised = bind_to_parent()  # started by hil run: die with it (SIGTERM: zero torque, flush)
     from dataclasses import replace
 
     from hil.bus.spec import default_bus_spec
     from hil.log.rerun_log import new_recording_id
     from hil.process.node_io import NodeOptions
     from hil.process.runtime import slug
-    from hil.run.runner import check_duration, default_out_dir
+    from hil.run.runner import check_duration, check_out_dir, default_out_dir
     from hil.scenario import load_scenarios
     from hil.wire.profile import get_profile
 
@@ -205,6 +213,8 @@ def cmd_node(args: argparse.Namespace) -> int:
     if args.duration is not None:
         check_duration(args.duration)
         scn = replace(scn, duration=args.duration)
+    if args.out is not None:
+        check_out_dir(args.out)
     bus = args.bus
     if not bus:
         bus, reason = default_bus_spec()
@@ -216,17 +226,33 @@ def cmd_node(args: argparse.Namespace) -> int:
         prefix=args.prefix if args.prefix is not None else slug(scn.variant), dbc=args.dbc,
         profile=args.profile, node=args.node,
         startup_timeout=args.startup_timeout, liveness_timeout=args.liveness_timeout,
+        faults=args.faults, faults_seed_offset=args.faults_seed_offset,
     )
+    if opts.faults:
+        from hil.bus.faults import FaultSpec
+
+        FaultSpec.parse(opts.faults)  # a bad spec is a one-line error before anything opens
     if args.role == "controller":
         from controller.process import run_controller
 
         opts.send_blueprint = args.send_blueprint or args.recording_id is None
         opts.blueprint_variants = [v for v in args.blueprint_variants.split(",") if v]
         opts.rt_priority = args.rt_priority
-        return run_controller(scn, opts)
+        return _leave(run_controller(scn, opts), supervised)
     from plant_emulator.process import run_plant
 
-    return run_plant(scn, opts)
+    return _leave(run_plant(scn, opts), supervised)
+
+
+def _leave(code: int, supervised: bool) -> int:
+    """A node started by hil run has flushed everything when its run returns (trace, result, the .rrd
+    footer): it leaves at once instead of spending a second or more in interpreter teardown (Rerun's
+    and numpy's exit hooks), so a supervisor that died is followed within a second."""
+    if not supervised:
+        return code
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 def cmd_profiles(args: argparse.Namespace) -> int:

@@ -39,6 +39,10 @@ from plant_emulator.params import check_fields, param
 _TOP_LEVEL = ("scenario", "plant", "drive", "controller", "reference", "metrics", "realtime", "identify",
               "profile", "variant")
 _VARIANT_NAME = re.compile(r"^[A-Za-z0-9_.=+\- ]{1,64}$")
+# Traces are preallocated per cycle (a few hundred bytes each, in both processes): beyond this a run
+# would ask for gigabytes and die with MemoryError after the checks said "ok". Two hours at 500 Hz.
+MAX_CYCLES = 3_600_000
+# Magnitudes beyond these are typos (1e308 N), and they overflow the physics to inf mid-run.
 
 
 @dataclass(frozen=True)
@@ -111,6 +115,13 @@ class Scenario:
     @property
     def label(self) -> str:
         return f"{self.name}/{self.variant}"
+
+    def __post_init__(self) -> None:
+        # here, not only in the file reader: ``--duration`` replaces the duration after loading
+        cycles = self.duration * self.rate_hz
+        if not cycles <= MAX_CYCLES:
+            raise ConfigError(f"scenario.duration: {self.duration!r} s at {self.rate_hz:g} Hz is {cycles:.3g} "
+                              f"cycles, more than {MAX_CYCLES:,} (the traces are kept in memory)")
 
 
 def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
@@ -263,9 +274,15 @@ def load_scenarios(path: str | Path, variants: list[str] | None = None) -> list[
     if not path.is_file():
         raise ConfigError(f"scenario file {path} does not exist")
     try:
-        raw = tomllib.loads(path.read_text())
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+    except UnicodeDecodeError as exc:
+        line = path.read_bytes()[: exc.start].count(b"\n") + 1
+        raise ConfigError(f"{path}: line {line}: not UTF-8 text (byte 0x{exc.object[exc.start]:02X}); "
+                          "TOML files are UTF-8") from exc
+    except OSError as exc:
+        raise ConfigError(f"scenario file {path}: cannot read: {exc.strerror}") from exc
     return scenarios_from_dict(raw, variants, source=path)
 
 

@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass
 
 from hil.wire.frames import DriveState  # stdlib only: no codec, cantools or python-can here
+from plant_emulator.mechanics import BIG
 from plant_emulator.params import check_fields, param
 
 # Slack on the watchdog comparison: in lockstep both times are period * dt, and float rounding of
@@ -23,9 +24,11 @@ _TIME_EPS = 1e-9  # s
 class DriveParams:
     """The ``[drive]`` table: every key's default, unit and bounds (errors name ``drive.KEY``)."""
 
-    torque_limit: float = param(1.0, "N or Nm", "|applied torque| <= this", gt=0)
-    encoder_counts_per_unit: float = param(1e5, "1/m or 1/rad", "encoder counts per m (or per rad)", gt=0)
-    watchdog_timeout: float = param(0.05, "s", "without an accepted command: zero torque and a fault", gt=0)
+    torque_limit: float = param(1.0, "N or Nm", "|applied torque| <= this", gt=0, le=BIG)
+    encoder_counts_per_unit: float = param(1e5, "1/m or 1/rad", "encoder counts per m (or per rad)", gt=0,
+                                           le=BIG)
+    watchdog_timeout: float = param(0.05, "s", "without an accepted command: zero torque and a fault", gt=0,
+                                    le=3600)
     velocity_estimate: str = param("true", "-", "'true': quantised true velocity; 'difference': of counts",
                                    ("true", "difference"))
 

@@ -13,18 +13,23 @@ from dataclasses import dataclass
 from plant_emulator.friction.base import FrictionModel
 from plant_emulator.params import check_fields, param
 
+# Beyond any physical axis: a bound that turns 1e308 into a clear error instead of an overflow mid-run.
+BIG = 1e9
+
 
 @dataclass(frozen=True, slots=True)
 class MechanicsParams:
     """The ``[plant]`` table (the spring's keys are those of ``[plant.spring]`` without ``spring_``)."""
 
-    inertia: float = param(1.0, "kg or kg m^2", "mass or inertia", gt=0)
-    spring_stiffness: float = param(0.0, "N/m", "k of a spring from the body to the anchor", ge=0)
-    anchor_position: float = param(0.0, "m", "anchor position at t = 0")
-    anchor_velocity: float = param(0.0, "m/s", "the anchor moves at this speed (the pulled spring)")
-    load_force: float = param(0.0, "N", "constant external force, e.g. gravity on a vertical axis")
-    x0: float = param(0.0, "m", "initial position")
-    v0: float = param(0.0, "m/s", "initial velocity")
+    inertia: float = param(1.0, "kg or kg m^2", "mass or inertia", gt=0, le=BIG)
+    spring_stiffness: float = param(0.0, "N/m", "k of a spring from the body to the anchor", ge=0, le=BIG * 1e3)
+    anchor_position: float = param(0.0, "m", "anchor position at t = 0", ge=-BIG, le=BIG)
+    anchor_velocity: float = param(0.0, "m/s", "the anchor moves at this speed (the pulled spring)", ge=-BIG,
+                                   le=BIG)
+    load_force: float = param(0.0, "N", "constant external force, e.g. gravity on a vertical axis", ge=-BIG,
+                              le=BIG)
+    x0: float = param(0.0, "m", "initial position", ge=-BIG, le=BIG)
+    v0: float = param(0.0, "m/s", "initial velocity", ge=-BIG, le=BIG)
 
     def __post_init__(self) -> None:
         check_fields(self, owner="plant")

@@ -15,6 +15,7 @@ from collections.abc import Callable
 from hil.config import Section
 from hil.log.trace import Trace
 from hil.scenario import Scenario
+from hil.wire.census import ErrorLog
 from hil.wire.frames import DriveState
 from hil.wire.profile import DriveSample
 from plant_emulator.drive import EmulatedDrive
@@ -24,6 +25,12 @@ from plant_emulator.mechanics import Axis
 
 PLANT_COLUMNS = ("t", "x", "v", "x_meas", "v_meas", "friction", "f_ext", "anchor",
                  "command", "applied", "saturated", "state", "fault_watchdog", "rejected", "last_cmd_t", *INPUT_COLUMNS)
+
+
+def _overrun_rows(dt: float) -> int:
+    """Rows past the planned run a realtime drive may still fill (its periods follow the wall clock until
+    the master's Done or its liveness timeout); beyond them rows from the bus are refused."""
+    return min(100_000, math.ceil(5.0 / dt))
 
 
 class PlantNode:
@@ -46,8 +53,8 @@ class PlantNode:
         self._friction_sum = 0.0
         self.friction_state_names = tuple(self.friction.state())
         self.trace = Trace(PLANT_COLUMNS + tuple(f"fs_{n}" for n in self.friction_state_names),
-                           capacity=scn.cycles + 2)
-        self.errors: list[str] = []
+                           capacity=scn.cycles + 2, limit=scn.cycles + 2 + _overrun_rows(scn.dt))
+        self.errors = ErrorLog()  # bounded: a flood of bad frames must not grow memory
         self.samples = 0  # periods answered
         self.on_period_done: Callable[[int], None] | None = None
         self.on_event: Callable[[str, str, int], None] | None = None  # (text, level, period)
@@ -130,12 +137,15 @@ class PlantNode:
         """Torque applied over the period that just ended (what DriveStatus reports)."""
         if self.period == 0:
             return 0.0
-        return self.trace.get(self.period - 1, "applied")
+        value = self.trace.get(self.period - 1, "applied")
+        # past the trace's limit (a realtime drive running on after the plan) the row is not kept
+        return value if value == value else self.drive.applied()[0]
 
     def _last_saturated(self) -> bool:
         if self.period == 0:
             return False
-        return bool(self.trace.get(self.period - 1, "saturated"))
+        value = self.trace.get(self.period - 1, "saturated")
+        return bool(value) if value == value else self.drive.applied()[1]
 
     def zero_torque(self) -> None:
         """Safe state: power stage off (used when the controller vanished)."""

@@ -18,6 +18,7 @@ from hil.log.layout import labels, plant_layout, prefixed, row_values
 from hil.process.loop import BusLink, DriveLoop, attach
 from hil.process.node_io import (
     NodeOptions,
+    bus_counters,
     make_recorder,
     open_node_bus,
     profile_settings,
@@ -81,6 +82,13 @@ class _PlantRun:
             "exit": self.loop.exit_reason, "periods": self.node.period, "syncs_answered": self.node.samples,
             "rejected_frames": d.rejected_frames, "watchdog_trips": d.watchdog_trips,
             "errors": self.node.errors[:50], "final_state": DriveState(d.state).name,
+            "rejections": {"total": self.node.errors.total, "by_reason": dict(self.node.errors.by_reason)},
+            "ignored_frames": self.link.census.as_dict(), "bus_counters": bus_counters(self.bus),
+            "syncs_repeated": getattr(self.drive, "repeated_syncs", 0),
+            "counter_errors": getattr(self.drive, "counter_errors", 0),
+            "second_drive": getattr(self.drive, "second_drive", None),
+            "foreign_done": getattr(self.drive, "foreign_done", 0),
+            "commands_lost": getattr(self.drive, "commands_lost", 0), "trace_rows_refused": self.node.trace.beyond,
         }
 
     def close(self) -> None:

@@ -28,6 +28,7 @@ import can
 
 from hil.clock import PeriodicClock
 from hil.log.trace import Trace
+from hil.wire.census import FrameCensus
 from hil.wire.profile import DriveSide, DriveSilent, Feedback, Frame, MasterSide, PlantPort
 
 TIMING_COLUMNS = ("wake_late_us", "rtt_us", "cmd_to_fb_us", "overrun")
@@ -125,6 +126,7 @@ class BusLink:
 
     def __init__(self, bus: can.BusABC, notifier: bool = False) -> None:
         self.bus = bus
+        self.census = FrameCensus()  # frames nobody here took, by kind (error frames never leave recv)
         self.notifier: can.Notifier | None = None
         self._reader: can.BufferedReader | None = None
         if notifier:
@@ -151,7 +153,9 @@ class BusLink:
             msg = self._reader.get_message(remaining) if self._reader is not None else self.bus.recv(remaining)
             if msg is None:
                 return None
-            if not msg.is_error_frame:
+            if msg.is_error_frame:
+                self.census.count(msg, "error")
+            else:
                 return Frame(
                     msg.arbitration_id,
                     bytes(msg.data) if not msg.is_remote_frame else b"",
@@ -191,6 +195,7 @@ class MemoryLink:
 
 
 # -- the master's loop ------------------------------------------------------------------------------
+RETRY_S = 0.2  # lockstep: no answer for this long -> open the period again
 Event = Callable[[str, str, int], None]  # (text, level, cycle)
 
 
@@ -222,6 +227,7 @@ class MasterLoop:
         self.timing = timing
         self.cycles_done = 0
         self.overruns = 0
+        self.retries = 0  # lockstep: periods opened again because no answer came (a frame was lost)
         self.drive_faults: list[str] = []
         self.owns_drive = False  # start-up succeeded; only then may we stop the drive
         self.heard = 0.0  # liveness time of the last frame from the drive
@@ -277,10 +283,14 @@ class MasterLoop:
             self.link.send(m.open_period(k))
             self.link.send(m.cyclic(clock.now()))
             budget = clock.budget(k)
-            got = self.collect(k, self.liveness_timeout if budget is None else budget)
+            if budget is None:  # lockstep: the opening frame or its answer may be lost: open the period again
+                got = self._collect_retrying(k)
+            else:
+                got = self.collect(k, budget)
             if got is None:
                 if not clock.realtime:
-                    raise DriveSilent(f"the drive did not answer period {k} within {self.liveness_timeout:g} s")
+                    raise DriveSilent(f"the drive did not answer period {k} within {self.liveness_timeout:g} s "
+                                      f"({self.retries} period(s) opened again so far)")
                 # late answers are overruns; only a drive that sends nothing at all is gone
                 self.overruns += 1
                 self._timing(k, {"wake_late_us": late / 1e3, "overrun": 1.0})
@@ -299,6 +309,20 @@ class MasterLoop:
             budget = clock.budget(self.cycles)
             self.collect(self.cycles, self.liveness_timeout if budget is None else budget)
 
+    def _collect_retrying(self, k: int) -> tuple[Feedback, int] | None:
+        """Lockstep: a lost SYNC (or a lost answer) must not stall the run for good. No answer within
+        RETRY_S: open period k again (the drive answers a repeated opening again without moving time);
+        after liveness_timeout in all: None."""
+        clock = self.clock
+        end = clock.now() + self.liveness_timeout
+        while True:
+            got = self.collect(k, min(RETRY_S, max(0.0, end - clock.now())))
+            if got is not None or clock.now() >= end:
+                return got
+            self.retries += 1
+            self.event(f"no answer to period {k} within {RETRY_S:g} s: opened again", "WARN", k)
+            self.link.send(self.master.open_period(k))
+
     def collect(self, k: int, timeout: float) -> tuple[Feedback, int] | None:
         """The feedback of period ``k`` and when it arrived (ns); None when the time is up."""
         clock, m = self.clock, self.master
@@ -311,6 +335,7 @@ class MasterLoop:
             if frame is None:
                 return None
             if not m.accepts(frame):
+                _ignored(self.link, frame)
                 continue
             fb = self._deliver(frame, k)
             m.check(clock.now())
@@ -408,6 +433,8 @@ class DriveLoop:
             plant.catch_up(now)
             if drive.accepts(frame):
                 self.link.send(drive.on_frame(frame, plant, now))
+            else:
+                _ignored(self.link, frame)
         self.exit_reason = drive.exit_reason or "the master finished"
 
     def _peer_gone(self, now: float, t_start: float, last_rx: float) -> bool:
@@ -419,6 +446,13 @@ class DriveLoop:
             self.safe_stop(self.exit_reason)
             return True
         return False
+
+
+def _ignored(link: Any, frame: Frame) -> None:
+    """A frame no side here takes: counted by kind where the link keeps a census (a bus link does)."""
+    census = getattr(link, "census", None)
+    if census is not None:
+        census.count(frame)
 
 
 def attach(side: Any, link: Any) -> None:

@@ -5,6 +5,7 @@ Everything here is at the edge (bus, clock, Rerun, files); the nodes themselves 
 
 from __future__ import annotations
 
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -38,11 +39,38 @@ class NodeOptions:
     send_blueprint: bool = False
     blueprint_variants: list[str] = field(default_factory=list)
     rt_priority: int = 0           # >0: try SCHED_FIFO with this priority
+    faults: str | None = None      # --faults SPEC (hil.bus.faults): injected on this node's bus
+    faults_seed_offset: int = 0    # hil run gives its two nodes different seeds
 
 
 def open_node_bus(opts: NodeOptions, filters: list[Any] | None) -> can.BusABC:
-    """The bus with kernel/driver filters for exactly the frames this node consumes (None: all)."""
-    return open_bus(opts.bus, can_filters=filters)
+    """The bus, unfiltered: ``filters`` name the frames this node consumes, but a driver filter would
+    hide what arrives for nobody, which the node counts instead (hil.wire.census). With --faults, the
+    bus injects them (hil.bus.faults)."""
+    bus = open_bus(opts.bus)
+    if opts.faults:
+        from hil.bus.faults import FaultSpec, FaultyBus
+
+        try:
+            spec = FaultSpec.parse(opts.faults).derive(opts.faults_seed_offset)
+        except BaseException:
+            bus.shutdown()
+            raise
+        bus = FaultyBus(bus, spec)
+    return bus
+
+
+def bus_counters(bus: can.BusABC) -> dict[str, int]:
+    """The interface's own counters where it has them (unixcan: FD frames a classical bus ignored,
+    frames lost for a full queue...); {} where it cannot tell."""
+    out: dict = {}
+    stats = getattr(bus, "stats", None)
+    if stats is not None and hasattr(stats, "__dataclass_fields__"):
+        out = {k: int(getattr(stats, k)) for k in stats.__dataclass_fields__}
+    faults = getattr(bus, "counts", None)
+    if isinstance(faults, dict):
+        out["faults"] = faults  # what --faults injected, per direction
+    return out
 
 
 def profile_settings(scn: Any, opts: NodeOptions) -> ProfileSettings:
@@ -91,8 +119,14 @@ def run_node(role: str, opts: NodeOptions, make_run, expected: tuple[type[BaseEx
     install_stop_handlers()
     if opts.mode == "realtime":
         sys.setswitchinterval(1e-4)  # the loop gets the GIL back quickly from the Rerun worker thread
+    created = not opts.out_dir.exists()
     opts.out_dir.mkdir(parents=True, exist_ok=True)
-    run = make_run()
+    try:
+        run = make_run()
+    except BaseException:
+        if created:  # the bus or the DBC did not open: leave no folder with an empty recording behind
+            shutil.rmtree(opts.out_dir, ignore_errors=True)
+        raise
     from hil.process.talk import node_talk
 
     talk = node_talk(role, opts, run)  # bus, profile, what it waits for, progress, how it ended
@@ -102,16 +136,29 @@ def run_node(role: str, opts: NodeOptions, make_run, expected: tuple[type[BaseEx
         run.run()
         code = run.finished()
     except KeyboardInterrupt as exc:
+        shield_from_stop_signals()
         run.stop(f"interrupted ({exc or 'Ctrl-C'})")
         code = 130
     except expected as exc:
+        shield_from_stop_signals()
         run.stop(f"error: {exc}")
         print(f"hil {role}: error: {exc}", file=sys.stderr)
         code = 4
     except Exception as exc:
+        shield_from_stop_signals()
         run.stop(f"error: {type(exc).__name__}: {exc}")
         raise
     finally:
+        shield_from_stop_signals()  # a second Ctrl-C / SIGTERM must not cut the flush short
         run.close()
         talk.end(code)
     return code
+
+
+def shield_from_stop_signals() -> None:
+    """From here on SIGINT and SIGTERM are ignored: the process is already stopping (zero torque,
+    flush). A supervisor that cannot wait any longer still has SIGKILL."""
+    import signal
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)

@@ -16,6 +16,8 @@ controller heartbeat are bus-wide.
 
 from __future__ import annotations
 
+import math
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
@@ -26,8 +28,10 @@ from hil.wire.frames import DriveState, Mode
 from hil.wire.profile import (
     BusBusy,
     Clocking,
+    DriveFault,
     DriveSample,
     DriveSide,
+    DriveSilent,
     Feedback,
     Filters,
     Frame,
@@ -273,6 +277,12 @@ def _wrap(value: int, lo: int, hi: int) -> int:
     return (value - lo) % span + lo
 
 
+HB_WINDOW = 10  # drive heartbeats looked at for a second source
+HB_ANOMALIES = 3  # counter going back or standing still this often in the window: two drives
+COUNTER_MAX_DELTA = 3  # lockstep: a counter may move on by up to this (two commands lost in between)
+COUNTER_ERRORS_TO_FAULT = 3  # rejections for the counter in a row that latch a fault
+
+
 class CanhilDrive(DriveSide):
     """The emulated drive's side: SYNC echo, TorqueCmd, EncoderFb + DriveStatus, heartbeats."""
 
@@ -289,8 +299,33 @@ class CanhilDrive(DriveSide):
         self.warned_mode = False
         self.done = False
         self.exit_reason = ""
-        # drive heartbeats too: a second drive answering the same SYNCs would corrupt both runs
-        self._ids = (c.cmd.frame_id, c.sync.frame_id, c.ctrl_hb.frame_id, c.drive_hb.frame_id)
+        self.last_sync: int | None = None  # the last SYNC answered
+        # TorqueCmd's rolling counter, checked the way AUTOSAR E2E profiles do: a duplicate, a stale
+        # (older) or a jumped counter is rejected and counted; N rejections in a row latch a fault
+        opts = settings.options
+        # realtime: an overrun skips whole periods, so their commands never exist; only duplicates and
+        # stale (older) counters are errors there
+        default_delta = COUNTER_MAX_DELTA if self.mode == Mode.LOCKSTEP else 127
+        self.counter_max_delta = int(opts.get("counter_max_delta", default_delta))
+        self.counter_errors_to_fault = int(opts.get("counter_errors_to_fault", COUNTER_ERRORS_TO_FAULT))
+        if not 1 <= self.counter_max_delta < 128 or self.counter_errors_to_fault < 1:
+            raise ValueError(f"canhil: counter_max_delta must be 1..127 and counter_errors_to_fault >= 1, got "
+                             f"{self.counter_max_delta!r} and {self.counter_errors_to_fault!r}")
+        self._last_counter: int | None = None
+        self.counter_errors = 0  # commands rejected for their counter
+        self.commands_lost = 0  # gaps in the counter of accepted commands
+        self._counter_errors_in_row = 0
+        self._last_answer: Sequence[Frame] = ()
+        self.repeated_syncs = 0  # lockstep: SYNCs the master sent again (its answer was lost): re-answered
+        # realtime: how far a SYNC may lead the drive's own clock (first SYNC late, jitter) and still be real
+        self._sync_lead = max(50, math.ceil(0.25 / settings.period)) if settings.period else 50
+        # drive heartbeats and answers too: a second drive answering the same SYNCs would corrupt both runs
+        # (our own frames never come back to us: whoever sends these is another drive)
+        self._ids = (c.cmd.frame_id, c.sync.frame_id, c.ctrl_hb.frame_id, c.drive_hb.frame_id,
+                     c.fb.frame_id, c.status.frame_id)
+        self.second_drive: str | None = None  # what gave another drive away, once seen
+        self._ctrl_counter: int | None = None  # the running controller's heartbeat counter, last seen
+        self.foreign_done = 0  # Done heartbeats not from the controller running us: ignored
         lo, hi = c.fb.limits["Position_Cnt"]
         self._pos_range = (int(lo), int(hi))
         vlo, vhi = c.fb.limits["Velocity_Cnt"]
@@ -300,7 +335,8 @@ class CanhilDrive(DriveSide):
         return [{"can_id": fid, "can_mask": 0x7FF, "extended": False} for fid in self._ids]
 
     def accepts(self, frame: Frame) -> bool:
-        return not (frame.is_extended_id or frame.is_remote_frame) and frame.arbitration_id in self._ids
+        # classical data frames only: an FD frame's payload under a known id is not a command
+        return not (frame.is_extended_id or frame.is_remote_frame or frame.is_fd) and frame.arbitration_id in self._ids
 
     def on_frame(self, frame: Frame, plant: PlantPort, now: float) -> Sequence[Frame]:
         c, fid = self.codec, frame.arbitration_id
@@ -312,6 +348,11 @@ class CanhilDrive(DriveSide):
             plant.event(f"rejected {what}: {exc}", "WARN")
             return ()
         if isinstance(decoded, TorqueCmd):
+            problem = self._check_counter(decoded.counter)
+            if problem:
+                self._counter_rejected(decoded.counter, problem, plant)
+                return ()
+            self._counter_errors_in_row = 0
             self.counter = decoded.counter
             apply_command(plant.stage, decoded, plant.time)
             return ()
@@ -319,13 +360,73 @@ class CanhilDrive(DriveSide):
             return self._on_sync(decoded.cycle, plant)
         if isinstance(decoded, Heartbeat):
             self._on_heartbeat(decoded, fid, plant)
+        elif isinstance(decoded, EncoderFb | DriveStatus):
+            self._another_drive(f"its {type(decoded).__name__} 0x{fid:X}", plant)
         return ()
+
+    def _another_drive(self, evidence: str, plant: PlantPort) -> None:
+        """A second source of this drive's frames is on the bus: neither answer can be trusted. Before the
+        run: refuse to start; during it: latch a fault (zero torque), which the master sees in our status."""
+        if not self.started:
+            raise BusBusy(f"another drive is already on bus {self.bus_name!r} ({evidence} is on the bus); "
+                          "stop it or use another bus/channel")
+        if self.second_drive is None:
+            self.second_drive = evidence
+            plant.stage.trip("second drive")
+            plant.event(f"another drive answers on this bus ({evidence}): fault, torque -> 0", "ERROR")
+
+    def _check_counter(self, counter: int) -> str | None:
+        """Why a command with this counter must not be applied; None if it may."""
+        last = self._last_counter
+        if last is None:  # the first command of the run: nothing to compare
+            self._last_counter = counter
+            return None
+        delta = (counter - last) % 256
+        if delta == 0:
+            return "duplicate of the last accepted command (a repeated or replayed frame)"
+        if delta >= 128:
+            return f"stale: behind the last accepted counter {last}"
+        if delta > self.counter_max_delta:
+            self._last_counter = counter  # resynchronise: the next one in order is accepted again
+            return f"jumped by {delta} from {last} (more than {self.counter_max_delta - 1} command(s) lost)"
+        self._last_counter = counter
+        self.commands_lost += delta - 1  # accepted, but the ones in between never arrived
+        return None
+
+    def _counter_rejected(self, counter: int, problem: str, plant: PlantPort) -> None:
+        self.counter_errors += 1
+        self._counter_errors_in_row += 1
+        reason = f"TorqueCmd counter {counter}: {problem}: not applied"
+        plant.reject(reason)
+        plant.event(reason, "WARN")
+        stage = plant.stage
+        if self._counter_errors_in_row >= self.counter_errors_to_fault and stage.state == DriveState.ENABLED:
+            stage.trip("counter")
+            plant.event(f"{self._counter_errors_in_row} command counter errors in a row: fault, torque -> 0",
+                        "ERROR")
 
     def _on_sync(self, k: int, plant: PlantPort) -> Sequence[Frame]:
         # lockstep time is the SYNC count: exactly SYNC 0, 1, 2, ...; anything else (a stray frame, a
         # second controller) must not move the plant
         expected = plant.expected_period()
-        if expected is not None and k != expected:
+        if expected is not None and k != expected and k == self.last_sync:
+            # the master sent SYNC k again: our answer to it was lost. Answer again, do not advance
+            self.repeated_syncs += 1
+            plant.event(f"SYNC {k} again (the answer was lost): answered again", "WARN")
+            return self._last_answer
+        if expected is None:
+            # realtime: SYNCs only move forward (overruns skip some), and never far ahead of the drive's
+            # own clock: SYNC 0xFFFFFFFF or 3,000,000 from a stray node is not a period of this run
+            last = self.last_sync
+            lead = plant.period + self._sync_lead
+            if (last is not None and k <= last) or k > lead:
+                why = (f"not after SYNC {last}" if last is not None and k <= last
+                       else f"more than {self._sync_lead} periods ahead of the drive's period {plant.period}")
+                reason = f"SYNC {k} out of sequence ({why}): ignored"
+                plant.reject(reason)
+                plant.event(reason, "WARN")
+                return ()
+        elif k != expected:
             reason = f"SYNC {k} out of sequence (expected {expected}): ignored"
             plant.reject(reason)
             plant.event(reason, "WARN")
@@ -334,7 +435,9 @@ class CanhilDrive(DriveSide):
             self.started = True
             plant.event(f"SYNC 0: {self.mode_name} run started", "INFO")
         plant.open_period(k)
-        return self._answer(plant.sample(k), k, plant)
+        self.last_sync = k
+        self._last_answer = self._answer(plant.sample(k), k, plant)
+        return self._last_answer
 
     def _answer(self, s: DriveSample, k: int, plant: PlantPort) -> Sequence[Frame]:
         c = self.codec
@@ -356,22 +459,43 @@ class CanhilDrive(DriveSide):
 
     def _on_heartbeat(self, hb: Heartbeat, fid: int, plant: PlantPort) -> None:
         if hb.sender == "drive":
-            if not self.started:
-                raise BusBusy(
-                    f"another drive is already on bus {self.bus_name!r} (its heartbeat 0x{fid:X} is on "
-                    "the bus); stop it or use another bus/channel"
-                )
+            self._another_drive(f"its heartbeat 0x{fid:X}", plant)
             return
         if hb.state == NodeState.DONE:
-            self.done = True
-            self.exit_reason = "controller finished"
-        elif hb.mode != self.mode and not self.warned_mode:
+            if self._from_our_controller(hb):
+                self.done = True
+                self.exit_reason = "controller finished"
+            else:
+                # a tool, or a second controller that gave up its handshake, says Done: not ours to end
+                self.foreign_done += 1
+                plant.event(f"a Done heartbeat (counter {hb.counter}) not from the controller running this "
+                            "drive: ignored", "WARN")
+            return
+        if self.started and hb.state == NodeState.RUNNING:
+            self._ctrl_counter = hb.counter
+        if hb.mode != self.mode and not self.warned_mode:
             # the controller refuses by itself when it sees our heartbeat; the drive stays up
             self.warned_mode = True
             plant.event(
                 f"a controller in {Mode(hb.mode).name.lower()} mode is on the bus; this drive runs {self.mode_name}",
                 "WARN",
             )
+
+    def _from_our_controller(self, hb: Heartbeat) -> bool:
+        """Only the controller that runs this drive ends the run: it has started it (SYNC 0), and its
+        Done continues its own heartbeat counter (it repeats the last one, or a few were lost)."""
+        if not self.started:
+            return False
+        if self._ctrl_counter is None:  # no heartbeat of it seen yet (a test playing controller): trust it
+            return True
+        return (hb.counter - self._ctrl_counter) % 256 <= 3
+
+    def shutdown(self, plant: PlantPort, now: float) -> Sequence[Frame]:
+        """A last heartbeat on every exit path (SIGTERM, Ctrl-C, the master gone, done): DONE, the drive
+        left. A master still running learns it at once instead of after its liveness timeout."""
+        c = self.codec
+        counter = (self.hb.counter + 1) & 0xFF
+        return (Frame(c.drive_hb.frame_id, c.encode_heartbeat("drive", NodeState.DONE, counter, self.mode)),)
 
     def waiting_for(self) -> str:
         return "no SYNC from a controller"
@@ -411,6 +535,11 @@ class CanhilMaster(MasterSide):
         self._complete = True
         self._fb: EncoderFb | None = None
         self._st: DriveStatus | None = None
+        # a second source of the drive's frames: a different answer for the same period, or the drive's
+        # heartbeat counter going backwards or standing still again and again (two counters interleaved)
+        self._answer_data: dict[int, bytes] = {}
+        self._hb_counter: int | None = None
+        self._hb_anomalies: deque[bool] = deque(maxlen=HB_WINDOW)
         self.fb_id, self.st_id, self.hb_id = c.fb.frame_id, c.status.frame_id, c.drive_hb.frame_id
         # the other controllers' heartbeats too: two SYNC masters on one bus must never run together
         self.other_ctrl_id = c.ctrl_hb.frame_id
@@ -420,7 +549,7 @@ class CanhilMaster(MasterSide):
         return [{"can_id": fid, "can_mask": 0x7FF, "extended": False} for fid in self._ids]
 
     def accepts(self, frame: Frame) -> bool:
-        return not (frame.is_extended_id or frame.is_remote_frame) and frame.arbitration_id in self._ids
+        return not (frame.is_extended_id or frame.is_remote_frame or frame.is_fd) and frame.arbitration_id in self._ids
 
     # -- start-up ------------------------------------------------------------------------------------
     def startup(self, now: float) -> Sequence[Frame]:
@@ -456,8 +585,16 @@ class CanhilMaster(MasterSide):
         if fid == self.hb_id:
             if not self.running:
                 self._check_drive(frame)
+            else:
+                self._check_heartbeat_sequence(frame)
             return None
         decoded = self.codec.decode(fid, frame.data)  # FrameError: the loop logs and ignores it
+        if self._want is not None and getattr(decoded, "sync", None) == self._want & 0xFF:
+            seen = self._answer_data.get(fid)
+            if seen is not None and seen != frame.data:
+                raise DriveFault(f"two drives answer on bus {self.bus_name!r}: period {self._want} got two "
+                                 f"different {type(decoded).__name__} frames (0x{fid:X}); stopped")
+            self._answer_data[fid] = frame.data
         if self._want is None or self._complete:
             self.stale_frames += 1
             return None
@@ -476,6 +613,26 @@ class CanhilMaster(MasterSide):
             return None
         self._complete = True
         return self._feedback(self._want, self._fb, self._st)
+
+    def _check_heartbeat_sequence(self, frame: Frame) -> None:
+        try:
+            hb = self.codec.decode(frame.arbitration_id, frame.data)
+        except FrameError:
+            return
+        if not isinstance(hb, Heartbeat):
+            return
+        if hb.state == NodeState.DONE:
+            raise DriveSilent(f"the drive on bus {self.bus_name!r} left the run (its last heartbeat says so) at "
+                              f"period {self._want}")
+        last, self._hb_counter = self._hb_counter, hb.counter
+        if last is None:
+            return
+        delta = (hb.counter - last) % 256
+        self._hb_anomalies.append(delta == 0 or delta >= 128)  # lost ones only jump forward
+        if sum(self._hb_anomalies) >= HB_ANOMALIES:
+            raise DriveFault(f"two drives on bus {self.bus_name!r}: the drive heartbeat's counter went back or "
+                             f"repeated {sum(self._hb_anomalies)} times in its last {len(self._hb_anomalies)} "
+                             "beats; stopped")
 
     def _check_drive(self, frame: Frame) -> None:
         try:
@@ -505,7 +662,8 @@ class CanhilMaster(MasterSide):
             applied_torque=st.applied_torque,
             saturated=st.saturated,
             state=DriveState(st.state) if st.state in DriveState._value2member_map_ else DriveState.FAULT,
-            faults=("watchdog",) if st.fault_watchdog else (),
+            # a latched fault other than the watchdog (e.g. command counter errors) says only FAULT
+            faults=("watchdog",) if st.fault_watchdog else ("latched",) if st.state == DriveState.FAULT else (),
             rejected_frames=st.rejected_frames,
             # the counter is the cycle modulo 256: the latest cycle up to k with that low byte
             command_echo=k - ((k - st.cmd_counter) % self.codec.counter_modulus),
@@ -513,6 +671,8 @@ class CanhilMaster(MasterSide):
 
     def open_period(self, cycle: int) -> Sequence[Frame]:
         self.running = True
+        if cycle != self._want:
+            self._answer_data.clear()
         self._want, self._complete, self._fb, self._st = cycle, False, None, None
         return (Frame(self.codec.sync.frame_id, self.codec.encode_sync(cycle)),)
 
