@@ -48,6 +48,8 @@ def main() -> None:
               flush=True)
         return rate
 
+    run_offline(scenarios[0])  # warm-up: imports, codec compilation, first allocations
+    run_batch(scenarios[:8]).metrics()
     t0 = time.perf_counter()
     for scn in scenarios[:4]:
         run_offline(scn)
