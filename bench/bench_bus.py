@@ -109,7 +109,8 @@ def run_raw_unix(_spec: str, cycles: int) -> tuple[np.ndarray, float]:
             sock.bind(os.path.join(directory, "ping"))
             sock.settimeout(2.0)
             child = subprocess.Popen(
-                [sys.executable, "-m", "bench.bench_bus", "--raw-echo", directory], stdout=subprocess.PIPE,
+                [sys.executable, "-m", "bench.bench_bus", "--raw-echo", directory],
+                stdout=subprocess.PIPE,
                 text=True,
             )
             try:
@@ -167,8 +168,10 @@ def main() -> None:
     runs.append(("bare AF_UNIX (floor)", "2 processes, no can", run_raw_unix))
 
     load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
-    print(f"bus round trip, 8-byte frames, free-running, {args.cycles} cycles after {WARMUP} warm-up "
-          f"({os.cpu_count()} CPUs, load average {load}: tails on a busy host are the host's)")
+    print(
+        f"bus round trip, 8-byte frames, free-running, {args.cycles} cycles after {WARMUP} warm-up "
+        f"({os.cpu_count()} CPUs, load average {load}: tails on a busy host are the host's)"
+    )
     print(f"{'bus':<28} {'how':<22} {'p50 µs':>8} {'p99 µs':>8} {'max µs':>9} {'cycles/s':>9}")
     for spec, how, runner in runs:
         rtt, rate = runner(spec, args.cycles)  # type: ignore[operator]

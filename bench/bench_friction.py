@@ -71,8 +71,10 @@ def print_accuracy(t_end: float = 20.0) -> None:
     on_ref = slip_onsets(ref["t"], ref["v"], 0.01)
     print(f"\nstick-slip, LuGre standard set, m = 1, k = 2, dy/dt = 0.1, {t_end:g} s")
     print(f"{'method':<28}{'max|x - x_ref| [m]':>20}{'max slip-time err [s]':>23}{'wall [s]':>10}")
-    print(f"{'scipy Radau rtol 1e-9':<28}{'(reference)':>20}{'-':>23}{t_ref:>10.3f}"
-          f"   ({int(ref['nfev'])} rhs evaluations)")
+    print(
+        f"{'scipy Radau rtol 1e-9':<28}{'(reference)':>20}{'-':>23}{t_ref:>10.3f}"
+        f"   ({int(ref['nfev'])} rhs evaluations)"
+    )
     for dt in (1e-3, 1e-4):
         t0 = time.perf_counter()
         tr = simulate_spring_pull(LuGre(p), dt=dt, t_end=t_end)
@@ -86,7 +88,7 @@ def print_accuracy(t_end: float = 20.0) -> None:
         t0 = time.perf_counter()
         x = lugre_spring_pull_explicit_euler(p, dt=dt, t_end=t_end)
         wall = time.perf_counter() - t0
-        xe = np.interp(t_grid, np.arange(len(x)) * dt, x)   # nan propagates if it diverged
+        xe = np.interp(t_grid, np.arange(len(x)) * dt, x)  # nan propagates if it diverged
         err_x = float(np.max(np.abs(xe - ref["x"]))) if np.all(np.isfinite(xe)) else math.inf
         label = "diverged" if not math.isfinite(err_x) else f"{err_x:.3g}"
         print(f"{f'explicit Euler, {1 / dt:g} Hz':<28}{label:>20}{'-':>23}{wall:>10.3f}")

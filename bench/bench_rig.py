@@ -33,8 +33,10 @@ SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "bench_1khz.to
 
 def machine() -> str:
     load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
-    return (f"{platform.node()} | {platform.system()} {platform.release()} | {os.cpu_count()} CPUs | "
-            f"Python {platform.python_version()} | load {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
+    return (
+        f"{platform.node()} | {platform.system()} {platform.release()} | {os.cpu_count()} CPUs | "
+        f"Python {platform.python_version()} | load {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}"
+    )
 
 
 def _pct(a: np.ndarray) -> str:
@@ -77,35 +79,60 @@ def main(argv: list[str] | None = None) -> None:
 
     # offline
     cyc, steps = offline_rate(replace(scn, duration=5.0))
-    print(f"\noffline: {cyc:10.0f} control cycles/s, {steps:10.0f} physics substeps/s "
-          f"({scn.substeps} substeps/cycle, {scn.friction['model']} friction)")
+    print(
+        f"\noffline: {cyc:10.0f} control cycles/s, {steps:10.0f} physics substeps/s "
+        f"({scn.substeps} substeps/cycle, {scn.friction['model']} friction)"
+    )
 
     with tempfile.TemporaryDirectory(prefix="canhil-bench-") as tmp:
         # lockstep
         t0 = time.perf_counter()
-        res = run(RunRequest(SCENARIO, mode="lockstep", bus=bus, out_dir=Path(tmp) / "lockstep",
-                             rerun=LiveSpec("off"), bus_log=False, duration=args.lockstep_seconds),
-                  echo=lambda *_: None)
+        res = run(
+            RunRequest(
+                SCENARIO,
+                mode="lockstep",
+                bus=bus,
+                out_dir=Path(tmp) / "lockstep",
+                rerun=LiveSpec("off"),
+                bus_log=False,
+                duration=args.lockstep_seconds,
+            ),
+            echo=lambda *_: None,
+        )
         wall = time.perf_counter() - t0
         v = res.variants[0]
         n = v.controller.get("cycles_done", 0)
         rtt = v.controller.get("timing", {}).get("rtt_us", {})
         loop_s = n / max(1e-9, wall)
-        print(f"lockstep over {bus}: {n} cycles in {wall:.1f} s wall incl. process start-up = "
-              f"{loop_s:.0f} cycles/s; SYNC->feedback p50 {rtt.get('p50', float('nan')):.0f} µs "
-              f"(=> {1e6 / max(1.0, rtt.get('p50', 1e9)):.0f} cycles/s in the loop itself); "
-              f"offline baseline {cyc:.0f} cycles/s")
+        print(
+            f"lockstep over {bus}: {n} cycles in {wall:.1f} s wall incl. process start-up = "
+            f"{loop_s:.0f} cycles/s; SYNC->feedback p50 {rtt.get('p50', float('nan')):.0f} µs "
+            f"(=> {1e6 / max(1.0, rtt.get('p50', 1e9)):.0f} cycles/s in the loop itself); "
+            f"offline baseline {cyc:.0f} cycles/s"
+        )
 
         # realtime: the rig as users run it (Rerun file + bus log), and bare (no logging at all)
         base = bare_loop_lateness(min(args.seconds, 5.0))
         rows = {}
         for label, rerun_mode, bus_log in (("rig, logging on", "save", True), ("rig, no logging", "off", False)):
             folder = Path(tmp) / f"realtime-{rerun_mode}"
-            res = run(RunRequest(SCENARIO, mode="realtime", bus=bus, out_dir=folder, rerun=LiveSpec(rerun_mode),
-                                 bus_log=bus_log, duration=args.seconds), echo=lambda *_: None)
+            res = run(
+                RunRequest(
+                    SCENARIO,
+                    mode="realtime",
+                    bus=bus,
+                    out_dir=folder,
+                    rerun=LiveSpec(rerun_mode),
+                    bus_log=bus_log,
+                    duration=args.seconds,
+                ),
+                echo=lambda *_: None,
+            )
             rows[label] = (res, dict(np.load(folder / "base" / "timing.npz")))
-        print(f"\nrealtime at {scn.rate_hz:g} Hz for {args.seconds:g} s over {bus} "
-              "('logging on': Rerun .rrd of both processes and the candump -l bus log):")
+        print(
+            f"\nrealtime at {scn.rate_hz:g} Hz for {args.seconds:g} s over {bus} "
+            "('logging on': Rerun .rrd of both processes and the candump -l bus log):"
+        )
         print(f"  {'figure [µs]':44s} {'p50':>8s} {'p99':>9s} {'max':>9s}")
         print(f"  {'baseline: bare loop lateness, no bus':44s} {_pct(base)}")
         for label, (_, timing) in rows.items():
@@ -116,8 +143,10 @@ def main(argv: list[str] | None = None) -> None:
             v = res.variants[0]
             over = int(np.nansum(timing["overrun"]))
             lost = (res.bus_log or {}).get("lost", 0)
-            print(f"  {label}: overruns {over} of {scn.rate_hz * args.seconds:.0f} cycles; stale frames "
-                  f"dropped {v.controller.get('stale_frames')}; bus-log frames lost {lost}; ok={v.ok}")
+            print(
+                f"  {label}: overruns {over} of {scn.rate_hz * args.seconds:.0f} cycles; stale frames "
+                f"dropped {v.controller.get('stale_frames')}; bus-log frames lost {lost}; ok={v.ok}"
+            )
         print("  (command -> feedback includes one control period: the echo rides on the next SYNC's answer)")
 
 

@@ -34,8 +34,9 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=512)
     args = ap.parse_args()
     raw = tomllib.loads(SCENARIO.read_text())
-    spec = SweepSpec(grid=(parse_grid(f"controller.Tt=0.05:5:{args.points}:log"),
-                           parse_grid(f"scenario.duration={args.duration}")))
+    spec = SweepSpec(
+        grid=(parse_grid(f"controller.Tt=0.05:5:{args.points}:log"), parse_grid(f"scenario.duration={args.duration}"))
+    )
     points = spec.points()
     scenarios = [point_scenario(raw, VARIANT, p, str(SCENARIO)) for p in points[: args.batch]]
     cycles = scenarios[0].cycles
@@ -44,8 +45,7 @@ def main() -> None:
 
     def row(name: str, n: int, wall: float, base: float | None) -> float:
         rate = n * cycles / wall
-        print(f"{name:<34}{n:>8}{wall:>9.2f}{rate:>14.3g}{'' if base is None else f'{rate / base:>10.1f}'}",
-              flush=True)
+        print(f"{name:<34}{n:>8}{wall:>9.2f}{rate:>14.3g}{'' if base is None else f'{rate / base:>10.1f}'}", flush=True)
         return rate
 
     run_offline(scenarios[0])  # warm-up: imports, codec compilation, first allocations
@@ -57,8 +57,10 @@ def main() -> None:
     t0 = time.perf_counter()
     run_batch(scenarios).metrics()
     row("batched, one batch (1 core)", len(scenarios), time.perf_counter() - t0, scalar)
-    tasks = [Task(raw, str(SCENARIO), VARIANT, a, tuple(points[a:a + args.batch]))
-             for a in range(0, len(points), args.batch)]
+    tasks = [
+        Task(raw, str(SCENARIO), VARIANT, a, tuple(points[a : a + args.batch]))
+        for a in range(0, len(points), args.batch)
+    ]
     for engine, workers in (("local", 1), ("local", args.workers), ("dask", args.workers)):
         t0 = time.perf_counter()
         try:

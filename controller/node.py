@@ -17,8 +17,19 @@ from hil.log.trace import Trace
 from hil.scenario import Scenario
 from hil.wire.profile import Feedback
 
-CONTROLLER_COLUMNS = ("t", "reference", "position", "velocity", "command", "applied", "saturated",
-                      "drive_state", "fault_watchdog", "rejected", "clamped")
+CONTROLLER_COLUMNS = (
+    "t",
+    "reference",
+    "position",
+    "velocity",
+    "command",
+    "applied",
+    "saturated",
+    "drive_state",
+    "fault_watchdog",
+    "rejected",
+    "clamped",
+)
 
 
 class ControlError(RuntimeError):
@@ -33,15 +44,23 @@ class ControllerNode:
         self.law = build_law(Section(scn.controller, "controller"), scn.dt)
         self.reference = build_reference(Section(scn.reference, "reference"))
         self.signal_names = tuple(self.law.signals())
-        self.trace = Trace(CONTROLLER_COLUMNS + tuple(f"law_{n}" for n in self.signal_names),
-                           capacity=scn.cycles + 1, limit=scn.cycles + 1)
+        self.trace = Trace(
+            CONTROLLER_COLUMNS + tuple(f"law_{n}" for n in self.signal_names),
+            capacity=scn.cycles + 1,
+            limit=scn.cycles + 1,
+        )
         self.torque_lo, self.torque_hi = torque_range
         self.clamped = 0
 
     def measurement(self, cycle: int, fb: Feedback) -> Measurement:
         applied = math.nan if fb.applied_torque is None else fb.applied_torque
-        return Measurement(t=cycle * self.dt, position=fb.position, velocity=fb.velocity,
-                           applied_torque=applied, saturated=bool(fb.saturated))
+        return Measurement(
+            t=cycle * self.dt,
+            position=fb.position,
+            velocity=fb.velocity,
+            applied_torque=applied,
+            saturated=bool(fb.saturated),
+        )
 
     def compute(self, cycle: int, fb: Feedback) -> float:
         """The torque command for this cycle (within the wire's range); records the cycle's row."""
@@ -49,20 +68,29 @@ class ControllerNode:
         ref = self.reference(meas.t)
         u = self.law.update(ref, meas)
         if not math.isfinite(u):
-            raise ControlError(f"controller.law {self.scn.controller.get('law')!r} returned {u!r} "
-                               f"at cycle {cycle} (t = {meas.t:g} s); not sent to the drive")
+            raise ControlError(
+                f"controller.law {self.scn.controller.get('law')!r} returned {u!r} "
+                f"at cycle {cycle} (t = {meas.t:g} s); not sent to the drive"
+            )
         # the wire cannot carry more than the DBC range: clamp and count rather than fail mid-run
         if u > self.torque_hi:
             u, self.clamped = self.torque_hi, self.clamped + 1
         elif u < self.torque_lo:
             u, self.clamped = self.torque_lo, self.clamped + 1
         nan = math.nan
-        row = {"t": meas.t, "reference": ref, "position": meas.position, "velocity": meas.velocity,
-               "command": u, "applied": meas.applied_torque,
-               "saturated": nan if fb.saturated is None else float(fb.saturated),
-               "drive_state": float(fb.state), "fault_watchdog": float("watchdog" in fb.faults),
-               "rejected": nan if fb.rejected_frames is None else float(fb.rejected_frames),
-               "clamped": float(self.clamped)}
+        row = {
+            "t": meas.t,
+            "reference": ref,
+            "position": meas.position,
+            "velocity": meas.velocity,
+            "command": u,
+            "applied": meas.applied_torque,
+            "saturated": nan if fb.saturated is None else float(fb.saturated),
+            "drive_state": float(fb.state),
+            "fault_watchdog": float("watchdog" in fb.faults),
+            "rejected": nan if fb.rejected_frames is None else float(fb.rejected_frames),
+            "clamped": float(self.clamped),
+        }
         for name, value in self.law.signals().items():
             if name in self.signal_names:  # a law may only report its signals from the first sample
                 row[f"law_{name}"] = value

@@ -48,9 +48,13 @@ class _ControllerRun:
         blueprint = None
         if opts.send_blueprint:
             friction_state = ()  # the plant's state names are not known here; friction force is
-            blueprint = rig_blueprint(opts.blueprint_variants or [opts.prefix],
-                                      blueprint_groups(self.node.signal_names, friction_state, realtime),
-                                      scn.name, scn.metrics.signal, scn.duration)
+            blueprint = rig_blueprint(
+                opts.blueprint_variants or [opts.prefix],
+                blueprint_groups(self.node.signal_names, friction_state, realtime),
+                scn.name,
+                scn.metrics.signal,
+                scn.duration,
+            )
         self.rec = make_recorder("controller", opts, self.groups, scn.dt, blueprint=blueprint)
         try:
             self.bus = open_node_bus(opts, self.master.can_filters())
@@ -62,12 +66,24 @@ class _ControllerRun:
         self.exit_reason = "running"
         self.priority = "SCHED_OTHER"
         rt = scn.realtime
-        clock = (WallClock(scn.dt, rt.start_delay, rt.spin_us if rt.wait == "hybrid" else 0.0) if realtime
-                 else LockstepClock())
+        clock = (
+            WallClock(scn.dt, rt.start_delay, rt.spin_us if rt.wait == "hybrid" else 0.0)
+            if realtime
+            else LockstepClock()
+        )
         self.loop = MasterLoop(
-            self.master, self.node.compute, self.link, clock, cycles=scn.cycles,
-            startup_timeout=opts.startup_timeout, liveness_timeout=opts.liveness_timeout, bus_name=opts.bus,
-            event=self.rec.event, on_cycle=self.log_cycle, on_ready=self.started, timing=self.timing,
+            self.master,
+            self.node.compute,
+            self.link,
+            clock,
+            cycles=scn.cycles,
+            startup_timeout=opts.startup_timeout,
+            liveness_timeout=opts.liveness_timeout,
+            bus_name=opts.bus,
+            event=self.rec.event,
+            on_cycle=self.log_cycle,
+            on_ready=self.started,
+            timing=self.timing,
         )
 
     def log_cycle(self, k: int) -> None:
@@ -76,8 +92,7 @@ class _ControllerRun:
 
     def started(self) -> None:
         if self.opts.mode == "realtime":
-            self.rec.event(f"drive found: realtime run at {self.scn.rate_hz:g} Hz starts ({self.priority})",
-                           "INFO", 0)
+            self.rec.event(f"drive found: realtime run at {self.scn.rate_hz:g} Hz starts ({self.priority})", "INFO", 0)
         else:
             self.rec.event("drive found: lockstep run starts", "INFO", 0)
 
@@ -108,29 +123,42 @@ class _ControllerRun:
             timing = {key: percentiles(tr.column(key)) for key in ("wake_late_us", "rtt_us", "cmd_to_fb_us")}
         loop = self.loop
         return {
-            "role": "controller", "mode": self.opts.mode, "bus": self.opts.bus, "profile": self.opts.profile,
-            "exit": self.exit_reason, "cycles_planned": self.scn.cycles, "cycles_done": loop.cycles_done,
-            "overruns": loop.overruns, "periods_reopened": loop.retries,
-            "stale_frames": self.master.stale_frames, "clamped": self.node.clamped,
-            "drive_faults": loop.drive_faults, "priority": self.priority, "timing": timing,
-            "ignored_frames": self.link.census.as_dict(), "bus_counters": bus_counters(self.bus),
+            "role": "controller",
+            "mode": self.opts.mode,
+            "bus": self.opts.bus,
+            "profile": self.opts.profile,
+            "exit": self.exit_reason,
+            "cycles_planned": self.scn.cycles,
+            "cycles_done": loop.cycles_done,
+            "overruns": loop.overruns,
+            "periods_reopened": loop.retries,
+            "stale_frames": self.master.stale_frames,
+            "clamped": self.node.clamped,
+            "drive_faults": loop.drive_faults,
+            "priority": self.priority,
+            "timing": timing,
+            "ignored_frames": self.link.census.as_dict(),
+            "bus_counters": bus_counters(self.bus),
         }
 
     def close(self) -> None:
         """Every step on its own: one that fails must not cost the others (the drive's stop first)."""
-        run_all((
-            self.stop_drive,
-            lambda: self.node.trace.save(self.opts.out_dir / "controller.npz"),
-            lambda: self.timing.save(self.opts.out_dir / "timing.npz"),
-            lambda: write_result(self.opts, "controller", self.result()),
-            lambda: self.rec.event(f"controller exits: {self.exit_reason}", "INFO", self.loop.cycles_done),
-            self.rec.close,
-            self.link.close,
-            self.bus.shutdown,
-        ))
+        run_all(
+            (
+                self.stop_drive,
+                lambda: self.node.trace.save(self.opts.out_dir / "controller.npz"),
+                lambda: self.timing.save(self.opts.out_dir / "timing.npz"),
+                lambda: write_result(self.opts, "controller", self.result()),
+                lambda: self.rec.event(f"controller exits: {self.exit_reason}", "INFO", self.loop.cycles_done),
+                self.rec.close,
+                self.link.close,
+                self.bus.shutdown,
+            )
+        )
 
 
 def run_controller(scn: Scenario, opts: NodeOptions) -> int:
     """Run the scenario's control law for its duration; 0 on a clean end."""
-    return run_node("controller", opts, lambda: _ControllerRun(scn, opts),
-                    expected=(DriveSilent, BusBusy, DriveFault, ControlError))
+    return run_node(
+        "controller", opts, lambda: _ControllerRun(scn, opts), expected=(DriveSilent, BusBusy, DriveFault, ControlError)
+    )

@@ -61,16 +61,24 @@ def ramp(
 
 
 @checks_arguments
-def sine(amplitude: Level = 1.0, omega: Omega = 1.0, offset: Level = 0.0,
-         phase: Annotated[float, number("rad", "phase at t = 0")] = 0.0) -> Reference:
+def sine(
+    amplitude: Level = 1.0,
+    omega: Omega = 1.0,
+    offset: Level = 0.0,
+    phase: Annotated[float, number("rad", "phase at t = 0")] = 0.0,
+) -> Reference:
     sin = math.sin
     return lambda t: offset + amplitude * sin(omega * t + phase)
 
 
 @checks_arguments
-def square(amplitude: Level = 1.0, omega: Omega = 1.0, offset: Level = 0.0,
-           duty: Annotated[float, number("-", "fraction of each period at offset + amplitude")] = 0.5,
-           t0: Time = 0.0) -> Reference:
+def square(
+    amplitude: Level = 1.0,
+    omega: Omega = 1.0,
+    offset: Level = 0.0,
+    duty: Annotated[float, number("-", "fraction of each period at offset + amplitude")] = 0.5,
+    t0: Time = 0.0,
+) -> Reference:
     if not 0.0 < duty < 1.0:
         raise ValueError(f"duty: must be in (0, 1), got {duty!r}")
     if not omega > 0:

@@ -49,8 +49,9 @@ def settling_time(t: np.ndarray, ref: np.ndarray, y: np.ndarray, band: float) ->
     return np.where(step == 0, math.nan, out)
 
 
-def limit_cycle(t: np.ndarray, x: np.ndarray, window: float,
-                min_amplitude: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def limit_cycle(
+    t: np.ndarray, x: np.ndarray, window: float, min_amplitude: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """hil.metrics.limit_cycle per column: detrend by a straight line over the window, half the
     peak-to-peak as amplitude, the mean spacing of upward zero crossings as period."""
     n = x.shape[1]
@@ -90,10 +91,18 @@ def reversal_error(t: np.ndarray, ref: np.ndarray, e: np.ndarray, signal: str) -
     return out
 
 
-def summarize_batch(controller: Mapping[str, np.ndarray], plant: Mapping[str, np.ndarray], *,
-                    signal: str = "position", settle_band: float = 0.02, steady_window: float = 0.25,
-                    stuck_velocity: float = 1e-6, torque_limit: np.ndarray | float = math.inf,
-                    resolution: np.ndarray | float = 1e-6, breakaway_velocity: float = 1e-3) -> dict[str, np.ndarray]:
+def summarize_batch(
+    controller: Mapping[str, np.ndarray],
+    plant: Mapping[str, np.ndarray],
+    *,
+    signal: str = "position",
+    settle_band: float = 0.02,
+    steady_window: float = 0.25,
+    stuck_velocity: float = 1e-6,
+    torque_limit: np.ndarray | float = math.inf,
+    resolution: np.ndarray | float = 1e-6,
+    breakaway_velocity: float = 1e-3,
+) -> dict[str, np.ndarray]:
     """``summarize`` for N runs: columns are (cycles, N) arrays, ``t`` of both traces is (cycles,).
     The traces must be complete (no missing rows), as an offline run's are."""
     t, ref, y = controller["t"], controller["reference"], controller[signal]
@@ -137,15 +146,17 @@ def summarize_batch(controller: Mapping[str, np.ndarray], plant: Mapping[str, np
     out["windup_area"] = np.maximum.reduce(areas)
     out["friction_peak"] = np.nanmax(np.abs(plant["friction"]), axis=0)
     moving = _first_true(np.abs(plant["v"]) > breakaway_velocity)
-    out["breakaway_force"] = np.where(moving >= 0, np.abs(plant["f_ext"][np.maximum(moving, 0), np.arange(n)]),
-                                      math.nan)
+    out["breakaway_force"] = np.where(
+        moving >= 0, np.abs(plant["f_ext"][np.maximum(moving, 0), np.arange(n)]), math.nan
+    )
     out["x_max"] = np.nanmax(np.abs(plant["x"]), axis=0)
     out.update(steady_figures(controller, plant, steady_window))
     return out
 
 
-def steady_figures(controller: Mapping[str, np.ndarray], plant: Mapping[str, np.ndarray],
-                   window: float) -> dict[str, np.ndarray]:
+def steady_figures(
+    controller: Mapping[str, np.ndarray], plant: Mapping[str, np.ndarray], window: float
+) -> dict[str, np.ndarray]:
     """hil.metrics.steady_figures per column: error r - x on the true position and the integrator's
     mean and spread over the last ``window`` fraction of the run."""
     x, ref = plant["x"], controller["reference"]
@@ -153,9 +164,12 @@ def steady_figures(controller: Mapping[str, np.ndarray], plant: Mapping[str, np.
     start = int(n * (1 - window))
     e = (ref[:n] - x[:n])[start:]
     nan = np.full(x.shape[1], math.nan)
-    out = {"steady_error": e.mean(axis=0) if len(e) else nan,
-           "steady_rms_error": np.sqrt(np.mean(e * e, axis=0)) if len(e) else nan,
-           "integrator_mean": nan, "integrator_std": nan}
+    out = {
+        "steady_error": e.mean(axis=0) if len(e) else nan,
+        "steady_rms_error": np.sqrt(np.mean(e * e, axis=0)) if len(e) else nan,
+        "integrator_mean": nan,
+        "integrator_std": nan,
+    }
     for key in INTEGRATOR_COLUMNS:
         if key in controller:
             i = controller[key][start:n]

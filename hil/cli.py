@@ -62,9 +62,12 @@ def _common_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--node", type=int, help="the drive's node id on the bus (default: the profile's)")
     p.add_argument("--dbc", type=Path, help="DBC of the drive protocol (default: the profile's own)")
     p.add_argument("--duration", type=float, help="override the scenario's duration [s]")
-    p.add_argument("--faults", metavar="SPEC",
-                   help="inject bus faults, e.g. drop=0.01,delay=2ms,jitter=1ms,duplicate=0.001,corrupt=0.001,"
-                   "burst=5@0.0005,busoff=3s@20s,seed=7 (see hil/bus/faults.py; seeded, reproducible)")
+    p.add_argument(
+        "--faults",
+        metavar="SPEC",
+        help="inject bus faults, e.g. drop=0.01,delay=2ms,jitter=1ms,duplicate=0.001,corrupt=0.001,"
+        "burst=5@0.0005,busoff=3s@20s,seed=7 (see hil/bus/faults.py; seeded, reproducible)",
+    )
     p.add_argument("--faults-seed-offset", type=int, default=0, help=argparse.SUPPRESS)
     add_rerun_argument(p)
 
@@ -72,49 +75,73 @@ def _common_run_args(p: argparse.ArgumentParser) -> None:
 def _node_args(p: argparse.ArgumentParser) -> None:
     _common_run_args(p)
     p.add_argument("--variant", help="which variant of the scenario (default: the first)")
-    p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep",
-                   help="lockstep: time advances by SYNC, as in `hil run`; realtime: the wall clock; both "
-                   "sides must use the same")
+    p.add_argument(
+        "--mode",
+        choices=["lockstep", "realtime"],
+        default="lockstep",
+        help="lockstep: time advances by SYNC, as in `hil run`; realtime: the wall clock; both sides must use the same",
+    )
     p.add_argument("--out", type=Path, help="folder for trace, recording and result (default: runs/...)")
     p.add_argument("--recording-id", help="Rerun recording id shared with the other process")
     p.add_argument("--prefix", help="entity path prefix in the recording (default: the variant name)")
     p.add_argument("--startup-timeout", type=float, default=20.0, help="s to wait for the other side")
-    p.add_argument("--liveness-timeout", type=float, default=2.0,
-                   help="s of silence after which the other side counts as gone")
+    p.add_argument(
+        "--liveness-timeout", type=float, default=2.0, help="s of silence after which the other side counts as gone"
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
-        prog="hil", description="canhil: CAN-bus HIL rig for servo axes with friction (emulated drive + "
+        prog="hil",
+        description="canhil: CAN-bus HIL rig for servo axes with friction (emulated drive + "
         "controller over python-can, DBC frames, Rerun logging).",
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_SubcommandParser)
 
-    p = sub.add_parser("run", help="run a scenario (all its variants) and print the comparison table",
-                       description="Run every variant of a scenario: offline in this process, or as two "
-                       "processes (hil plant + hil controller) over a CAN bus in lockstep or realtime. "
-                       "Writes OUT/summary.json, OUT/recording.rrd (unless --rerun off) and, on a bus, "
-                       "OUT/bus.log (candump -l; unless --no-bus-log).")
+    p = sub.add_parser(
+        "run",
+        help="run a scenario (all its variants) and print the comparison table",
+        description="Run every variant of a scenario: offline in this process, or as two "
+        "processes (hil plant + hil controller) over a CAN bus in lockstep or realtime. "
+        "Writes OUT/summary.json, OUT/recording.rrd (unless --rerun off) and, on a bus, "
+        "OUT/bus.log (candump -l; unless --no-bus-log).",
+    )
     _common_run_args(p)
-    p.add_argument("--mode", choices=["offline", "lockstep", "realtime"], default="lockstep",
-                   help="offline: no bus; lockstep: bus, time advances by SYNC (deterministic); "
-                   "realtime: bus, wall clock (default: lockstep)")
+    p.add_argument(
+        "--mode",
+        choices=["offline", "lockstep", "realtime"],
+        default="lockstep",
+        help="offline: no bus; lockstep: bus, time advances by SYNC (deterministic); "
+        "realtime: bus, wall clock (default: lockstep)",
+    )
     p.add_argument("--variant", action="append", help="run only this variant (repeatable)")
     p.add_argument("--out", type=Path, help="run folder (default: runs/SCENARIO-MODE-TIME)")
     p.add_argument("--no-bus-log", action="store_true", help="do not write OUT/bus.log")
-    p.add_argument("--rt-priority", type=int, default=0,
-                   help="try SCHED_FIFO with this priority for the controller (needs privileges)")
+    p.add_argument(
+        "--rt-priority",
+        type=int,
+        default=0,
+        help="try SCHED_FIFO with this priority for the controller (needs privileges)",
+    )
     p.set_defaults(func=cmd_run)
 
-    p = sub.add_parser("plant", help="run the emulated drive alone on a bus",
-                       description="The plant emulator (drive + mechanics + friction) as one process. "
-                       "It answers SYNC from any controller speaking the DBC protocol.")
+    p = sub.add_parser(
+        "plant",
+        help="run the emulated drive alone on a bus",
+        description="The plant emulator (drive + mechanics + friction) as one process. "
+        "It answers SYNC from any controller speaking the DBC protocol.",
+    )
     _node_args(p)
     p.set_defaults(func=cmd_node, role="plant")
 
-    p = sub.add_parser("controller", help="run the controller alone (against an emulator or a real drive)",
-                       description="The controller as one process: SYNC master, control law, torque "
-                       "commands. Point --bus at a real CAN interface to drive real hardware.")
+    p = sub.add_parser(
+        "controller",
+        help="run the controller alone (against an emulator or a real drive)",
+        description="The controller as one process: SYNC master, control law, torque "
+        "commands. Point --bus at a real CAN interface to drive real hardware.",
+    )
     _node_args(p)
     p.add_argument("--send-blueprint", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--blueprint-variants", default="", help=argparse.SUPPRESS)
@@ -132,12 +159,17 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("profiles", help="list the registered drive profiles, one line each")
     p.set_defaults(func=cmd_profiles)
 
-    p = sub.add_parser("compare", help="finished runs side by side: one table, a row per run and variant",
-                       description="Put finished runs side by side (their summary.json). A folder without "
-                       "one (a failed or empty run) gets a row that says so.", formatter_class=DEFAULTS)
+    p = sub.add_parser(
+        "compare",
+        help="finished runs side by side: one table, a row per run and variant",
+        description="Put finished runs side by side (their summary.json). A folder without "
+        "one (a failed or empty run) gets a row that says so.",
+        formatter_class=DEFAULTS,
+    )
     p.add_argument("runs", type=Path, nargs="+", help="run folders or their summary.json")
-    p.add_argument("--check", action="store_true",
-                   help="exit 1 when a run failed, is empty or has a variant that is not ok")
+    p.add_argument(
+        "--check", action="store_true", help="exit 1 when a run failed, is empty or has a variant that is not ok"
+    )
     p.set_defaults(func=cmd_compare)
 
     from hil.run.sweep import command as sweep_command
@@ -145,11 +177,13 @@ def build_parser() -> argparse.ArgumentParser:
     sweep_command.add_parser(sub)
     try:
         from hil.vcan import cli as cli_vcan
+
         cli_vcan.register(sub)
     except ImportError:  # pragma: no cover - the vcan tool is optional at import time
         pass
     try:
         from hil.log import replay
+
         replay.register(sub)
     except ImportError:  # pragma: no cover
         pass
@@ -170,10 +204,21 @@ def cmd_run(args: argparse.Namespace) -> int:
     from hil.run.runner import RunRequest, format_table, run
 
     install_stop_handlers()  # SIGTERM stops the children and keeps the results, like Ctrl-C
-    req = RunRequest(scenario=args.scenario, mode=args.mode, bus=args.bus, variants=args.variant,
-                     out_dir=args.out, rerun=args.rerun, dbc=args.dbc, profile=args.profile, node=args.node,
-                     bus_log=not args.no_bus_log,
-                     rt_priority=args.rt_priority, duration=args.duration, faults=args.faults)
+    req = RunRequest(
+        scenario=args.scenario,
+        mode=args.mode,
+        bus=args.bus,
+        variants=args.variant,
+        out_dir=args.out,
+        rerun=args.rerun,
+        dbc=args.dbc,
+        profile=args.profile,
+        node=args.node,
+        bus_log=not args.no_bus_log,
+        rt_priority=args.rt_priority,
+        duration=args.duration,
+        faults=args.faults,
+    )
     result = run(req)
     print()
     print(format_table(result))
@@ -220,13 +265,19 @@ def cmd_node(args: argparse.Namespace) -> int:
         bus, reason = default_bus_spec()
         print(f"bus: {bus} ({reason})", flush=True)
     opts = NodeOptions(
-        mode=args.mode, bus=bus,
+        mode=args.mode,
+        bus=bus,
         out_dir=args.out or default_out_dir(f"{scn.name}-{args.role}", args.mode),
-        recording_id=args.recording_id or new_recording_id(), rerun=args.rerun,
-        prefix=args.prefix if args.prefix is not None else slug(scn.variant), dbc=args.dbc,
-        profile=args.profile, node=args.node,
-        startup_timeout=args.startup_timeout, liveness_timeout=args.liveness_timeout,
-        faults=args.faults, faults_seed_offset=args.faults_seed_offset,
+        recording_id=args.recording_id or new_recording_id(),
+        rerun=args.rerun,
+        prefix=args.prefix if args.prefix is not None else slug(scn.variant),
+        dbc=args.dbc,
+        profile=args.profile,
+        node=args.node,
+        startup_timeout=args.startup_timeout,
+        liveness_timeout=args.liveness_timeout,
+        faults=args.faults,
+        faults_seed_offset=args.faults_seed_offset,
     )
     if opts.faults:
         from hil.bus.faults import FaultSpec

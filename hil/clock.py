@@ -69,8 +69,12 @@ def percentiles(values: list[float] | np.ndarray) -> dict[str, float]:
     a = a[np.isfinite(a)]
     if not a.size:
         return {"p50": float("nan"), "p99": float("nan"), "max": float("nan"), "n": 0}
-    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
-            "max": float(a.max()), "n": int(a.size)}
+    return {
+        "p50": float(np.percentile(a, 50)),
+        "p99": float(np.percentile(a, 99)),
+        "max": float(a.max()),
+        "n": int(a.size),
+    }
 
 
 class PeriodicClock:

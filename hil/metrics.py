@@ -60,8 +60,7 @@ def time_fraction(flag: np.ndarray) -> float:
 MIN_FULL_CYCLES = 2  # a limit-cycle period is only reported from at least this many full cycles
 
 
-def limit_cycle(t: np.ndarray, x: np.ndarray, window: float = 0.25,
-                min_amplitude: float = 1e-6) -> tuple[float, float]:
+def limit_cycle(t: np.ndarray, x: np.ndarray, window: float = 0.25, min_amplitude: float = 1e-6) -> tuple[float, float]:
     """(amplitude, period) of a sustained oscillation over the last ``window`` fraction of the run.
 
     x is detrended by a straight line first, so a stick-slip staircase (a mass dragged along by a
@@ -111,8 +110,9 @@ def reversal_times(t: np.ndarray, ref: np.ndarray, signal: str = "position") -> 
     return t[flips]
 
 
-def reversal_error(t: np.ndarray, ref: np.ndarray, y: np.ndarray, signal: str = "position",
-                   window: float | None = None) -> float:
+def reversal_error(
+    t: np.ndarray, ref: np.ndarray, y: np.ndarray, signal: str = "position", window: float | None = None
+) -> float:
     """Worst |r - y| within ``window`` seconds after a reversal (friction holds the axis while the
     reference has already turned). Default window: a quarter of the shortest spacing between
     reversals (an eighth of the run with only one). NaN without reversals."""
@@ -176,8 +176,9 @@ def windup_area(controller: dict[str, np.ndarray], plant: dict[str, np.ndarray])
     return float(max(areas)) if areas else math.nan
 
 
-def steady_figures(controller: dict[str, np.ndarray], plant: dict[str, np.ndarray],
-                   window: float) -> tuple[float, float, float, float]:
+def steady_figures(
+    controller: dict[str, np.ndarray], plant: dict[str, np.ndarray], window: float
+) -> tuple[float, float, float, float]:
     """(mean error r - x, RMS error, mean integrator, std of the integrator) over the last ``window`` fraction of
     the run, on the emulator's true position (not the noisy measurement): where the loop really sits
     once the transient is over, and where its integrator rests."""
@@ -206,10 +207,19 @@ def _abs_max(a: np.ndarray | None) -> float:
     return float(a.max()) if a.size else math.nan
 
 
-def summarize(controller: dict[str, np.ndarray], plant: dict[str, np.ndarray], *, signal: str = "position",
-              settle_band: float = 0.02, steady_window: float = 0.25, stuck_velocity: float = 1e-6,
-              torque_limit: float = math.inf, resolution: float = 1e-6,
-              reversal_window: float | None = None, breakaway_velocity: float = 1e-3) -> dict[str, float]:
+def summarize(
+    controller: dict[str, np.ndarray],
+    plant: dict[str, np.ndarray],
+    *,
+    signal: str = "position",
+    settle_band: float = 0.02,
+    steady_window: float = 0.25,
+    stuck_velocity: float = 1e-6,
+    torque_limit: float = math.inf,
+    resolution: float = 1e-6,
+    reversal_window: float | None = None,
+    breakaway_velocity: float = 1e-3,
+) -> dict[str, float]:
     """The figures of one variant from the controller trace (what the bus carried) and the plant
     trace (the emulator's truth)."""
     rows = np.isfinite(controller["t"]) & np.isfinite(controller[signal])  # realtime overruns leave holes
@@ -220,15 +230,21 @@ def summarize(controller: dict[str, np.ndarray], plant: dict[str, np.ndarray], *
     # saturated: the drive limited the command, or the command sat at the limit (a controller with
     # its own actuator model never asks for more than the limit, but is just as saturated)
     applied = plant.get("applied", np.zeros(0))
-    sat = np.where(np.isfinite(applied), (plant.get("saturated", np.zeros_like(applied)) > 0)
-                   | (np.abs(applied) >= torque_limit * (1 - 1e-9)), np.nan)
+    sat = np.where(
+        np.isfinite(applied),
+        (plant.get("saturated", np.zeros_like(applied)) > 0) | (np.abs(applied) >= torque_limit * (1 - 1e-9)),
+        np.nan,
+    )
     v_true = plant["v"][np.isfinite(plant["v"])] if "v" in plant else np.zeros(0)
     # the limit cycle of the controlled quantity, in the emulator's truth
     truth = plant.get("x" if signal == "position" else "v", np.zeros(0))
     pt = plant["t"] if "t" in plant else np.zeros(0)
     ok = np.isfinite(truth) & np.isfinite(pt)
-    amp, period = (limit_cycle(pt[ok], truth[ok], steady_window, min_amplitude=2 * resolution)
-                   if ok.sum() > 4 else (math.nan, math.nan))
+    amp, period = (
+        limit_cycle(pt[ok], truth[ok], steady_window, min_amplitude=2 * resolution)
+        if ok.sum() > 4
+        else (math.nan, math.nan)
+    )
     rms, emax = tracking_errors(ref, y)
     steady_error, steady_rms, integrator_mean, integrator_std = steady_figures(controller, plant, steady_window)
     return {
@@ -283,10 +299,25 @@ METRICS: dict[str, tuple[str, float]] = {
     "integrator_std": ("I std", 1.0),
 }
 
-STEP_COLUMNS = ("overshoot_pct", "settling_s", "iae", "final_error", "saturated_frac", "stuck_frac",
-                "limit_cycle_amp", "limit_cycle_period_s")
-TRACKING_COLUMNS = ("rms_error", "max_error", "reversal_error", "saturated_frac", "stuck_frac",
-                    "limit_cycle_amp", "limit_cycle_period_s")
+STEP_COLUMNS = (
+    "overshoot_pct",
+    "settling_s",
+    "iae",
+    "final_error",
+    "saturated_frac",
+    "stuck_frac",
+    "limit_cycle_amp",
+    "limit_cycle_period_s",
+)
+TRACKING_COLUMNS = (
+    "rms_error",
+    "max_error",
+    "reversal_error",
+    "saturated_frac",
+    "stuck_frac",
+    "limit_cycle_amp",
+    "limit_cycle_period_s",
+)
 
 
 def format_figure(x) -> str:

@@ -36,8 +36,18 @@ from plant_emulator.drive import DriveParams
 from plant_emulator.mechanics import MechanicsParams
 from plant_emulator.params import check_fields, param
 
-_TOP_LEVEL = ("scenario", "plant", "drive", "controller", "reference", "metrics", "realtime", "identify",
-              "profile", "variant")
+_TOP_LEVEL = (
+    "scenario",
+    "plant",
+    "drive",
+    "controller",
+    "reference",
+    "metrics",
+    "realtime",
+    "identify",
+    "profile",
+    "variant",
+)
 _VARIANT_NAME = re.compile(r"^[A-Za-z0-9_.=+\- ]{1,64}$")
 # Traces are preallocated per cycle (a few hundred bytes each, in both processes): beyond this a run
 # would ask for gigabytes and die with MemoryError after the checks said "ok". Two hours at 500 Hz.
@@ -47,12 +57,11 @@ MAX_CYCLES = 3_600_000
 
 @dataclass(frozen=True)
 class RealtimeConfig:
-    wait: str = param("sleep", "-", "'sleep': clock_nanosleep only; 'hybrid': sleep, then spin the rest",
-                      ("sleep", "hybrid"))
-    spin_us: float = param(200.0, "us", "how long before a deadline the hybrid wait starts spinning",
-                           ge=0, le=5000)
-    start_delay: float = param(0.2, "s", "between the handshake and cycle 0 (lets both sides settle)",
-                               ge=0, le=10)
+    wait: str = param(
+        "sleep", "-", "'sleep': clock_nanosleep only; 'hybrid': sleep, then spin the rest", ("sleep", "hybrid")
+    )
+    spin_us: float = param(200.0, "us", "how long before a deadline the hybrid wait starts spinning", ge=0, le=5000)
+    start_delay: float = param(0.2, "s", "between the handshake and cycle 0 (lets both sides settle)", ge=0, le=10)
 
     def __post_init__(self) -> None:
         check_fields(self, owner="realtime")
@@ -60,15 +69,14 @@ class RealtimeConfig:
 
 @dataclass(frozen=True)
 class MetricsConfig:
-    signal: str = param("position", "-", "which measured signal the step metrics are computed on",
-                        ("position", "velocity"))
+    signal: str = param(
+        "position", "-", "which measured signal the step metrics are computed on", ("position", "velocity")
+    )
     settle_band: float = param(0.02, "-", "settling band, relative to the step size", gt=0, le=1)
-    steady_window: float = param(0.25, "-", "fraction of the run (at the end) used for limit-cycle figures",
-                                 gt=0, le=1)
+    steady_window: float = param(0.25, "-", "fraction of the run (at the end) used for limit-cycle figures", gt=0, le=1)
     #: figures printed in the comparison table (default: by reference kind); read by _table_columns
     table: tuple[str, ...] = ()
-    rest_velocity: float = param(1e-6, "m/s", "|v| below this counts as at rest (LuGre creeps: ~1e-4 there)",
-                                 gt=0)
+    rest_velocity: float = param(1e-6, "m/s", "|v| below this counts as at rest (LuGre creeps: ~1e-4 there)", gt=0)
 
     def __post_init__(self) -> None:
         check_fields(self, owner="metrics")
@@ -94,7 +102,7 @@ class Scenario:
     realtime: RealtimeConfig
     source: Path | None = None
     raw: dict[str, Any] = field(default_factory=dict, repr=False)
-    noise: dict[str, Any] = field(default_factory=dict)        #: [plant.noise]
+    noise: dict[str, Any] = field(default_factory=dict)  #: [plant.noise]
     disturbance: dict[str, Any] = field(default_factory=dict)  #: [plant.disturbance]
 
     @property
@@ -120,8 +128,10 @@ class Scenario:
         # here, not only in the file reader: ``--duration`` replaces the duration after loading
         cycles = self.duration * self.rate_hz
         if not cycles <= MAX_CYCLES:
-            raise ConfigError(f"scenario.duration: {self.duration!r} s at {self.rate_hz:g} Hz is {cycles:.3g} "
-                              f"cycles, more than {MAX_CYCLES:,} (the traces are kept in memory)")
+            raise ConfigError(
+                f"scenario.duration: {self.duration!r} s at {self.rate_hz:g} Hz is {cycles:.3g} "
+                f"cycles, more than {MAX_CYCLES:,} (the traces are kept in memory)"
+            )
 
 
 def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
@@ -148,12 +158,15 @@ def _variant_tables(raw: dict[str, Any], where: str) -> list[tuple[str, str, dic
         # unknown keys first: a misspelled "name" is a typo, not a missing name
         unknown = sorted(set(v) - set(_TOP_LEVEL) - {"variant", "name", "description"})
         if unknown:
-            raise ConfigError(f"{where}: unknown key(s) in {key}: {', '.join(unknown)}"
-                              + ("" if "name" in v else " (and no name = \"...\")"))
+            raise ConfigError(
+                f"{where}: unknown key(s) in {key}: {', '.join(unknown)}"
+                + ("" if "name" in v else ' (and no name = "...")')
+            )
         name = v.pop("name", None)
         if not isinstance(name, str) or not _VARIANT_NAME.match(name):
-            raise ConfigError(f"{where}: {key}.name: expected 1-64 characters of letters, digits, "
-                              f"space and _.=+-, got {name!r}")
+            raise ConfigError(
+                f"{where}: {key}.name: expected 1-64 characters of letters, digits, space and _.=+-, got {name!r}"
+            )
         if name in seen:
             raise ConfigError(f"{where}: {key}.name: duplicate variant name {name!r}")
         seen.add(name)
@@ -179,9 +192,11 @@ def _build(raw: dict[str, Any], variant: str, vdesc: str, source: Path | None) -
     spring = p.section("spring")
     # [plant.spring] stiffness, anchor_position, anchor_velocity are MechanicsParams' spring fields
     # [plant.spring] holds three of MechanicsParams' fields (stiffness is its spring_stiffness)
-    spring_kwargs = {"spring_stiffness": spring.arg(MechanicsParams, "spring_stiffness", key="stiffness"),
-                     "anchor_position": spring.arg(MechanicsParams, "anchor_position"),
-                     "anchor_velocity": spring.arg(MechanicsParams, "anchor_velocity")}
+    spring_kwargs = {
+        "spring_stiffness": spring.arg(MechanicsParams, "spring_stiffness", key="stiffness"),
+        "anchor_position": spring.arg(MechanicsParams, "anchor_position"),
+        "anchor_velocity": spring.arg(MechanicsParams, "anchor_velocity"),
+    }
     spring.done()
     mechanics = p.build(MechanicsParams, **spring_kwargs)
     friction = p.raw("friction", {"model": "none"})
@@ -195,9 +210,12 @@ def _build(raw: dict[str, Any], variant: str, vdesc: str, source: Path | None) -
 
     d = root.section("drive")
     drive = d.build(DriveParams)
-    d.check(drive.watchdog_timeout >= 2 / rate_hz, "watchdog_timeout",
-            f"must be at least two control periods (2 / scenario.rate_hz = {2 / rate_hz:g} s), "
-            f"got {drive.watchdog_timeout!r}: the watchdog would trip between two commands")
+    d.check(
+        drive.watchdog_timeout >= 2 / rate_hz,
+        "watchdog_timeout",
+        f"must be at least two control periods (2 / scenario.rate_hz = {2 / rate_hz:g} s), "
+        f"got {drive.watchdog_timeout!r}: the watchdog would trip between two commands",
+    )
     d.done()
 
     controller = root.raw("controller", {"law": "open_loop"})
@@ -220,11 +238,24 @@ def _build(raw: dict[str, Any], variant: str, vdesc: str, source: Path | None) -
         read_settings(raw["identify"])
 
     scn = Scenario(
-        name=name, variant=variant, description=vdesc or description, duration=duration,
-        rate_hz=rate_hz, substeps=substeps, position_unit=position_unit,
-        mechanics=mechanics, drive=drive, friction=friction,
-        controller=controller, reference=reference, metrics=metrics, realtime=realtime,
-        source=source, raw=raw, noise=inputs["noise"], disturbance=inputs["disturbance"],
+        name=name,
+        variant=variant,
+        description=vdesc or description,
+        duration=duration,
+        rate_hz=rate_hz,
+        substeps=substeps,
+        position_unit=position_unit,
+        mechanics=mechanics,
+        drive=drive,
+        friction=friction,
+        controller=controller,
+        reference=reference,
+        metrics=metrics,
+        realtime=realtime,
+        source=source,
+        raw=raw,
+        noise=inputs["noise"],
+        disturbance=inputs["disturbance"],
     )
     _check_buildable(scn)
     return scn
@@ -241,8 +272,9 @@ def _table_columns(m: Section, reference: dict[str, Any]) -> tuple[str, ...]:
         raise ConfigError(f"metrics.table: expected a list of figure names, got {value!r}")
     unknown = [v for v in value if v not in METRICS]
     if unknown:
-        raise ConfigError(f"metrics.table: unknown figure(s) {', '.join(map(repr, unknown))} "
-                          f"(known: {', '.join(METRICS)})")
+        raise ConfigError(
+            f"metrics.table: unknown figure(s) {', '.join(map(repr, unknown))} (known: {', '.join(METRICS)})"
+        )
     return tuple(value)
 
 
@@ -279,20 +311,23 @@ def load_scenarios(path: str | Path, variants: list[str] | None = None) -> list[
         raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
     except UnicodeDecodeError as exc:
         line = path.read_bytes()[: exc.start].count(b"\n") + 1
-        raise ConfigError(f"{path}: line {line}: not UTF-8 text (byte 0x{exc.object[exc.start]:02X}); "
-                          "TOML files are UTF-8") from exc
+        raise ConfigError(
+            f"{path}: line {line}: not UTF-8 text (byte 0x{exc.object[exc.start]:02X}); TOML files are UTF-8"
+        ) from exc
     except OSError as exc:
         raise ConfigError(f"scenario file {path}: cannot read: {exc.strerror}") from exc
     return scenarios_from_dict(raw, variants, source=path)
 
 
-def scenarios_from_dict(raw: dict[str, Any], variants: list[str] | None = None,
-                        source: Path | None = None) -> list[Scenario]:
+def scenarios_from_dict(
+    raw: dict[str, Any], variants: list[str] | None = None, source: Path | None = None
+) -> list[Scenario]:
     where = str(source) if source else "<scenario>"
     unknown = sorted(set(raw) - set(_TOP_LEVEL))
     if unknown:
-        raise ConfigError(f"{where}: unknown top-level table(s): {', '.join(unknown)} "
-                          f"(expected {', '.join(_TOP_LEVEL)})")
+        raise ConfigError(
+            f"{where}: unknown top-level table(s): {', '.join(unknown)} (expected {', '.join(_TOP_LEVEL)})"
+        )
     base = {k: v for k, v in raw.items() if k != "variant"}
     tables = _variant_tables(raw, where)
     if not tables:
@@ -301,8 +336,9 @@ def scenarios_from_dict(raw: dict[str, Any], variants: list[str] | None = None,
         names = [t[0] for t in tables]
         missing = [v for v in variants if v not in names]
         if missing:
-            raise ConfigError(f"{where}: no variant named {', '.join(map(repr, missing))} "
-                              f"(has: {', '.join(map(repr, names))})")
+            raise ConfigError(
+                f"{where}: no variant named {', '.join(map(repr, missing))} (has: {', '.join(map(repr, names))})"
+            )
         tables = [t for t in tables if t[0] in variants]
     out = []
     for name, desc, over in tables:
@@ -335,8 +371,10 @@ def profile_options(scn: Scenario, profile: str) -> dict[str, Any]:
     known = registered_profiles()
     for name in tables:
         if name not in known:  # [profile.odrive-0.6] unquoted is profile -> odrive-0 -> 6: say so
-            raise ConfigError(f"{where}: [profile.{name}]: no drive profile {name!r} (registered: "
-                              f"{', '.join(known)}); quote names with a dot: [profile.\"odrive-0.6\"]")
+            raise ConfigError(
+                f"{where}: [profile.{name}]: no drive profile {name!r} (registered: "
+                f'{", ".join(known)}); quote names with a dot: [profile."odrive-0.6"]'
+            )
     options = tables.get(profile, {})
     if not isinstance(options, dict):
         raise ConfigError(f"{where}: profile.{profile} must be a table of options, got {options!r}")

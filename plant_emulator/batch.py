@@ -38,8 +38,9 @@ class BatchNoFriction(BatchFrictionModel):
     def reset(self, v0: np.ndarray | float = 0.0) -> None:
         pass
 
-    def step(self, v: np.ndarray, f_ext: np.ndarray, mass: np.ndarray | float,
-             dt: float) -> tuple[np.ndarray, np.ndarray]:
+    def step(
+        self, v: np.ndarray, f_ext: np.ndarray, mass: np.ndarray | float, dt: float
+    ) -> tuple[np.ndarray, np.ndarray]:
         return v + dt * f_ext / mass, self._zero
 
     def steady_state_force(self, v: np.ndarray) -> np.ndarray:
@@ -54,8 +55,9 @@ def batch_friction(models: Sequence[FrictionModel]) -> BatchFrictionModel:
     if name == "none":
         return BatchNoFriction(len(models))
     if name not in BATCH_FRICTION_MODELS:
-        raise PlantNotBatchable(f"friction model {name!r} has no batch form "
-                                f"(batch forms: {', '.join(BATCH_FRICTION_MODELS)})")
+        raise PlantNotBatchable(
+            f"friction model {name!r} has no batch form (batch forms: {', '.join(BATCH_FRICTION_MODELS)})"
+        )
     params = [m.params for m in models]  # type: ignore[attr-defined]
     pcls = type(params[0])
     columns = {f.name: np.array([getattr(p, f.name) for p in params]) for f in fields(pcls)}
@@ -65,9 +67,16 @@ def batch_friction(models: Sequence[FrictionModel]) -> BatchFrictionModel:
 class BatchPlant:
     """N axes, each with its drive; ``sample`` then ``command`` then ``advance_period``, as offline."""
 
-    def __init__(self, mechanics: Sequence[MechanicsParams], drives: Sequence[DriveParams],
-                 friction: Sequence[FrictionModel], dt: float, substeps: int,
-                 position_range: tuple[int, int], velocity_range: tuple[int, int]) -> None:
+    def __init__(
+        self,
+        mechanics: Sequence[MechanicsParams],
+        drives: Sequence[DriveParams],
+        friction: Sequence[FrictionModel],
+        dt: float,
+        substeps: int,
+        position_range: tuple[int, int],
+        velocity_range: tuple[int, int],
+    ) -> None:
         self.n = n = len(mechanics)
         estimates = {d.velocity_estimate for d in drives}
         if len(estimates) != 1:
@@ -139,9 +148,15 @@ class BatchPlant:
         springs = bool(self.has_spring.any())
         # Axis.external_force: torque + spring_force() + load, the spring force 0.0 without a spring
         f_ext = torque + self._spring() + self.load if springs else torque + 0.0 + self.load
-        row = {"t": self.t, "x": self.x, "v": self.v, "f_ext": f_ext,
-               "command": self.command if self.enabled else np.zeros(self.n), "applied": torque,
-               "saturated": saturated}
+        row = {
+            "t": self.t,
+            "x": self.x,
+            "v": self.v,
+            "f_ext": f_ext,
+            "command": self.command if self.enabled else np.zeros(self.n),
+            "applied": torque,
+            "saturated": saturated,
+        }
         friction_sum = np.zeros(self.n)
         h, m, step = self.h, self.m, self.friction.step
         for _ in range(self.substeps):

@@ -25,12 +25,11 @@ class DriveParams:
     """The ``[drive]`` table: every key's default, unit and bounds (errors name ``drive.KEY``)."""
 
     torque_limit: float = param(1.0, "N or Nm", "|applied torque| <= this", gt=0, le=BIG)
-    encoder_counts_per_unit: float = param(1e5, "1/m or 1/rad", "encoder counts per m (or per rad)", gt=0,
-                                           le=BIG)
-    watchdog_timeout: float = param(0.05, "s", "without an accepted command: zero torque and a fault", gt=0,
-                                    le=3600)
-    velocity_estimate: str = param("true", "-", "'true': quantised true velocity; 'difference': of counts",
-                                   ("true", "difference"))
+    encoder_counts_per_unit: float = param(1e5, "1/m or 1/rad", "encoder counts per m (or per rad)", gt=0, le=BIG)
+    watchdog_timeout: float = param(0.05, "s", "without an accepted command: zero torque and a fault", gt=0, le=3600)
+    velocity_estimate: str = param(
+        "true", "-", "'true': quantised true velocity; 'difference': of counts", ("true", "difference")
+    )
 
     def __post_init__(self) -> None:
         check_fields(self, owner="drive")

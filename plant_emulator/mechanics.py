@@ -24,10 +24,8 @@ class MechanicsParams:
     inertia: float = param(1.0, "kg or kg m^2", "mass or inertia", gt=0, le=BIG)
     spring_stiffness: float = param(0.0, "N/m", "k of a spring from the body to the anchor", ge=0, le=BIG * 1e3)
     anchor_position: float = param(0.0, "m", "anchor position at t = 0", ge=-BIG, le=BIG)
-    anchor_velocity: float = param(0.0, "m/s", "the anchor moves at this speed (the pulled spring)", ge=-BIG,
-                                   le=BIG)
-    load_force: float = param(0.0, "N", "constant external force, e.g. gravity on a vertical axis", ge=-BIG,
-                              le=BIG)
+    anchor_velocity: float = param(0.0, "m/s", "the anchor moves at this speed (the pulled spring)", ge=-BIG, le=BIG)
+    load_force: float = param(0.0, "N", "constant external force, e.g. gravity on a vertical axis", ge=-BIG, le=BIG)
     x0: float = param(0.0, "m", "initial position", ge=-BIG, le=BIG)
     v0: float = param(0.0, "m/s", "initial velocity", ge=-BIG, le=BIG)
 

@@ -23,8 +23,24 @@ from plant_emulator.friction.registry import build_friction
 from plant_emulator.inputs import INPUT_COLUMNS, PlantInputs
 from plant_emulator.mechanics import Axis
 
-PLANT_COLUMNS = ("t", "x", "v", "x_meas", "v_meas", "friction", "f_ext", "anchor",
-                 "command", "applied", "saturated", "state", "fault_watchdog", "rejected", "last_cmd_t", *INPUT_COLUMNS)
+PLANT_COLUMNS = (
+    "t",
+    "x",
+    "v",
+    "x_meas",
+    "v_meas",
+    "friction",
+    "f_ext",
+    "anchor",
+    "command",
+    "applied",
+    "saturated",
+    "state",
+    "fault_watchdog",
+    "rejected",
+    "last_cmd_t",
+    *INPUT_COLUMNS,
+)
 
 
 def _overrun_rows(dt: float) -> int:
@@ -52,8 +68,11 @@ class PlantNode:
         self.substep = 0
         self._friction_sum = 0.0
         self.friction_state_names = tuple(self.friction.state())
-        self.trace = Trace(PLANT_COLUMNS + tuple(f"fs_{n}" for n in self.friction_state_names),
-                           capacity=scn.cycles + 2, limit=scn.cycles + 2 + _overrun_rows(scn.dt))
+        self.trace = Trace(
+            PLANT_COLUMNS + tuple(f"fs_{n}" for n in self.friction_state_names),
+            capacity=scn.cycles + 2,
+            limit=scn.cycles + 2 + _overrun_rows(scn.dt),
+        )
         self.errors = ErrorLog()  # bounded: a flood of bad frames must not grow memory
         self.samples = 0  # periods answered
         self.on_period_done: Callable[[int], None] | None = None
@@ -80,10 +99,16 @@ class PlantNode:
             torque, saturated = d.applied()
             if self.substep % steps == 0:
                 row = {
-                    "t": ax.t, "x": ax.x, "v": ax.v,
-                    "f_ext": ax.external_force(torque), "anchor": ax.anchor(),
-                    "command": d.command, "applied": torque, "saturated": float(saturated),
-                    "state": float(d.state), "fault_watchdog": float(d.fault_watchdog),
+                    "t": ax.t,
+                    "x": ax.x,
+                    "v": ax.v,
+                    "f_ext": ax.external_force(torque),
+                    "anchor": ax.anchor(),
+                    "command": d.command,
+                    "applied": torque,
+                    "saturated": float(saturated),
+                    "state": float(d.state),
+                    "fault_watchdog": float(d.fault_watchdog),
                     "rejected": float(d.rejected_frames),
                     "last_cmd_t": d.last_command_time if d.last_command_time is not None else float("nan"),
                 }
@@ -119,9 +144,17 @@ class PlantNode:
         self.record_encoder(cycle, counts, vel)
         self.trace.put(cycle, {"noise": noise})
         out = DriveSample(
-            cycle=cycle, t=ax.t, position_counts=counts, velocity_counts=vel, counts_per_unit=cpu,
-            applied_torque=self._last_applied(), saturated=self._last_saturated(), state=d.state,
-            fault=d.fault, bad_frame=d.fault_bad_frame, rejected_frames=d.rejected_frames,
+            cycle=cycle,
+            t=ax.t,
+            position_counts=counts,
+            velocity_counts=vel,
+            counts_per_unit=cpu,
+            applied_torque=self._last_applied(),
+            saturated=self._last_saturated(),
+            state=d.state,
+            fault=d.fault,
+            bad_frame=d.fault_bad_frame,
+            rejected_frames=d.rejected_frames,
         )
         d.end_period()
         self.samples += 1

@@ -51,8 +51,14 @@ class _PlantRun:
         self.g = list(self.groups)
         self.node.on_period_done = self.log_period
         self.node.on_event = self.rec.event
-        self.loop = DriveLoop(self.drive, self.plant, self.link, startup_timeout=opts.startup_timeout,
-                              liveness_timeout=opts.liveness_timeout, safe_stop=self.safe_stop)
+        self.loop = DriveLoop(
+            self.drive,
+            self.plant,
+            self.link,
+            startup_timeout=opts.startup_timeout,
+            liveness_timeout=opts.liveness_timeout,
+            safe_stop=self.safe_stop,
+        )
 
     def log_period(self, row: int) -> None:
         """A completed period goes to Rerun (truth at its start, what the drive applied over it)."""
@@ -78,17 +84,26 @@ class _PlantRun:
     def result(self) -> dict:
         d = self.node.drive
         return {
-            "role": "plant", "mode": self.opts.mode, "bus": self.opts.bus, "profile": self.opts.profile,
-            "exit": self.loop.exit_reason, "periods": self.node.period, "syncs_answered": self.node.samples,
-            "rejected_frames": d.rejected_frames, "watchdog_trips": d.watchdog_trips,
-            "errors": self.node.errors[:50], "final_state": DriveState(d.state).name,
+            "role": "plant",
+            "mode": self.opts.mode,
+            "bus": self.opts.bus,
+            "profile": self.opts.profile,
+            "exit": self.loop.exit_reason,
+            "periods": self.node.period,
+            "syncs_answered": self.node.samples,
+            "rejected_frames": d.rejected_frames,
+            "watchdog_trips": d.watchdog_trips,
+            "errors": self.node.errors[:50],
+            "final_state": DriveState(d.state).name,
             "rejections": {"total": self.node.errors.total, "by_reason": dict(self.node.errors.by_reason)},
-            "ignored_frames": self.link.census.as_dict(), "bus_counters": bus_counters(self.bus),
+            "ignored_frames": self.link.census.as_dict(),
+            "bus_counters": bus_counters(self.bus),
             "syncs_repeated": getattr(self.drive, "repeated_syncs", 0),
             "counter_errors": getattr(self.drive, "counter_errors", 0),
             "second_drive": getattr(self.drive, "second_drive", None),
             "foreign_done": getattr(self.drive, "foreign_done", 0),
-            "commands_lost": getattr(self.drive, "commands_lost", 0), "trace_rows_refused": self.node.trace.beyond,
+            "commands_lost": getattr(self.drive, "commands_lost", 0),
+            "trace_rows_refused": self.node.trace.beyond,
         }
 
     def close(self) -> None:

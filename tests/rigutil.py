@@ -15,8 +15,15 @@ def hil(*args: str, timeout: float = 300, check: bool = True, **kw) -> subproces
     """Run ``python -m hil.cli ARGS`` like a user would, from the repository root."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     env.pop("CANHIL_BUS", None)
-    res = subprocess.run([sys.executable, "-m", "hil.cli", *args], cwd=ROOT, env=env, timeout=timeout,
-                         capture_output=True, text=True, **kw)
+    res = subprocess.run(
+        [sys.executable, "-m", "hil.cli", *args],
+        cwd=ROOT,
+        env=env,
+        timeout=timeout,
+        capture_output=True,
+        text=True,
+        **kw,
+    )
     if check and res.returncode != 0:
         raise AssertionError(f"hil {' '.join(args)} exited {res.returncode}\n{res.stdout}\n{res.stderr}")
     return res
@@ -36,5 +43,6 @@ def assert_same_traces(run_a: Path, run_b: Path, variant: str, what: str = "offl
         assert a.keys() == b.keys(), f"{role}: different columns"
         for col in a:
             same = a[col].shape == b[col].shape and bool(
-                np.all((a[col] == b[col]) | (np.isnan(a[col]) & np.isnan(b[col]))))
+                np.all((a[col] == b[col]) | (np.isnan(a[col]) & np.isnan(b[col])))
+            )
             assert same, f"{role}.{col} differs between {what}"

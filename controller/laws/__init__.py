@@ -12,6 +12,17 @@ from controller.laws.state_feedback import StateFeedbackObserver
 from controller.laws.statespace import StateSpaceController
 
 __all__ = [
-    "COMPENSATORS", "LAWS", "PID", "RST", "Cascade", "CompensatedLaw", "Compensator", "ControlLaw",
-    "Measurement", "OpenLoop", "StateFeedbackObserver", "StateSpaceController", "build_law",
+    "COMPENSATORS",
+    "LAWS",
+    "PID",
+    "RST",
+    "Cascade",
+    "CompensatedLaw",
+    "Compensator",
+    "ControlLaw",
+    "Measurement",
+    "OpenLoop",
+    "StateFeedbackObserver",
+    "StateSpaceController",
+    "build_law",
 ]

@@ -29,9 +29,13 @@ class Cascade(ControlLaw):
         self,
         outer: PID,
         inner: PID,
-        antiwindup: Annotated[str, choice(ANTIWINDUP, "outer loop while the inner saturates: hold its "
-                                                      "integrator, track the achievable set-point, or none")]
-        = "conditional",
+        antiwindup: Annotated[
+            str,
+            choice(
+                ANTIWINDUP,
+                "outer loop while the inner saturates: hold its integrator, track the achievable set-point, or none",
+            ),
+        ] = "conditional",
     ) -> None:
         super().__init__(outer.dt)
         if inner.dt != outer.dt:
@@ -43,11 +47,11 @@ class Cascade(ControlLaw):
         self.antiwindup = validated(Cascade, locals())["antiwindup"]
         if antiwindup == "tracking":
             if outer.antiwindup == "none":
-                raise ValueError("outer.antiwindup: must be 'tracking' or 'clamping' for cascade "
-                                 "antiwindup = 'tracking', got 'none'")
+                raise ValueError(
+                    "outer.antiwindup: must be 'tracking' or 'clamping' for cascade antiwindup = 'tracking', got 'none'"
+                )
             if inner.K * inner.b == 0.0:
-                raise ValueError(f"inner.K: K*b must be nonzero for cascade tracking, got K={inner.K!r}, "
-                                 f"b={inner.b!r}")
+                raise ValueError(f"inner.K: K*b must be nonzero for cascade tracking, got K={inner.K!r}, b={inner.b!r}")
         self.outer, self.inner = outer, inner
         self.reset()
 
@@ -75,8 +79,12 @@ class Cascade(ControlLaw):
         return u
 
     def _collect(self, u: float, v_ref: float) -> dict[str, float]:
-        return {**{f"outer.{k}": x for k, x in self.outer.signals().items()},
-                **{f"inner.{k}": x for k, x in self.inner.signals().items()}, "u": u, "v_ref": v_ref}
+        return {
+            **{f"outer.{k}": x for k, x in self.outer.signals().items()},
+            **{f"inner.{k}": x for k, x in self.inner.signals().items()},
+            "u": u,
+            "v_ref": v_ref,
+        }
 
     def signals(self) -> dict[str, float]:
         return dict(self._sig)

@@ -44,8 +44,7 @@ class CompensatedLaw(ControlLaw):
         super().__init__(base.dt)
         for comp in compensators:
             if comp.dt != base.dt:
-                raise ValueError(f"{comp.name}.dt: must equal the base law's dt = {base.dt!r}, "
-                                 f"got {comp.dt!r}")
+                raise ValueError(f"{comp.name}.dt: must equal the base law's dt = {base.dt!r}, got {comp.dt!r}")
         self.base = base
         self.compensators = list(compensators)
         self.name = base.name
@@ -59,8 +58,9 @@ class CompensatedLaw(ControlLaw):
         self._sig = self._collect([0.0] * len(self.compensators), 0.0)
 
     def update(self, reference: float, meas: Measurement) -> float:
-        base_meas = Measurement(meas.t, meas.position, meas.velocity,
-                                meas.applied_torque - self._u_comp_prev, meas.saturated)
+        base_meas = Measurement(
+            meas.t, meas.position, meas.velocity, meas.applied_torque - self._u_comp_prev, meas.saturated
+        )
         u_base = self.base.update(reference, base_meas)
         parts = [comp.update(reference, meas, u_base) for comp in self.compensators]
         u_comp = sum(parts)

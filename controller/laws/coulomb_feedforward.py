@@ -24,8 +24,9 @@ class CoulombFeedforward(Compensator):
         self,
         dt: float,
         Fc: Annotated[float, number("N or Nm", "Coulomb level to compensate", ge=0)],
-        sign_of: Annotated[str, choice(SIGN_OF, "whose sign: measured velocity, reference velocity, or the "
-                                                "reference itself")] = "velocity",
+        sign_of: Annotated[
+            str, choice(SIGN_OF, "whose sign: measured velocity, reference velocity, or the reference itself")
+        ] = "velocity",
         deadband: Annotated[float, number("m/s or rad/s", "no compensation while |w| <= deadband", ge=0)] = 0.0,
     ) -> None:
         super().__init__(dt)

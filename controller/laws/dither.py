@@ -32,10 +32,12 @@ class Dither(Compensator):
         super().__init__(dt)
         p = validated(Dither, locals())
         self.amplitude, self.frequency, self.waveform, self.phase = (
-            p[k] for k in ("amplitude", "frequency", "waveform", "phase"))
+            p[k] for k in ("amplitude", "frequency", "waveform", "phase")
+        )
         if self.frequency * dt > 0.5:
-            raise ValueError(f"frequency: must be <= the Nyquist frequency 1/(2 dt) = {0.5 / dt:g} Hz, "
-                             f"got {frequency!r}")
+            raise ValueError(
+                f"frequency: must be <= the Nyquist frequency 1/(2 dt) = {0.5 / dt:g} Hz, got {frequency!r}"
+            )
         self.reset()
 
     def reset(self) -> None:

@@ -48,12 +48,15 @@ class ModelFollowing(ControlLaw):
         N: Annotated[Any, anything("-", "reference to model state (n); None: [1, 0, ...]")] = None,
         Li: Annotated[float, number("-", "integral gain; 0: no integral action")] = 0.0,
         feedforward: Annotated[bool, anything("-", "add the model's input u_m to the feedback")] = True,
-        model_limit: Annotated[float, number("N or Nm", "|u_m| <= this (the model respects the actuator)",
-                                             gt=0, allow_inf=True)] = math.inf,
-        antiwindup: Annotated[str, choice(ANTIWINDUP, "none (observer fed v), tracking, or hold the integral "
-                                                      "state while saturated")] = "tracking",
-        Tt: Annotated[float, number("s", "tracking time constant of the integral state", gt=0,
-                                    allow_inf=True)] = math.inf,
+        model_limit: Annotated[
+            float, number("N or Nm", "|u_m| <= this (the model respects the actuator)", gt=0, allow_inf=True)
+        ] = math.inf,
+        antiwindup: Annotated[
+            str, choice(ANTIWINDUP, "none (observer fed v), tracking, or hold the integral state while saturated")
+        ] = "tracking",
+        Tt: Annotated[
+            float, number("s", "tracking time constant of the integral state", gt=0, allow_inf=True)
+        ] = math.inf,
         source: Source = APPLIED,
         u_min: Limit = NO_LOWER,
         u_max: Limit = NO_UPPER,

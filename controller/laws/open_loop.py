@@ -21,14 +21,16 @@ class OpenLoop(ControlLaw):
         self,
         dt: float,
         command: Annotated[str, choice(COMMANDS, "u = 0, u = r, or u = profile(t)")] = "zero",
-        profile: Annotated[Callable[[float], float] | None, anything("N or Nm", "u(t) for command = 'profile' "
-                                                                     "(a reference table)")] = None,
+        profile: Annotated[
+            Callable[[float], float] | None, anything("N or Nm", "u(t) for command = 'profile' (a reference table)")
+        ] = None,
     ) -> None:
         super().__init__(dt)
         self.command = validated(OpenLoop, locals())["command"]
         if (command == "profile") != (profile is not None):
-            raise ValueError(f"profile: needed exactly when command = 'profile', got command={command!r}, "
-                             f"profile={profile!r}")
+            raise ValueError(
+                f"profile: needed exactly when command = 'profile', got command={command!r}, profile={profile!r}"
+            )
         self.profile = profile
         self.reset()
 

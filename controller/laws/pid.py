@@ -53,23 +53,29 @@ class PID(ControlLaw):
         K: Annotated[float, number("N/m or Nm/rad", "proportional gain (negative: reverse acting)")],
         Ti: Annotated[float, number("s", "integral time; inf: no integral action", gt=0, allow_inf=True)] = math.inf,
         Td: Annotated[float, number("s", "derivative time", ge=0)] = 0.0,
-        N: Annotated[float, number("-", "derivative filter: high-frequency gain limit K N; inf: no filter",
-                                   gt=0, allow_inf=True)] = 10.0,
+        N: Annotated[
+            float, number("-", "derivative filter: high-frequency gain limit K N; inf: no filter", gt=0, allow_inf=True)
+        ] = 10.0,
         b: Annotated[float, number("-", "set-point weight of the proportional part")] = 1.0,
         c: Annotated[float, number("-", "set-point weight of the derivative part")] = 0.0,
         *,
-        antiwindup: Annotated[str, choice(ANTIWINDUP, "anti-windup: none, tracking (back-calculation) or "
-                                                      "clamping (conditional integration)")] = "none",
-        Tt: Annotated[float | None, number("s", "tracking time constant; None: sqrt(Ti Td), Ti if Td = 0",
-                                           gt=0, allow_inf=True, optional=True)] = None,
+        antiwindup: Annotated[
+            str,
+            choice(ANTIWINDUP, "anti-windup: none, tracking (back-calculation) or clamping (conditional integration)"),
+        ] = "none",
+        Tt: Annotated[
+            float | None,
+            number("s", "tracking time constant; None: sqrt(Ti Td), Ti if Td = 0", gt=0, allow_inf=True, optional=True),
+        ] = None,
         source: Source = APPLIED,
         u_min: Limit = NO_LOWER,
         u_max: Limit = NO_UPPER,
         deadzone: Annotated[float, number("m or rad", "no integration while |e| <= deadzone", ge=0)] = 0.0,
         u_ff: Annotated[float, number("N or Nm", "constant feed-forward inside the limited sum")] = 0.0,
         feedback: Feedback = POSITION,
-        derivative: Annotated[str, choice(DERIVATIVE, "derivative of the filtered error, or the measured "
-                                                      "velocity")] = "filter",
+        derivative: Annotated[
+            str, choice(DERIVATIVE, "derivative of the filtered error, or the measured velocity")
+        ] = "filter",
     ) -> None:
         super().__init__(dt)
         p = validated(PID, locals())
@@ -158,8 +164,15 @@ class PID(ControlLaw):
     def measured(self, meas: Measurement) -> float:
         return meas.position if self.feedback == "position" else meas.velocity
 
-    def update(self, reference: float, meas: Measurement, u_ff: float | None = None, *,
-               u_track: float | None = None, hold: bool = False) -> float:
+    def update(
+        self,
+        reference: float,
+        meas: Measurement,
+        u_ff: float | None = None,
+        *,
+        u_track: float | None = None,
+        hold: bool = False,
+    ) -> float:
         """One sample. Optional extras for composite laws:
 
         u_ff    -- feed-forward added inside the limited sum (defaults to the constant ``u_ff``)

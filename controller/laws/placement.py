@@ -22,8 +22,7 @@ def poly_from_roots(roots: Sequence[complex]) -> np.ndarray:
 def check_monic(name: str, poly: Sequence[float], n: int) -> np.ndarray:
     p = np.asarray(poly, dtype=float)
     if p.shape != (n + 1,) or p[0] != 1.0:
-        raise ValueError(f"{name}: expected a monic polynomial [1, a1, ..., a{n}] of degree {n}, "
-                         f"got {list(poly)!r}")
+        raise ValueError(f"{name}: expected a monic polynomial [1, a1, ..., a{n}] of degree {n}, got {list(poly)!r}")
     return p
 
 
@@ -39,8 +38,9 @@ def observer_gain(F: np.ndarray, C: np.ndarray, poly: np.ndarray) -> np.ndarray:
     n = F.shape[0]
     O = np.vstack([C @ np.linalg.matrix_power(F, i) for i in range(n)])
     if np.linalg.matrix_rank(O) < n:
-        raise ValueError(f"C: (F, C) is not observable, so the poles cannot be placed (F={F.tolist()!r}, "
-                         f"C={C.tolist()!r})")
+        raise ValueError(
+            f"C: (F, C) is not observable, so the poles cannot be placed (F={F.tolist()!r}, C={C.tolist()!r})"
+        )
     e_n = np.zeros(n)
     e_n[-1] = 1.0
     return _poly_of_matrix(poly, F) @ np.linalg.solve(O, e_n)
@@ -51,8 +51,10 @@ def feedback_gain(Phi: np.ndarray, Gamma: np.ndarray, poly: np.ndarray) -> np.nd
     n = Phi.shape[0]
     W = np.column_stack([np.linalg.matrix_power(Phi, i) @ Gamma for i in range(n)])
     if np.linalg.matrix_rank(W) < n:
-        raise ValueError(f"Gamma: (Phi, Gamma) is not controllable, so the poles cannot be placed "
-                         f"(Phi={Phi.tolist()!r}, Gamma={Gamma.tolist()!r})")
+        raise ValueError(
+            f"Gamma: (Phi, Gamma) is not controllable, so the poles cannot be placed "
+            f"(Phi={Phi.tolist()!r}, Gamma={Gamma.tolist()!r})"
+        )
     e_n = np.zeros(n)
     e_n[-1] = 1.0
     return np.linalg.solve(W.T, e_n) @ _poly_of_matrix(poly, Phi)

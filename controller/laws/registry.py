@@ -73,8 +73,14 @@ def statespace_from_section(s: Section, dt: float) -> StateSpaceController:
     (none: no anti-windup), source, u_min, u_max, feedback."""
     F = _array(s, "F", matrix=True)
     arrays: dict[str, Any] = dict(
-        F=F, G=_array(s, "G"), C=_array(s, "C"), H=_array(s, "H"), aw_gain=_array(s, "aw_gain"),
-        aw_poles=_array(s, "aw_poles"), aw_poly=_array(s, "aw_poly"))
+        F=F,
+        G=_array(s, "G"),
+        C=_array(s, "C"),
+        H=_array(s, "H"),
+        aw_gain=_array(s, "aw_gain"),
+        aw_poles=_array(s, "aw_poles"),
+        aw_poly=_array(s, "aw_poly"),
+    )
     for name in ("F", "G", "C"):
         s.check(arrays[name] is not None, name, "required key is missing")
     return s.build(StateSpaceController, dt, **arrays)
@@ -108,14 +114,23 @@ def state_feedback_from_section(s: Section, dt: float) -> StateFeedbackObserver:
         K, obs_poles = _array(s, "K"), _array(s, "observer_poles")
         s.check((K is None) != (obs_poles is None), "K", "give either the observer gain K or observer_poles")
         if obs_poles is not None:
-            s.check(len(obs_poles) == n, "observer_poles",
-                    f"expected {n} eigenvalues, got {obs_poles.tolist()!r}")
+            s.check(len(obs_poles) == n, "observer_poles", f"expected {n} eigenvalues, got {obs_poles.tolist()!r}")
             K = observer_gain(Phi, np.asarray(C), poly_from_roots(list(obs_poles)))
         antiwindup = s.arg(StateFeedbackObserver, "antiwindup")
         if integral and antiwindup == "tracking":
             s.check(s.has("Tt"), "Tt", "required key is missing (integral action with tracking)")
-        return s.build(StateFeedbackObserver, dt, Phi=Phi, Gamma=Gamma, L=L, K=K, C=C, Li=Li,
-                       Nx=_array(s, "Nx"), antiwindup=antiwindup)
+        return s.build(
+            StateFeedbackObserver,
+            dt,
+            Phi=Phi,
+            Gamma=Gamma,
+            L=L,
+            K=K,
+            C=C,
+            Li=Li,
+            Nx=_array(s, "Nx"),
+            antiwindup=antiwindup,
+        )
 
 
 def model_following_from_section(s: Section, dt: float) -> ModelFollowing:
@@ -135,16 +150,18 @@ def model_following_from_section(s: Section, dt: float) -> ModelFollowing:
         L, Li = gains_by_placement(Phi, Gamma, C, dt, list(poles), integral)
         obs_poles, model_poles = _array(s, "observer_poles"), _array(s, "model_poles")
         for name, value in (("observer_poles", obs_poles), ("model_poles", model_poles)):
-            s.check(value is not None and len(value) == n, name, f"expected {n} eigenvalues, got "
-                    f"{None if value is None else value.tolist()!r}")
+            s.check(
+                value is not None and len(value) == n,
+                name,
+                f"expected {n} eigenvalues, got {None if value is None else value.tolist()!r}",
+            )
         assert obs_poles is not None and model_poles is not None
         K = observer_gain(Phi, C, poly_from_roots(list(obs_poles)))
         Lm = feedback_gain(Phi, Gamma, poly_from_roots(list(model_poles)))
         antiwindup = s.arg(ModelFollowing, "antiwindup")
         if integral and antiwindup == "tracking":
             s.check(s.has("Tt"), "Tt", "required key is missing (integral action with tracking)")
-        return s.build(ModelFollowing, dt, Phi=Phi, Gamma=Gamma, L=L, K=K, Lm=Lm, C=C, Li=Li,
-                       antiwindup=antiwindup)
+        return s.build(ModelFollowing, dt, Phi=Phi, Gamma=Gamma, L=L, K=K, Lm=Lm, C=C, Li=Li, antiwindup=antiwindup)
 
 
 def rst_from_section(s: Section, dt: float) -> RST:
@@ -162,8 +179,11 @@ def _design_poles(s: Section, prefix: str, dt: float) -> np.ndarray:
     poles = _array(s, f"{prefix}_poles")
     if poles is not None:
         s.check(not s.has(f"{prefix}_omega"), f"{prefix}_omega", f"give {prefix}_poles or {prefix}_omega, not both")
-        s.check(bool(np.all(np.abs(poles) < 1.0)), f"{prefix}_poles", f"must lie inside the unit circle, "
-                f"got {poles.tolist()!r}")
+        s.check(
+            bool(np.all(np.abs(poles) < 1.0)),
+            f"{prefix}_poles",
+            f"must lie inside the unit circle, got {poles.tolist()!r}",
+        )
         return rst_design.poly_from_roots(list(poles))
     omega = s.number(f"{prefix}_omega", min=0.0, min_exclusive=True)
     zeta = s.number(f"{prefix}_zeta", 1.0, min=0.0, min_exclusive=True)
@@ -245,8 +265,9 @@ def compensators_from_section(s: Section, dt: float) -> list[Compensator]:
     else:
         table = s.section("compensation")
         for name in table.data:
-            table.check(name in COMPENSATORS, name, f"unknown compensator, expected one of "
-                        f"{', '.join(sorted(COMPENSATORS))}")
+            table.check(
+                name in COMPENSATORS, name, f"unknown compensator, expected one of {', '.join(sorted(COMPENSATORS))}"
+            )
             items.append((name, table.section(name)))
     out = []
     for table_kind, sub in items:

@@ -39,8 +39,10 @@ class RST(ControlLaw):
         R: Annotated[Sequence[float], anything("-", "R(q^-1): coefficients of u, leading one nonzero")],
         S: Annotated[Sequence[float], anything("-", "S(q^-1): coefficients of y")],
         T: Annotated[Sequence[float], anything("-", "T(q^-1): coefficients of r")],
-        Aaw: Annotated[Sequence[float] | None, anything("-", "anti-windup polynomial, monic, as long as R; "
-                                                             "None: R (no anti-windup)")] = None,
+        Aaw: Annotated[
+            Sequence[float] | None,
+            anything("-", "anti-windup polynomial, monic, as long as R; None: R (no anti-windup)"),
+        ] = None,
         *,
         source: Source = APPLIED,
         u_min: Limit = NO_LOWER,
@@ -61,8 +63,7 @@ class RST(ControlLaw):
         else:
             A = _coeffs("Aaw", Aaw)
             if A.size != self.R.size or A[0] != 1.0:
-                raise ValueError(f"Aaw: must be monic with {self.R.size} coefficients like R, "
-                                 f"got {list(Aaw)!r}")
+                raise ValueError(f"Aaw: must be monic with {self.R.size} coefficients like R, got {list(Aaw)!r}")
             self.Aaw = A
         self.AmR = self.Aaw - self.R  # AmR[0] == 0: strictly causal feedback from u
         self.feedback = p["feedback"]
@@ -80,8 +81,8 @@ class RST(ControlLaw):
         nR = self.R.size - 1
         self._r = deque([0.0] * self.T.size, maxlen=self.T.size)  # r_k, r_{k-1}, ...
         self._y = deque([0.0] * self.S.size, maxlen=self.S.size)
-        self._v = deque([0.0] * nR, maxlen=max(nR, 1))            # v_{k-1}, v_{k-2}, ...
-        self._u = deque([0.0] * nR, maxlen=max(nR, 1))            # u_act_{k-1}, ...
+        self._v = deque([0.0] * nR, maxlen=max(nR, 1))  # v_{k-1}, v_{k-2}, ...
+        self._u = deque([0.0] * nR, maxlen=max(nR, 1))  # u_act_{k-1}, ...
         self._u_model_prev = 0.0
         self._v_now = 0.0  # v of the previous sample (read only once started)
         self._started = False
@@ -96,8 +97,7 @@ class RST(ControlLaw):
             self._v.appendleft(self._v_now)
         self._r.appendleft(reference)
         self._y.appendleft(y)
-        v = float(self.T @ np.fromiter(self._r, float, self.T.size)
-                  - self.S @ np.fromiter(self._y, float, self.S.size))
+        v = float(self.T @ np.fromiter(self._r, float, self.T.size) - self.S @ np.fromiter(self._y, float, self.S.size))
         if nR > 0:
             past_v = np.fromiter(self._v, float, nR)
             past_u = np.fromiter(self._u, float, nR)

@@ -35,8 +35,9 @@ def double_integrator(
     return np.array([[1.0, dt], [0.0, 1.0]]), np.array([dt * dt / (2 * mass), dt / mass])
 
 
-def gains_by_placement(Phi: np.ndarray, Gamma: np.ndarray, C: np.ndarray, dt: float,
-                       poles: Sequence[complex], integral: bool) -> tuple[np.ndarray, float]:
+def gains_by_placement(
+    Phi: np.ndarray, Gamma: np.ndarray, C: np.ndarray, dt: float, poles: Sequence[complex], integral: bool
+) -> tuple[np.ndarray, float]:
     """(L, Li) placing eig of the closed loop (augmented by xi(k+1) = xi + h (C x - r) if integral)."""
     n = Phi.shape[0]
     m = n + 1 if integral else n
@@ -64,10 +65,12 @@ class StateFeedbackObserver(ControlLaw):
         *,
         Li: Annotated[float, number("-", "integral gain; 0: no integral action")] = 0.0,
         Nx: Annotated[Any, anything("-", "reference to state (n); None: [1, 0, ...]")] = None,
-        antiwindup: Annotated[str, choice(ANTIWINDUP, "none (naive), tracking, or hold the integral "
-                                                      "state while saturated")] = "tracking",
-        Tt: Annotated[float, number("s", "tracking time constant of the integral state", gt=0,
-                                    allow_inf=True)] = math.inf,
+        antiwindup: Annotated[
+            str, choice(ANTIWINDUP, "none (naive), tracking, or hold the integral state while saturated")
+        ] = "tracking",
+        Tt: Annotated[
+            float, number("s", "tracking time constant of the integral state", gt=0, allow_inf=True)
+        ] = math.inf,
         source: Source = APPLIED,
         u_min: Limit = NO_LOWER,
         u_max: Limit = NO_UPPER,
@@ -117,8 +120,7 @@ class StateFeedbackObserver(ControlLaw):
         v = float(self.L @ (self.Nx * reference - self.x_hat)) - self.q
         u = self.actuator.limit(v)
         self._pending = (y, reference, v, u)
-        self._sig = {"v": v, "u": u, "q": self.q,
-                     **{f"x_hat{i}": float(xi) for i, xi in enumerate(self.x_hat)}}
+        self._sig = {"v": v, "u": u, "q": self.q, **{f"x_hat{i}": float(xi) for i, xi in enumerate(self.x_hat)}}
         return u
 
     def signals(self) -> dict[str, float]:

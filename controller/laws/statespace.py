@@ -32,14 +32,18 @@ def as_vector(name: str, value: Sequence[float] | np.ndarray, n: int) -> np.ndar
 def as_square(name: str, value: Sequence[Sequence[float]] | np.ndarray) -> np.ndarray:
     out = np.atleast_2d(np.asarray(value, dtype=float))
     if out.ndim != 2 or out.shape[0] != out.shape[1] or not np.all(np.isfinite(out)):
-        raise ValueError(f"{name}: expected a square matrix of finite numbers, got "
-                         f"{np.asarray(value).tolist()!r}")
+        raise ValueError(f"{name}: expected a square matrix of finite numbers, got {np.asarray(value).tolist()!r}")
     return out
 
 
-def antiwindup_gain(F: np.ndarray, C: np.ndarray, *, gain: Sequence[float] | None = None,
-                    poles: Sequence[complex] | None = None,
-                    poly: Sequence[float] | None = None) -> np.ndarray:
+def antiwindup_gain(
+    F: np.ndarray,
+    C: np.ndarray,
+    *,
+    gain: Sequence[float] | None = None,
+    poles: Sequence[complex] | None = None,
+    poly: Sequence[float] | None = None,
+) -> np.ndarray:
     """K from exactly one of: the gain itself, the eigenvalues of F - K C, or their polynomial."""
     n = F.shape[0]
     given = [x is not None for x in (gain, poles, poly)]

@@ -59,7 +59,10 @@ class BusSpec:
         if not isinstance(other, BusSpec):
             return NotImplemented
         return (self.interface, self.channel, dict(self.options)) == (
-            other.interface, other.channel, dict(other.options))
+            other.interface,
+            other.channel,
+            dict(other.options),
+        )
 
     def __str__(self) -> str:
         parts = [f"{self.interface}:{self.channel}"]
@@ -106,8 +109,7 @@ def parse_bus_spec(spec: str) -> BusSpec:
     head, sep, rest = text.partition(":")
     if not sep:
         raise BusSpecError(
-            f"bus spec {spec!r}: expected INTERFACE:CHANNEL[,key=value,...], "
-            "e.g. 'unixcan:rig' or 'socketcan:vcan0'"
+            f"bus spec {spec!r}: expected INTERFACE:CHANNEL[,key=value,...], e.g. 'unixcan:rig' or 'socketcan:vcan0'"
         )
     interface = head.strip()
     if not interface:
@@ -116,9 +118,7 @@ def parse_bus_spec(spec: str) -> BusSpec:
     if interface not in known:
         close = difflib.get_close_matches(interface, known, n=1)
         hint = f"did you mean {close[0]!r}? " if close else ""
-        raise BusSpecError(
-            f"bus spec {spec!r}: unknown interface {interface!r}; {hint}known: {', '.join(known)}"
-        )
+        raise BusSpecError(f"bus spec {spec!r}: unknown interface {interface!r}; {hint}known: {', '.join(known)}")
     fields = rest.split(",")
     channel = fields[0].strip()
     if not channel:

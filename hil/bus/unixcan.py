@@ -101,8 +101,19 @@ ENV_DIR = "CANHIL_UNIXCAN_DIR"
 # Bit timing means nothing on a loopback bus; accept and ignore it so specs written for real hardware
 # (pcan:...,bitrate=500000 -> unixcan:...,bitrate=500000) still open.
 IGNORED_OPTIONS = frozenset(
-    {"bitrate", "data_bitrate", "timing", "f_clock", "sjw", "tseg1", "tseg2", "nof_samples", "btr0",
-     "btr1", "local_loopback"}
+    {
+        "bitrate",
+        "data_bitrate",
+        "timing",
+        "f_clock",
+        "sjw",
+        "tseg1",
+        "tseg2",
+        "nof_samples",
+        "btr0",
+        "btr1",
+        "local_loopback",
+    }
 )
 # What a unixcan spec may set (hil.bus.spec checks specs against this; the bus itself ignores unknown
 # keyword arguments like every python-can interface, because python-can tools pass extras such as
@@ -440,9 +451,7 @@ class UnixCanBus(can.BusABC):
         left = max(left, 1e-4)
         if abs(left - self._tx_timeout) > 1e-4:
             sec = int(left)
-            self._tx.setsockopt(
-                socket.SOL_SOCKET, socket.SO_SNDTIMEO, struct.pack("@ll", sec, int((left - sec) * 1e6))
-            )
+            self._tx.setsockopt(socket.SOL_SOCKET, socket.SO_SNDTIMEO, struct.pack("@ll", sec, int((left - sec) * 1e6)))
             self._tx_timeout = left
         try:
             self._tx.sendto(data, path)
@@ -462,8 +471,7 @@ class UnixCanBus(can.BusABC):
         self._backlogged += 1
         if self._flusher is None or not self._flusher.is_alive():
             # a sender that goes quiet after a burst must still get its held frames out
-            self._flusher = threading.Thread(target=self._flush_in_background, name="unixcan-backlog",
-                                             daemon=True)
+            self._flusher = threading.Thread(target=self._flush_in_background, name="unixcan-backlog", daemon=True)
             self._flusher.start()
 
     def _flush_in_background(self) -> None:
@@ -511,7 +519,8 @@ class UnixCanBus(can.BusABC):
         if not peer.congested and not peer.lossy:
             log.warning(
                 "unixcan %s: receive queue of %s stayed full; dropping frames for it until it reads",
-                self.channel, os.path.basename(peer.path),
+                self.channel,
+                os.path.basename(peer.path),
             )
         peer.congested = True
         self.stats.dropped_full += 1

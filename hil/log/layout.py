@@ -23,12 +23,23 @@ def plant_layout(friction_state: Sequence[str] = ()) -> Layout:
         "plant/position": [("true", "x"), ("measured", "x_meas"), ("anchor", "anchor")],
         "plant/velocity": [("true", "v"), ("measured", "v_meas")],
         "plant/torque": [("command", "command"), ("applied", "applied")],
-        "plant/friction": [("force", "friction"), ("external", "f_ext"),
-                           *[(f"state {n}", f"fs_{n}") for n in friction_state]],
-        "plant/inputs": [("encoder noise", "noise"), ("load disturbance", "disturbance"),
-                         ("friction level", "friction_level"), ("temperature", "temperature")],
-        "plant/drive": [("state", "state"), ("saturated", "saturated"), ("fault_watchdog", "fault_watchdog"),
-                        ("rejected", "rejected")],
+        "plant/friction": [
+            ("force", "friction"),
+            ("external", "f_ext"),
+            *[(f"state {n}", f"fs_{n}") for n in friction_state],
+        ],
+        "plant/inputs": [
+            ("encoder noise", "noise"),
+            ("load disturbance", "disturbance"),
+            ("friction level", "friction_level"),
+            ("temperature", "temperature"),
+        ],
+        "plant/drive": [
+            ("state", "state"),
+            ("saturated", "saturated"),
+            ("fault_watchdog", "fault_watchdog"),
+            ("rejected", "rejected"),
+        ],
     }
 
 
@@ -59,14 +70,16 @@ def prefixed(prefix: str, groups: dict[str, list[str]]) -> dict[str, list[str]]:
     return {f"{prefix}/{k}" if prefix else k: v for k, v in groups.items()}
 
 
-def blueprint_groups(law_signals: Sequence[str] = (), friction_state: Sequence[str] = (),
-                     realtime: bool = False) -> dict[str, list[str]]:
+def blueprint_groups(
+    law_signals: Sequence[str] = (), friction_state: Sequence[str] = (), realtime: bool = False
+) -> dict[str, list[str]]:
     """Every group of both processes (without the variant prefix), for the blueprint."""
     return {**controller_groups(law_signals, realtime), **plant_groups(friction_state)}
 
 
 def row_values(layout: Layout, trace, r: int, timing=None) -> list[tuple[float, ...]]:
     """The values of row r, one tuple per group in the layout's order."""
+
     def value(source: str | None) -> float:
         if source is None:
             return 0.0
@@ -97,7 +110,7 @@ class LectureView:
     series: tuple[str, ...]
     reference: str | None = None
     legend: str = "RightBottom"
-    reference_group: str | None = None   # where ``reference`` lives, when not in ``group``
+    reference_group: str | None = None  # where ``reference`` lives, when not in ``group``
 
 
 def lecture_views(experiment: str | None, signal: str = "position") -> list[LectureView]:
@@ -123,8 +136,14 @@ def lecture_views(experiment: str | None, signal: str = "position") -> list[Lect
     if signal == "velocity":
         return [
             # the controller logs its reference with the position group, whatever it controls
-            LectureView("velocity and reference", "ctrl/velocity", ("measured",), "reference", "RightTop",
-                        reference_group="ctrl/position"),
+            LectureView(
+                "velocity and reference",
+                "ctrl/velocity",
+                ("measured",),
+                "reference",
+                "RightTop",
+                reference_group="ctrl/position",
+            ),
             LectureView("applied force", "ctrl/torque", ("applied",), legend="RightTop"),
             LectureView("friction force", "plant/friction", ("force",), legend="RightTop"),
         ]

@@ -161,8 +161,7 @@ def read_scalars(path: Path | str, entity: str, timeline: str = "cycle") -> tupl
                 parts.append(rows)
     if not parts:
         known = sorted(e for e in seen if not e.startswith("/__"))
-        raise KeyError(f"read_scalars: no Scalars for {want!r} on timeline {timeline!r} in {path}; "
-                       f"entities: {known}")
+        raise KeyError(f"read_scalars: no Scalars for {want!r} on timeline {timeline!r} in {path}; entities: {known}")
     return _sorted_concat(parts, want)
 
 
@@ -194,9 +193,8 @@ def read_text_logs(path: Path | str, entity_glob: str = "/**") -> list[tuple[str
                 continue
             n = rb.num_rows
             texts = rb.column("TextLog:text").to_pylist()
-            levels = (rb.column("TextLog:level").to_pylist() if "TextLog:level" in rb.schema.names
-                      else [None] * n)
-            cyc = (rb.column("cycle").to_pylist() if "cycle" in rb.schema.names else [None] * n)
+            levels = rb.column("TextLog:level").to_pylist() if "TextLog:level" in rb.schema.names else [None] * n
+            cyc = rb.column("cycle").to_pylist() if "cycle" in rb.schema.names else [None] * n
             lt = _int_times(rb.column("log_time")) if "log_time" in rb.schema.names else np.zeros(n)
             for i in range(n):
                 if texts[i] is None:

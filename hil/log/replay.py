@@ -78,8 +78,9 @@ def _frames(log: Path) -> Iterator[tuple[str, can.Message]]:
             try:
                 msgs = list(can.CanutilsLogReader(io.StringIO(line + "\n")))
             except Exception as exc:
-                raise ReplayError(f"{log}: line {n}: not a candump -l line ({type(exc).__name__}: {exc}): "
-                                  f"{line[:80]!r}") from exc
+                raise ReplayError(
+                    f"{log}: line {n}: not a candump -l line ({type(exc).__name__}: {exc}): {line[:80]!r}"
+                ) from exc
             for msg in msgs:
                 yield f"line {n}", msg
         return
@@ -110,23 +111,30 @@ def replay_to_rerun(log: Path, out: Path, dbc: Path = DEFAULT_DBC, application_i
         cols = rr.Scalars.columns(scalars=values.ravel())
         if k > 1:
             cols = cols.partition(lengths=np.full(n, k))
-        rec.send_columns(f"bus/{name}", indexes=[
-            rr.TimeColumn("bus_time", duration=np.asarray(s["t"])),
-            rr.TimeColumn("frame", sequence=np.asarray(s["frame"], dtype=np.int64))], columns=cols)
+        rec.send_columns(
+            f"bus/{name}",
+            indexes=[
+                rr.TimeColumn("bus_time", duration=np.asarray(s["t"])),
+                rr.TimeColumn("frame", sequence=np.asarray(s["frame"], dtype=np.int64)),
+            ],
+            columns=cols,
+        )
     for fid, count in sorted(unknown.items()):
         rec.log("bus/log", rr.TextLog(f"{count} frame(s) with id 0x{fid:X} not in {dbc.name}", level="WARN"))
     for err in errors[:1000]:
         rec.log("bus/log", rr.TextLog(err, level="ERROR"))
     rec.disconnect()
-    return {"messages": {n: len(s["t"]) for n, s in series.items()}, "unknown": dict(unknown),
-            "errors": len(errors)}
+    return {"messages": {n: len(s["t"]) for n, s in series.items()}, "unknown": dict(unknown), "errors": len(errors)}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("replay", help="decode a bus log (candump -l, .asc, .blf ...) into a Rerun recording",
-                       description="Decode every frame of a CAN log with the DBC and write a Rerun "
-                       "recording with one plot per message. Logs from `hil run` (OUT/bus.log) or "
-                       "from `candump -l` both work.")
+    p = sub.add_parser(
+        "replay",
+        help="decode a bus log (candump -l, .asc, .blf ...) into a Rerun recording",
+        description="Decode every frame of a CAN log with the DBC and write a Rerun "
+        "recording with one plot per message. Logs from `hil run` (OUT/bus.log) or "
+        "from `candump -l` both work.",
+    )
     p.add_argument("log", type=Path)
     p.add_argument("--dbc", type=Path, default=DEFAULT_DBC)
     p.add_argument("-o", "--out", type=Path, help="recording to write (default: LOG with .rrd)")

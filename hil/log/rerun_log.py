@@ -152,15 +152,16 @@ def parse_rerun_mode(text: str) -> LiveSpec:
             raise RerunModeError(f"--rerun {raw!r}: empty port after 'serve='")
         port = _port(value, raw) if sep else DEFAULT_SERVE_PORT
         return LiveSpec("serve", url=f"rerun+http://127.0.0.1:{port}/proxy", port=port)
-    raise RerunModeError(
-        f"--rerun: unknown mode {raw!r} (expected save, off, connect[=URL] or serve[=PORT])"
-    )
+    raise RerunModeError(f"--rerun: unknown mode {raw!r} (expected save, off, connect[=URL] or serve[=PORT])")
 
 
 def add_rerun_argument(parser: argparse.ArgumentParser) -> None:
     """Add the shared ``--rerun MODE`` option (default ``save``) to a CLI parser."""
     parser.add_argument(
-        "--rerun", type=parse_rerun_mode, default=LiveSpec(), metavar="MODE",
+        "--rerun",
+        type=parse_rerun_mode,
+        default=LiveSpec(),
+        metavar="MODE",
         help="save (default: .rrd only) | off | connect[=URL] (push to a running viewer, default "
         f"{DEFAULT_CONNECT_URL}) | serve[=PORT] (host a viewer endpoint on 127.0.0.1)",
     )
@@ -300,7 +301,8 @@ class RigRecorder:
                 warnings.warn(
                     f"rerun: nobody listens on {live.url}; logging to the file only "
                     "(start the viewer first, or use --rerun serve)",
-                    RuntimeWarning, stacklevel=3,
+                    RuntimeWarning,
+                    stacklevel=3,
                 )
             else:
                 sinks.append(rr.GrpcSink(live.url))
@@ -310,14 +312,16 @@ class RigRecorder:
             # --rerun serve): push into that server; a second bind would fail with logged errors only.
             sinks.append(rr.GrpcSink(live.url))
             self.live_url = live.url
-            print(f"rerun: {self.role} pushing into the server already on {live.url}",
-                  file=sys.stderr, flush=True)
+            print(f"rerun: {self.role} pushing into the server already on {live.url}", file=sys.stderr, flush=True)
         elif live.mode == "serve" and live.port:
             sink = rr.GrpcServerSink(bind_ip="127.0.0.1", port=live.port)
             sinks.append(sink)
             self.live_url = sink.uri if getattr(sink, "uri", None) else live.url
-            print(f"rerun: {self.role} serving on {self.live_url}  (open with: rerun {self.live_url})",
-                  file=sys.stderr, flush=True)
+            print(
+                f"rerun: {self.role} serving on {self.live_url}  (open with: rerun {self.live_url})",
+                file=sys.stderr,
+                flush=True,
+            )
         return sinks
 
     def _warm_up(self) -> None:
@@ -372,12 +376,10 @@ class RigRecorder:
     def _append_off(self, cycle: int, values: Mapping[str, Sequence[float]]) -> None:
         pass
 
-    def _event_off(self, text: str, level: str = "INFO", cycle: int | None = None,
-                   prefix: str | None = None) -> None:
+    def _event_off(self, text: str, level: str = "INFO", cycle: int | None = None, prefix: str | None = None) -> None:
         pass
 
-    def event(self, text: str, level: str = "INFO", cycle: int | None = None,
-              prefix: str | None = None) -> None:
+    def event(self, text: str, level: str = "INFO", cycle: int | None = None, prefix: str | None = None) -> None:
         """Log a rare event as a TextLog under ``<prefix>/log/<role>`` (prefix defaults to
         ``log_prefix``).  Without ``cycle`` it is stamped with the last appended cycle, so it lines
         up on the ``cycle`` timeline.  Queued to the worker: cheap enough for the loop."""
@@ -465,8 +467,13 @@ class LiveServer:
     viewer sees every variant while the node processes come and go; give the nodes
     :attr:`peer_spec`.  Binds 127.0.0.1 only; the buffered history dies with this process."""
 
-    def __init__(self, spec: LiveSpec, recording_id: str, application_id: str = "canhil",
-                 blueprint: rrb.BlueprintLike | None = None) -> None:
+    def __init__(
+        self,
+        spec: LiveSpec,
+        recording_id: str,
+        application_id: str = "canhil",
+        blueprint: rrb.BlueprintLike | None = None,
+    ) -> None:
         if spec.mode != "serve" or not spec.port:
             raise ValueError(f"LiveServer needs a serve spec, got {str(spec)!r}")
         self.stream = rr.RecordingStream(application_id, recording_id=str(recording_id))
@@ -501,8 +508,9 @@ def _readable(variant: str) -> str:
     return variant.replace("_", " ") or "run"
 
 
-def _lecture_view(view: LectureView, vs: list[str], labels: list[str], groups: Mapping[str, Sequence[str]],
-                  duration: float | None) -> rrb.TimeSeriesView | None:
+def _lecture_view(
+    view: LectureView, vs: list[str], labels: list[str], groups: Mapping[str, Sequence[str]], duration: float | None
+) -> rrb.TimeSeriesView | None:
     """Variants overlaid, one legend entry each (the variant's name), the reference once.
 
     A group's other series stay hidden; series of one name share one legend entry (and toggle),
@@ -527,11 +535,19 @@ def _lecture_view(view: LectureView, vs: list[str], labels: list[str], groups: M
     if view.reference in ref_names and ref_group != view.group:
         ref_path = join_entity(vs[0], ref_group)
         contents.append(ref_path)
-        overrides[ref_path] = rr.SeriesLines(names=["reference" if n == view.reference else n for n in ref_names],
-                                             visible_series=[n == view.reference for n in ref_names])
-    return rrb.TimeSeriesView(name=view.title, origin="/", contents=contents, overrides=overrides,
-                              plot_legend=rrb.PlotLegend(getattr(rrb.Corner2D, view.legend), visible=True),
-                              time_ranges=_WHOLE_RUN, axis_x=_time_axis(duration))
+        overrides[ref_path] = rr.SeriesLines(
+            names=["reference" if n == view.reference else n for n in ref_names],
+            visible_series=[n == view.reference for n in ref_names],
+        )
+    return rrb.TimeSeriesView(
+        name=view.title,
+        origin="/",
+        contents=contents,
+        overrides=overrides,
+        plot_legend=rrb.PlotLegend(getattr(rrb.Corner2D, view.legend), visible=True),
+        time_ranges=_WHOLE_RUN,
+        axis_x=_time_axis(duration),
+    )
 
 
 def _time_axis(duration: float | None) -> rrb.TimeAxis:
@@ -540,18 +556,26 @@ def _time_axis(duration: float | None) -> rrb.TimeAxis:
 
     if duration is None:
         return rrb.TimeAxis()
-    whole = TimeRange(start=rrb.TimeRangeBoundary.absolute(seconds=0.0),
-                      end=rrb.TimeRangeBoundary.absolute(seconds=float(duration)))
+    whole = TimeRange(
+        start=rrb.TimeRangeBoundary.absolute(seconds=0.0), end=rrb.TimeRangeBoundary.absolute(seconds=float(duration))
+    )
     return rrb.TimeAxis(view_range=whole)
 
 
 # the whole run, wherever the time cursor is (the default window follows the cursor)
-_WHOLE_RUN = [rrb.VisibleTimeRange(tl, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite())
-              for tl in ("sim_time", "cycle")]
+_WHOLE_RUN = [
+    rrb.VisibleTimeRange(tl, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite())
+    for tl in ("sim_time", "cycle")
+]
 
 
-def rig_blueprint(variants: Sequence[str], groups: Mapping[str, Sequence[str]], experiment: str | None = None,
-                  signal: str = "position", duration: float | None = None) -> rrb.Blueprint:
+def rig_blueprint(
+    variants: Sequence[str],
+    groups: Mapping[str, Sequence[str]],
+    experiment: str | None = None,
+    signal: str = "position",
+    duration: float | None = None,
+) -> rrb.Blueprint:
     """Default layout, in tabs. First the lecture's figures of the experiment (``lecture_views``):
     the few plots that matter, variants overlaid with one readable legend entry each, in the corner
     that covers the least data. Then every signal group (entities ``<variant>/<group>``, every
@@ -566,25 +590,38 @@ def rig_blueprint(variants: Sequence[str], groups: Mapping[str, Sequence[str]], 
         tab = _tab_of(group)
         if tab == "law" and len(vs) > 1:
             for v, label in zip(vs, labels, strict=True):
-                tabs[tab].append(rrb.TimeSeriesView(name=f"{group} [{label}]", origin="/",
-                                                    contents=[join_entity(v, group)], time_ranges=_WHOLE_RUN,
-                                                    axis_x=_time_axis(duration),
-                                                    plot_legend=rrb.PlotLegend(rrb.Corner2D.RightTop, visible=True)))
+                tabs[tab].append(
+                    rrb.TimeSeriesView(
+                        name=f"{group} [{label}]",
+                        origin="/",
+                        contents=[join_entity(v, group)],
+                        time_ranges=_WHOLE_RUN,
+                        axis_x=_time_axis(duration),
+                        plot_legend=rrb.PlotLegend(rrb.Corner2D.RightTop, visible=True),
+                    )
+                )
             continue
         paths = [join_entity(v, group) for v in vs]
         overrides: dict[Any, Any] = {}  # entity path -> visualizer overrides
         if len(vs) > 1:
             for path, label in zip(paths, labels, strict=True):
                 overrides[path] = rr.SeriesLines(names=[f"{n} [{label}]" for n in names])
-        tabs[tab].append(rrb.TimeSeriesView(
-            name=group, origin="/", contents=paths, overrides=overrides or None,
-            plot_legend=rrb.PlotLegend(rrb.Corner2D.RightTop, visible=True), time_ranges=_WHOLE_RUN,
-            axis_x=_time_axis(duration),
-        ))
+        tabs[tab].append(
+            rrb.TimeSeriesView(
+                name=group,
+                origin="/",
+                contents=paths,
+                overrides=overrides or None,
+                plot_legend=rrb.PlotLegend(rrb.Corner2D.RightTop, visible=True),
+                time_ranges=_WHOLE_RUN,
+                axis_x=_time_axis(duration),
+            )
+        )
     log_contents = ["/log/**"] + [f"{v}/log/**" for v in vs if v != "/"]
     tabs["drive & timing"].append(rrb.TextLogView(name="events", origin="/", contents=log_contents))
-    first = [view for lv in lecture_views(experiment, signal)
-             if (view := _lecture_view(lv, vs, labels, groups, duration))]
+    first = [
+        view for lv in lecture_views(experiment, signal) if (view := _lecture_view(lv, vs, labels, groups, duration))
+    ]
     containers: list[Any] = []
     if first:
         containers.append(rrb.Vertical(*first, name=experiment or "lecture"))
@@ -628,7 +665,6 @@ def merge_recordings(paths: Sequence[Path], out: Path) -> Path:
     the CLI fails the recording is merged in Python and the blueprint is dropped with a warning."""
     from rerun.chunk import LazyChunkStream, RrdReader
 
-
     out = Path(out)
     if not paths:
         raise ValueError("merge_recordings: no input files")
@@ -636,25 +672,29 @@ def merge_recordings(paths: Sequence[Path], out: Path) -> Path:
         stores = [_quiet(lambda p=p: RrdReader(p).recordings()) for p in fixed]
         ids = {(s.application_id, s.recording_id) for ss in stores for s in ss}
         if len(ids) != 1:
-            raise ValueError(
-                f"merge_recordings: inputs hold {len(ids)} recordings, expected one: {sorted(ids)}"
-            )
+            raise ValueError(f"merge_recordings: inputs hold {len(ids)} recordings, expected one: {sorted(ids)}")
         ((app_id, rec_id),) = ids
         has_blueprint = any(_quiet(lambda p=p: RrdReader(p).blueprints()) for p in fixed)
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp = out.with_name(out.name + ".part")
         cli = _rerun_cli() if has_blueprint else None
         if cli:
-            res = subprocess.run([cli, "rrd", "merge", *map(str, fixed), "-o", str(tmp)],
-                                 capture_output=True, text=True, env={**os.environ, "RERUN_ANALYTICS": "0"})
+            res = subprocess.run(
+                [cli, "rrd", "merge", *map(str, fixed), "-o", str(tmp)],
+                capture_output=True,
+                text=True,
+                env={**os.environ, "RERUN_ANALYTICS": "0"},
+            )
             if res.returncode == 0:
                 os.replace(tmp, out)
                 return out
-            warnings.warn(f"rerun rrd merge failed ({res.stderr.strip()[-300:]}); merging without "
-                          "the blueprint", RuntimeWarning, stacklevel=2)
+            warnings.warn(
+                f"rerun rrd merge failed ({res.stderr.strip()[-300:]}); merging without the blueprint",
+                RuntimeWarning,
+                stacklevel=2,
+            )
         elif has_blueprint:
-            warnings.warn("rerun CLI not found; the merged file has no blueprint", RuntimeWarning,
-                          stacklevel=2)
+            warnings.warn("rerun CLI not found; the merged file has no blueprint", RuntimeWarning, stacklevel=2)
         streams = [_quiet(lambda p=p: RrdReader(p).stream()) for p in fixed]
         LazyChunkStream.merge(*streams).write_rrd(tmp, application_id=app_id, recording_id=rec_id)
         os.replace(tmp, out)

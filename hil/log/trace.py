@@ -84,4 +84,3 @@ class Trace:
 def load_trace(path: str | Path) -> dict[str, np.ndarray]:
     with np.load(Path(path)) as data:
         return {k: data[k] for k in data.files}
-

@@ -289,8 +289,10 @@ class MasterLoop:
                 got = self.collect(k, budget)
             if got is None:
                 if not clock.realtime:
-                    raise DriveSilent(f"the drive did not answer period {k} within {self.liveness_timeout:g} s "
-                                      f"({self.retries} period(s) opened again so far)")
+                    raise DriveSilent(
+                        f"the drive did not answer period {k} within {self.liveness_timeout:g} s "
+                        f"({self.retries} period(s) opened again so far)"
+                    )
                 # late answers are overruns; only a drive that sends nothing at all is gone
                 self.overruns += 1
                 self._timing(k, {"wake_late_us": late / 1e3, "overrun": 1.0})

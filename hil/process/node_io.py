@@ -17,30 +17,38 @@ from hil.log.rerun_log import LiveSpec, RigRecorder
 from hil.process.runtime import write_json
 from hil.wire.profile import BusBusy, ProfileSettings
 
-__all__ = ["BusBusy", "NodeOptions", "make_recorder", "open_node_bus", "profile_settings", "run_all", "run_node",
-           "write_result"]
+__all__ = [
+    "BusBusy",
+    "NodeOptions",
+    "make_recorder",
+    "open_node_bus",
+    "profile_settings",
+    "run_all",
+    "run_node",
+    "write_result",
+]
 
 
 @dataclass
 class NodeOptions:
     """What ``hil plant`` / ``hil controller`` (or ``hil run`` for them) were asked to do."""
 
-    mode: str                      # "lockstep" | "realtime"
-    bus: str                       # bus spec
-    out_dir: Path                  # this variant's folder
+    mode: str  # "lockstep" | "realtime"
+    bus: str  # bus spec
+    out_dir: Path  # this variant's folder
     recording_id: str
     rerun: LiveSpec = field(default_factory=LiveSpec)
-    prefix: str = ""               # entity path prefix (scenario/variant)
-    profile: str = "canhil"        # drive profile (hil profiles lists them)
-    node: int | None = None        # the drive's node id; None: the profile's default
-    dbc: Path | None = None        # None: the profile's own DBC
+    prefix: str = ""  # entity path prefix (scenario/variant)
+    profile: str = "canhil"  # drive profile (hil profiles lists them)
+    node: int | None = None  # the drive's node id; None: the profile's default
+    dbc: Path | None = None  # None: the profile's own DBC
     startup_timeout: float = 20.0  # s to wait for the other side
     liveness_timeout: float = 2.0  # s of silence after which the peer counts as gone
     send_blueprint: bool = False
     blueprint_variants: list[str] = field(default_factory=list)
-    rt_priority: int = 0           # >0: try SCHED_FIFO with this priority
-    faults: str | None = None      # --faults SPEC (hil.bus.faults): injected on this node's bus
-    faults_seed_offset: int = 0    # hil run gives its two nodes different seeds
+    rt_priority: int = 0  # >0: try SCHED_FIFO with this priority
+    faults: str | None = None  # --faults SPEC (hil.bus.faults): injected on this node's bus
+    faults_seed_offset: int = 0  # hil run gives its two nodes different seeds
 
 
 def open_node_bus(opts: NodeOptions, filters: list[Any] | None) -> can.BusABC:
@@ -77,15 +85,30 @@ def profile_settings(scn: Any, opts: NodeOptions) -> ProfileSettings:
     """What a profile's sides are built from, for this scenario and these options."""
     from hil.scenario import profile_options
 
-    return ProfileSettings(mode=opts.mode, node=opts.node, dbc=opts.dbc, period=scn.dt,
-                           counts_per_unit=scn.drive.encoder_counts_per_unit, bus=opts.bus,
-                           options=profile_options(scn, opts.profile))
+    return ProfileSettings(
+        mode=opts.mode,
+        node=opts.node,
+        dbc=opts.dbc,
+        period=scn.dt,
+        counts_per_unit=scn.drive.encoder_counts_per_unit,
+        bus=opts.bus,
+        options=profile_options(scn, opts.profile),
+    )
 
 
-def make_recorder(role: str, opts: NodeOptions, groups: dict[str, list[str]], period_s: float,
-                  blueprint=None) -> RigRecorder:
-    return RigRecorder(role, opts.recording_id, opts.out_dir / f"{role}.rrd", opts.rerun, groups,
-                       period_s, blueprint=blueprint, log_prefix=opts.prefix)
+def make_recorder(
+    role: str, opts: NodeOptions, groups: dict[str, list[str]], period_s: float, blueprint=None
+) -> RigRecorder:
+    return RigRecorder(
+        role,
+        opts.recording_id,
+        opts.out_dir / f"{role}.rrd",
+        opts.rerun,
+        groups,
+        period_s,
+        blueprint=blueprint,
+        log_prefix=opts.prefix,
+    )
 
 
 def write_result(opts: NodeOptions, role: str, result: dict) -> None:

@@ -68,15 +68,22 @@ class BatchResult:
         a failed point gets NaN figures."""
         first = self.scenarios[0]
         m = first.metrics
-        groups = {(s.metrics.signal, s.metrics.settle_band, s.metrics.steady_window, s.metrics.rest_velocity)
-                  for s in self.scenarios}
+        groups = {
+            (s.metrics.signal, s.metrics.settle_band, s.metrics.steady_window, s.metrics.rest_velocity)
+            for s in self.scenarios
+        }
         if len(groups) != 1:
             raise Unbatchable("[metrics] differs between points")
         figures = summarize_batch(
-            self.controller, self.plant, signal=m.signal, settle_band=m.settle_band,
-            steady_window=m.steady_window, stuck_velocity=m.rest_velocity,
+            self.controller,
+            self.plant,
+            signal=m.signal,
+            settle_band=m.settle_band,
+            steady_window=m.steady_window,
+            stuck_velocity=m.rest_velocity,
             torque_limit=np.array([s.drive.torque_limit for s in self.scenarios]),
-            resolution=np.array([1.0 / s.drive.encoder_counts_per_unit for s in self.scenarios]))
+            resolution=np.array([1.0 / s.drive.encoder_counts_per_unit for s in self.scenarios]),
+        )
         rows = [{k: float(v[i]) for k, v in figures.items()} for i in range(len(self.scenarios))]
         for i in self.failures:
             rows[i] = dict.fromkeys(rows[i], math.nan)
@@ -96,8 +103,9 @@ METRIC_LAW_SIGNALS = ("I", "outer.I", "q", "v", "u", "adaptive_coulomb.a_hat")
 METRIC_CONTROLLER_COLUMNS = ("reference", "position", "velocity")
 
 
-def run_batch(scenarios: Sequence[Scenario], protocol: CanhilCodec | None = None, *,
-              full_traces: bool = False) -> BatchResult:
+def run_batch(
+    scenarios: Sequence[Scenario], protocol: CanhilCodec | None = None, *, full_traces: bool = False
+) -> BatchResult:
     """Run every point offline, stepped together. Raises Unbatchable when they cannot be.
 
     By default the traces keep what the metrics read (bounded memory for big batches);
@@ -117,8 +125,15 @@ def run_batch(scenarios: Sequence[Scenario], protocol: CanhilCodec | None = None
         frictions = [build_friction(Section(s.friction, "plant.friction")) for s in scenarios]
         lo, hi = proto.fb.limits["Position_Cnt"]
         vlo, vhi = proto.fb.limits["Velocity_Cnt"]
-        plant = BatchPlant([s.mechanics for s in scenarios], [s.drive for s in scenarios], frictions, dt, substeps,
-                           (int(lo), int(hi)), (int(vlo), int(vhi)))
+        plant = BatchPlant(
+            [s.mechanics for s in scenarios],
+            [s.drive for s in scenarios],
+            frictions,
+            dt,
+            substeps,
+            (int(lo), int(hi)),
+            (int(vlo), int(vhi)),
+        )
     except (NotBatchable, PlantNotBatchable) as exc:
         raise Unbatchable(str(exc)) from exc
 

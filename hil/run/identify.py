@@ -235,8 +235,9 @@ def identify(req: IdentifyRequest, echo=print) -> IdentifyOutcome:
     if req.mode not in MODES:
         raise ConfigError(f"--mode: expected one of {', '.join(MODES)}, got {req.mode!r}")
     if req.profile is not None and req.profile not in registered_profiles():
-        raise ConfigError(f"--profile: no drive profile {req.profile!r} (registered: "
-                          f"{', '.join(sorted(registered_profiles()))})")
+        raise ConfigError(
+            f"--profile: no drive profile {req.profile!r} (registered: {', '.join(sorted(registered_profiles()))})"
+        )
     if req.from_log is not None and (req.profile or "canhil") != "canhil":
         raise ConfigError(f"--from-log: decodes canhil bus logs only, not {req.profile!r} ones")
     if not req.emulator and req.mode == "offline":

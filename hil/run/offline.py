@@ -29,7 +29,11 @@ def run_offline(
 ) -> OfflineResult:
     prof = get_profile(profile) if isinstance(profile, str) else profile
     settings = ProfileSettings(
-        mode="offline", node=node, dbc=dbc, period=scn.dt, counts_per_unit=scn.drive.encoder_counts_per_unit,
+        mode="offline",
+        node=node,
+        dbc=dbc,
+        period=scn.dt,
+        counts_per_unit=scn.drive.encoder_counts_per_unit,
         options=profile_options(scn, prof.name),
     )
     master, drive = prof.make_master(settings), prof.make_drive(settings)

@@ -51,19 +51,19 @@ MODES = ("offline", "lockstep", "realtime")
 class RunRequest:
     scenario: Path
     mode: str = "lockstep"
-    bus: str | None = None                     # None: the default bus
+    bus: str | None = None  # None: the default bus
     variants: list[str] | None = None
-    out_dir: Path | None = None                # None: runs/<scenario>-<mode>-<time>
+    out_dir: Path | None = None  # None: runs/<scenario>-<mode>-<time>
     rerun: LiveSpec = field(default_factory=LiveSpec)
-    dbc: Path | None = None                    # None: the profile's own DBC
+    dbc: Path | None = None  # None: the profile's own DBC
     profile: str = "canhil"
-    node: int | None = None                    # the drive's node id; None: the profile's default
+    node: int | None = None  # the drive's node id; None: the profile's default
     bus_log: bool = True
     rt_priority: int = 0
-    duration: float | None = None              # override the scenario's duration
-    report: bool = True                        # OUT/report.html and PNG figures at the end
-    emulator: bool = True                      # False: only the controller, against a real drive on the bus
-    faults: str | None = None                  # --faults SPEC for both nodes (hil.bus.faults)
+    duration: float | None = None  # override the scenario's duration
+    report: bool = True  # OUT/report.html and PNG figures at the end
+    emulator: bool = True  # False: only the controller, against a real drive on the bus
+    faults: str | None = None  # --faults SPEC for both nodes (hil.bus.faults)
 
 
 @dataclass
@@ -91,11 +91,11 @@ class RunOutcome:
     bus_log: dict | None = None
     columns: tuple[str, ...] = ()
     units: dict = field(default_factory=dict)
-    signal: str = "position"                   # the controlled quantity (the figures' y)
+    signal: str = "position"  # the controlled quantity (the figures' y)
     report: Path | None = None
-    error: str | None = None                   # what ended the run early (an exception), if anything
-    planned: int | None = None                 # variants the run was asked for (None: as many as ran)
-    stopped_by: str = ""                       # the signal that interrupted it
+    error: str | None = None  # what ended the run early (an exception), if anything
+    planned: int | None = None  # variants the run was asked for (None: as many as ran)
+    stopped_by: str = ""  # the signal that interrupted it
 
     @property
     def ok(self) -> bool:
@@ -195,8 +195,10 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
                 folder = out / slug(scn.variant)
                 folder.mkdir(parents=True, exist_ok=True)
                 u = scn.units
-                echo(f"[{i + 1}/{len(scenarios)}] {scn.label}: {req.mode}, {scn.cycles} cycles at "
-                     f"{scn.rate_hz:g} Hz ({u['position']}, {u['velocity']}, {u['force']})")
+                echo(
+                    f"[{i + 1}/{len(scenarios)}] {scn.label}: {req.mode}, {scn.cycles} cycles at "
+                    f"{scn.rate_hz:g} Hz ({u['position']}, {u['velocity']}, {u['force']})"
+                )
                 if req.mode == "offline":
                     outcome = _run_offline_variant(scn, folder, recording_id, req, names, i == 0, stop)
                 else:
@@ -219,16 +221,34 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
             bus_log = None
             if monitor:
                 monitor.stop()
-                bus_log = {"path": str(monitor.path), "frames": monitor.frames, "lost": monitor.lost,
-                           "error": monitor.error}
+                bus_log = {
+                    "path": str(monitor.path),
+                    "frames": monitor.frames,
+                    "lost": monitor.lost,
+                    "error": monitor.error,
+                }
                 if monitor.lost:
                     echo(f"bus log: {monitor.lost} frame(s) lost (the logger fell behind; the rig did not wait)")
             recording = _merge(out, outcomes, echo)
             if server is not None:
                 _linger(server, echo, stop)
-            result = RunOutcome(name, req.mode, bus, reason, out, recording, outcomes, interrupted, bus_log,
-                                scenarios[0].metrics.table, scenarios[0].units, scenarios[0].metrics.signal,
-                                error=error, planned=len(scenarios), stopped_by=stop.name)
+            result = RunOutcome(
+                name,
+                req.mode,
+                bus,
+                reason,
+                out,
+                recording,
+                outcomes,
+                interrupted,
+                bus_log,
+                scenarios[0].metrics.table,
+                scenarios[0].units,
+                scenarios[0].metrics.signal,
+                error=error,
+                planned=len(scenarios),
+                stopped_by=stop.name,
+            )
             write_summary(result)
             if req.report and outcomes:
                 result.report = _report(out, echo)
@@ -267,8 +287,9 @@ def _remove_if_empty(out: Path, created: bool) -> None:
 
 
 # -- offline ---------------------------------------------------------------------------------------
-def _run_offline_variant(scn: Scenario, folder: Path, recording_id: str, req: RunRequest,
-                         names: list[str], first: bool, stop: Interrupts) -> VariantOutcome:
+def _run_offline_variant(
+    scn: Scenario, folder: Path, recording_id: str, req: RunRequest, names: list[str], first: bool, stop: Interrupts
+) -> VariantOutcome:
     with stop.raising():  # a computation with no loop to poll: the first Ctrl-C raises here, only here
         res = run_offline(scn, req.profile, node=req.node, dbc=req.dbc)
     res.plant.trace.save(folder / "plant.npz")
@@ -277,12 +298,24 @@ def _run_offline_variant(scn: Scenario, folder: Path, recording_id: str, req: Ru
     fs = res.plant.friction_state_names
     law = res.controller.signal_names
     groups = {**prefixed(prefix, controller_groups(law)), **prefixed(prefix, plant_groups(fs))}
-    blueprint = (rig_blueprint([slug(n) for n in names], blueprint_groups(law, fs), scn.name, scn.metrics.signal,
-                               scn.duration)
-                 if first else None)
+    blueprint = (
+        rig_blueprint([slug(n) for n in names], blueprint_groups(law, fs), scn.name, scn.metrics.signal, scn.duration)
+        if first
+        else None
+    )
     # after the fact, as fast as it goes: big blocks, no latency bound
-    rec = RigRecorder("offline", recording_id, folder / "offline.rrd", req.rerun, groups, scn.dt,
-                      block=5000, max_latency_s=float("inf"), blueprint=blueprint, log_prefix=prefix)
+    rec = RigRecorder(
+        "offline",
+        recording_id,
+        folder / "offline.rrd",
+        req.rerun,
+        groups,
+        scn.dt,
+        block=5000,
+        max_latency_s=float("inf"),
+        blueprint=blueprint,
+        log_prefix=prefix,
+    )
     try:
         keys = list(groups)
         ctr, ptr = res.controller.trace, res.plant.trace
@@ -300,11 +333,32 @@ def _run_offline_variant(scn: Scenario, folder: Path, recording_id: str, req: Ru
 
 
 # -- two processes on a bus ------------------------------------------------------------------------
-def node_command(role: str, scn: Scenario, req: RunRequest, bus: str, folder: Path, recording_id: str,
-                 names: list[str], first: bool) -> list[str]:
-    cmd = [sys.executable, "-m", "hil.cli", role, str(scn.source), "--variant", scn.variant,
-           "--mode", req.mode, "--bus", bus, "--out", str(folder), "--recording-id", recording_id,
-           "--prefix", slug(scn.variant), "--rerun", str(req.rerun), "--profile", req.profile]
+def node_command(
+    role: str, scn: Scenario, req: RunRequest, bus: str, folder: Path, recording_id: str, names: list[str], first: bool
+) -> list[str]:
+    cmd = [
+        sys.executable,
+        "-m",
+        "hil.cli",
+        role,
+        str(scn.source),
+        "--variant",
+        scn.variant,
+        "--mode",
+        req.mode,
+        "--bus",
+        bus,
+        "--out",
+        str(folder),
+        "--recording-id",
+        recording_id,
+        "--prefix",
+        slug(scn.variant),
+        "--rerun",
+        str(req.rerun),
+        "--profile",
+        req.profile,
+    ]
     if req.dbc is not None:
         cmd += ["--dbc", str(req.dbc)]
     if req.node is not None:
@@ -322,8 +376,16 @@ def node_command(role: str, scn: Scenario, req: RunRequest, bus: str, folder: Pa
     return cmd
 
 
-def _run_bus_variant(scn: Scenario, folder: Path, recording_id: str, req: RunRequest, bus: str,
-                     names: list[str], first: bool, stop: Interrupts) -> VariantOutcome:
+def _run_bus_variant(
+    scn: Scenario,
+    folder: Path,
+    recording_id: str,
+    req: RunRequest,
+    bus: str,
+    names: list[str],
+    first: bool,
+    stop: Interrupts,
+) -> VariantOutcome:
     env = child_env({**os.environ, "PYTHONUNBUFFERED": "1"})  # the children die with this process
     logs = {role: open(folder / f"{role}.log", "w") for role in ("plant", "controller")}  # noqa: SIM115
     procs: dict[str, subprocess.Popen] = {}
@@ -334,7 +396,11 @@ def _run_bus_variant(scn: Scenario, folder: Path, recording_id: str, req: RunReq
         for role in roles:  # the drive first: the controller waits for its heartbeat
             procs[role] = subprocess.Popen(
                 node_command(role, scn, req, bus, folder, recording_id, names, first),
-                stdout=logs[role], stderr=subprocess.STDOUT, env=env, start_new_session=True)
+                stdout=logs[role],
+                stderr=subprocess.STDOUT,
+                env=env,
+                start_new_session=True,
+            )
         budget = 60.0 + (scn.duration * 3 if req.mode == "realtime" else scn.cycles * 0.05)
         from hil.process.talk import VariantProgress
 
@@ -360,8 +426,10 @@ def _run_bus_variant(scn: Scenario, folder: Path, recording_id: str, req: RunReq
         results[role] = read_json(path) if path.exists() else {"exit": "no result file"}
         if proc.returncode not in (0, None) and not interrupted:
             tail = (folder / f"{role}.log").read_text()[-800:].strip()
-            problems.append(f"{role} exited with {proc.returncode}: {results[role].get('exit', '')}"
-                            + (f"\n{tail}" if tail and not (folder / f"{role}.json").exists() else ""))
+            problems.append(
+                f"{role} exited with {proc.returncode}: {results[role].get('exit', '')}"
+                + (f"\n{tail}" if tail and not (folder / f"{role}.json").exists() else "")
+            )
     if not interrupted:
         trips = results.get("plant", {}).get("watchdog_trips", 0)
         if trips and not problems:
@@ -375,8 +443,9 @@ def _run_bus_variant(scn: Scenario, folder: Path, recording_id: str, req: RunReq
         except Exception as exc:  # e.g. a trace cut short by a killed process: report, keep the rest
             problems.append(f"metrics: cannot read the traces: {type(exc).__name__}: {exc}")
     ok = not problems and not interrupted and all(p.returncode == 0 for p in procs.values())
-    return VariantOutcome(scn.variant, folder, metrics, results.get("plant", {}),
-                          results.get("controller", {}), ok, problems, interrupted)
+    return VariantOutcome(
+        scn.variant, folder, metrics, results.get("plant", {}), results.get("controller", {}), ok, problems, interrupted
+    )
 
 
 def _incomplete(scn: Scenario, results: dict, mode: str = "lockstep") -> list[str]:
@@ -391,17 +460,22 @@ def _incomplete(scn: Scenario, results: dict, mode: str = "lockstep") -> list[st
     ctrl, plant = results.get("controller", {}), results.get("plant", {})
     done = ctrl.get("cycles_done")
     if done is None or done < scn.cycles:
-        problems.append(f"the controller completed {done if done is not None else 'no'} of {scn.cycles} cycles"
-                        f" ({ctrl.get('exit', 'no result')})")
+        problems.append(
+            f"the controller completed {done if done is not None else 'no'} of {scn.cycles} cycles"
+            f" ({ctrl.get('exit', 'no result')})"
+        )
     periods = plant.get("periods")
     if periods is None or periods < scn.cycles - slack:
-        problems.append(f"the drive completed {periods if periods is not None else 'no'} of {scn.cycles} "
-                        f"periods ({plant.get('exit', 'no result')})")
+        problems.append(
+            f"the drive completed {periods if periods is not None else 'no'} of {scn.cycles} "
+            f"periods ({plant.get('exit', 'no result')})"
+        )
     return problems
 
 
-def _wait_all(procs: dict[str, subprocess.Popen], budget: float, problems: list[str], stop: Interrupts,
-              tick=None) -> None:
+def _wait_all(
+    procs: dict[str, subprocess.Popen], budget: float, problems: list[str], stop: Interrupts, tick=None
+) -> None:
     end = time.monotonic() + budget
     while any(p.poll() is None for p in procs.values()):
         if stop.requested:
@@ -435,10 +509,16 @@ def _metrics(scn: Scenario, folder: Path) -> dict:
     ctrl = load_trace(folder / "controller.npz")
     plant = load_trace(folder / "plant.npz") if (folder / "plant.npz").exists() else {}
     m = scn.metrics
-    out = summarize(ctrl, plant, signal=m.signal, settle_band=m.settle_band, steady_window=m.steady_window,
-                    stuck_velocity=m.rest_velocity,
-                    torque_limit=scn.drive.torque_limit,
-                    resolution=1.0 / scn.drive.encoder_counts_per_unit)
+    out = summarize(
+        ctrl,
+        plant,
+        signal=m.signal,
+        settle_band=m.settle_band,
+        steady_window=m.steady_window,
+        stuck_velocity=m.rest_velocity,
+        torque_limit=scn.drive.torque_limit,
+        resolution=1.0 / scn.drive.encoder_counts_per_unit,
+    )
     timing_path = folder / "timing.npz"
     if timing_path.exists():
         timing = load_trace(timing_path)
@@ -472,13 +552,29 @@ def _merge(out: Path, outcomes: list[VariantOutcome], echo) -> Path | None:
 
 def write_summary(result: RunOutcome) -> None:
     data = {
-        "scenario": result.scenario, "mode": result.mode, "bus": result.bus, "bus_reason": result.bus_reason,
-        "recording": str(result.recording) if result.recording else None, "interrupted": result.interrupted,
-        "bus_log": result.bus_log, "columns": list(result.columns), "units": result.units,
-        "ok": result.ok, "reason": result.reason, "variants_planned": result.planned, "signal": result.signal,
+        "scenario": result.scenario,
+        "mode": result.mode,
+        "bus": result.bus,
+        "bus_reason": result.bus_reason,
+        "recording": str(result.recording) if result.recording else None,
+        "interrupted": result.interrupted,
+        "bus_log": result.bus_log,
+        "columns": list(result.columns),
+        "units": result.units,
+        "ok": result.ok,
+        "reason": result.reason,
+        "variants_planned": result.planned,
+        "signal": result.signal,
         "variants": [
-            {"name": v.name, "ok": v.ok, "problems": v.problems, "metrics": v.metrics,
-             "timing": v.controller.get("timing", {}), "plant": v.plant, "controller": v.controller}
+            {
+                "name": v.name,
+                "ok": v.ok,
+                "problems": v.problems,
+                "metrics": v.metrics,
+                "timing": v.controller.get("timing", {}),
+                "plant": v.plant,
+                "controller": v.controller,
+            }
             for v in result.variants
         ],
     }
@@ -572,8 +668,9 @@ def format_table(result: RunOutcome) -> str:
     lines.append("  ".join("-" * w for w in widths))
     lines += ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
     if "limit_cycle_period_s" in (result.columns or STEP_COLUMNS) and any(
-            (v.metrics.get("limit_cycle_amp") or 0) > 0 and _missing(v.metrics.get("limit_cycle_period_s"))
-            for v in result.variants):
+        (v.metrics.get("limit_cycle_amp") or 0) > 0 and _missing(v.metrics.get("limit_cycle_period_s"))
+        for v in result.variants
+    ):
         lines.append("LC period -: fewer than two full cycles in the metrics window (steady_window), so left out")
     return "\n".join(lines)
 
@@ -583,5 +680,3 @@ def _missing(x) -> bool:
 
 
 _fmt = format_figure  # the table's number format lives with the figures (hil.metrics)
-
-

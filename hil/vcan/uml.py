@@ -330,8 +330,13 @@ def run_in_uml(
         (workdir / "modroot" / "lib" / "modules").mkdir(parents=True)
         # modprobe -d wants DIR/lib/modules/<version>; the host itself may have no /lib/modules at all.
         (workdir / "modroot" / "lib" / "modules" / setup.version).symlink_to(setup.modules)
-        needed: list[str | Path] = [workdir, cwd, sys.prefix, env.get("VIRTUAL_ENV") or sys.prefix,
-                                    tempfile.gettempdir()]
+        needed: list[str | Path] = [
+            workdir,
+            cwd,
+            sys.prefix,
+            env.get("VIRTUAL_ENV") or sys.prefix,
+            tempfile.gettempdir(),
+        ]
         genv = guest_env(env)
         genv["TMPDIR"] = str(workdir / "tmp")  # guest-private tmpfs: fast, and no clash with host pytest
         genv["PWD"] = cwd

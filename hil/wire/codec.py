@@ -58,8 +58,11 @@ def load_dbc(path: str | Path) -> cantools.database.Database:
 def _physical_limits(sig: Any) -> tuple[float, float]:
     """The physical range of a signal: the DBC [min|max] if given, else what its raw bits can hold."""
     if sig.is_float:
-        raw_lo, raw_hi = (-3.4028234663852886e38, 3.4028234663852886e38) if sig.length == 32 else (
-            -1.7976931348623157e308, 1.7976931348623157e308)
+        raw_lo, raw_hi = (
+            (-3.4028234663852886e38, 3.4028234663852886e38)
+            if sig.length == 32
+            else (-1.7976931348623157e308, 1.7976931348623157e308)
+        )
     elif sig.is_signed:
         raw_lo, raw_hi = -(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1
     else:

@@ -53,8 +53,8 @@ class Armstrong(FrictionModel):
         self.xp = 0.0
         self.t_dwell = 0.0
         self.Fs_a = 0.0
-        self.Fs_slide = self.params.Fs_inf   # moving at reset: as after a long dwell
-        self.Fs_last = 0.0                   # Stribeck friction of the latest slip step
+        self.Fs_slide = self.params.Fs_inf  # moving at reset: as after a long dwell
+        self.Fs_last = 0.0  # Stribeck friction of the latest slip step
         self._hist: deque[tuple[float, float]] = deque([(-math.inf, v0)])
 
     def static_level(self) -> float:
@@ -86,7 +86,7 @@ class Armstrong(FrictionModel):
         while len(hist) > 2 and hist[1][0] <= target:
             hist.popleft()
         (t0, v0), (t1, v1) = hist[0], hist[1]
-        if target <= t0 or t0 == -math.inf:   # before the recorded history: the reset velocity
+        if target <= t0 or t0 == -math.inf:  # before the recorded history: the reset velocity
             return v0
         if target >= t1:
             return v1
@@ -127,5 +127,9 @@ class Armstrong(FrictionModel):
         return v1, fc + p.Fv * v1
 
     def state(self) -> dict[str, float]:
-        return {"stuck": float(self.stuck), "xp": self.xp, "t_dwell": self.t_dwell,
-                "Fs_level": self.static_level() if self.stuck else self.Fs_slide}
+        return {
+            "stuck": float(self.stuck),
+            "xp": self.xp,
+            "t_dwell": self.t_dwell,
+            "Fs_level": self.static_level() if self.stuck else self.Fs_slide,
+        }

@@ -42,7 +42,7 @@ class Bristle(FrictionModel):
         p = self.params
         self._rng = random.Random(p.seed)
         self.x = 0.0
-        self.bonds = [0.0] * p.n       # unloaded at rest (v0 != 0 settles within a few delta_s)
+        self.bonds = [0.0] * p.n  # unloaded at rest (v0 != 0 settles within a few delta_s)
         self.snaps = 0
 
     def steady_state_force(self, v: float) -> float:
@@ -74,5 +74,4 @@ class Bristle(FrictionModel):
 
     def state(self) -> dict[str, float]:
         p = self.params
-        return {"x": self.x, "deflection_mean": sum(self.x - b for b in self.bonds) / p.n,
-                "snaps": float(self.snaps)}
+        return {"x": self.x, "deflection_mean": sum(self.x - b for b in self.bonds) / p.n, "snaps": float(self.snaps)}

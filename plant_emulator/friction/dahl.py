@@ -92,8 +92,9 @@ class BatchDahl(BatchFrictionModel):
     def steady_state_force(self, v: np.ndarray) -> np.ndarray:
         return np.sign(np.asarray(v, dtype=float)) * self.Fc
 
-    def step(self, v: np.ndarray, f_ext: np.ndarray, mass: np.ndarray | float,
-             dt: float) -> tuple[np.ndarray, np.ndarray]:
+    def step(
+        self, v: np.ndarray, f_ext: np.ndarray, mass: np.ndarray | float, dt: float
+    ) -> tuple[np.ndarray, np.ndarray]:
         if not (dt > 0.0 and np.all(mass > 0.0)):
             raise step_input_error(mass, dt)
         v = np.asarray(v, dtype=float)
@@ -101,9 +102,9 @@ class BatchDahl(BatchFrictionModel):
         beta = self.sigma * np.abs(v) * dt / self.Fc
         u0 = np.clip(1.0 - self.F * s / self.Fc, 0.0, 2.0)
         one = self.alpha == 1.0
-        e = np.where(one, 0.5, 1.0 - self.alpha)     # placeholder exponent where alpha == 1
+        e = np.where(one, 0.5, 1.0 - self.alpha)  # placeholder exponent where alpha == 1
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            base = u0 ** e - e * beta
+            base = u0**e - e * beta
             general = np.where(u0 > 0.0, np.maximum(base, 0.0) ** (1.0 / e), 0.0)
             general = np.where(self.alpha > 1.0, np.where(u0 > 0.0, base ** (1.0 / e), 0.0), general)
         u1 = np.where(one, u0 * np.exp(-beta), general)

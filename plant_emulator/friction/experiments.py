@@ -35,16 +35,25 @@ def _steps(t_end: float, dt: float) -> int:
     return round(t_end / dt)
 
 
-def _finish(t: np.ndarray, x: list[float], v: list[float], F: list[float], u: list[float],
-            **extra: np.ndarray) -> Trace:
+def _finish(
+    t: np.ndarray, x: list[float], v: list[float], F: list[float], u: list[float], **extra: np.ndarray
+) -> Trace:
     F = [F[0] if F else 0.0, *F]
     u = [u[0] if u else 0.0, *u]
     return Trace(t, np.array(x), np.array(v), np.array(F), np.array(u), extra)
 
 
-def simulate_force(model: FrictionModel, force: Callable[[float], float], *, t_end: float,
-                   dt: float, mass: float = 1.0, v0: float = 0.0, x0: float = 0.0,
-                   reset: bool = True) -> Trace:
+def simulate_force(
+    model: FrictionModel,
+    force: Callable[[float], float],
+    *,
+    t_end: float,
+    dt: float,
+    mass: float = 1.0,
+    v0: float = 0.0,
+    x0: float = 0.0,
+    reset: bool = True,
+) -> Trace:
     """Mass pushed by an external force u(t) (held over each step): pre-sliding, break-away."""
     n = _steps(t_end, dt)
     if reset:
@@ -77,8 +86,7 @@ def presliding_force_profile(t: float, peak: float = 1.425) -> float:
     return peak * (-1.0 + min(t - 40.0, 20.0) / 10.0)
 
 
-def simulate_velocity(model: FrictionModel, velocity: np.ndarray, *, dt: float,
-                      reset_v: float | None = 0.0) -> Trace:
+def simulate_velocity(model: FrictionModel, velocity: np.ndarray, *, dt: float, reset_v: float | None = 0.0) -> Trace:
     """Prescribed velocity v[k] over step k (mass = inf): frictional lag, Stribeck sweeps, Dahl paths.
 
     The model is first reset to velocity ``reset_v`` (0: at rest; None: keep its state).
@@ -100,8 +108,9 @@ def simulate_velocity(model: FrictionModel, velocity: np.ndarray, *, dt: float,
     return _finish(t, xs, vs, Fs, [0.0] * len(Fs))
 
 
-def simulate_spring_pull(model: FrictionModel, *, m: float = 1.0, k: float = 2.0, vy: float = 0.1,
-                         t_end: float = 20.0, dt: float = 1e-3) -> Trace:
+def simulate_spring_pull(
+    model: FrictionModel, *, m: float = 1.0, k: float = 2.0, vy: float = 0.1, t_end: float = 20.0, dt: float = 1e-3
+) -> Trace:
     """Stick-slip (docs/theory.md §exp-stick-slip, 1995 paper Fig. 5): m x'' = k (y - x) - F, y = vy t, from rest.
 
     ``extra`` holds y and the spring force k (y - x).
@@ -132,8 +141,9 @@ def slip_onsets(t: np.ndarray, v: np.ndarray, threshold: float) -> np.ndarray:
     return t[idx] + frac * (t[idx + 1] - t[idx])
 
 
-def frictional_lag(model: FrictionModel, *, v0: float, a: float, w: float, dt: float,
-                   periods: int = 3, reset_v: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+def frictional_lag(
+    model: FrictionModel, *, v0: float, a: float, w: float, dt: float, periods: int = 3, reset_v: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Unidirectional v(t) = v0 + a sin(w t) (Hess & Soom). Returns (v, F) over the last period."""
     if not abs(a) < v0:
         raise ValueError(f"a: must satisfy |a| < v0 = {v0!r} (unidirectional motion), got {a!r}")
@@ -149,8 +159,15 @@ def loop_area(v: np.ndarray, F: np.ndarray) -> float:
     return 0.5 * float(np.sum(v * np.roll(F, -1) - np.roll(v, -1) * F))
 
 
-def breakaway_force(model: FrictionModel, rate: float, *, dt: float, mass: float = 1.0,
-                    v_detect: float = 1e-3, t_max: float | None = None) -> float:
+def breakaway_force(
+    model: FrictionModel,
+    rate: float,
+    *,
+    dt: float,
+    mass: float = 1.0,
+    v_detect: float = 1e-3,
+    t_max: float | None = None,
+) -> float:
     """Applied force u = rate t at which v first exceeds v_detect (1995 paper Fig. 4); nan if never."""
     if not rate > 0:
         raise ValueError(f"rate: must be > 0, got {rate!r}")
@@ -166,8 +183,9 @@ def breakaway_force(model: FrictionModel, rate: float, *, dt: float, mass: float
     return math.nan
 
 
-def steady_state_sweep(model: FrictionModel, velocities: np.ndarray, *, dt: float,
-                       distance: float = 1e-3, min_steps: int = 200) -> np.ndarray:
+def steady_state_sweep(
+    model: FrictionModel, velocities: np.ndarray, *, dt: float, distance: float = 1e-3, min_steps: int = 200
+) -> np.ndarray:
     """Simulated friction after sliding ``distance`` at each constant velocity (dynamic Stribeck curve)."""
     out = []
     for v in np.asarray(velocities, dtype=float):

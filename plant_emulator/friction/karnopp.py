@@ -36,9 +36,16 @@ class KarnoppParams:
     def coefficients(self) -> SlidingCoefficients:
         stribeck = self.sliding != "coulomb_viscous"
         return SlidingCoefficients(
-            Fc=self.Fc, Fs_map=self.Fs if stribeck else self.Fc, vs=self.vs, d=self.d,
-            lorentzian=self.sliding == "lorentzian", Fv=self.Fv, F_stick=self.Fs, DV=self.DV,
-            karnopp=True)
+            Fc=self.Fc,
+            Fs_map=self.Fs if stribeck else self.Fc,
+            vs=self.vs,
+            d=self.d,
+            lorentzian=self.sliding == "lorentzian",
+            Fv=self.Fv,
+            F_stick=self.Fs,
+            DV=self.DV,
+            karnopp=True,
+        )
 
 
 class Karnopp(SlidingStickModel):

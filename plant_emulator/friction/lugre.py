@@ -39,7 +39,7 @@ class LuGreParams:
     def g(self, v: float) -> float:
         """Stribeck level g(v) [N]; g >= Fc > 0, so the division in dz/dt is safe."""
         r = abs(v) / self.vs
-        return self.Fc + (self.Fs - self.Fc) * math.exp(-(r * r if self.d == 2.0 else r ** self.d))
+        return self.Fc + (self.Fs - self.Fc) * math.exp(-(r * r if self.d == 2.0 else r**self.d))
 
     def steady_state_force(self, v: float) -> float:
         if v == 0.0:
@@ -74,7 +74,7 @@ class LuGre(FrictionModel):
         z = self.z
         speed = v if v >= 0.0 else -v
         r = speed / self._vs
-        g = self._Fc + self._dF * math.exp(-(r * r if self._d == 2.0 else r ** self._d))
+        g = self._Fc + self._dF * math.exp(-(r * r if self._d == 2.0 else r**self._d))
         ah = self._sigma0 * speed / g * dt
         zss = g / self._sigma0 if v >= 0.0 else -g / self._sigma0
         # expm1 keeps the exact update accurate for tiny a*dt (creep) as well as large (sliding)
@@ -116,18 +116,19 @@ class BatchLuGre(BatchFrictionModel):
         v = np.asarray(v, dtype=float)
         return np.sign(v) * self.g(v) + self.sigma2 * v
 
-    def step(self, v: np.ndarray, f_ext: np.ndarray, mass: np.ndarray | float,
-             dt: float) -> tuple[np.ndarray, np.ndarray]:
+    def step(
+        self, v: np.ndarray, f_ext: np.ndarray, mass: np.ndarray | float, dt: float
+    ) -> tuple[np.ndarray, np.ndarray]:
         if not (dt > 0.0 and np.all(mass > 0.0)):
             raise step_input_error(mass, dt)
         v = np.asarray(v, dtype=float)
         g = self.g(v)
         ah = self.sigma0 * np.abs(v) / g * dt
         zss = np.sign(v) * g / self.sigma0
-        z1 = self.z - (zss - self.z) * np.expm1(-ah)     # v == 0: ah = 0, z1 = z
+        z1 = self.z - (zss - self.z) * np.expm1(-ah)  # v == 0: ah = 0, z1 = z
         zdot = (z1 - self.z) / dt
         with np.errstate(divide="ignore", invalid="ignore"):
-            s1 = np.where(self.vd > 0.0, self.sigma1 * np.exp(-(v / self.vd) ** 2), self.sigma1)
+            s1 = np.where(self.vd > 0.0, self.sigma1 * np.exp(-((v / self.vd) ** 2)), self.sigma1)
         F = self.sigma0 * z1 + s1 * zdot + self.sigma2 * v
         self.z, self.zdot = z1, zdot
         return v + dt * (f_ext - F) / mass, F

@@ -42,8 +42,22 @@ from plant_emulator.params import ConfigError, Section
 
 _MODELS: dict[str, type[FrictionModel]] = {
     cls.name: cls
-    for cls in (NoFriction, Coulomb, Viscous, CoulombViscous, Stribeck, ModelC, Karnopp, Armstrong,
-                Dahl, Bristle, ResetIntegrator, BlimanSorine1, BlimanSorine2, LuGre)
+    for cls in (
+        NoFriction,
+        Coulomb,
+        Viscous,
+        CoulombViscous,
+        Stribeck,
+        ModelC,
+        Karnopp,
+        Armstrong,
+        Dahl,
+        Bristle,
+        ResetIntegrator,
+        BlimanSorine1,
+        BlimanSorine2,
+        LuGre,
+    )
 }
 
 #: every name accepted as ``plant.friction.model``
@@ -107,14 +121,14 @@ def _expand(name: str, pcls: type, params: Mapping[str, Any], n: int) -> list[An
     return out
 
 
-def build_batch_friction(name: str, params: Mapping[str, np.ndarray | float | str] | None = None,
-                         n: int = 1) -> BatchFrictionModel:
+def build_batch_friction(
+    name: str, params: Mapping[str, np.ndarray | float | str] | None = None, n: int = 1
+) -> BatchFrictionModel:
     """The model ``name`` over N parameter sets; each parameter is a scalar or an array of shape (N,)."""
     if not (isinstance(n, int) and n >= 1):
         raise ValueError(f"n: must be an integer >= 1, got {n!r}")
     if name not in BATCH_FRICTION_MODELS:
-        raise ValueError(f"batch friction model: expected one of {', '.join(BATCH_FRICTION_MODELS)}, "
-                         f"got {name!r}")
+        raise ValueError(f"batch friction model: expected one of {', '.join(BATCH_FRICTION_MODELS)}, got {name!r}")
     pcls = params_class(name)
     plist = _expand(name, pcls, params or {}, n)
     if name in _SLIDING_FAMILY:
@@ -126,5 +140,12 @@ def build_batch_friction(name: str, params: Mapping[str, np.ndarray | float | st
     return model
 
 
-__all__ = ["BATCH_FRICTION_MODELS", "FRICTION_MODELS", "ConfigError", "build_batch_friction",
-           "build_friction", "make_friction", "params_class"]
+__all__ = [
+    "BATCH_FRICTION_MODELS",
+    "FRICTION_MODELS",
+    "ConfigError",
+    "build_batch_friction",
+    "build_friction",
+    "make_friction",
+    "params_class",
+]

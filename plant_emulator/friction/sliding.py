@@ -30,15 +30,15 @@ from plant_emulator.friction.stribeck import stribeck_magnitude, stribeck_magnit
 class SlidingCoefficients:
     """Normalised coefficients every model of this family reduces to."""
 
-    Fc: float          # Coulomb level of the sliding map [N]
-    Fs_map: float      # sliding-map magnitude at v = 0+ (= Fc without a Stribeck term) [N]
-    vs: float          # Stribeck velocity [m/s] (unused when Fs_map == Fc)
-    d: float           # Stribeck exponent [-]
-    lorentzian: bool   # Stribeck shape 1/(1+r^d) instead of exp(-r^d)
-    Fv: float          # viscous coefficient [N s/m]
-    F_stick: float     # largest |f_ext| held at zero velocity [N]
-    DV: float          # zero-velocity window half-width [m/s] (0: exact v == 0 only)
-    karnopp: bool      # inside the window keep F = F_stick sgn(f_ext) while breaking away
+    Fc: float  # Coulomb level of the sliding map [N]
+    Fs_map: float  # sliding-map magnitude at v = 0+ (= Fc without a Stribeck term) [N]
+    vs: float  # Stribeck velocity [m/s] (unused when Fs_map == Fc)
+    d: float  # Stribeck exponent [-]
+    lorentzian: bool  # Stribeck shape 1/(1+r^d) instead of exp(-r^d)
+    Fv: float  # viscous coefficient [N s/m]
+    F_stick: float  # largest |f_ext| held at zero velocity [N]
+    DV: float  # zero-velocity window half-width [m/s] (0: exact v == 0 only)
+    karnopp: bool  # inside the window keep F = F_stick sgn(f_ext) while breaking away
 
 
 class SlidingStickModel(FrictionModel):
@@ -112,8 +112,9 @@ class BatchSlidingStickModel(BatchFrictionModel):
         c = stribeck_magnitude_np(np.abs(v), self.Fc, self.Fs_map, self.vs, self.d, self.lorentzian)
         return np.sign(v) * c + self.Fv * v
 
-    def step(self, v: np.ndarray, f_ext: np.ndarray, mass: np.ndarray | float,
-             dt: float) -> tuple[np.ndarray, np.ndarray]:
+    def step(
+        self, v: np.ndarray, f_ext: np.ndarray, mass: np.ndarray | float, dt: float
+    ) -> tuple[np.ndarray, np.ndarray]:
         if not (dt > 0.0 and np.all(mass > 0.0)):
             raise step_input_error(mass, dt)
         v = np.asarray(v, dtype=float)

@@ -61,7 +61,7 @@ def rest_stiffness_damping(model: FrictionModel) -> tuple[float, float] | None:
         dahl = model.params
         # dF/dx = sigma u^alpha, u = 1 at F = 0 and up to 2 after a reversal: SAFETY covers 2^alpha
         # up to alpha = 2 (undamped: h_crit ~ k^-1/2); beyond, scale k so the cover still holds
-        return dahl.sigma * max(1.0, 2.0 ** dahl.alpha / 4.0), 0.0
+        return dahl.sigma * max(1.0, 2.0**dahl.alpha / 4.0), 0.0
     if isinstance(model, ResetIntegrator):
         reset = model.params
         # stuck: F = (1 + a) s0 z1 + s1 (z1 - z)/h with z1 = z + h v
@@ -81,8 +81,7 @@ def rest_stiffness_damping(model: FrictionModel) -> tuple[float, float] | None:
     if isinstance(model, Armstrong | SlidingStickModel | NoFriction):
         # Armstrong: implicit stick, implicit Fv in slip; sliding family: implicit Fv, clamped Coulomb
         return None
-    raise NotImplementedError(f"no step-size bound derived for friction model {type(model).__name__} "
-                              f"({model.name!r})")
+    raise NotImplementedError(f"no step-size bound derived for friction model {type(model).__name__} ({model.name!r})")
 
 
 def max_stable_step(model: FrictionModel, mass: float) -> float:
@@ -111,8 +110,9 @@ def min_substeps(model: FrictionModel, mass: float, dt: float) -> int:
     return n
 
 
-def check_step(model: FrictionModel, mass: float, h: float, substeps: int | None = None,
-               key: str = "plant.friction") -> str | None:
+def check_step(
+    model: FrictionModel, mass: float, h: float, substeps: int | None = None, key: str = "plant.friction"
+) -> str | None:
     """None if the physics step ``h`` is stable for ``model`` on ``mass``, else a message for ``key``.
 
     With ``substeps`` (the scenario's current value; the control period is h*substeps) the message
@@ -123,13 +123,14 @@ def check_step(model: FrictionModel, mass: float, h: float, substeps: int | None
     h_max = max_stable_step(model, mass)
     if h <= h_max:
         return None
-    head = (f"{key} ({model.name}): physics step h = {h:.3g} s is too large for inertia {mass:.3g} "
-            f"(stable below ~{h_max:.3g} s = {SAFETY:g} x the linear limit {h_max / SAFETY:.3g} s; ")
+    head = (
+        f"{key} ({model.name}): physics step h = {h:.3g} s is too large for inertia {mass:.3g} "
+        f"(stable below ~{h_max:.3g} s = {SAFETY:g} x the linear limit {h_max / SAFETY:.3g} s; "
+    )
     if substeps is not None:
         n = min_substeps(model, mass, h * substeps)
         return head + f"raise scenario.substeps to at least {n})"
     return head + f"use at least {min_substeps(model, mass, h)} substeps per step of {h:.3g} s)"
 
 
-__all__ = ["SAFETY", "check_step", "critical_step", "max_stable_step", "min_substeps",
-           "rest_stiffness_damping"]
+__all__ = ["SAFETY", "check_step", "critical_step", "max_stable_step", "min_substeps", "rest_stiffness_damping"]

@@ -18,12 +18,19 @@ from plant_emulator.friction.sliding import SlidingCoefficients, SlidingStickMod
 from plant_emulator.friction.stribeck import STRIBECK_FORMS
 
 
-def _coeffs(Fc: float = 0.0, Fs_map: float | None = None, vs: float = 1.0, d: float = 2.0,
-            lorentzian: bool = False, Fv: float = 0.0, F_stick: float | None = None,
-            DV: float = 0.0, karnopp: bool = False) -> SlidingCoefficients:
+def _coeffs(
+    Fc: float = 0.0,
+    Fs_map: float | None = None,
+    vs: float = 1.0,
+    d: float = 2.0,
+    lorentzian: bool = False,
+    Fv: float = 0.0,
+    F_stick: float | None = None,
+    DV: float = 0.0,
+    karnopp: bool = False,
+) -> SlidingCoefficients:
     Fs_map = Fc if Fs_map is None else Fs_map
-    return SlidingCoefficients(Fc, Fs_map, vs, d, lorentzian, Fv,
-                               Fs_map if F_stick is None else F_stick, DV, karnopp)
+    return SlidingCoefficients(Fc, Fs_map, vs, d, lorentzian, Fv, Fs_map if F_stick is None else F_stick, DV, karnopp)
 
 
 @dataclass(frozen=True, slots=True)
@@ -82,8 +89,9 @@ class StribeckParams:
         require(self, self.Fs >= self.Fc, "Fs", f"must be >= Fc = {self.Fc!r}")
 
     def coefficients(self) -> SlidingCoefficients:
-        return _coeffs(Fc=self.Fc, Fs_map=self.Fs, vs=self.vs, d=self.d,
-                       lorentzian=self.form == "lorentzian", Fv=self.Fv)
+        return _coeffs(
+            Fc=self.Fc, Fs_map=self.Fs, vs=self.vs, d=self.d, lorentzian=self.form == "lorentzian", Fv=self.Fv
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -109,8 +117,7 @@ class _StaticMap(SlidingStickModel):
     def __init__(self, params: object | None = None) -> None:
         given: Any = self.Params() if params is None else params
         if not isinstance(given, self.Params):
-            raise TypeError(f"{type(self).__name__}: params must be {self.Params.__name__}, "
-                            f"got {type(given).__name__}")
+            raise TypeError(f"{type(self).__name__}: params must be {self.Params.__name__}, got {type(given).__name__}")
         self.params = given
         super().__init__(self.params.coefficients())
 

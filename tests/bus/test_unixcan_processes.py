@@ -73,9 +73,7 @@ def env(monkeypatch: pytest.MonkeyPatch) -> Iterator[dict[str, str]]:
 
 
 def spawn(env: dict[str, str], *args: str) -> subprocess.Popen[str]:
-    return subprocess.Popen(
-        [sys.executable, *args], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-    )
+    return subprocess.Popen([sys.executable, *args], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def wait_for_members(bus: UnixCanBus, n: int, proc: subprocess.Popen[str], limit: float = 10.0) -> None:
@@ -117,8 +115,12 @@ def test_ping_pong_1000_frames_between_processes(env: dict[str, str]) -> None:
 def test_flood_from_another_process_arrives_complete_and_in_order(env: dict[str, str]) -> None:
     with UnixCanBus("rig") as bus:
         child = subprocess.Popen(
-            [sys.executable, "-c", FLOOD], env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE, text=True,
+            [sys.executable, "-c", FLOOD],
+            env=env,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
         )
         try:
             assert child.stdout is not None and child.stdin is not None
@@ -169,8 +171,7 @@ def test_member_killed_with_sigkill_is_cleaned_up(env: dict[str, str]) -> None:
 
 
 def test_python_can_logger_prints_unixcan_traffic(env: dict[str, str]) -> None:
-    sent = [can.Message(arbitration_id=0x100 + i, is_extended_id=False, data=bytes([i] * (i % 9)))
-            for i in range(20)]
+    sent = [can.Message(arbitration_id=0x100 + i, is_extended_id=False, data=bytes([i] * (i % 9))) for i in range(20)]
     lines: queue.Queue[str] = queue.Queue()
     with UnixCanBus("rig") as bus:
         logger = spawn({**env, "PYTHONUNBUFFERED": "1"}, "-m", "can.logger", "-i", "unixcan", "-c", "rig")
@@ -200,8 +201,16 @@ def test_python_can_logger_prints_unixcan_traffic(env: dict[str, str]) -> None:
 def test_python_can_player_replays_onto_unixcan(env: dict[str, str]) -> None:
     out_dir = tempfile.mkdtemp(prefix="cp")
     log_file = os.path.join(out_dir, "replay.log")
-    frames = [can.Message(timestamp=1000.0 + i * 1e-3, arbitration_id=0x18FF0000 + i, is_extended_id=True,
-                          data=i.to_bytes(2, "little"), channel="rig") for i in range(20)]
+    frames = [
+        can.Message(
+            timestamp=1000.0 + i * 1e-3,
+            arbitration_id=0x18FF0000 + i,
+            is_extended_id=True,
+            data=i.to_bytes(2, "little"),
+            channel="rig",
+        )
+        for i in range(20)
+    ]
     try:
         with can.Logger(log_file) as writer:
             for m in frames:

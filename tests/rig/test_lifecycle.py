@@ -48,10 +48,30 @@ def test_recording_holds_both_processes_on_the_same_timeline(tmp_path: Path, pri
 def _start_run(tmp_path: Path, bus: str, duration: str) -> subprocess.Popen:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     return subprocess.Popen(
-        [sys.executable, "-m", "hil.cli", "run", WINDUP, "--variant", "Tt=1", "--mode", "realtime",
-         "--duration", duration, "--bus", bus, "--out", str(tmp_path)],
-        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        start_new_session=True)
+        [
+            sys.executable,
+            "-m",
+            "hil.cli",
+            "run",
+            WINDUP,
+            "--variant",
+            "Tt=1",
+            "--mode",
+            "realtime",
+            "--duration",
+            duration,
+            "--bus",
+            bus,
+            "--out",
+            str(tmp_path),
+        ],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
 
 
 def _wait_for_cycles(folder: Path, proc: subprocess.Popen, timeout: float = 60.0) -> None:
@@ -125,8 +145,7 @@ def test_killed_controller_watchdog_zeroes_torque(tmp_path: Path, private_bus: s
     assert any("watchdog" in text for text in logs)
 
 
-def test_sigterm_to_the_runner_stops_both_processes_and_keeps_the_results(tmp_path: Path,
-                                                                        private_bus: str) -> None:
+def test_sigterm_to_the_runner_stops_both_processes_and_keeps_the_results(tmp_path: Path, private_bus: str) -> None:
     proc = _start_run(tmp_path, private_bus, "60")
     folder = tmp_path / "Tt=1"
     _wait_for_cycles(folder, proc)
@@ -145,15 +164,39 @@ def test_a_law_that_yields_nan_or_inf_never_reaches_the_drive(tmp_path: Path, pr
     text = (SCENARIOS / "windup.toml").read_text().replace("K = 0.75", "K = 1e308")
     scenario = tmp_path / "inf.toml"
     scenario.write_text(text.replace("amplitude = 1.0", "amplitude = 10.0"))  # K * 10 overflows: inf - inf = nan
-    res = hil("run", str(scenario), "--variant", "Tt=1", "--duration", "2", "--bus", private_bus, "--out",
-              str(tmp_path / "bus"), "--rerun", "off", check=False)
+    res = hil(
+        "run",
+        str(scenario),
+        "--variant",
+        "Tt=1",
+        "--duration",
+        "2",
+        "--bus",
+        private_bus,
+        "--out",
+        str(tmp_path / "bus"),
+        "--rerun",
+        "off",
+        check=False,
+    )
     assert res.returncode == 1
     ctrl = read_json(tmp_path / "bus" / "Tt=1" / "controller.json")
     assert "returned nan at cycle 0" in ctrl["exit"] and "not sent to the drive" in ctrl["exit"]
     plant = load_trace(tmp_path / "bus" / "Tt=1" / "plant.npz")
     assert np.all(np.nan_to_num(plant["applied"]) == 0.0)  # nothing was ever applied
-    off = hil("run", str(scenario), "--variant", "Tt=1", "--mode", "offline", "--out", str(tmp_path / "off"),
-              "--rerun", "off", check=False)
+    off = hil(
+        "run",
+        str(scenario),
+        "--variant",
+        "Tt=1",
+        "--mode",
+        "offline",
+        "--out",
+        str(tmp_path / "off"),
+        "--rerun",
+        "off",
+        check=False,
+    )
     assert off.returncode == 4 and "returned nan" in off.stderr and "Traceback" not in off.stderr
 
 
@@ -162,8 +205,20 @@ def test_default_blueprint_plots_entities_that_the_recording_has(tmp_path: Path)
     from hil.log.recording import list_entities
     from hil.log.rerun_log import rig_blueprint
 
-    hil("run", WINDUP, "--mode", "offline", "--variant", "Tt=1", "--variant", "no anti-windup",
-        "--duration", "2", "--out", str(tmp_path))
+    hil(
+        "run",
+        WINDUP,
+        "--mode",
+        "offline",
+        "--variant",
+        "Tt=1",
+        "--variant",
+        "no anti-windup",
+        "--duration",
+        "2",
+        "--out",
+        str(tmp_path),
+    )
     entities = set(list_entities(tmp_path / "recording.rrd"))
     law = [k[4:] for k in load_trace(tmp_path / "Tt=1" / "controller.npz") if k.startswith("law_")]
     blueprint = rig_blueprint(["Tt=1", "no_anti-windup"], blueprint_groups(law))

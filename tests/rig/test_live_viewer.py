@@ -41,16 +41,32 @@ def test_both_processes_stream_into_a_running_viewer(tmp_path: Path, private_bus
         pytest.fail("the rerun CLI of rerun-sdk is missing")
     port = _free_port()
     live = tmp_path / "live.rrd"
-    viewer = subprocess.Popen([cli, "--save", str(live), "--port", str(port), "--bind", "127.0.0.1"],
-                              env={**os.environ, "RERUN_ANALYTICS": "0"}, stdout=subprocess.DEVNULL,
-                              stderr=subprocess.STDOUT, start_new_session=True)
+    viewer = subprocess.Popen(
+        [cli, "--save", str(live), "--port", str(port), "--bind", "127.0.0.1"],
+        env={**os.environ, "RERUN_ANALYTICS": "0"},
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
     try:
         end = time.monotonic() + 30
         while not _listening(port):
             assert viewer.poll() is None and time.monotonic() < end, "rerun proxy did not start"
             time.sleep(0.1)
-        hil("run", str(SCENARIOS / "windup.toml"), "--variant", "Tt=1", "--duration", "4", "--bus", private_bus,
-            "--out", str(tmp_path / "run"), "--rerun", f"connect=rerun+http://127.0.0.1:{port}/proxy")
+        hil(
+            "run",
+            str(SCENARIOS / "windup.toml"),
+            "--variant",
+            "Tt=1",
+            "--duration",
+            "4",
+            "--bus",
+            private_bus,
+            "--out",
+            str(tmp_path / "run"),
+            "--rerun",
+            f"connect=rerun+http://127.0.0.1:{port}/proxy",
+        )
         time.sleep(1.0)
     finally:
         os.killpg(viewer.pid, signal.SIGTERM)

@@ -15,8 +15,7 @@ pytestmark = pytest.mark.bus
 
 
 @pytest.mark.parametrize("variant", ["no anti-windup", "Tt=1"])
-def test_lockstep_over_bus_equals_offline_sample_for_sample(tmp_path: Path, private_bus: str,
-                                                            variant: str) -> None:
+def test_lockstep_over_bus_equals_offline_sample_for_sample(tmp_path: Path, private_bus: str, variant: str) -> None:
     common = ["run", str(SCENARIOS / "windup.toml"), "--variant", variant, "--duration", "12"]
     hil(*common, "--mode", "offline", "--out", str(tmp_path / "off"))
     hil(*common, "--mode", "lockstep", "--bus", private_bus, "--out", str(tmp_path / "bus"))
@@ -34,8 +33,18 @@ def test_lockstep_over_bus_equals_offline_sample_for_sample(tmp_path: Path, priv
 def test_encoder_and_torque_quantisation_come_from_the_dbc(tmp_path: Path) -> None:
     """What the controller saw is the truth rounded to encoder counts; the drive applied the
     command rounded to the DBC's torque resolution and clipped to its limit."""
-    hil("run", str(SCENARIOS / "windup.toml"), "--variant", "Tt=1", "--duration", "10", "--mode",
-        "offline", "--out", str(tmp_path))
+    hil(
+        "run",
+        str(SCENARIOS / "windup.toml"),
+        "--variant",
+        "Tt=1",
+        "--duration",
+        "10",
+        "--mode",
+        "offline",
+        "--out",
+        str(tmp_path),
+    )
     ctrl = load_trace(tmp_path / "Tt=1" / "controller.npz")
     plant = load_trace(tmp_path / "Tt=1" / "plant.npz")
     n = len(ctrl["t"])

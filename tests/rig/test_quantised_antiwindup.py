@@ -42,7 +42,8 @@ def test_cascade_conditional_integrates_while_the_inner_loop_is_unsaturated() ->
     raw["scenario"]["duration"] = 5.0
     raw["reference"] = {"kind": "step", "amplitude": 0.01}
     raw["controller"] = {
-        "law": "cascade", "antiwindup": "conditional",
+        "law": "cascade",
+        "antiwindup": "conditional",
         "outer": {"K": 1.0, "Ti": 3.0},
         "inner": {"K": 4.0, "Ti": 0.5, "antiwindup": "tracking", "Tt": 0.5, "source": "applied"},
     }

@@ -15,14 +15,26 @@ pytestmark = pytest.mark.bus
 
 
 def test_bus_log_replays_into_a_recording_with_the_commands_sent(tmp_path: Path, private_bus: str) -> None:
-    hil("run", str(SCENARIOS / "windup.toml"), "--variant", "Tt=1", "--duration", "3", "--bus", private_bus,
-        "--out", str(tmp_path), "--rerun", "off")
+    hil(
+        "run",
+        str(SCENARIOS / "windup.toml"),
+        "--variant",
+        "Tt=1",
+        "--duration",
+        "3",
+        "--bus",
+        private_bus,
+        "--out",
+        str(tmp_path),
+        "--rerun",
+        "off",
+    )
     log = tmp_path / "bus.log"
     first = log.read_text().splitlines()[0].split()
     assert first[0].startswith("(") and "#" in first[2]  # can-utils' "(time) iface id#data"
     with log.open("a") as f:
-        f.write("(9999999999.000000) x 101#0102\n")   # a TorqueCmd of the wrong length
-        f.write("(9999999999.000001) x 5A5#00\n")     # an id the DBC does not know
+        f.write("(9999999999.000000) x 101#0102\n")  # a TorqueCmd of the wrong length
+        f.write("(9999999999.000001) x 5A5#00\n")  # an id the DBC does not know
     res = hil("replay", str(log), "-o", str(tmp_path / "replay.rrd"))
     assert "TorqueCmd" in res.stdout and "unknown id 0x5A5" in res.stdout and "1 frame(s) did not decode" in res.stdout
     _, cmd = read_scalars(tmp_path / "replay.rrd", "/bus/TorqueCmd", "frame")

@@ -21,8 +21,14 @@ WINDUP = ROOT / "scenarios" / "windup.toml"
 
 
 def _sweep(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "hil.cli", "sweep", *args], cwd=cwd, capture_output=True,
-                          text=True, timeout=900, check=False)
+    return subprocess.run(
+        [sys.executable, "-m", "hil.cli", "sweep", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=900,
+        check=False,
+    )
 
 
 def _rows(out: Path) -> list[dict]:
@@ -49,10 +55,16 @@ def _single_run_overshoot(tt: float) -> float:
     scn = scenarios_from_dict(raw, ["Tt=1"], source=WINDUP)[0]
     res = run_offline(scn)
     m = scn.metrics
-    return summarize(res.controller.trace.as_dict(), res.plant.trace.as_dict(), signal=m.signal,
-                     settle_band=m.settle_band, steady_window=m.steady_window, stuck_velocity=m.rest_velocity,
-                     torque_limit=scn.drive.torque_limit,
-                     resolution=1.0 / scn.drive.encoder_counts_per_unit)["overshoot_pct"]
+    return summarize(
+        res.controller.trace.as_dict(),
+        res.plant.trace.as_dict(),
+        signal=m.signal,
+        settle_band=m.settle_band,
+        steady_window=m.steady_window,
+        stuck_velocity=m.rest_velocity,
+        torque_limit=scn.drive.torque_limit,
+        resolution=1.0 / scn.drive.encoder_counts_per_unit,
+    )["overshoot_pct"]
 
 
 def test_tt_sweep_reproduces_the_lecture_choice(tmp_path: Path) -> None:
@@ -61,8 +73,21 @@ def test_tt_sweep_reproduces_the_lecture_choice(tmp_path: Path) -> None:
     1, 2, 3 are the single runs' figures."""
     out = tmp_path / "tt"
     grid = "controller.Tt=0.05,0.1,0.2,0.5,1,2,3,5"
-    proc = _sweep(str(WINDUP), "--variant", "Tt=1", "--grid", grid, "--minimize", "overshoot_pct",
-                  "--out", str(out), "--workers", "1", "--batch", "4")
+    proc = _sweep(
+        str(WINDUP),
+        "--variant",
+        "Tt=1",
+        "--grid",
+        grid,
+        "--minimize",
+        "overshoot_pct",
+        "--out",
+        str(out),
+        "--workers",
+        "1",
+        "--batch",
+        "4",
+    )
     assert proc.returncode == 0, proc.stderr
     rows = sorted(_rows(out), key=lambda r: r["controller.Tt"])
     assert all(r["ok"] and r["batched"] for r in rows)
@@ -80,9 +105,21 @@ def test_tt_sweep_reproduces_the_lecture_choice(tmp_path: Path) -> None:
 
 
 def test_an_interrupted_sweep_resumes_from_its_parts(tmp_path: Path) -> None:
-    args = [str(WINDUP), "--variant", "Tt=1", "--grid", "controller.Tt=0.1:3:6", "--grid", "drive.torque_limit=0.1,0.2",
-            "--grid", "scenario.duration=20",
-            "--workers", "1", "--batch", "3"]
+    args = [
+        str(WINDUP),
+        "--variant",
+        "Tt=1",
+        "--grid",
+        "controller.Tt=0.1:3:6",
+        "--grid",
+        "drive.torque_limit=0.1,0.2",
+        "--grid",
+        "scenario.duration=20",
+        "--workers",
+        "1",
+        "--batch",
+        "3",
+    ]
     full, part = tmp_path / "full", tmp_path / "part"
     assert _sweep(*args, "--out", str(full)).returncode == 0
     assert _sweep(*args, "--out", str(part)).returncode == 0
@@ -102,12 +139,24 @@ def test_an_interrupted_sweep_resumes_from_its_parts(tmp_path: Path) -> None:
 
 def test_dask_cluster_gives_the_local_results(tmp_path: Path) -> None:
     distributed = pytest.importorskip("dask.distributed")
-    args = [str(ROOT / "scenarios" / "control_velocity.toml"), "--variant", "P + coulomb ff",
-            "--random", "plant.friction.Fc=U(0.5,1.5)", "--samples", "12", "--seed", "3", "--batch", "3"]
+    args = [
+        str(ROOT / "scenarios" / "control_velocity.toml"),
+        "--variant",
+        "P + coulomb ff",
+        "--random",
+        "plant.friction.Fc=U(0.5,1.5)",
+        "--samples",
+        "12",
+        "--seed",
+        "3",
+        "--batch",
+        "3",
+    ]
     local = tmp_path / "local"
     assert _sweep(*args, "--workers", "1", "--out", str(local)).returncode == 0
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                  dashboard_address=None) as cluster:
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cluster:
         proc = _sweep(*args, "--engine", "dask", "--address", cluster.scheduler_address, "--out", str(tmp_path / "d"))
     assert proc.returncode == 0, proc.stderr
     assert _same_rows(_rows(tmp_path / "d"), _rows(local))
@@ -118,9 +167,19 @@ def test_dask_cluster_gives_the_local_results(tmp_path: Path) -> None:
 
 def test_unbatchable_points_run_one_by_one(tmp_path: Path) -> None:
     out = tmp_path / "obs"
-    proc = _sweep(str(ROOT / "scenarios" / "control_hunting.toml"), "--variant", "lugre observer",
-                  "--grid", "controller.compensation.lugre_observer.k=0,10", "--grid", "scenario.duration=2",
-                  "--out", str(out), "--workers", "1")
+    proc = _sweep(
+        str(ROOT / "scenarios" / "control_hunting.toml"),
+        "--variant",
+        "lugre observer",
+        "--grid",
+        "controller.compensation.lugre_observer.k=0,10",
+        "--grid",
+        "scenario.duration=2",
+        "--out",
+        str(out),
+        "--workers",
+        "1",
+    )
     assert proc.returncode == 0, proc.stderr
     rows = _rows(out)
     assert [r["batched"] for r in rows] == [False, False] and all(r["ok"] for r in rows)
@@ -128,14 +187,17 @@ def test_unbatchable_points_run_one_by_one(tmp_path: Path) -> None:
     assert not math.isnan(rows[0]["iae"]) and scn.variant == "lugre observer"
 
 
-@pytest.mark.parametrize("args, needle", [
-    (["--grid", "controller.Tt=1:2"], "a:b:n"),
-    (["--grid", "controller.Ttt=1,2"], "controller.Ttt"),
-    (["--grid", "controller.Tt=-1,1"], "Tt"),
-    (["--variant", "nope", "--grid", "controller.Tt=1"], "no variant named 'nope'"),
-    (["--random", "controller.Tt=U(1,2)"], "--samples"),
-    (["--minimize", "speed", "--grid", "controller.Tt=1"], "unknown figure 'speed'"),
-])
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--grid", "controller.Tt=1:2"], "a:b:n"),
+        (["--grid", "controller.Ttt=1,2"], "controller.Ttt"),
+        (["--grid", "controller.Tt=-1,1"], "Tt"),
+        (["--variant", "nope", "--grid", "controller.Tt=1"], "no variant named 'nope'"),
+        (["--random", "controller.Tt=U(1,2)"], "--samples"),
+        (["--minimize", "speed", "--grid", "controller.Tt=1"], "unknown figure 'speed'"),
+    ],
+)
 def test_bad_input_is_one_line_naming_it(tmp_path: Path, args: list[str], needle: str) -> None:
     proc = _sweep(str(WINDUP), *args, "--out", str(tmp_path / "x"))
     assert proc.returncode == 2

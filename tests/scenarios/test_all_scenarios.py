@@ -35,8 +35,9 @@ def test_scenario_variants_run_offline(path: Path) -> None:
 
 @pytest.mark.bus
 @pytest.mark.parametrize("path", FILES, ids=[p.stem for p in FILES])
-def test_every_scenario_runs_in_lockstep_and_realtime_over_the_bus(path: Path, tmp_path: Path,
-                                                                   private_bus: str) -> None:
+def test_every_scenario_runs_in_lockstep_and_realtime_over_the_bus(
+    path: Path, tmp_path: Path, private_bus: str
+) -> None:
     """The first variant of each experiment, briefly: lockstep over the bus equals offline exactly,
     and a realtime run completes with the drive ending safe."""
     scn = load_scenarios(path)[0]

@@ -27,8 +27,9 @@ ROOT = Path(__file__).resolve().parents[2]
 RNG = np.random.default_rng(20261215)
 
 
-def _points(path: str, variant: str, draws: dict[str, tuple[float, float]], n: int,
-            fixed: dict[str, object] | None = None) -> list[Scenario]:
+def _points(
+    path: str, variant: str, draws: dict[str, tuple[float, float]], n: int, fixed: dict[str, object] | None = None
+) -> list[Scenario]:
     raw = tomllib.loads((ROOT / path).read_text())
     out = []
     for _ in range(n):
@@ -42,9 +43,16 @@ def _scalar(scn: Scenario) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]
     res = run_offline(scn)
     ctrl, plant = res.controller.trace.as_dict(), res.plant.trace.as_dict()
     m = scn.metrics
-    figs = summarize(ctrl, plant, signal=m.signal, settle_band=m.settle_band, steady_window=m.steady_window,
-                     stuck_velocity=m.rest_velocity, torque_limit=scn.drive.torque_limit,
-                     resolution=1.0 / scn.drive.encoder_counts_per_unit)
+    figs = summarize(
+        ctrl,
+        plant,
+        signal=m.signal,
+        settle_band=m.settle_band,
+        steady_window=m.steady_window,
+        stuck_velocity=m.rest_velocity,
+        torque_limit=scn.drive.torque_limit,
+        resolution=1.0 / scn.drive.encoder_counts_per_unit,
+    )
     return ctrl, plant, figs
 
 
@@ -55,8 +63,10 @@ def _compare(scenarios: list[Scenario], exact: bool) -> None:
     for i, scn in enumerate(scenarios):
         ctrl, plant, figs = _scalar(scn)
         b_ctrl, b_plant = batch.traces(i)
-        for name, (want, got) in {**{f"ctrl.{k}": (ctrl[k], b_ctrl[k]) for k in b_ctrl},
-                                  **{f"plant.{k}": (plant[k], b_plant[k]) for k in b_plant}}.items():
+        for name, (want, got) in {
+            **{f"ctrl.{k}": (ctrl[k], b_ctrl[k]) for k in b_ctrl},
+            **{f"plant.{k}": (plant[k], b_plant[k]) for k in b_plant},
+        }.items():
             if exact:
                 np.testing.assert_array_equal(got, want, err_msg=f"point {i} {name}")
             else:
@@ -69,40 +79,59 @@ def _compare(scenarios: list[Scenario], exact: bool) -> None:
                 assert got == pytest.approx(want, rel=1e-9, abs=1e-12), (i, key)
 
 
-@pytest.mark.parametrize("variant, fixed", [
-    ("no anti-windup", {}),
-    ("Tt=1", {}),
-    ("Tt=1", {"controller.antiwindup": "clamping"}),
-    ("Tt=1 actuator model", {}),
-])
+@pytest.mark.parametrize(
+    "variant, fixed",
+    [
+        ("no anti-windup", {}),
+        ("Tt=1", {}),
+        ("Tt=1", {"controller.antiwindup": "clamping"}),
+        ("Tt=1 actuator model", {}),
+    ],
+)
 def test_windup_points_equal_scalar_runs_exactly(variant: str, fixed: dict[str, object]) -> None:
-    scenarios = _points("scenarios/windup.toml", variant,
-                        {"controller.K": (0.5, 1.0), "controller.Tt": (0.05, 5.0), "drive.torque_limit": (0.05, 0.2),
-                         "controller.Td": (1.0, 3.0)}, 3, {"scenario.duration": 30.0, **fixed})
+    scenarios = _points(
+        "scenarios/windup.toml",
+        variant,
+        {
+            "controller.K": (0.5, 1.0),
+            "controller.Tt": (0.05, 5.0),
+            "drive.torque_limit": (0.05, 0.2),
+            "controller.Td": (1.0, 3.0),
+        },
+        3,
+        {"scenario.duration": 30.0, **fixed},
+    )
     _compare(scenarios, exact=True)
 
 
-@pytest.mark.parametrize("variant, draws", [
-    ("P + estimation", {"controller.compensation.adaptive_coulomb.k": (5.0, 20.0),
-                        "plant.friction.Fc": (0.5, 1.5)}),
-    ("P + coulomb ff", {"plant.friction.Fc": (0.5, 1.5)}),
-    ("PI", {"controller.K": (1.0, 4.0)}),
-])
+@pytest.mark.parametrize(
+    "variant, draws",
+    [
+        (
+            "P + estimation",
+            {"controller.compensation.adaptive_coulomb.k": (5.0, 20.0), "plant.friction.Fc": (0.5, 1.5)},
+        ),
+        ("P + coulomb ff", {"plant.friction.Fc": (0.5, 1.5)}),
+        ("PI", {"controller.K": (1.0, 4.0)}),
+    ],
+)
 def test_velocity_control_points_equal_scalar_runs_exactly(variant: str, draws: dict) -> None:
     _compare(_points("scenarios/control_velocity.toml", variant, draws, 3), exact=True)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("variant, draws", [
-    ("PID", {"plant.friction.Fc": (0.8, 1.2), "plant.friction.Fs": (1.3, 1.7)}),
-    ("deadzone eta=0.03", {"controller.deadzone": (0.01, 0.1)}),
-    ("knocker", {"controller.compensation.knocker.a": (0.2, 0.8)}),
-    ("coulomb ff", {"plant.friction.Fc": (0.8, 1.2)}),
-    ("dither", {"controller.compensation.dither.amplitude": (0.1, 0.6)}),
-])
+@pytest.mark.parametrize(
+    "variant, draws",
+    [
+        ("PID", {"plant.friction.Fc": (0.8, 1.2), "plant.friction.Fs": (1.3, 1.7)}),
+        ("deadzone eta=0.03", {"controller.deadzone": (0.01, 0.1)}),
+        ("knocker", {"controller.compensation.knocker.a": (0.2, 0.8)}),
+        ("coulomb ff", {"plant.friction.Fc": (0.8, 1.2)}),
+        ("dither", {"controller.compensation.dither.amplitude": (0.1, 0.6)}),
+    ],
+)
 def test_hunting_points_equal_scalar_runs_to_round_off(variant: str, draws: dict) -> None:
-    _compare(_points("scenarios/control_hunting.toml", variant, draws, 2, {"scenario.duration": 40.0}),
-             exact=False)
+    _compare(_points("scenarios/control_hunting.toml", variant, draws, 2, {"scenario.duration": 40.0}), exact=False)
 
 
 def test_a_law_without_batch_form_is_refused_with_the_reason() -> None:

@@ -29,8 +29,10 @@ FILES = ("control_hunting", "control_velocity", "control_statespace", "control_c
 
 
 def _run(name: str, out: Path, variants: list[str] | None = None) -> dict[str, VariantOutcome]:
-    res: RunOutcome = run(RunRequest(SCENARIOS / f"{name}.toml", mode="offline", variants=variants,
-                                     out_dir=out, rerun=LiveSpec("off")), echo=lambda *_: None)
+    res: RunOutcome = run(
+        RunRequest(SCENARIOS / f"{name}.toml", mode="offline", variants=variants, out_dir=out, rerun=LiveSpec("off")),
+        echo=lambda *_: None,
+    )
     assert res.ok, [v.problems for v in res.variants]
     return {v.name: v for v in res.variants}
 
@@ -48,8 +50,9 @@ def test_every_variant_validates(name: str) -> None:
 # -- hunting (docs/theory.md §exp-hunting, §comp-deadzone, §comp-knocker, §comp-lugre-observer) -----
 @pytest.fixture(scope="module")
 def hunting(tmp_path_factory: pytest.TempPathFactory) -> dict[str, VariantOutcome]:
-    return _run("control_hunting", tmp_path_factory.mktemp("hunting"),
-                ["PID", "deadzone eta=0.08", "knocker", "lugre observer"])
+    return _run(
+        "control_hunting", tmp_path_factory.mktemp("hunting"), ["PID", "deadzone eta=0.08", "knocker", "lugre observer"]
+    )
 
 
 def test_plain_pid_hunts(hunting: dict[str, VariantOutcome]) -> None:
@@ -104,8 +107,7 @@ def test_p_controller_sticks_at_reversals(velocity: dict[str, VariantOutcome]) -
     assert velocity["P"].metrics["stuck_frac"] > 0.05
 
 
-def test_coulomb_estimate_converges_and_reduces_the_reversal_error(
-        velocity: dict[str, VariantOutcome]) -> None:
+def test_coulomb_estimate_converges_and_reduces_the_reversal_error(velocity: dict[str, VariantOutcome]) -> None:
     p, est = velocity["P"].metrics, velocity["P + estimation"].metrics
     assert est["a_hat_final"] == pytest.approx(1.0, rel=0.01)  # the true a = Fc = 1
     ctrl, _ = _traces(velocity["P + estimation"])
@@ -121,8 +123,12 @@ def test_coulomb_estimate_converges_and_reduces_the_reversal_error(
 
 
 # -- state-space, observer and RST anti-windup (§aw-observer, §aw-state-feedback, §aw-rst) ----------
-PAIRS = (("statespace no AW", "statespace AW"), ("observer+I no AW", "observer+I tracking"),
-         ("observer+I no AW", "observer+I hold"), ("RST Aaw=R", "RST Aaw=Ao"))
+PAIRS = (
+    ("statespace no AW", "statespace AW"),
+    ("observer+I no AW", "observer+I tracking"),
+    ("observer+I no AW", "observer+I hold"),
+    ("RST Aaw=R", "RST Aaw=Ao"),
+)
 
 
 @pytest.fixture(scope="module")
@@ -184,8 +190,16 @@ def test_cascade_outer_integrator_stays_bounded(cascade: dict[str, VariantOutcom
 @pytest.mark.bus
 def test_lockstep_equals_offline_with_a_compensator(tmp_path: Path, private_bus: str) -> None:
     variant = "P + estimation"
-    common = ["run", str(SCENARIOS / "control_velocity.toml"), "--variant", variant, "--duration", "4",
-              "--rerun", "off"]
+    common = [
+        "run",
+        str(SCENARIOS / "control_velocity.toml"),
+        "--variant",
+        variant,
+        "--duration",
+        "4",
+        "--rerun",
+        "off",
+    ]
     hil(*common, "--mode", "offline", "--out", str(tmp_path / "off"))
     hil(*common, "--mode", "lockstep", "--bus", private_bus, "--out", str(tmp_path / "bus"))
     folder = slug(variant)

@@ -27,11 +27,22 @@ from plant_emulator.friction.registry import build_friction, make_friction
 from tests.rigutil import SCENARIOS, assert_same_traces, hil
 
 
-def _offline(scenario: str, variants: list[str], out: Path, duration: float | None = None
-             ) -> dict[str, tuple[dict[str, np.ndarray], dict[str, np.ndarray]]]:
+def _offline(
+    scenario: str, variants: list[str], out: Path, duration: float | None = None
+) -> dict[str, tuple[dict[str, np.ndarray], dict[str, np.ndarray]]]:
     """Run variants offline; {variant: (plant trace, controller trace)}, rows cut to the written ones."""
-    result = run(RunRequest(SCENARIOS / scenario, mode="offline", variants=variants, out_dir=out,
-                            rerun=LiveSpec("off"), bus_log=False, duration=duration), echo=lambda *a: None)
+    result = run(
+        RunRequest(
+            SCENARIOS / scenario,
+            mode="offline",
+            variants=variants,
+            out_dir=out,
+            rerun=LiveSpec("off"),
+            bus_log=False,
+            duration=duration,
+        ),
+        echo=lambda *a: None,
+    )
     assert result.ok, [v.problems for v in result.variants]
     out_traces = {}
     for v in variants:
@@ -142,9 +153,9 @@ def test_presliding_lugre_hysteresis_creep_and_model_c_rigid(presliding: dict) -
     t, x = plant["t"], plant["x"]
     x10 = _at(t, x, 10.0)
     assert _at(t, x, 15.0) > x10 * 1.005  # creep while the force is held below Fs (LuGre drift)
-    assert _at(t, x, 25.0) > 0.5 * x10    # back at u = 0: a permanent displacement (hysteresis)
+    assert _at(t, x, 25.0) > 0.5 * x10  # back at u = 0: a permanent displacement (hysteresis)
     mc, _ = presliding["model_c"]
-    assert np.all(mc["x"] == 0.0)          # rigid stick: no pre-sliding displacement at all
+    assert np.all(mc["x"] == 0.0)  # rigid stick: no pre-sliding displacement at all
 
 
 # -- break-away force vs force rate (paper Fig. 4) --------------------------------------------------
@@ -175,7 +186,7 @@ def test_breakaway_force_falls_with_the_force_rate_and_tends_to_Fs(tmp_path: Pat
         forces.append(force)
     assert all(b < a for a, b in itertools.pairwise(forces)), forces
     assert forces[0] == pytest.approx(Fs, rel=0.01)  # slow ramp: break-away close to Fs
-    assert forces[-1] < 0.9 * Fs                     # fast ramp: clearly lower
+    assert forces[-1] < 0.9 * Fs  # fast ramp: clearly lower
     # model c holds exactly up to Fs at any rate: it starts moving within one 1 ms step of Fs
     plant, _ = runs["model_c r=10"]
     moving = np.nonzero(plant["v"] > 0)[0]
@@ -189,7 +200,7 @@ LAG = "friction_lag.toml"
 def _lag_loop(ctrl: dict[str, np.ndarray], w: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """(v, F) over the last period, F = applied force - inertia force m dv/dt (m = 1) per period."""
     v, u = ctrl["velocity"], ctrl["applied"]
-    F = u[1:] - (v[1:] - v[:-1]) / dt   # applied over period k-1 -> k, reported at sample k
+    F = u[1:] - (v[1:] - v[:-1]) / dt  # applied over period k-1 -> k, reported at sample k
     vm = 0.5 * (v[1:] + v[:-1])
     n = round(2 * math.pi / w / dt)
     return vm[-n:], F[-n:]
@@ -217,7 +228,7 @@ def test_frictional_lag_loops_widen_with_frequency(tmp_path: Path) -> None:
     _, ctrl = runs["dahl w=25"]
     v, F = _lag_loop(ctrl, 25.0, dt)
     assert abs(loop_area(v, F)) < 0.01 * abs(areas[2])  # rate independent: no loop
-    assert np.max(np.abs(F - 1.0)) < 1e-3               # F = Fc in unidirectional sliding
+    assert np.max(np.abs(F - 1.0)) < 1e-3  # F = Fc in unidirectional sliding
 
 
 # -- the Stribeck curve from a velocity staircase ---------------------------------------------------
@@ -227,8 +238,11 @@ STRIBECK = "friction_stribeck.toml"
 def _plateaus(scn: Scenario) -> list[tuple[float, float, float]]:
     """(start, end, velocity) of the last 40 % of every plateau of the staircase reference."""
     times, values = scn.reference["times"], scn.reference["values"]
-    return [(a + 0.6 * (b - a), b, va) for a, b, va, vb in zip(times, times[1:], values, values[1:], strict=False)
-            if va == vb]
+    return [
+        (a + 0.6 * (b - a), b, va)
+        for a, b, va, vb in zip(times, times[1:], values, values[1:], strict=False)
+        if va == vb
+    ]
 
 
 @pytest.mark.parametrize("variant", ["lugre", "lugre reverse"])
@@ -261,8 +275,7 @@ def test_scenario_files_parse_and_say_what_they_are() -> None:
 # -- lockstep over a real bus equals offline --------------------------------------------------------
 @pytest.mark.bus
 def test_stickslip_lockstep_over_bus_equals_offline(tmp_path: Path, private_bus: str) -> None:
-    common = ["run", str(SCENARIOS / STICKSLIP), "--variant", "lugre short", "--duration", "3",
-              "--rerun", "off"]
+    common = ["run", str(SCENARIOS / STICKSLIP), "--variant", "lugre short", "--duration", "3", "--rerun", "off"]
     hil(*common, "--mode", "offline", "--out", str(tmp_path / "off"))
     hil(*common, "--mode", "lockstep", "--bus", private_bus, "--out", str(tmp_path / "bus"), "--no-bus-log")
     folder = slug("lugre short")

@@ -36,8 +36,12 @@ def isolated(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
         ("pcan:PCAN_USBBUS1,bitrate=500000", "pcan", "PCAN_USBBUS1", {"bitrate": 500000}),
         ("slcan:/dev/ttyACM0,bitrate=1000000", "slcan", "/dev/ttyACM0", {"bitrate": 1000000}),
         (" unixcan : rig , fd = true ", "unixcan", "rig", {"fd": True}),
-        ("virtual:x,a=0x10,b=1.5,c=off,d=hello,e=-3,f=007,g=1e3,h=nan", "virtual", "x",
-         {"a": 16, "b": 1.5, "c": False, "d": "hello", "e": -3, "f": 7, "g": 1000.0, "h": "nan"}),
+        (
+            "virtual:x,a=0x10,b=1.5,c=off,d=hello,e=-3,f=007,g=1e3,h=nan",
+            "virtual",
+            "x",
+            {"a": 16, "b": 1.5, "c": False, "d": "hello", "e": -3, "f": 7, "g": 1000.0, "h": "nan"},
+        ),
     ],
 )
 def test_parse(text: str, interface: str, channel: str, options: dict) -> None:

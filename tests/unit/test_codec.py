@@ -98,10 +98,13 @@ def test_float_nan_from_bus_is_rejected() -> None:
 
 
 def test_missing_signal_names_message_and_signal(tmp_path: Path) -> None:
-    text = RIG_DBC.read_text().replace(" SG_ Enable : 40|1@1+ (1,0) [0|1] \"\" Drive\n", "")
+    text = RIG_DBC.read_text().replace(' SG_ Enable : 40|1@1+ (1,0) [0|1] "" Drive\n', "")
     broken = tmp_path / "broken.dbc"
-    broken.write_text(text.replace('CM_ SG_ 257 Enable "0 disables the power stage (zero torque); '
-                                   'a 0 also clears a latched fault.";\n', ""))
+    broken.write_text(
+        text.replace(
+            'CM_ SG_ 257 Enable "0 disables the power stage (zero torque); a 0 also clears a latched fault.";\n', ""
+        )
+    )
     with pytest.raises(DbcError, match=r"TorqueCmd lacks signal.*Enable"):
         DbcCodec(broken).require("TorqueCmd", ["Torque_Cmd", "Cmd_Counter", "Enable"])
 

@@ -47,8 +47,21 @@ def test_hostile_dbc_through_replay_cli(tmp_path: Path) -> None:
     log.write_text("(1.000000) vcan0 123#DC05000000000000\n")
     env = {**os.environ, "CANHIL_PWNED": str(flag)}
     subprocess.run(
-        [sys.executable, "-m", "hil.cli", "replay", str(log), "--dbc", str(HOSTILE / "injection.dbc"),
-         "-o", str(tmp_path / "out.rrd")],
-        env=env, capture_output=True, text=True, timeout=120, check=False,
+        [
+            sys.executable,
+            "-m",
+            "hil.cli",
+            "replay",
+            str(log),
+            "--dbc",
+            str(HOSTILE / "injection.dbc"),
+            "-o",
+            str(tmp_path / "out.rrd"),
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
     )
     assert not flag.exists(), "hil replay --dbc ran code from the DBC"

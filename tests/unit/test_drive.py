@@ -44,12 +44,19 @@ def test_disabled_until_an_enabled_command() -> None:
     assert d.last_command_time == 0.01
 
 
-@pytest.mark.parametrize(("command", "expected"), [
-    (0.4, (0.4, False)), (-0.4, (-0.4, False)),
-    (0.5, (0.5, False)), (-0.5, (-0.5, False)),  # exactly at the limit: not saturated
-    (0.7, (0.5, True)), (-0.7, (-0.5, True)),
-    (1e9, (0.5, True)), (-1e9, (-0.5, True)),
-])
+@pytest.mark.parametrize(
+    ("command", "expected"),
+    [
+        (0.4, (0.4, False)),
+        (-0.4, (-0.4, False)),
+        (0.5, (0.5, False)),
+        (-0.5, (-0.5, False)),  # exactly at the limit: not saturated
+        (0.7, (0.5, True)),
+        (-0.7, (-0.5, True)),
+        (1e9, (0.5, True)),
+        (-1e9, (-0.5, True)),
+    ],
+)
 def test_command_applied_within_the_limit_and_clipped_beyond(command: float, expected: tuple[float, bool]) -> None:
     d = drive(torque_limit=0.5)
     apply_command(d, cmd(command), now=0.0)
@@ -130,11 +137,22 @@ def test_bad_frames_counted_flag_clears_after_end_period() -> None:
 
 
 # -- encoder -------------------------------------------------------------------------------------------
-@pytest.mark.parametrize(("x", "counts"), [
-    # cpu = 4 and binary-exact x: x * cpu lands exactly on the half counts
-    (0.0, 0), (0.1, 0), (0.125, 1), (0.37, 1), (0.375, 2),
-    (-0.1, 0), (-0.125, 0), (-0.126, -1), (-0.375, -1), (-0.376, -2),  # half rounds up, not away from 0
-])
+@pytest.mark.parametrize(
+    ("x", "counts"),
+    [
+        # cpu = 4 and binary-exact x: x * cpu lands exactly on the half counts
+        (0.0, 0),
+        (0.1, 0),
+        (0.125, 1),
+        (0.37, 1),
+        (0.375, 2),
+        (-0.1, 0),
+        (-0.125, 0),
+        (-0.126, -1),
+        (-0.375, -1),
+        (-0.376, -2),  # half rounds up, not away from 0
+    ],
+)
 def test_encoder_rounds_to_nearest_count_half_up(x: float, counts: int) -> None:
     d = drive(encoder_counts_per_unit=4.0)
     assert d.encoder(x, 0.0, 0.0)[0] == counts
@@ -149,21 +167,31 @@ def test_encoder_negative_positions_and_true_velocity() -> None:
 
 def test_difference_velocity_divides_by_the_elapsed_time() -> None:
     d = drive(encoder_counts_per_unit=1000.0, velocity_estimate="difference")
-    assert d.encoder(0.5, 9.9, 0.0) == (500, 0)          # first sample: no previous one, 0
-    assert d.encoder(0.51, 9.9, 0.01) == (510, 1000)     # 10 counts in 0.01 s
-    assert d.encoder(0.54, 9.9, 0.04) == (540, 1000)     # 30 counts in 0.03 s (not "in one period")
-    assert d.encoder(0.54, 9.9, 0.04) == (540, 1000)     # same instant again: keeps the estimate
+    assert d.encoder(0.5, 9.9, 0.0) == (500, 0)  # first sample: no previous one, 0
+    assert d.encoder(0.51, 9.9, 0.01) == (510, 1000)  # 10 counts in 0.01 s
+    assert d.encoder(0.54, 9.9, 0.04) == (540, 1000)  # 30 counts in 0.03 s (not "in one period")
+    assert d.encoder(0.54, 9.9, 0.04) == (540, 1000)  # same instant again: keeps the estimate
     assert d.encoder(0.535, 9.9, 0.045) == (535, -1000)  # moving back, half a period later
     assert d.encoder(0.435, 9.9, 0.095) == (435, -2000)
 
 
 # -- parameters -----------------------------------------------------------------------------------------
-@pytest.mark.parametrize(("key", "value"), [
-    ("torque_limit", 0.0), ("torque_limit", -1.0), ("torque_limit", math.inf), ("torque_limit", math.nan),
-    ("encoder_counts_per_unit", 0.0), ("encoder_counts_per_unit", -5.0), ("encoder_counts_per_unit", math.nan),
-    ("watchdog_timeout", 0.0), ("watchdog_timeout", -0.1),
-    ("velocity_estimate", "average"), ("velocity_estimate", "True"),
-])
+@pytest.mark.parametrize(
+    ("key", "value"),
+    [
+        ("torque_limit", 0.0),
+        ("torque_limit", -1.0),
+        ("torque_limit", math.inf),
+        ("torque_limit", math.nan),
+        ("encoder_counts_per_unit", 0.0),
+        ("encoder_counts_per_unit", -5.0),
+        ("encoder_counts_per_unit", math.nan),
+        ("watchdog_timeout", 0.0),
+        ("watchdog_timeout", -0.1),
+        ("velocity_estimate", "average"),
+        ("velocity_estimate", "True"),
+    ],
+)
 def test_drive_params_errors_name_key_and_value(key: str, value: Any) -> None:
     with pytest.raises(ValueError, match=re.escape(f"drive.{key}")) as info:
         DriveParams(**{key: value})

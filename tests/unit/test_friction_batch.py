@@ -13,13 +13,19 @@ PARAMS: dict[str, dict[str, object]] = {
     "coulomb": {"Fc": np.linspace(0.5, 1.5, N)},
     "viscous": {"Fv": np.linspace(0.0, 30.0, N)},
     "coulomb_viscous": {"Fc": np.linspace(0.5, 1.5, N), "Fv": 0.3},
-    "stribeck": {"Fs": np.linspace(1.0, 2.0, N), "d": np.array([1, 2, 0.5, 1.5, 2, 2.0]),
-                 "form": np.array(["exponential", "lorentzian"] * 3)},
+    "stribeck": {
+        "Fs": np.linspace(1.0, 2.0, N),
+        "d": np.array([1, 2, 0.5, 1.5, 2, 2.0]),
+        "form": np.array(["exponential", "lorentzian"] * 3),
+    },
     "model_c": {"Fs": np.linspace(1.0, 2.0, N), "Fv": np.linspace(0, 0.5, N)},
     "karnopp": {"DV": np.geomspace(1e-4, 1e-2, N), "sliding": "exponential", "vs": 0.01},
     "dahl": {"alpha": np.array([1.0, 2.0, 0.5, 1.0, 3.0, 0.8]), "sigma": np.geomspace(1e3, 1e5, N)},
-    "lugre": {"sigma0": np.geomspace(1e4, 1e5, N), "vd": np.array([0, 0, 0.01, 0.1, 0, 0.001]),
-              "Fs": np.linspace(1.0, 2.0, N)},
+    "lugre": {
+        "sigma0": np.geomspace(1e4, 1e5, N),
+        "vd": np.array([0, 0, 0.01, 0.1, 0, 0.001]),
+        "Fs": np.linspace(1.0, 2.0, N),
+    },
 }
 
 
@@ -45,7 +51,7 @@ def test_batch_step_equals_scalar_steps(name: str) -> None:
     dt = 1e-3
     got, want = [], []
     for step in range(1500):
-        f = rng.normal(0.0, 2.0, N) if step % 200 < 150 else np.zeros(N)   # pushes and rests
+        f = rng.normal(0.0, 2.0, N) if step % 200 < 150 else np.zeros(N)  # pushes and rests
         v, F = batch.step(v, f, mass, dt)
         F_s = []
         for i, model in enumerate(scalars):
@@ -53,7 +59,7 @@ def test_batch_step_equals_scalar_steps(name: str) -> None:
             F_s.append(F_i)
         got.append(np.concatenate([v, F]))
         want.append(v_s + F_s)
-        v = np.array(v_s)   # re-synchronise so that ulp differences cannot grow
+        v = np.array(v_s)  # re-synchronise so that ulp differences cannot grow
     np.testing.assert_allclose(np.array(got), np.array(want), rtol=1e-9, atol=1e-12)
     for key, values in batch.state().items():
         assert values.shape == (N,), key

@@ -29,7 +29,7 @@ def test_dahl_is_rate_independent(alpha: float) -> None:
     dt = 1e-3
     vel = paired_path(np.random.default_rng(1), 4000, 2e-5)
     slow = simulate_velocity(Dahl(DahlParams(alpha=alpha)), vel, dt=dt)
-    fast = simulate_velocity(Dahl(DahlParams(alpha=alpha)), 2.0 * vel[::2], dt=dt)   # same path, 2x speed
+    fast = simulate_velocity(Dahl(DahlParams(alpha=alpha)), 2.0 * vel[::2], dt=dt)  # same path, 2x speed
     np.testing.assert_allclose(fast.x, slow.x[::2], rtol=1e-12, atol=1e-18)
     np.testing.assert_allclose(fast.F[1:], slow.F[2::2], rtol=1e-9, atol=1e-12)
     # and a different step size along the same path
@@ -69,8 +69,9 @@ def test_bliman_sorine_first_order_is_dahl() -> None:
     bs = BlimanSorine1(BlimanSorine1Params(f1=1.2, eps_f=2e-5))
     dahl = Dahl(DahlParams(sigma=1.2 / 2e-5, Fc=1.2))
     vel = paired_path(np.random.default_rng(2), 3000, 3e-5)
-    np.testing.assert_allclose(simulate_velocity(bs, vel, dt=1e-3).F,
-                               simulate_velocity(dahl, vel, dt=1e-3).F, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(
+        simulate_velocity(bs, vel, dt=1e-3).F, simulate_velocity(dahl, vel, dt=1e-3).F, rtol=1e-9, atol=1e-12
+    )
 
 
 @pytest.mark.parametrize("speed", [1e-4, 1e-3, 3e-2])
@@ -86,9 +87,9 @@ def test_bliman_sorine_F_of_s_does_not_depend_on_velocity(speed: float) -> None:
 
 def test_bliman_sorine_second_order_peaks_then_settles() -> None:
     p = BlimanSorine2Params(f1=1.5, f2=0.5, eps_f=1e-4, eta=0.05)
-    tr = simulate_velocity(BlimanSorine2(p), np.full(20000, 1e-4), dt=1e-3)   # 20 eps_f of travel
+    tr = simulate_velocity(BlimanSorine2(p), np.full(20000, 1e-4), dt=1e-3)  # 20 eps_f of travel
     i = int(np.argmax(tr.F))
-    assert tr.F[i] > (p.f1 - p.f2) * 1.2            # a stiction-like peak in distance
+    assert tr.F[i] > (p.f1 - p.f2) * 1.2  # a stiction-like peak in distance
     assert tr.x[i] < 5 * p.eps_f
     assert tr.F[-1] == pytest.approx(p.f1 - p.f2, rel=1e-6)
     # the same path traversed 10x faster peaks at the same place with the same value

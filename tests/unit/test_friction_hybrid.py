@@ -39,7 +39,7 @@ def test_armstrong_breakaway_rises_with_dwell_time() -> None:
     forces = []
     for t_hold in (0.05, 0.3, 1.0, 4.0):
         u, td = armstrong_breakaway(p, t_hold, rate=2.0, dt=1e-4)
-        expected = p.Fc + p.Fs_inf * td / (td + p.gamma)    # Fs_a = 0 after reset
+        expected = p.Fc + p.Fs_inf * td / (td + p.gamma)  # Fs_a = 0 after reset
         assert u == pytest.approx(expected, abs=0.01)
         forces.append(u)
     assert all(b > a for a, b in itertools.pairwise(forces))
@@ -49,12 +49,12 @@ def test_armstrong_sticks_and_restarts_from_last_stribeck_level() -> None:
     p = ArmstrongParams(Fc=1.0, Fs_inf=0.8, gamma=0.5, tauL=0.0)
     m = Armstrong(p)
     v = 0.0
-    for _ in range(3000):                      # long dwell, then push through break-away
+    for _ in range(3000):  # long dwell, then push through break-away
         v, _ = m.step(v, 0.0, 1.0, 1e-3)
     for _ in range(200):
         v, _ = m.step(v, 2.5, 1.0, 1e-3)
     assert v > 0 and not m.state()["stuck"]
-    for _ in range(5000):                      # release: friction stops it exactly
+    for _ in range(5000):  # release: friction stops it exactly
         v, F = m.step(v, 0.0, 1.0, 1e-3)
     assert v == 0.0 and m.state()["stuck"]
     assert abs(F) < 1e-6
@@ -73,11 +73,11 @@ def test_armstrong_frictional_memory_lags_by_tauL() -> None:
     def stribeck(v: np.ndarray) -> np.ndarray:
         return p.Fc + p.Fs_inf / (1 + (v / p.vs) ** 2)
 
-    assert np.all(np.isfinite(F))     # also before tauL of history exists
+    assert np.all(np.isfinite(F))  # also before tauL of history exists
     late = t > 2 * p.tauL
     lagged = stribeck(2e-3 + 1e-3 * np.sin(w * (t - p.tauL)))
     np.testing.assert_allclose(F[late], lagged[late], rtol=1e-4)
-    assert np.max(np.abs(F[late] - stribeck(vel[late]))) > 0.05     # not the instantaneous curve
+    assert np.max(np.abs(F[late] - stribeck(vel[late]))) > 0.05  # not the instantaneous curve
 
 
 def test_reset_integrator_breakaway_and_drop() -> None:
@@ -94,8 +94,8 @@ def test_reset_integrator_breakaway_and_drop() -> None:
     assert reset_at > 0
     F_break = np.max(forces[:reset_at])
     assert F_break == pytest.approx((1 + p.a) * p.sigma0 * p.z0, rel=0.01)
-    F_slide = forces[reset_at + 1:]
-    np.testing.assert_allclose(F_slide, p.sigma0 * p.z0, rtol=1e-12)   # integrator stopped
+    F_slide = forces[reset_at + 1 :]
+    np.testing.assert_allclose(F_slide, p.sigma0 * p.z0, rtol=1e-12)  # integrator stopped
     assert F_slide[0] / F_break == pytest.approx(1 / (1 + p.a), rel=0.01)
     assert v > 0.1
 
@@ -112,10 +112,10 @@ def test_bristle_is_repeatable_and_seedable() -> None:
 def test_bristle_breakaway_peak_and_sliding_level() -> None:
     p = BristleParams(n=30, sigma0=4e3, delta_s=1e-5)
     m = Bristle(p)
-    tr = simulate_velocity(m, np.full(40000, 1e-4), dt=1e-3)   # 4 mm of travel, 1e-7 m per step
+    tr = simulate_velocity(m, np.full(40000, 1e-4), dt=1e-3)  # 4 mm of travel, 1e-7 m per step
     peak = p.n * p.sigma0 * p.delta_s
-    assert np.max(tr.F) == pytest.approx(peak, rel=0.01)       # all bristles snap together at first
-    sliding = tr.F[len(tr.F) // 2:].mean()
+    assert np.max(tr.F) == pytest.approx(peak, rel=0.01)  # all bristles snap together at first
+    sliding = tr.F[len(tr.F) // 2 :].mean()
     assert sliding == pytest.approx(m.steady_state_force(1e-4), rel=0.15)
     assert m.state()["snaps"] > p.n * 10
     assert math.isfinite(sliding)

@@ -27,11 +27,11 @@ from plant_emulator.friction.reference import (
 )
 from plant_emulator.friction.stability import check_step, max_stable_step
 
-P = LuGreParams()   # Table I of the 1995 paper
+P = LuGreParams()  # Table I of the 1995 paper
 
 
 def stribeck(v: float, p: LuGreParams = P) -> float:
-    g = p.Fc + (p.Fs - p.Fc) * math.exp(-abs(v / p.vs) ** p.d)
+    g = p.Fc + (p.Fs - p.Fc) * math.exp(-(abs(v / p.vs) ** p.d))
     return math.copysign(g, v) + p.sigma2 * v
 
 
@@ -68,7 +68,7 @@ def test_presliding_is_a_spring_of_stiffness_sigma0() -> None:
         tr = simulate_force(LuGre(), lambda t, f=f: f * min(t, 1.0), t_end=2.0, dt=1e-3)
         quasi_static = -(P.Fs / P.sigma0) * math.log(1.0 - f / P.Fs)
         assert tr.x[-1] == pytest.approx(quasi_static, rel=2e-3)
-        if f <= 0.01 * P.Fs:     # well below Fs: a linear spring
+        if f <= 0.01 * P.Fs:  # well below Fs: a linear spring
             assert tr.x[-1] == pytest.approx(f / P.sigma0, rel=0.01)
         assert abs(tr.v[-1]) < 1e-6
 
@@ -79,16 +79,20 @@ def test_presliding_hysteresis_creep_and_permanent_displacement() -> None:
     x = {t: tr.x[i] for t, i in at.items()}
     quasi_static = -(P.Fs / P.sigma0) * math.log(1.0 - 0.95)
     assert x[10.0] == pytest.approx(quasi_static, rel=0.01)
-    assert x[15.0] > x[10.0]                    # creep while holding below Fs (known LuGre drift)
-    assert x[40.0] < x[35.0]                    # ... in both directions
-    assert x[25.0] > 0.5 * x[10.0]              # back at u = 0: a permanent displacement remains
-    assert x[50.0] < x[25.0] - 0.5 * x[10.0]    # hysteresis: u = 0 from the other side differs
-    assert np.max(np.abs(tr.v)) < 1e-3          # never slides: pre-sliding only
+    assert x[15.0] > x[10.0]  # creep while holding below Fs (known LuGre drift)
+    assert x[40.0] < x[35.0]  # ... in both directions
+    assert x[25.0] > 0.5 * x[10.0]  # back at u = 0: a permanent displacement remains
+    assert x[50.0] < x[25.0] - 0.5 * x[10.0]  # hysteresis: u = 0 from the other side differs
+    assert np.max(np.abs(tr.v)) < 1e-3  # never slides: pre-sliding only
 
 
 def test_step_rejects_bad_mass_and_step() -> None:
-    for bad in ({"mass": 0.0, "dt": 1e-3}, {"mass": -1.0, "dt": 1e-3}, {"mass": 1.0, "dt": 0.0},
-                {"mass": math.nan, "dt": 1e-3}):
+    for bad in (
+        {"mass": 0.0, "dt": 1e-3},
+        {"mass": -1.0, "dt": 1e-3},
+        {"mass": 1.0, "dt": 0.0},
+        {"mass": math.nan, "dt": 1e-3},
+    ):
         with pytest.raises(ValueError, match="mass" if bad["dt"] > 0 else "dt"):
             LuGre().step(0.0, 1.0, **bad)
 
@@ -101,8 +105,7 @@ def test_linearised_stuck_dynamics_frequency() -> None:
     t_peak = math.pi / (w0 * math.sqrt(1 - zeta * zeta))
     i_peak = int(np.argmax(tr.x))
     assert tr.t[i_peak] == pytest.approx(t_peak, rel=0.01)
-    assert tr.x[i_peak] / tr.x[-1] - 1 == pytest.approx(math.exp(-zeta * math.pi / math.sqrt(1 - zeta**2)),
-                                                          rel=0.02)
+    assert tr.x[i_peak] / tr.x[-1] - 1 == pytest.approx(math.exp(-zeta * math.pi / math.sqrt(1 - zeta**2)), rel=0.02)
 
 
 def test_z_stays_within_fs_over_sigma0_under_random_inputs() -> None:
@@ -116,7 +119,7 @@ def test_z_stays_within_fs_over_sigma0_under_random_inputs() -> None:
             f = float(rng.normal(0.0, 3.0))
             v, _ = m.step(v, f, float(rng.uniform(0.1, 3.0)), dt)
             if rng.random() < 0.01:
-                v = float(rng.normal(0.0, 1.0))   # arbitrary jumps in velocity too
+                v = float(rng.normal(0.0, 1.0))  # arbitrary jumps in velocity too
             assert abs(m.state()["z"]) <= bound * (1 + 1e-12)
 
 
@@ -140,9 +143,9 @@ def test_frictional_lag_loops_are_clockwise_and_widen_with_frequency() -> None:
         v, F = frictional_lag(LuGre(), v0=1.5e-3, a=1e-3, w=w, dt=1e-4)
         areas.append(loop_area(v, F))
         rising = np.gradient(v) > 0
-        near = np.abs(v - 1.5e-3) < 1e-4   # same velocity, on both branches
-        assert F[near & rising].mean() > F[near & ~rising].mean()   # higher while accelerating
-    assert all(a < 0 for a in areas)                                 # clockwise in (v, F)
+        near = np.abs(v - 1.5e-3) < 1e-4  # same velocity, on both branches
+        assert F[near & rising].mean() > F[near & ~rising].mean()  # higher while accelerating
+    assert all(a < 0 for a in areas)  # clockwise in (v, F)
     assert all(abs(b) > abs(a) for a, b in itertools.pairwise(areas))
 
 
@@ -150,7 +153,7 @@ def test_breakaway_force_falls_as_the_force_rate_rises() -> None:
     rates = [0.1, 1.0, 10.0, 50.0]
     forces = [breakaway_force(LuGre(), r, dt=1e-4, v_detect=P.vs) for r in rates]
     assert all(b < a for a, b in itertools.pairwise(forces))
-    assert forces[0] == pytest.approx(P.Fs, rel=0.02)    # slow loading: about Fs
+    assert forces[0] == pytest.approx(P.Fs, rel=0.02)  # slow loading: about Fs
     assert all(f <= P.Fs * 1.001 for f in forces)
 
 
@@ -173,7 +176,7 @@ def test_stick_slip_matches_radau_reference(radau, dt: float, time_tol: float, x
     np.testing.assert_allclose(sim_on, ref_on, atol=time_tol)
     stride = round(1e-3 / dt)
     x = tr.x[::stride]
-    assert np.max(np.abs(x - radau["x"])) < x_tol      # error O(dt): the spring force is held per step
+    assert np.max(np.abs(x - radau["x"])) < x_tol  # error O(dt): the spring force is held per step
     assert np.max(tr.v) == pytest.approx(np.max(radau["v"]), rel=0.01)
 
 
@@ -208,4 +211,3 @@ def test_exp_z_stays_right_up_to_its_stable_step(radau) -> None:
     assert _sign_changes_after(tr) <= 2 * max(1, _sign_changes_after_ref(radau))
     bad = simulate_spring_pull(LuGre(), dt=3 * h, t_end=T_END)  # past the limit: it rings
     assert _sign_changes_after(bad) > 10 * max(1, _sign_changes_after_ref(radau))
-

@@ -44,22 +44,25 @@ def test_parameters_are_read_by_name() -> None:
     assert b.params.n == 5
 
 
-@pytest.mark.parametrize(("kw", "key", "value"), [
-    ({"model": "lugre", "Fs": 0.5}, "plant.friction.Fs", "0.5"),
-    ({"model": "lugre", "vs": 0.0}, "plant.friction.vs", "0.0"),
-    ({"model": "lugre", "sigma0": -1.0}, "plant.friction.sigma0", "-1.0"),
-    ({"model": "model_c", "Fc": 2.0, "Fs": 1.0}, "plant.friction.Fs", "1.0"),
-    ({"model": "karnopp", "DV": -1e-3}, "plant.friction.DV", "-0.001"),
-    ({"model": "dahl", "alpha": 0}, "plant.friction.alpha", "0"),
-    ({"model": "bliman_sorine2", "eta": 1.5}, "plant.friction.eta", "1.5"),
-    ({"model": "reset_integrator", "z0": 0}, "plant.friction.z0", "0"),
-    ({"model": "bristle", "n": 0}, "plant.friction.n", "0"),
-    ({"model": "stribeck", "form": "gauss"}, "plant.friction.form", "gauss"),
-    ({"model": "lugre", "Fz": 1.0}, "plant.friction.Fz", ""),
-    ({"model": "lugre", "Fs": "big"}, "plant.friction.Fs", "big"),
-    ({"model": "lugre", "Fs": math.nan}, "plant.friction.Fs", "nan"),
-    ({"model": "lugri"}, "plant.friction.model", "lugri"),
-])
+@pytest.mark.parametrize(
+    ("kw", "key", "value"),
+    [
+        ({"model": "lugre", "Fs": 0.5}, "plant.friction.Fs", "0.5"),
+        ({"model": "lugre", "vs": 0.0}, "plant.friction.vs", "0.0"),
+        ({"model": "lugre", "sigma0": -1.0}, "plant.friction.sigma0", "-1.0"),
+        ({"model": "model_c", "Fc": 2.0, "Fs": 1.0}, "plant.friction.Fs", "1.0"),
+        ({"model": "karnopp", "DV": -1e-3}, "plant.friction.DV", "-0.001"),
+        ({"model": "dahl", "alpha": 0}, "plant.friction.alpha", "0"),
+        ({"model": "bliman_sorine2", "eta": 1.5}, "plant.friction.eta", "1.5"),
+        ({"model": "reset_integrator", "z0": 0}, "plant.friction.z0", "0"),
+        ({"model": "bristle", "n": 0}, "plant.friction.n", "0"),
+        ({"model": "stribeck", "form": "gauss"}, "plant.friction.form", "gauss"),
+        ({"model": "lugre", "Fz": 1.0}, "plant.friction.Fz", ""),
+        ({"model": "lugre", "Fs": "big"}, "plant.friction.Fs", "big"),
+        ({"model": "lugre", "Fs": math.nan}, "plant.friction.Fs", "nan"),
+        ({"model": "lugri"}, "plant.friction.model", "lugri"),
+    ],
+)
 def test_bad_values_name_the_key_and_value(kw: dict, key: str, value: str) -> None:
     with pytest.raises(ConfigError) as err:
         build_friction(table(**kw))

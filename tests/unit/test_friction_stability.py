@@ -25,7 +25,7 @@ MASSES = [0.01, 1.0]
 
 def tail_speed(model: LuGre, m: float, h: float, *, v0: float = 0.0, push: float = 0.0) -> float:
     """max |v| over the last 20 % of a run under zero force after a start at v0 or a 3 N push."""
-    t_end = 0.1 if m < 0.1 else 1.0    # many stuck periods 2 pi sqrt(m/sigma0) after the stop
+    t_end = 0.1 if m < 0.1 else 1.0  # many stuck periods 2 pi sqrt(m/sigma0) after the stop
     t_push = 0.01 if push else 0.0
     model.reset(v0)
     v, n = v0, round(t_end / h)
@@ -50,7 +50,7 @@ def test_lugre_comes_to_rest_just_below_the_bound(m: float, v0: float, push: flo
 @pytest.mark.parametrize(("v0", "push"), [(0.05, 0.0), (0.0, 3.0)])
 def test_lugre_keeps_moving_three_times_above_the_bound(m: float, v0: float, push: float) -> None:
     h = 3.0 * max_stable_step(LuGre(), m)
-    assert tail_speed(LuGre(), m, h, v0=v0, push=push) > 1e-3    # limit cycle (or divergence)
+    assert tail_speed(LuGre(), m, h, v0=v0, push=push) > 1e-3  # limit cycle (or divergence)
 
 
 def test_lugre_bound_at_the_review_cases() -> None:
@@ -68,7 +68,7 @@ def test_critical_step_is_where_the_lugre_step_jacobian_leaves_the_unit_circle(m
     h_crit = critical_step(k, c, m)
 
     def radius(h: float) -> float:
-        eps = 1e-12   # |v| tiny: the exp-z term sigma0 |v| z / g is second order
+        eps = 1e-12  # |v| tiny: the exp-z term sigma0 |v| z / g is second order
         cols = []
         for z, v in ((eps, 0.0), (0.0, eps)):
             model = LuGre()
@@ -81,7 +81,7 @@ def test_critical_step_is_where_the_lugre_step_jacobian_leaves_the_unit_circle(m
 
 
 def test_check_step_accepts_the_lecture_setups() -> None:
-    assert check_step(LuGre(), 1.0, 1e-3 / 10, substeps=10) is None    # 1 kHz, 10 substeps
+    assert check_step(LuGre(), 1.0, 1e-3 / 10, substeps=10) is None  # 1 kHz, 10 substeps
     for name in ("lugre", "dahl", "reset_integrator", "bliman_sorine2", "armstrong", "model_c"):
         assert check_step(make_friction(name), 1.0, 1e-3, substeps=1) is None, name
 
@@ -104,9 +104,17 @@ def test_min_substeps_is_the_smallest_stable_split(dt: float) -> None:
     assert n == 1 or dt / (n - 1) > h_max
 
 
-STATIC = [("none", {}), ("coulomb", {}), ("model_c", {}), ("model_c", {"Fv": 100.0}),
-          ("karnopp", {"Fv": 100.0}), ("viscous", {"Fv": 100.0}), ("coulomb_viscous", {"Fv": 100.0}),
-          ("stribeck", {"Fv": 100.0}), ("armstrong", {"Fv": 100.0})]
+STATIC = [
+    ("none", {}),
+    ("coulomb", {}),
+    ("model_c", {}),
+    ("model_c", {"Fv": 100.0}),
+    ("karnopp", {"Fv": 100.0}),
+    ("viscous", {"Fv": 100.0}),
+    ("coulomb_viscous", {"Fv": 100.0}),
+    ("stribeck", {"Fv": 100.0}),
+    ("armstrong", {"Fv": 100.0}),
+]
 
 
 @pytest.mark.parametrize(("name", "kw"), STATIC)
@@ -119,13 +127,13 @@ def test_implicit_models_never_limit_the_step(name: str, kw: dict[str, float]) -
     v = 0.5
     for _ in range(200):
         v, _ = model.step(v, 0.0, 0.01, 0.1)
-    assert abs(v) <= (0.5 if name == "none" else 1e-12)    # frictionless: v is simply kept
+    assert abs(v) <= (0.5 if name == "none" else 1e-12)  # frictionless: v is simply kept
 
 
 @pytest.mark.parametrize("name", FRICTION_MODELS)
 def test_every_registered_model_has_a_bound(name: str) -> None:
     assert max_stable_step(make_friction(name), 1.0) > 0.0
-    assert max_stable_step(make_friction(name), math.inf) == math.inf    # prescribed velocity
+    assert max_stable_step(make_friction(name), math.inf) == math.inf  # prescribed velocity
 
 
 def test_invalid_inputs() -> None:

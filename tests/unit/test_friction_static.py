@@ -36,7 +36,7 @@ def test_static_maps_equal_their_formulas() -> None:
         assert Coulomb().steady_state_force(v) == s * 1.0
         assert Viscous(ViscousParams(Fv=0.7)).steady_state_force(v) == pytest.approx(0.7 * v)
         assert CoulombViscous().steady_state_force(v) == pytest.approx(s + 0.4 * v)
-        expo = (1.0 + 0.5 * math.exp(-abs(v / 0.01) ** 1.5)) * s + 0.4 * v
+        expo = (1.0 + 0.5 * math.exp(-(abs(v / 0.01) ** 1.5))) * s + 0.4 * v
         assert Stribeck(p).steady_state_force(v) == pytest.approx(expo, rel=1e-12)
         lorentz = (1.0 + 0.5 / (1.0 + (v / 0.01) ** 2)) * s + 0.4 * v
         assert Stribeck(lor).steady_state_force(v) == pytest.approx(lorentz, rel=1e-12)
@@ -50,9 +50,15 @@ def test_frictionless_body_accelerates_freely() -> None:
     assert np.all(tr.F == 0.0)
 
 
-@pytest.mark.parametrize("model", [ModelC(ModelCParams(Fc=1.0, Fs=1.5, Fv=0.1)),
-                                   Karnopp(KarnoppParams(Fc=1.0, Fs=1.5, DV=1e-3)),
-                                   Coulomb(), Stribeck()])
+@pytest.mark.parametrize(
+    "model",
+    [
+        ModelC(ModelCParams(Fc=1.0, Fs=1.5, Fv=0.1)),
+        Karnopp(KarnoppParams(Fc=1.0, Fs=1.5, DV=1e-3)),
+        Coulomb(),
+        Stribeck(),
+    ],
+)
 def test_sticks_exactly_below_breakaway(model) -> None:
     fs = 1.0 if isinstance(model, Coulomb) else 1.5
     for fe in (0.0, 0.3 * fs, -0.99 * fs, 0.999 * fs):
@@ -71,7 +77,7 @@ def test_breaks_away_in_direction_of_external_force(model, fe: float) -> None:
     v = 0.0
     for _ in range(200):
         v, F = model.step(v, fe, 1.0, DT)
-        assert math.copysign(1.0, F) == math.copysign(1.0, fe)   # friction opposes the push
+        assert math.copysign(1.0, F) == math.copysign(1.0, fe)  # friction opposes the push
     assert math.copysign(1.0, v) == math.copysign(1.0, fe) and abs(v) > 0.05
 
 
@@ -98,8 +104,10 @@ def test_viscous_step_is_stable_for_stiff_damping() -> None:
 
 # --- model c against its exact solution (m x'' = k (y - x) - F, y = vy t) -------------------------
 
-def exact_model_c_stick_slip(m: float, k: float, vy: float, Fc: float, Fs: float, Fv: float,
-                             t_end: float) -> tuple[list[float], list[float], list[float]]:
+
+def exact_model_c_stick_slip(
+    m: float, k: float, vy: float, Fc: float, Fs: float, Fv: float, t_end: float
+) -> tuple[list[float], list[float], list[float]]:
     """Slip start times, slip end times and the stick positions, from the piecewise-analytic solution.
 
     Stick: x constant until the spring force k (y - x) reaches Fs. Slip (v > 0): with w = x - y,
@@ -109,7 +117,7 @@ def exact_model_c_stick_slip(m: float, k: float, vy: float, Fc: float, Fs: float
     """
     c, w2 = Fv / m, k / m
     alpha = c / 2.0
-    wd = math.sqrt(w2 - alpha * alpha)      # underdamped for the parameters used here
+    wd = math.sqrt(w2 - alpha * alpha)  # underdamped for the parameters used here
     wstar = -(Fc + Fv * vy) / k
     q0, dq0 = -Fs / k - wstar, -vy
     B = (dq0 + alpha * q0) / wd
@@ -129,10 +137,10 @@ def exact_model_c_stick_slip(m: float, k: float, vy: float, Fc: float, Fs: float
     tau_slip = brentq(v, grid[i - 1], grid[i], xtol=1e-14)
     w_end = wstar + q(tau_slip)
     assert abs(k * w_end) <= Fs, "parameters must give stick after the slip"
-    stick = (w_end + Fs / k) / vy   # w falls at rate vy from w_end to -Fs/k
+    stick = (w_end + Fs / k) / vy  # w falls at rate vy from w_end to -Fs/k
 
     starts, ends, xs = [], [], []
-    t = Fs / (k * vy)               # first break-away from rest at x = 0
+    t = Fs / (k * vy)  # first break-away from rest at x = 0
     while t < t_end:
         starts.append(t)
         ends.append(t + tau_slip)
@@ -152,14 +160,14 @@ def test_model_c_matches_exact_stick_slip(Fv: float, dt: float) -> None:
         assert ends[0] - starts[0] == pytest.approx(tau, rel=1e-10)
     tr = simulate_spring_pull(ModelC(ModelCParams(Fc=Fc, Fs=Fs, Fv=Fv)), m=m, k=k, vy=vy, t_end=t_end, dt=dt)
     moving = tr.v != 0.0
-    sim_starts = tr.t[1:][moving[1:] & ~moving[:-1]] - dt   # last stuck grid point
+    sim_starts = tr.t[1:][moving[1:] & ~moving[:-1]] - dt  # last stuck grid point
     sim_ends = tr.t[1:][~moving[1:] & moving[:-1]]
     n = len(starts)
     assert len(sim_starts) >= n and len(sim_ends) >= n
-    tol = 4 * dt * n                 # one-step quantisation of each event, accumulating per cycle
+    tol = 4 * dt * n  # one-step quantisation of each event, accumulating per cycle
     np.testing.assert_allclose(sim_starts[:n], starts, atol=tol)
     np.testing.assert_allclose(sim_ends[:n], ends, atol=tol)
-    for t_stop, x_stop in zip(ends, xs, strict=True):   # stick plateaus
+    for t_stop, x_stop in zip(ends, xs, strict=True):  # stick plateaus
         i = np.searchsorted(tr.t, t_stop + 1.0)
         assert tr.v[i] == 0.0
         assert tr.x[i] == pytest.approx(x_stop, abs=10 * vy * dt)

@@ -28,6 +28,7 @@ def meas(t=0.0, x=0.0, v=0.0, applied=0.0):
 
 # --- adaptive Coulomb estimator ------------------------------------------------------------------
 
+
 def test_adaptive_coulomb_error_decays_as_one_minus_kh_to_the_n_while_sliding():
     a, k, m = 1.0, 20.0, 1.5
     law = CompensatedLaw(PID(H, K=3.0, feedback="velocity"), [AdaptiveCoulomb(H, k=k, mass=m)])
@@ -52,6 +53,7 @@ def test_adaptive_coulomb_freezes_z_inside_the_velocity_deadband():
 
 # --- Knocker -------------------------------------------------------------------------------------
 
+
 def knocker_run(uc, a=0.4, tau=0.003, hk=0.010, deadband=0.0):
     kn = Knocker(H, a=a, tau=tau, hk=hk, deadband=deadband)
     return np.array([kn.update(0.0, meas(t=i * H), u_base=u) for i, u in enumerate(uc)]), kn
@@ -63,7 +65,7 @@ def test_knocker_pulses_have_amplitude_width_period_and_sign_of_duc(direction):
     uk, _ = knocker_run(direction * 0.01 * np.arange(200), a=a)
     expected = np.zeros(200)
     for start in range(hk_n, 200, hk_n):  # the first pulse slot has no previous u_c to compare with
-        expected[start:start + tau_n] = direction * a
+        expected[start : start + tau_n] = direction * a
     np.testing.assert_array_equal(uk, expected)
     full = uk[hk_n:]  # whole periods: mean offset a tau/hk
     assert full.mean() == pytest.approx(direction * a * tau_n / hk_n)
@@ -84,6 +86,7 @@ def test_knocker_rejects_bad_timing():
 
 
 # --- dither and Coulomb feed-forward ---------------------------------------------------------------
+
 
 @pytest.mark.parametrize("waveform", ["sine", "square"])
 def test_dither_has_the_amplitude_and_frequency_and_zero_mean(waveform):
@@ -111,6 +114,7 @@ def test_coulomb_feedforward_signs_and_deadband():
 
 # --- LuGre friction observer ------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("v", [5e-4, 1e-3, 2e-3, 1e-2, 0.1])
 def test_lugre_observer_converges_to_the_stribeck_curve_at_constant_velocity(v):
     obs = LuGreObserver(H)
@@ -135,11 +139,14 @@ def test_lugre_observer_error_injection_uses_the_position_error_only():
 
 # --- composition ------------------------------------------------------------------------------------
 
+
 def test_base_tracking_sees_the_saturation_of_the_total_command():
     """PID + constant compensation behaves like the PID with that feed-forward inside its limited sum."""
     Fc, lim = 0.05, (-0.1, 0.1)
-    composed = CompensatedLaw(PID(0.01, K=0.75, Ti=6.0, Td=2.0, antiwindup="tracking", Tt=1.0),
-                              [CoulombFeedforward(0.01, Fc=Fc, sign_of="reference")])
+    composed = CompensatedLaw(
+        PID(0.01, K=0.75, Ti=6.0, Td=2.0, antiwindup="tracking", Tt=1.0),
+        [CoulombFeedforward(0.01, Fc=Fc, sign_of="reference")],
+    )
     direct = PID(0.01, K=0.75, Ti=6.0, Td=2.0, antiwindup="tracking", Tt=1.0, u_ff=Fc)
     a = simulate(composed, DoubleIntegrator(), lambda t: 1.0, 6000, lim)
     b = simulate(direct, DoubleIntegrator(), lambda t: 1.0, 6000, lim)
@@ -150,8 +157,10 @@ def test_base_tracking_sees_the_saturation_of_the_total_command():
 
 # --- deadzone-modified integral action (§comp-deadzone) on the hunting loop (§exp-hunting)---------------------------
 
+
 def test_deadzone_integral_stops_the_hunting_of_the_paper_pid():
     """The §exp-hunting PID (Kv = 6, Kp = 3, Ki = 4) on a unit mass with stiction (model c, Fs = 1.5 > Fc = 1)."""
+
     def run(eta):
         law = PID(0.002, K=3.0, Ti=3.0 / 4.0, Td=6.0 / 3.0, derivative="velocity", deadzone=eta)
         plant = DoubleIntegrator(coulomb=1.0, stiction=1.5)
@@ -167,6 +176,7 @@ def test_deadzone_integral_stops_the_hunting_of_the_paper_pid():
 
 def test_B5_velocity_control_p_plus_coulomb_estimation_beats_p():
     """m v' = u - a sgn v (sticking), v_ref = sin t, |u| <= 10: compare P and P + estimation (§comp-adaptive)."""
+
     def run(law):
         out = simulate(law, DoubleIntegrator(coulomb=1.0), math.sin, 8000, (-10.0, 10.0))
         late = out["t"] > 4.0  # after the estimate has converged
@@ -182,6 +192,7 @@ def test_B5_velocity_control_p_plus_coulomb_estimation_beats_p():
 
 def test_lugre_observer_removes_the_B1_hunting():
     """§exp-hunting: the paper's PID hunts on a LuGre mass; adding the observer's Fhat (Sec. V.B) stops it."""
+
     def run(compensators):
         law = CompensatedLaw(PID(H, K=3.0, Ti=0.75, Td=2.0, derivative="velocity"), compensators)
         return simulate(law, LuGreMass(), lambda t: 1.0, 40000)["x"][-15000:]  # the last 15 of 40 s
@@ -203,10 +214,14 @@ def test_adaptive_coulomb_with_wrong_mass_follows_the_bias_formula():
     np.testing.assert_allclose(e[1:], predicted, rtol=0, atol=1e-9)
 
 
-@pytest.mark.parametrize("compensator", [
-    Knocker(0.002, a=0.5, tau=0.004, hk=0.02),
-    Dither(0.002, amplitude=1.0, frequency=50.0, waveform="square"),
-], ids=["knocker", "dither"])
+@pytest.mark.parametrize(
+    "compensator",
+    [
+        Knocker(0.002, a=0.5, tau=0.004, hk=0.02),
+        Dither(0.002, amplitude=1.0, frequency=50.0, waveform="square"),
+    ],
+    ids=["knocker", "dither"],
+)
 def test_knocker_and_dither_reduce_the_stick_slip_amplitude(compensator):
     """K3 / §comp-dither on the §exp-hunting loop with stiction (model c, Fs = 1.5 > Fc = 1)."""
     assert stick_slip_amplitude((compensator,)) < 0.5 * stick_slip_amplitude(())

@@ -105,11 +105,11 @@ def test_zero_gain_gives_zero_and_no_nan(antiwindup):
 
 
 def test_reverse_acting_gain_mirrors_the_direct_loop():
-    direct = simulate(PID(H, **B4, antiwindup="tracking", Tt=1.0), DoubleIntegrator(), unit_step,
-                      3000, (-ULIM, ULIM))
+    direct = simulate(PID(H, **B4, antiwindup="tracking", Tt=1.0), DoubleIntegrator(), unit_step, 3000, (-ULIM, ULIM))
     gains = dict(B4, K=-B4["K"])
-    reverse = simulate(PID(H, **gains, antiwindup="tracking", Tt=1.0), DoubleIntegrator(gain=-1.0),
-                       unit_step, 3000, (-ULIM, ULIM))
+    reverse = simulate(
+        PID(H, **gains, antiwindup="tracking", Tt=1.0), DoubleIntegrator(gain=-1.0), unit_step, 3000, (-ULIM, ULIM)
+    )
     np.testing.assert_array_equal(reverse["x"], direct["x"])
     np.testing.assert_array_equal(reverse["u"], -direct["u"])
 
@@ -176,13 +176,20 @@ def test_derivative_filter_on_measurement_gives_no_set_point_kick():
     assert math.isclose(weighted.D, 1.0 * 1.0 * 10.0 / (1.0 + 10.0 * H), rel_tol=1e-12)  # K Td N/(Td + N h)
 
 
-@pytest.mark.parametrize(("kw", "name"), [
-    (dict(K=math.nan), "K"), (dict(K=1.0, Ti=0.0), "Ti"), (dict(K=1.0, Td=-1.0), "Td"),
-    (dict(K=1.0, N=0.0), "N"), (dict(K=1.0, Ti=1.0, Tt=0.0), "Tt"),
-    (dict(K=1.0, antiwindup="x"), "antiwindup"),
-    (dict(K=1.0, Ti=1.0, antiwindup="tracking", source="model"), "u_min"),
-    (dict(K=1.0, deadzone=-0.1), "deadzone"), (dict(K=1.0, u_min=1.0, u_max=0.0), "u_min"),
-])
+@pytest.mark.parametrize(
+    ("kw", "name"),
+    [
+        (dict(K=math.nan), "K"),
+        (dict(K=1.0, Ti=0.0), "Ti"),
+        (dict(K=1.0, Td=-1.0), "Td"),
+        (dict(K=1.0, N=0.0), "N"),
+        (dict(K=1.0, Ti=1.0, Tt=0.0), "Tt"),
+        (dict(K=1.0, antiwindup="x"), "antiwindup"),
+        (dict(K=1.0, Ti=1.0, antiwindup="tracking", source="model"), "u_min"),
+        (dict(K=1.0, deadzone=-0.1), "deadzone"),
+        (dict(K=1.0, u_min=1.0, u_max=0.0), "u_min"),
+    ],
+)
 def test_bad_parameters_name_the_parameter(kw, name):
     with pytest.raises(ValueError, match=rf"^{name}: .*got"):
         PID(H, **kw)
@@ -196,8 +203,7 @@ def test_build_law_pid_equals_direct_construction():
     law = build_law(Section(pid_table(N=10.0), "controller"), H)
     assert isinstance(law, PID) and law.name == "pid"
     a = simulate(law, DoubleIntegrator(), unit_step, 2000, (-ULIM, ULIM))
-    b = simulate(PID(H, **B4, antiwindup="tracking", Tt=1.0), DoubleIntegrator(), unit_step, 2000,
-                 (-ULIM, ULIM))
+    b = simulate(PID(H, **B4, antiwindup="tracking", Tt=1.0), DoubleIntegrator(), unit_step, 2000, (-ULIM, ULIM))
     np.testing.assert_array_equal(a["x"], b["x"])
 
 
@@ -209,16 +215,19 @@ def test_build_law_pid_defaults():
     assert law.Tt == pytest.approx(2.0)  # sqrt(Ti Td)
 
 
-@pytest.mark.parametrize(("table", "needle"), [
-    (pid_table(Kp=1.0), "controller.Kp"),
-    (pid_table(Ti=-1.0), "controller.Ti"),
-    (pid_table(Tt=0.0), "controller.Tt"),
-    (pid_table(antiwindup="backcalc"), "controller.antiwindup"),
-    (pid_table(source="model"), "controller.u_min"),
-    (pid_table(K="big"), "controller.K"),
-    ({"law": "pidd", "K": 1.0}, "controller.law"),
-    ({"law": "pid"}, "controller.K"),
-])
+@pytest.mark.parametrize(
+    ("table", "needle"),
+    [
+        (pid_table(Kp=1.0), "controller.Kp"),
+        (pid_table(Ti=-1.0), "controller.Ti"),
+        (pid_table(Tt=0.0), "controller.Tt"),
+        (pid_table(antiwindup="backcalc"), "controller.antiwindup"),
+        (pid_table(source="model"), "controller.u_min"),
+        (pid_table(K="big"), "controller.K"),
+        ({"law": "pidd", "K": 1.0}, "controller.law"),
+        ({"law": "pid"}, "controller.K"),
+    ],
+)
 def test_build_law_rejects_bad_keys_and_values_naming_them(table, needle):
     with pytest.raises(ConfigError, match=needle.replace(".", r"\.")):
         build_law(Section(table, "controller"), H)

@@ -18,8 +18,15 @@ class DoubleIntegrator:
     """m x'' = g u - F (exact ZOH without friction); optional friction model c): Coulomb level F_c while
     sliding, stuck at v = 0 while |g u| <= F_s (stiction, F_s = F_c unless given)."""
 
-    def __init__(self, mass: float = 1.0, gain: float = 1.0, coulomb: float = 0.0,
-                 x0: float = 0.0, v0: float = 0.0, stiction: float | None = None) -> None:
+    def __init__(
+        self,
+        mass: float = 1.0,
+        gain: float = 1.0,
+        coulomb: float = 0.0,
+        x0: float = 0.0,
+        v0: float = 0.0,
+        stiction: float | None = None,
+    ) -> None:
         self.m, self.g, self.fc = mass, gain, coulomb
         self.fs = coulomb if stiction is None else stiction
         self.x, self.v = x0, v0
@@ -48,8 +55,16 @@ class LuGreMass:
     """m x'' = u - F with LuGre friction (standard set), exp-z integration on ``substeps`` sub-steps.
     Independent of the emulator's implementation; the laws only ever see x and v."""
 
-    def __init__(self, substeps: int = 5, sigma0: float = 1e5, sigma1: float = math.sqrt(1e5),
-                 sigma2: float = 0.4, Fc: float = 1.0, Fs: float = 1.5, vs: float = 1e-3) -> None:
+    def __init__(
+        self,
+        substeps: int = 5,
+        sigma0: float = 1e5,
+        sigma1: float = math.sqrt(1e5),
+        sigma2: float = 0.4,
+        Fc: float = 1.0,
+        Fs: float = 1.5,
+        vs: float = 1e-3,
+    ) -> None:
         self.n, self.s0, self.s1, self.s2 = substeps, sigma0, sigma1, sigma2
         self.Fc, self.Fs, self.vs = Fc, Fs, vs
         self.x = self.v = self.z = 0.0
@@ -66,9 +81,14 @@ class LuGreMass:
             self.x += dt * (v + self.v) / 2
 
 
-def simulate(law: ControlLaw, plant: DoubleIntegrator, reference: Callable[[float], float], n: int,
-             limits: tuple[float, float] = (-math.inf, math.inf),
-             each: Callable[[int, ControlLaw], None] | None = None) -> dict[str, np.ndarray]:
+def simulate(
+    law: ControlLaw,
+    plant: DoubleIntegrator,
+    reference: Callable[[float], float],
+    n: int,
+    limits: tuple[float, float] = (-math.inf, math.inf),
+    each: Callable[[int, ControlLaw], None] | None = None,
+) -> dict[str, np.ndarray]:
     """Run n samples; returns arrays t, r, x, v, u (command), ua (applied) and every logged signal."""
     h = law.dt
     lo, hi = limits

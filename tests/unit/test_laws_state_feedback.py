@@ -48,8 +48,11 @@ def test_every_variant_equals_the_naive_controller_while_unsaturated(integral):
     wide = (-100.0, 100.0)
     naive = simulate(law(integral, antiwindup="none"), DoubleIntegrator(), unit_step, 3000, wide)
     assert np.max(np.abs(naive["u"])) < 50
-    for kw in (dict(antiwindup="tracking", Tt=0.5), dict(antiwindup="hold"),
-               dict(antiwindup="tracking", Tt=0.5, source="model", u_min=-100.0, u_max=100.0)):
+    for kw in (
+        dict(antiwindup="tracking", Tt=0.5),
+        dict(antiwindup="hold"),
+        dict(antiwindup="tracking", Tt=0.5, source="model", u_min=-100.0, u_max=100.0),
+    ):
         out = simulate(law(integral, **kw), DoubleIntegrator(), unit_step, 3000, wide)
         np.testing.assert_array_equal(out["x"], naive["x"], err_msg=str(kw))
 
@@ -84,8 +87,13 @@ def test_integral_state_stays_bounded_on_a_blocked_axis(antiwindup):
 
 def test_state_feedback_measured_and_model_input_agree_when_limits_match():
     a = simulate(law(antiwindup="tracking", Tt=0.5), DoubleIntegrator(), unit_step, 3000, LIM)
-    b = simulate(law(antiwindup="tracking", Tt=0.5, source="model", u_min=LIM[0], u_max=LIM[1]),
-                 DoubleIntegrator(), unit_step, 3000, LIM)
+    b = simulate(
+        law(antiwindup="tracking", Tt=0.5, source="model", u_min=LIM[0], u_max=LIM[1]),
+        DoubleIntegrator(),
+        unit_step,
+        3000,
+        LIM,
+    )
     np.testing.assert_array_equal(a["x"], b["x"])
 
 
@@ -107,8 +115,7 @@ def cascade(antiwindup: str, **outer_kw) -> Cascade:
 
 def test_cascade_modes_are_identical_while_nothing_saturates():
     wide = (-100.0, 100.0)
-    runs = [simulate(cascade(m), DoubleIntegrator(), big_step, 3000, wide)
-            for m in ("none", "conditional", "tracking")]
+    runs = [simulate(cascade(m), DoubleIntegrator(), big_step, 3000, wide) for m in ("none", "conditional", "tracking")]
     assert np.max(np.abs(runs[0]["u"])) < 50
     for out in runs[1:]:
         np.testing.assert_array_equal(out["x"], runs[0]["x"])
@@ -124,8 +131,9 @@ def test_conditional_cascade_freezes_the_outer_integrator_while_the_inner_loop_s
 
 
 def test_cascade_antiwindup_bounds_the_outer_integrator_and_the_overshoot():
-    runs = {m: simulate(cascade(m), DoubleIntegrator(), big_step, 6000, TORQUE)
-            for m in ("none", "conditional", "tracking")}
+    runs = {
+        m: simulate(cascade(m), DoubleIntegrator(), big_step, 6000, TORQUE) for m in ("none", "conditional", "tracking")
+    }
     peak_none = np.max(np.abs(runs["none"]["sig.outer.I"]))
     for m in ("conditional", "tracking"):
         assert np.max(np.abs(runs[m]["sig.outer.I"])) < 0.5 * peak_none, m

@@ -58,8 +58,9 @@ def test_statespace_antiwindup_changes_nothing_while_unsaturated():
 
 def test_saturated_statespace_controller_has_the_chosen_eigenvalues():
     F = np.array([[1.0, 0.1], [0.0, 0.9]])
-    ctrl = StateSpaceController(H, F=F, G=[0.0, 1.0], C=[1.0, 0.5], D=-1.0, aw_poles=[0.5, 0.6],
-                                source="model", u_min=-0.1, u_max=0.1)
+    ctrl = StateSpaceController(
+        H, F=F, G=[0.0, 1.0], C=[1.0, 0.5], D=-1.0, aw_poles=[0.5, 0.6], source="model", u_min=-0.1, u_max=0.1
+    )
     np.testing.assert_allclose(np.sort(np.linalg.eigvals(ctrl.F0).real), [0.5, 0.6], atol=1e-12)
     np.testing.assert_allclose(np.linalg.eigvals(ctrl.F0).imag, 0.0, atol=1e-12)
     complex_poles = StateSpaceController(H, F=F, G=[0.0, 1.0], C=[1.0, 0.5], aw_poly=[1.0, -1.0, 0.5])
@@ -71,12 +72,12 @@ def test_pole_placement_helpers_place_the_poles():
     Gamma = np.array([H * H / 2, H])
     poles = [0.9 + 0.05j, 0.9 - 0.05j]
     L = feedback_gain(Phi, Gamma, poly_from_roots(poles))
-    np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(Phi - np.outer(Gamma, L))),
-                               np.sort_complex(poles), atol=1e-9)
+    np.testing.assert_allclose(
+        np.sort_complex(np.linalg.eigvals(Phi - np.outer(Gamma, L))), np.sort_complex(poles), atol=1e-9
+    )
     C = np.array([1.0, 0.0])
     Kobs = observer_gain(Phi, C, poly_from_roots([0.8, 0.7]))
-    np.testing.assert_allclose(np.sort(np.linalg.eigvals(Phi - np.outer(Kobs, C)).real), [0.7, 0.8],
-                               atol=1e-9)
+    np.testing.assert_allclose(np.sort(np.linalg.eigvals(Phi - np.outer(Kobs, C)).real), [0.7, 0.8], atol=1e-9)
     with pytest.raises(ValueError, match="poles: complex poles"):
         poly_from_roots([0.5 + 0.1j, 0.4])
     with pytest.raises(ValueError, match=r"C: .*not observable"):
@@ -115,19 +116,21 @@ def test_rst_with_first_order_Aaw_equals_tracking_pi():
 
 def test_saturated_rst_poles_are_the_roots_of_Aaw():
     a = 0.8
-    law = RST(H, R=[1.0, -1.0], S=[1.0, -0.9], T=[1.0, -0.9], Aaw=[1.0, -a], source="model",
-              u_min=-0.1, u_max=0.1)
+    law = RST(H, R=[1.0, -1.0], S=[1.0, -0.9], T=[1.0, -0.9], Aaw=[1.0, -a], source="model", u_min=-0.1, u_max=0.1)
     meas = Measurement(0.0, 0.0, 0.0)
     v = [law.update(1.0, meas) and law.signals()["v"] for _ in range(40)]
     dev = np.diff(v)  # constant input, constant u: v(k) - v(k-1) shrinks by the root of Aaw
     np.testing.assert_allclose(dev[2:] / dev[1:-1], a, rtol=1e-9)
 
 
-@pytest.mark.parametrize(("kw", "needle"), [
-    (dict(R=[0.0, 1.0], S=[1.0], T=[1.0]), "R:"),
-    (dict(R=[1.0, -1.0], S=[1.0], T=[1.0], Aaw=[1.0, 0.1, 0.2]), "Aaw:"),
-    (dict(R=[1.0, -1.0], S=[float("nan")], T=[1.0]), "S:"),
-])
+@pytest.mark.parametrize(
+    ("kw", "needle"),
+    [
+        (dict(R=[0.0, 1.0], S=[1.0], T=[1.0]), "R:"),
+        (dict(R=[1.0, -1.0], S=[1.0], T=[1.0], Aaw=[1.0, 0.1, 0.2]), "Aaw:"),
+        (dict(R=[1.0, -1.0], S=[float("nan")], T=[1.0]), "S:"),
+    ],
+)
 def test_rst_bad_polynomials_are_named(kw, needle):
     with pytest.raises(ValueError, match=needle):
         RST(H, **kw)

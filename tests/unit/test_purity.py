@@ -60,7 +60,11 @@ def _culprits(pure: tuple[str, ...], forbidden: tuple[str, ...]) -> dict[str, li
     # a fresh interpreter: this pytest process has long imported can/cantools via other tests
     proc = subprocess.run(
         [sys.executable, "-c", _PROBE, json.dumps(pure), json.dumps(forbidden)],
-        cwd=ROOT, capture_output=True, text=True, timeout=120, check=False,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
     )
     assert proc.returncode == 0, proc.stderr
     seen = json.loads(proc.stdout)

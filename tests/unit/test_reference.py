@@ -51,18 +51,21 @@ def test_piecewise_linear_interpolates_and_holds(kind):
     assert r(15.0) == 1.425 and r(10.0) == 1.425
 
 
-@pytest.mark.parametrize(("table", "needle"), [
-    (dict(kind="stepp"), "reference.kind"),
-    (dict(kind="step", amplitud=1.0), "reference.amplitud"),
-    (dict(kind="ramp"), "reference.slope"),
-    (dict(kind="ramp", slope=1.0, t0=2.0, t1=1.0), "reference.t1"),
-    (dict(kind="sine", frequency=1.0, omega=2.0), "reference.frequency"),
-    (dict(kind="sine", frequency=-1.0), "reference.frequency"),
-    (dict(kind="square", duty=1.0), "reference.duty"),
-    (dict(kind="piecewise", times=[0.0, 1.0], values=[1.0]), "reference.values"),
-    (dict(kind="piecewise", times=[0.0, 0.0], values=[1.0, 2.0]), "reference.times"),
-    (dict(kind="constant", value="x"), "reference.value"),
-])
+@pytest.mark.parametrize(
+    ("table", "needle"),
+    [
+        (dict(kind="stepp"), "reference.kind"),
+        (dict(kind="step", amplitud=1.0), "reference.amplitud"),
+        (dict(kind="ramp"), "reference.slope"),
+        (dict(kind="ramp", slope=1.0, t0=2.0, t1=1.0), "reference.t1"),
+        (dict(kind="sine", frequency=1.0, omega=2.0), "reference.frequency"),
+        (dict(kind="sine", frequency=-1.0), "reference.frequency"),
+        (dict(kind="square", duty=1.0), "reference.duty"),
+        (dict(kind="piecewise", times=[0.0, 1.0], values=[1.0]), "reference.values"),
+        (dict(kind="piecewise", times=[0.0, 0.0], values=[1.0, 2.0]), "reference.times"),
+        (dict(kind="constant", value="x"), "reference.value"),
+    ],
+)
 def test_bad_reference_tables_name_the_key(table, needle):
     with pytest.raises(ConfigError, match=needle.replace(".", r"\.")):
         ref(**table)

@@ -62,8 +62,9 @@ def _expected(cycles: np.ndarray, group: str) -> np.ndarray:
 
 
 def _record(path: Path, n: int, *, block: int = 64, first: int = 0, **kw) -> RigRecorder:
-    rec = RigRecorder("plant", kw.pop("recording_id", "rid-unit"), path, kw.pop("live", None),
-                      GROUPS, PERIOD, block=block, **kw)
+    rec = RigRecorder(
+        "plant", kw.pop("recording_id", "rid-unit"), path, kw.pop("live", None), GROUPS, PERIOD, block=block, **kw
+    )
     for k in range(first, first + n):
         rec.append(k, _values(k))
     return rec
@@ -189,8 +190,7 @@ def test_off_mode_writes_nothing(tmp_path: Path) -> None:
         ("connect", LiveSpec("connect", url=DEFAULT_CONNECT_URL)),
         ("connect=9877", LiveSpec("connect", url="rerun+http://127.0.0.1:9877/proxy")),
         ("connect=localhost:9000", LiveSpec("connect", url="rerun+http://localhost:9000/proxy")),
-        ("connect=rerun+http://127.0.0.1:9001/proxy",
-         LiveSpec("connect", url="rerun+http://127.0.0.1:9001/proxy")),
+        ("connect=rerun+http://127.0.0.1:9001/proxy", LiveSpec("connect", url="rerun+http://127.0.0.1:9001/proxy")),
         ("serve", LiveSpec("serve", url="rerun+http://127.0.0.1:9876/proxy", port=9876)),
         ("serve=9890", LiveSpec("serve", url="rerun+http://127.0.0.1:9890/proxy", port=9890)),
     ],
@@ -262,9 +262,7 @@ def _listeners(port: int) -> set[str]:
 
 
 @pytest.mark.skipif(not Path("/proc/net/tcp").exists(), reason="needs Linux /proc")
-def test_serve_binds_loopback_and_still_writes_file(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_serve_binds_loopback_and_still_writes_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     port = _free_port()
     path = tmp_path / "p.rrd"
     rec = _record(path, 130, live=parse_rerun_mode(f"serve={port}"))
@@ -288,8 +286,7 @@ def test_blueprint_is_written(tmp_path: Path) -> None:
     groups = {"plant/state": ["pos", "vel"], "ctrl/torque": ["cmd", "sat"], "timing": ["jit"]}
     bp = rig_blueprint(["windup/Tt=1", "windup/Tt=inf"], groups)
     path = tmp_path / "c.rrd"
-    rec = RigRecorder("ctrl", "rid-bp", path, None, {"windup/Tt=1/ctrl/torque": ["cmd", "sat"]},
-                      PERIOD, blueprint=bp)
+    rec = RigRecorder("ctrl", "rid-bp", path, None, {"windup/Tt=1/ctrl/torque": ["cmd", "sat"]}, PERIOD, blueprint=bp)
     rec.append(0, {"windup/Tt=1/ctrl/torque": (1.0, 2.0)})
     rec.close()
     assert RrdReader(path).blueprints()
@@ -332,15 +329,22 @@ finally:
 
 def _child(role: str, rid: str, out: Path, n: int, how: str = "fast") -> subprocess.Popen[str]:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.Popen([sys.executable, "-c", CHILD, role, rid, str(out), str(n), how],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    return subprocess.Popen(
+        [sys.executable, "-c", CHILD, role, rid, str(out), str(n), how],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=ROOT,
+    )
 
 
 def test_two_processes_one_recording_after_merge(tmp_path: Path) -> None:
     rid = new_recording_id()
     n = 1234
-    procs = {r: _child(r, rid, tmp_path / f"{r}.rrd", n, "fast" if r == "ctrl" else "noclose")
-             for r in ("ctrl", "plant")}
+    procs = {
+        r: _child(r, rid, tmp_path / f"{r}.rrd", n, "fast" if r == "ctrl" else "noclose") for r in ("ctrl", "plant")
+    }
     for p in procs.values():
         _, err = p.communicate(timeout=60)
         assert p.returncode == 0, err

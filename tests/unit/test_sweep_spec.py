@@ -23,36 +23,46 @@ def test_lists_keep_numbers_and_words() -> None:
     assert parse_grid("controller.antiwindup=none,tracking,clamping")[1] == ("none", "tracking", "clamping")
 
 
-@pytest.mark.parametrize("arg, needle", [
-    ("Tt=1:2:3", "dotted scenario key"),
-    ("bogus.Tt=1:2:3", "dotted scenario key"),
-    ("controller.Tt", "expected KEY=SPEC"),
-    ("controller.Tt=1:2", "a:b:n"),
-    ("controller.Tt=1:2:x", "not an integer"),
-    ("controller.Tt=0:2:3:log", "log spacing needs"),
-    ("controller.Tt=a:2:3", "'a' is not a number"),
-    ("controller.Tt=1,,2", "empty value"),
-])
+@pytest.mark.parametrize(
+    "arg, needle",
+    [
+        ("Tt=1:2:3", "dotted scenario key"),
+        ("bogus.Tt=1:2:3", "dotted scenario key"),
+        ("controller.Tt", "expected KEY=SPEC"),
+        ("controller.Tt=1:2", "a:b:n"),
+        ("controller.Tt=1:2:x", "not an integer"),
+        ("controller.Tt=0:2:3:log", "log spacing needs"),
+        ("controller.Tt=a:2:3", "'a' is not a number"),
+        ("controller.Tt=1,,2", "empty value"),
+    ],
+)
 def test_bad_grid_names_the_argument(arg: str, needle: str) -> None:
     with pytest.raises(SweepSpecError, match=needle):
         parse_grid(arg)
 
 
-@pytest.mark.parametrize("arg, needle", [
-    ("plant.friction.Fc=U(2,1)", "a < b"),
-    ("plant.friction.Fc=LogU(0,1)", "a > 0"),
-    ("plant.friction.Fc=N(1,0)", "sigma"),
-    ("plant.friction.Fc=Q(1,2)", "expected U"),
-    ("plant.friction.Fc=U(1,nan)", "finite"),
-])
+@pytest.mark.parametrize(
+    "arg, needle",
+    [
+        ("plant.friction.Fc=U(2,1)", "a < b"),
+        ("plant.friction.Fc=LogU(0,1)", "a > 0"),
+        ("plant.friction.Fc=N(1,0)", "sigma"),
+        ("plant.friction.Fc=Q(1,2)", "expected U"),
+        ("plant.friction.Fc=U(1,nan)", "finite"),
+    ],
+)
 def test_bad_random_names_the_argument(arg: str, needle: str) -> None:
     with pytest.raises(SweepSpecError, match=needle):
         parse_random(arg)
 
 
 def test_points_cross_the_grid_and_draw_per_grid_point_reproducibly() -> None:
-    spec = SweepSpec(grid=(parse_grid("controller.K=1,2"), parse_grid("controller.Tt=0.1,1,3")),
-                     random=(parse_random("plant.friction.Fc=U(0.7,1.3)"),), samples=4, seed=7)
+    spec = SweepSpec(
+        grid=(parse_grid("controller.K=1,2"), parse_grid("controller.Tt=0.1,1,3")),
+        random=(parse_random("plant.friction.Fc=U(0.7,1.3)"),),
+        samples=4,
+        seed=7,
+    )
     points = spec.points()
     assert len(points) == 2 * 3 * 4
     assert [p["controller.K"] for p in points[:12]] == [1] * 12  # row-major: the first axis changes slowest

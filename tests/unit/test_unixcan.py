@@ -105,8 +105,14 @@ FRAMES = [
     can.Message(arbitration_id=0x1234567, is_extended_id=True, is_remote_frame=True, dlc=0),
     can.Message(arbitration_id=0x7FF, is_extended_id=False, dlc=12, data=bytes(range(8))),  # len8_dlc
     can.Message(arbitration_id=0x004, is_extended_id=False, is_error_frame=True, data=bytes([0, 4, 0, 0])),
-    can.Message(arbitration_id=0x100, is_extended_id=False, is_fd=True, data=bytes(range(64)),
-                bitrate_switch=True, error_state_indicator=True),
+    can.Message(
+        arbitration_id=0x100,
+        is_extended_id=False,
+        is_fd=True,
+        data=bytes(range(64)),
+        bitrate_switch=True,
+        error_state_indicator=True,
+    ),
     can.Message(arbitration_id=0x1FFFFFFF, is_extended_id=True, is_fd=True, data=bytes(range(12))),
     can.Message(arbitration_id=0x101, is_extended_id=False, is_fd=True, data=b"\x01"),
 ]

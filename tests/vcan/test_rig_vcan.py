@@ -39,8 +39,21 @@ def test_realtime_on_vcan_runs_and_ends_safe(tmp_path: Path, vcan_channel: str) 
     """Function, not speed: in the guest (slow clock, one CPU) answers may miss their periods and
     the commands may even stop for longer than the watchdog allows. Then the run reports it, and
     the drive must have dropped to zero torque; either way frames flowed and the end is safe."""
-    res = hil("run", WINDUP, "--variant", "Tt=1", "--duration", "3", "--mode", "realtime",
-              "--bus", f"socketcan:{vcan_channel}", "--out", str(tmp_path), check=False)
+    res = hil(
+        "run",
+        WINDUP,
+        "--variant",
+        "Tt=1",
+        "--duration",
+        "3",
+        "--mode",
+        "realtime",
+        "--bus",
+        f"socketcan:{vcan_channel}",
+        "--out",
+        str(tmp_path),
+        check=False,
+    )
     summary = read_json(tmp_path / "summary.json")
     (v,) = summary["variants"]
     ctrl, plant = v["controller"], v["plant"]
@@ -52,7 +65,7 @@ def test_realtime_on_vcan_runs_and_ends_safe(tmp_path: Path, vcan_channel: str) 
         assert res.returncode == 1 and any("watchdog" in p for p in v["problems"])
         trace = load_trace(tmp_path / "Tt=1" / "plant.npz")
         fault = np.nonzero(trace["fault_watchdog"] == 1.0)[0]
-        assert np.all(trace["applied"][fault[0]:][np.isfinite(trace["applied"][fault[0]:])] == 0.0)
+        assert np.all(trace["applied"][fault[0] :][np.isfinite(trace["applied"][fault[0] :])] == 0.0)
     else:
         assert res.returncode == 0 and v["ok"], v["problems"]
 
@@ -61,15 +74,33 @@ def _cansend(channel: str, frame_id: int, data: bytes) -> None:
     subprocess.run(["cansend", channel, f"{frame_id:03X}#{data.hex().upper()}"], check=True, timeout=10)
 
 
-def test_cansend_frames_move_the_emulated_drive(tmp_path: Path, vcan_channel: str, socketcan_bus,
-                                                recv_until) -> None:
+def test_cansend_frames_move_the_emulated_drive(tmp_path: Path, vcan_channel: str, socketcan_bus, recv_until) -> None:
     """can-utils as the controller: frames encoded from our DBC, sent with cansend."""
     proto = CanhilCodec()
     listener = socketcan_bus()
     plant = subprocess.Popen(
-        [sys.executable, "-m", "hil.cli", "plant", WINDUP, "--variant", "Tt=1", "--mode", "lockstep",
-         "--bus", f"socketcan:{vcan_channel}", "--out", str(tmp_path), "--rerun", "off"],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        [
+            sys.executable,
+            "-m",
+            "hil.cli",
+            "plant",
+            WINDUP,
+            "--variant",
+            "Tt=1",
+            "--mode",
+            "lockstep",
+            "--bus",
+            f"socketcan:{vcan_channel}",
+            "--out",
+            str(tmp_path),
+            "--rerun",
+            "off",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         recv_until(listener, lambda m: m.arbitration_id == proto.drive_hb.frame_id, 60)
         positions = []
@@ -98,8 +129,20 @@ def test_candump_of_a_rig_run_decodes_with_the_dbc(tmp_path: Path, vcan_channel:
     dump = subprocess.Popen(["candump", "-L", vcan_channel], stdout=subprocess.PIPE, text=True)
     try:
         time.sleep(0.5)
-        hil("run", WINDUP, "--variant", "Tt=1", "--duration", "2", "--rerun", "off",
-            "--bus", f"socketcan:{vcan_channel}", "--out", str(tmp_path))
+        hil(
+            "run",
+            WINDUP,
+            "--variant",
+            "Tt=1",
+            "--duration",
+            "2",
+            "--rerun",
+            "off",
+            "--bus",
+            f"socketcan:{vcan_channel}",
+            "--out",
+            str(tmp_path),
+        )
         time.sleep(0.5)
     finally:
         dump.send_signal(signal.SIGINT)

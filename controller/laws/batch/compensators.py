@@ -143,8 +143,9 @@ class BatchCompensated(BatchLaw):
         self._u_base = np.zeros(self.n)
 
     def update(self, reference: np.ndarray, meas: BatchMeasurement) -> np.ndarray:
-        base_meas = BatchMeasurement(meas.t, meas.position, meas.velocity,
-                                     meas.applied_torque - self._u_comp_prev, meas.saturated)
+        base_meas = BatchMeasurement(
+            meas.t, meas.position, meas.velocity, meas.applied_torque - self._u_comp_prev, meas.saturated
+        )
         u_base = self.base.update(reference, base_meas)
         parts = [comp.update(reference, meas, u_base) for comp in self.compensators]
         u_comp = sum(parts, np.zeros(self.n))  # sum() starts at 0, as the scalar law's does

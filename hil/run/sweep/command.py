@@ -24,16 +24,26 @@ ENGINES = ("local", "dask")  # see hil/run/sweep/engine.py
 
 
 def add_parser(sub: Any) -> None:
-    p = sub.add_parser("sweep", help="run one variant over a grid / random draws of its parameters (batched)",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter, description=__doc__,
-                       epilog="Points that differ only in numbers are stepped together with numpy (batched); "
-                              "others run one by one. An interrupted sweep resumes from OUT/parts.")
+    p = sub.add_parser(
+        "sweep",
+        help="run one variant over a grid / random draws of its parameters (batched)",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        description=__doc__,
+        epilog="Points that differ only in numbers are stepped together with numpy (batched); "
+        "others run one by one. An interrupted sweep resumes from OUT/parts.",
+    )
     p.add_argument("scenario", type=Path)
     p.add_argument("--variant", help="variant to sweep (default: the first)")
-    p.add_argument("--grid", action="append", default=[], metavar="KEY=SPEC",
-                   help="grid axis: a:b:n, a:b:n:log or v1,v2,... (repeat for more axes)")
-    p.add_argument("--random", action="append", default=[], metavar="KEY=DIST",
-                   help="random key: U(a,b), N(mu,sigma) or LogU(a,b)")
+    p.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="KEY=SPEC",
+        help="grid axis: a:b:n, a:b:n:log or v1,v2,... (repeat for more axes)",
+    )
+    p.add_argument(
+        "--random", action="append", default=[], metavar="KEY=DIST", help="random key: U(a,b), N(mu,sigma) or LogU(a,b)"
+    )
     p.add_argument("--samples", type=int, default=0, help="random draws (per grid point)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--minimize", metavar="METRIC", help=f"report the best point by this figure ({', '.join(METRICS)})")
@@ -69,14 +79,19 @@ def _sweep(args: argparse.Namespace) -> int:
     scenarios = load_scenarios(args.scenario)
     variant = args.variant or scenarios[0].variant
     if variant not in [s.variant for s in scenarios]:
-        raise ConfigError(f"{args.scenario}: no variant named {variant!r} "
-                          f"(has: {', '.join(repr(s.variant) for s in scenarios)})")
+        raise ConfigError(
+            f"{args.scenario}: no variant named {variant!r} (has: {', '.join(repr(s.variant) for s in scenarios)})"
+        )
     if args.minimize and args.minimize not in METRICS:
         raise ConfigError(f"--minimize: unknown figure {args.minimize!r} (known: {', '.join(METRICS)})")
     if args.batch < 1 or args.retries < 0 or (args.workers is not None and args.workers < 1):
         raise ConfigError("--batch and --workers must be >= 1, --retries >= 0")
-    spec = SweepSpec(grid=tuple(parse_grid(g) for g in args.grid),
-                     random=tuple(parse_random(r) for r in args.random), samples=args.samples, seed=args.seed)
+    spec = SweepSpec(
+        grid=tuple(parse_grid(g) for g in args.grid),
+        random=tuple(parse_random(r) for r in args.random),
+        samples=args.samples,
+        seed=args.seed,
+    )
     text = args.scenario.read_text()
     raw = tomllib.loads(text)
     points = spec.points()
@@ -84,16 +99,28 @@ def _sweep(args: argparse.Namespace) -> int:
     base = next(s for s in scenarios if s.variant == variant)
     figures = list(base.metrics.table)
     out = args.out or Path("runs") / f"sweep-{base.name}-{variant}".replace(" ", "_").replace("/", "_")
-    plan = {"scenario": str(args.scenario), "sha256": hashlib.sha256(text.encode()).hexdigest(), "variant": variant,
-            "spec": spec.describe(), "points": len(points), "batch": args.batch}
+    plan = {
+        "scenario": str(args.scenario),
+        "sha256": hashlib.sha256(text.encode()).hexdigest(),
+        "variant": variant,
+        "spec": spec.describe(),
+        "points": len(points),
+        "batch": args.batch,
+    }
     store = SweepStore(out)
     done = store.open(plan, fresh=args.fresh)
-    tasks = [Task(raw, str(args.scenario), variant, a, tuple(points[a:b]))
-             for a, b in batches(len(points), args.batch) if a not in done]
+    tasks = [
+        Task(raw, str(args.scenario), variant, a, tuple(points[a:b]))
+        for a, b in batches(len(points), args.batch)
+        if a not in done
+    ]
     cycles = base.cycles
-    print(f"hil sweep: {len(points)} points of {base.label} ({', '.join(spec.keys)}), {cycles} cycles each, "
-          f"{len(tasks)} batch(es) to run{f', {len(done)} already done' if done else ''}; "
-          f"engine {args.engine}; out {out}", flush=True)
+    print(
+        f"hil sweep: {len(points)} points of {base.label} ({', '.join(spec.keys)}), {cycles} cycles each, "
+        f"{len(tasks)} batch(es) to run{f', {len(done)} already done' if done else ''}; "
+        f"engine {args.engine}; out {out}",
+        flush=True,
+    )
     failed: list[dict[str, Any]] = []
     t0 = time.monotonic()
     finished = points_done = 0
@@ -101,23 +128,38 @@ def _sweep(args: argparse.Namespace) -> int:
         for outcome in run_batches(tasks, args.engine, args.workers, args.address, args.retries):
             finished += 1
             if outcome.rows is None:
-                failed.append({"start": outcome.task.start, "points": len(outcome.task.points),
-                               "attempts": outcome.attempts, "error": outcome.error})
-                print(f"  batch at point {outcome.task.start} failed after {outcome.attempts} attempt(s): "
-                      f"{outcome.error}", file=sys.stderr, flush=True)
+                failed.append(
+                    {
+                        "start": outcome.task.start,
+                        "points": len(outcome.task.points),
+                        "attempts": outcome.attempts,
+                        "error": outcome.error,
+                    }
+                )
+                print(
+                    f"  batch at point {outcome.task.start} failed after {outcome.attempts} attempt(s): "
+                    f"{outcome.error}",
+                    file=sys.stderr,
+                    flush=True,
+                )
                 continue
             store.write_part(outcome.task.start, outcome.rows)
             points_done += len(outcome.rows)
             rate = points_done * cycles / max(time.monotonic() - t0, 1e-9)
             print(f"  {finished}/{len(tasks)} batches, {points_done} points ({rate:.3g} run-steps/s)", flush=True)
     except KeyboardInterrupt:
-        print(f"hil sweep: interrupted; {finished} of {len(tasks)} batches written to {out}/parts; "
-              f"run the same command again to resume", file=sys.stderr)
+        print(
+            f"hil sweep: interrupted; {finished} of {len(tasks)} batches written to {out}/parts; "
+            f"run the same command again to resume",
+            file=sys.stderr,
+        )
         return 130
     if failed:
         store.write_summary({"complete": False, "failed_batches": failed})
-        print(f"hil sweep: {len(failed)} batch(es) failed (see {out}/summary.json); run again to retry them",
-              file=sys.stderr)
+        print(
+            f"hil sweep: {len(failed)} batch(es) failed (see {out}/summary.json); run again to retry them",
+            file=sys.stderr,
+        )
         return 1
     table = store.merge()
     rows = read_rows(table)

@@ -32,8 +32,13 @@ class BatchOutcome:
     attempts: int = 1
 
 
-def run_batches(tasks: Sequence[Task], engine: str = "local", workers: int | None = None,
-                address: str | None = None, retries: int = 2) -> Iterator[BatchOutcome]:
+def run_batches(
+    tasks: Sequence[Task],
+    engine: str = "local",
+    workers: int | None = None,
+    address: str | None = None,
+    retries: int = 2,
+) -> Iterator[BatchOutcome]:
     """Yield every task's outcome as it finishes (any order); failed tasks after ``retries`` retries."""
     if engine == "local":
         yield from _local(tasks, workers or os.cpu_count() or 1, retries)
@@ -84,14 +89,21 @@ def _dask(tasks: Sequence[Task], workers: int | None, address: str | None, retri
             client = Client(address, timeout=10)
         else:
             # a private cluster on loopback, one single-threaded worker process per core
-            cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                                   host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR)
+            cluster = LocalCluster(
+                n_workers=workers or os.cpu_count() or 1,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address=None,
+                silence_logs=logging.ERROR,
+            )
             client = Client(cluster)
     except OSError as exc:
         raise EngineError(f"--address {address}: no Dask scheduler answers ({exc})") from exc
     try:
-        futures = {client.submit(run_task, t, retries=retries, pure=False, key=f"canhil-sweep-{t.start}"): t
-                   for t in tasks}
+        futures = {
+            client.submit(run_task, t, retries=retries, pure=False, key=f"canhil-sweep-{t.start}"): t for t in tasks
+        }
         for fut in as_completed(futures):
             task = futures[fut]
             try:

@@ -22,12 +22,18 @@ def _finite(rows: Sequence[dict[str, Any]], key: str) -> np.ndarray:
     return arr[np.isfinite(arr)]
 
 
-def summarize_sweep(rows: Sequence[dict[str, Any]], keys: Sequence[str], figures: Sequence[str],
-                    minimize: str | None) -> dict[str, Any]:
+def summarize_sweep(
+    rows: Sequence[dict[str, Any]], keys: Sequence[str], figures: Sequence[str], minimize: str | None
+) -> dict[str, Any]:
     ok = [r for r in rows if r.get("ok")]
-    out: dict[str, Any] = {"points": len(rows), "ok": len(ok), "failed": len(rows) - len(ok),
-                           "batched": sum(1 for r in rows if r.get("batched")), "keys": list(keys),
-                           "figures": list(figures)}
+    out: dict[str, Any] = {
+        "points": len(rows),
+        "ok": len(ok),
+        "failed": len(rows) - len(ok),
+        "batched": sum(1 for r in rows if r.get("batched")),
+        "keys": list(keys),
+        "figures": list(figures),
+    }
     errors: dict[str, int] = {}
     for r in rows:
         if not r.get("ok"):
@@ -37,36 +43,47 @@ def summarize_sweep(rows: Sequence[dict[str, Any]], keys: Sequence[str], figures
         scored = [r for r in ok if isinstance(r.get(minimize), int | float) and math.isfinite(r[minimize])]
         if scored:
             best = min(scored, key=lambda r: r[minimize])
-            out["best"] = {"by": minimize, "point": best["point"], **{k: best[k] for k in keys},
-                           **{f: best.get(f) for f in figures}}
+            out["best"] = {
+                "by": minimize,
+                "point": best["point"],
+                **{k: best[k] for k in keys},
+                **{f: best.get(f) for f in figures},
+            }
     out["quantiles"] = {}
     for f in figures:
         v = _finite(rows, f)
         if v.size:
-            out["quantiles"][f] = {"mean": float(v.mean()), **{f"p{round(q * 100)}": float(np.quantile(v, q))
-                                                                 for q in QUANTILES}}
+            out["quantiles"][f] = {
+                "mean": float(v.mean()),
+                **{f"p{round(q * 100)}": float(np.quantile(v, q)) for q in QUANTILES},
+            }
     return out
 
 
 def format_summary(summary: dict[str, Any]) -> str:
-    lines = [f"{summary['points']} points: {summary['ok']} ok ({summary['batched']} batched), "
-             f"{summary['failed']} failed"]
+    lines = [
+        f"{summary['points']} points: {summary['ok']} ok ({summary['batched']} batched), {summary['failed']} failed"
+    ]
     for err, count in list(summary.get("errors", {}).items())[:5]:
         lines.append(f"  {count} x {err}")
     best = summary.get("best")
     if best:
-        keys = ", ".join(f"{k} = {best[k]:.6g}" if isinstance(best[k], float) else f"{k} = {best[k]}"
-                         for k in summary["keys"])
-        figs = ", ".join(f"{_label(f)} {best[f] * _scale(f):.4g}" for f in summary["figures"]
-                         if isinstance(best.get(f), int | float))
+        keys = ", ".join(
+            f"{k} = {best[k]:.6g}" if isinstance(best[k], float) else f"{k} = {best[k]}" for k in summary["keys"]
+        )
+        figs = ", ".join(
+            f"{_label(f)} {best[f] * _scale(f):.4g}" for f in summary["figures"] if isinstance(best.get(f), int | float)
+        )
         lines.append(f"best by {best['by']}: point {best['point']}: {keys} -> {figs}")
     q = summary.get("quantiles", {})
     if q:
         head = f"{'figure':<16}" + "".join(f"{name:>12}" for name in ("mean", "p5", "p25", "p50", "p75", "p95"))
         lines += [head, "-" * len(head)]
         for f, stats in q.items():
-            lines.append(f"{_label(f):<16}" + "".join(f"{stats[k] * _scale(f):>12.4g}"
-                                                      for k in ("mean", "p5", "p25", "p50", "p75", "p95")))
+            lines.append(
+                f"{_label(f):<16}"
+                + "".join(f"{stats[k] * _scale(f):>12.4g}" for k in ("mean", "p5", "p25", "p50", "p75", "p95"))
+            )
     return "\n".join(lines)
 
 
@@ -79,8 +96,13 @@ def _scale(figure: str) -> float:
     return METRICS[figure][1] if figure in METRICS else 1.0
 
 
-def plot_sweep(rows: Sequence[dict[str, Any]], grid_keys: Sequence[str], random_keys: Sequence[str],
-               figures: Sequence[str], out: Path) -> list[Path]:
+def plot_sweep(
+    rows: Sequence[dict[str, Any]],
+    grid_keys: Sequence[str],
+    random_keys: Sequence[str],
+    figures: Sequence[str],
+    out: Path,
+) -> list[Path]:
     """PNG figures of the sweep in ``out``; returns their paths."""
     import matplotlib
 
@@ -142,9 +164,10 @@ def _save(fig: Any, path: Path, plt: Any) -> Path:
 
 
 def write_html(summary: dict[str, Any], text: str, images: Sequence[Path], path: Path) -> Path:
-    body = [f"<h1>Sweep: {html.escape(str(summary.get('scenario', '')))}</h1>",
-            f"<pre>{html.escape(text)}</pre>"]
+    body = [f"<h1>Sweep: {html.escape(str(summary.get('scenario', '')))}</h1>", f"<pre>{html.escape(text)}</pre>"]
     body += [f'<p><img src="{html.escape(p.name)}" alt="{html.escape(p.stem)}"></p>' for p in images]
-    path.write_text("<!doctype html><meta charset='utf-8'><title>canhil sweep</title>"
-                    "<body style='font-family:sans-serif'>" + "\n".join(body) + "</body>")
+    path.write_text(
+        "<!doctype html><meta charset='utf-8'><title>canhil sweep</title>"
+        "<body style='font-family:sans-serif'>" + "\n".join(body) + "</body>"
+    )
     return path

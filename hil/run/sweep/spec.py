@@ -81,15 +81,21 @@ class SweepSpec:
         return out
 
     def describe(self) -> dict[str, Any]:
-        return {"grid": {k: list(v) for k, v in self.grid}, "random": {k: str(d) for k, d in self.random},
-                "samples": self.samples, "seed": self.seed}
+        return {
+            "grid": {k: list(v) for k, v in self.grid},
+            "random": {k: str(d) for k, d in self.random},
+            "samples": self.samples,
+            "seed": self.seed,
+        }
 
 
 def _key(text: str, option: str) -> str:
     key = text.strip()
     if not _KEY.match(key) or key.split(".")[0] not in TOP_LEVEL:
-        raise SweepSpecError(f"{option} {text!r}: the key must be a dotted scenario key starting with one of "
-                             f"{', '.join(TOP_LEVEL)} (e.g. controller.Tt)")
+        raise SweepSpecError(
+            f"{option} {text!r}: the key must be a dotted scenario key starting with one of "
+            f"{', '.join(TOP_LEVEL)} (e.g. controller.Tt)"
+        )
     return key
 
 

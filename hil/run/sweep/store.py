@@ -35,8 +35,10 @@ class SweepStore:
             except (OSError, ValueError) as exc:
                 raise SweepStoreError(f"{plan_file}: unreadable ({exc}); use another --out or --fresh") from exc
             if old.get("plan") != plan:
-                raise SweepStoreError(f"--out {self.out} holds a different sweep (sweep.json); "
-                                      f"use another --out, or --fresh to start over")
+                raise SweepStoreError(
+                    f"--out {self.out} holds a different sweep (sweep.json); "
+                    f"use another --out, or --fresh to start over"
+                )
         elif fresh and self.parts.exists():
             for p in self.parts.glob("part-*.parquet"):
                 p.unlink()

@@ -56,15 +56,25 @@ def point_scenario(raw: dict[str, Any], variant: str, point: dict[str, Value], s
 def _scalar_figures(scn: Scenario) -> dict[str, float]:
     res = run_offline(scn)
     m = scn.metrics
-    return summarize(res.controller.trace.as_dict(), res.plant.trace.as_dict(), signal=m.signal,
-                     settle_band=m.settle_band, steady_window=m.steady_window, stuck_velocity=m.rest_velocity,
-                     torque_limit=scn.drive.torque_limit, resolution=1.0 / scn.drive.encoder_counts_per_unit)
+    return summarize(
+        res.controller.trace.as_dict(),
+        res.plant.trace.as_dict(),
+        signal=m.signal,
+        settle_band=m.settle_band,
+        steady_window=m.steady_window,
+        stuck_velocity=m.rest_velocity,
+        torque_limit=scn.drive.torque_limit,
+        resolution=1.0 / scn.drive.encoder_counts_per_unit,
+    )
 
 
 def _group_key(point: dict[str, Value]) -> tuple:
     """Points that differ only in finite numbers can share a batch; words and infinities are structure."""
-    return tuple((k, v) for k, v in sorted(point.items())
-                 if isinstance(v, str | bool) or (isinstance(v, float) and not math.isfinite(v)))
+    return tuple(
+        (k, v)
+        for k, v in sorted(point.items())
+        if isinstance(v, str | bool) or (isinstance(v, float) and not math.isfinite(v))
+    )
 
 
 def run_task(task: Task) -> list[dict[str, Any]]:

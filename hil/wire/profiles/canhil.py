@@ -309,8 +309,10 @@ class CanhilDrive(DriveSide):
         self.counter_max_delta = int(opts.get("counter_max_delta", default_delta))
         self.counter_errors_to_fault = int(opts.get("counter_errors_to_fault", COUNTER_ERRORS_TO_FAULT))
         if not 1 <= self.counter_max_delta < 128 or self.counter_errors_to_fault < 1:
-            raise ValueError(f"canhil: counter_max_delta must be 1..127 and counter_errors_to_fault >= 1, got "
-                             f"{self.counter_max_delta!r} and {self.counter_errors_to_fault!r}")
+            raise ValueError(
+                f"canhil: counter_max_delta must be 1..127 and counter_errors_to_fault >= 1, got "
+                f"{self.counter_max_delta!r} and {self.counter_errors_to_fault!r}"
+            )
         self._last_counter: int | None = None
         self.counter_errors = 0  # commands rejected for their counter
         self.commands_lost = 0  # gaps in the counter of accepted commands
@@ -321,8 +323,14 @@ class CanhilDrive(DriveSide):
         self._sync_lead = max(50, math.ceil(0.25 / settings.period)) if settings.period else 50
         # drive heartbeats and answers too: a second drive answering the same SYNCs would corrupt both runs
         # (our own frames never come back to us: whoever sends these is another drive)
-        self._ids = (c.cmd.frame_id, c.sync.frame_id, c.ctrl_hb.frame_id, c.drive_hb.frame_id,
-                     c.fb.frame_id, c.status.frame_id)
+        self._ids = (
+            c.cmd.frame_id,
+            c.sync.frame_id,
+            c.ctrl_hb.frame_id,
+            c.drive_hb.frame_id,
+            c.fb.frame_id,
+            c.status.frame_id,
+        )
         self.second_drive: str | None = None  # what gave another drive away, once seen
         self._ctrl_counter: int | None = None  # the running controller's heartbeat counter, last seen
         self.foreign_done = 0  # Done heartbeats not from the controller running us: ignored
@@ -368,8 +376,10 @@ class CanhilDrive(DriveSide):
         """A second source of this drive's frames is on the bus: neither answer can be trusted. Before the
         run: refuse to start; during it: latch a fault (zero torque), which the master sees in our status."""
         if not self.started:
-            raise BusBusy(f"another drive is already on bus {self.bus_name!r} ({evidence} is on the bus); "
-                          "stop it or use another bus/channel")
+            raise BusBusy(
+                f"another drive is already on bus {self.bus_name!r} ({evidence} is on the bus); "
+                "stop it or use another bus/channel"
+            )
         if self.second_drive is None:
             self.second_drive = evidence
             plant.stage.trip("second drive")
@@ -402,8 +412,7 @@ class CanhilDrive(DriveSide):
         stage = plant.stage
         if self._counter_errors_in_row >= self.counter_errors_to_fault and stage.state == DriveState.ENABLED:
             stage.trip("counter")
-            plant.event(f"{self._counter_errors_in_row} command counter errors in a row: fault, torque -> 0",
-                        "ERROR")
+            plant.event(f"{self._counter_errors_in_row} command counter errors in a row: fault, torque -> 0", "ERROR")
 
     def _on_sync(self, k: int, plant: PlantPort) -> Sequence[Frame]:
         # lockstep time is the SYNC count: exactly SYNC 0, 1, 2, ...; anything else (a stray frame, a
@@ -420,8 +429,11 @@ class CanhilDrive(DriveSide):
             last = self.last_sync
             lead = plant.period + self._sync_lead
             if (last is not None and k <= last) or k > lead:
-                why = (f"not after SYNC {last}" if last is not None and k <= last
-                       else f"more than {self._sync_lead} periods ahead of the drive's period {plant.period}")
+                why = (
+                    f"not after SYNC {last}"
+                    if last is not None and k <= last
+                    else f"more than {self._sync_lead} periods ahead of the drive's period {plant.period}"
+                )
                 reason = f"SYNC {k} out of sequence ({why}): ignored"
                 plant.reject(reason)
                 plant.event(reason, "WARN")
@@ -468,8 +480,10 @@ class CanhilDrive(DriveSide):
             else:
                 # a tool, or a second controller that gave up its handshake, says Done: not ours to end
                 self.foreign_done += 1
-                plant.event(f"a Done heartbeat (counter {hb.counter}) not from the controller running this "
-                            "drive: ignored", "WARN")
+                plant.event(
+                    f"a Done heartbeat (counter {hb.counter}) not from the controller running this drive: ignored",
+                    "WARN",
+                )
             return
         if self.started and hb.state == NodeState.RUNNING:
             self._ctrl_counter = hb.counter
@@ -592,8 +606,10 @@ class CanhilMaster(MasterSide):
         if self._want is not None and getattr(decoded, "sync", None) == self._want & 0xFF:
             seen = self._answer_data.get(fid)
             if seen is not None and seen != frame.data:
-                raise DriveFault(f"two drives answer on bus {self.bus_name!r}: period {self._want} got two "
-                                 f"different {type(decoded).__name__} frames (0x{fid:X}); stopped")
+                raise DriveFault(
+                    f"two drives answer on bus {self.bus_name!r}: period {self._want} got two "
+                    f"different {type(decoded).__name__} frames (0x{fid:X}); stopped"
+                )
             self._answer_data[fid] = frame.data
         if self._want is None or self._complete:
             self.stale_frames += 1
@@ -622,17 +638,20 @@ class CanhilMaster(MasterSide):
         if not isinstance(hb, Heartbeat):
             return
         if hb.state == NodeState.DONE:
-            raise DriveSilent(f"the drive on bus {self.bus_name!r} left the run (its last heartbeat says so) at "
-                              f"period {self._want}")
+            raise DriveSilent(
+                f"the drive on bus {self.bus_name!r} left the run (its last heartbeat says so) at period {self._want}"
+            )
         last, self._hb_counter = self._hb_counter, hb.counter
         if last is None:
             return
         delta = (hb.counter - last) % 256
         self._hb_anomalies.append(delta == 0 or delta >= 128)  # lost ones only jump forward
         if sum(self._hb_anomalies) >= HB_ANOMALIES:
-            raise DriveFault(f"two drives on bus {self.bus_name!r}: the drive heartbeat's counter went back or "
-                             f"repeated {sum(self._hb_anomalies)} times in its last {len(self._hb_anomalies)} "
-                             "beats; stopped")
+            raise DriveFault(
+                f"two drives on bus {self.bus_name!r}: the drive heartbeat's counter went back or "
+                f"repeated {sum(self._hb_anomalies)} times in its last {len(self._hb_anomalies)} "
+                "beats; stopped"
+            )
 
     def _check_drive(self, frame: Frame) -> None:
         try:
