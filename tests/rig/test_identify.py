@@ -355,3 +355,28 @@ def test_no_emulator_identifies_a_drive_that_is_already_on_the_bus(tmp_path: Pat
     assert "true" not in s["m"]  # nothing is known about a real drive
     truth = {"m": 1.0, "Fc": 1.0, "Fs": 1.5, "sigma2": 0.4, "vs": 1e-3, "sigma0": 1e5, "sigma1": math.sqrt(1e5)}
     _assert_within_tolerance(s, truth, "separately started drive")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("profile", ["odrive-0.5", "odrive-0.6", "cia402"])
+def test_the_programme_through_each_drive_profile(profile: str, tmp_path: Path) -> None:
+    """The same programme through another drive protocol (its own quantisation and timing: CiA 402
+    applies a torque one SYNC later) identifies the standard set as well."""
+    identify(
+        IdentifyRequest(scenario=IDENTIFY, mode="offline", profile=profile, out_dir=tmp_path / "o"),
+        echo=lambda *a: None,
+    )
+    s = read_json(tmp_path / "o" / "summary.json")
+    truth = {k: v["true"] for k, v in s["parameters"].items() if v.get("true") is not None}
+    _assert_within_tolerance(s["parameters"], truth, profile)
+
+
+def test_mit_mode_cannot_resolve_the_programme_and_stops_safely(tmp_path: Path) -> None:
+    """MIT mode's 12-bit velocity (24 mm/s steps with the AK80-9 ranges) cannot hold the staircase's
+    slow plateaus: the programme's own safety aborts to zero torque and says why, nothing is fitted."""
+    res = hil(
+        "identify", str(IDENTIFY), "--mode", "offline", "--profile", "mit", "--out", str(tmp_path / "m"), check=False
+    )
+    assert res.returncode != 0
+    assert "aborted to zero torque" in res.stderr and "Traceback" not in res.stderr
+    assert not (tmp_path / "m" / "identified.toml").exists()
