@@ -48,10 +48,13 @@ def read_rows(paths: list[Path]) -> tuple[list[RunRow], list[str]]:
             continue
         try:
             summary = json.loads(summary_path.read_text())
-            variants = summary["variants"]
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            rows.append(RunRow(name, ok=False, note=f"unreadable summary.json ({type(exc).__name__})"))
+            problem = _not_a_summary(summary)
+        except (OSError, ValueError) as exc:
+            problem = f"{type(exc).__name__}: {exc}"
+        if problem:
+            rows.append(RunRow(name, ok=False, note=f"{summary_path}: not a summary.json of hil run ({problem})"))
             continue
+        variants = summary["variants"]
         for k in summary.get("columns") or STEP_COLUMNS:
             if k in METRICS and k not in keys:
                 keys.append(k)
@@ -63,6 +66,20 @@ def read_rows(paths: list[Path]) -> tuple[list[RunRow], list[str]]:
                 RunRow(name, where(summary), v.get("name", "?"), v.get("metrics") or {}, bool(v.get("ok", False)), note)
             )
     return rows, keys
+
+
+def _not_a_summary(summary: object) -> str | None:
+    """What makes this JSON not a summary of `hil run`; None if it is one."""
+    if not isinstance(summary, dict):
+        return f"a {type(summary).__name__}, not an object"
+    if not isinstance(summary.get("variants"), list):
+        return "no 'variants' list"
+    for i, v in enumerate(summary["variants"]):
+        if not isinstance(v, dict) or not isinstance(v.get("name"), str):
+            return f"variants[{i}] has no name"
+        if not isinstance(v.get("metrics", {}), dict):
+            return f"variants[{i}].metrics is not an object"
+    return None
 
 
 def format_rows(rows: list[RunRow], keys: list[str]) -> str:

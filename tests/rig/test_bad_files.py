@@ -86,9 +86,13 @@ def test_replay_out_naming_a_folder(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("content", ['{"a": 1}', "[1, 2]", "not json", '{"variants": [{"name": 1}]}'])
 def test_compare_of_something_that_is_not_a_summary(tmp_path: Path, content: str) -> None:
+    """Named in its row, no traceback; like a failed run it fails only `--check`."""
     path = tmp_path / "summary.json"
     path.write_text(content)
-    one_line_error(hil("compare", str(path), check=False), str(path), "not a summary.json")
+    for check, rc in ((False, 0), (True, 1)):
+        res = hil("compare", str(path), *(["--check"] if check else []), check=False)
+        assert res.returncode == rc and "Traceback" not in res.stdout + res.stderr, res.stderr
+        assert f"{path}: not a summary.json" in res.stdout
 
 
 @pytest.mark.parametrize("command", ["run", "plant"])

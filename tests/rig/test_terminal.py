@@ -81,7 +81,7 @@ def test_compare_marks_failed_and_empty_runs_and_checks_only_when_asked(tmp_path
     good_row = next(r for r in rows if r.startswith(str(good)))
     assert "offline" in good_row and "Tt=1" in good_row and "None" not in good_row
     assert any(r.startswith(str(empty)) and "empty folder" in r for r in rows)
-    assert any(r.startswith(str(broken)) and "unreadable" in r for r in rows)
+    assert any(r.startswith(str(broken)) and "not a summary.json" in r for r in rows)
     checked = hil("compare", str(good), str(empty), "--check", check=False)
     assert checked.returncode == 1
     assert hil("compare", str(good), "--check", check=False).returncode == 0
