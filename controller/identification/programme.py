@@ -150,7 +150,7 @@ def breakaway(st: IdentifySettings, dt: float) -> Experiment:
     return Experiment("breakaway", 1, "break-away force vs torque rate", duration, law, ramps=tuple(ramps), notes=notes)
 
 
-def staircase(st: IdentifySettings, dt: float, inertia: float | None) -> Experiment:
+def staircase(st: IdentifySettings, dt: float, inertia: float | None, delay: int = 0) -> Experiment:
     speeds = staircase_speeds(st)
     times, values, plateaus = [0.0], [0.0], []
     t, v_prev = 0.0, 0.0
@@ -170,12 +170,12 @@ def staircase(st: IdentifySettings, dt: float, inertia: float | None) -> Experim
     duration = t + st.rest
     K: float | None = st.velocity_gain
     if st.velocity_gain <= 0:
-        # a quarter of dead-beat for the identified inertia: stable with a period or two of transport
-        # delay in the loop (CiA 402 applies a torque at the next SYNC), still settled within a plateau
-        K = 0.25 * inertia / dt if inertia is not None else None
-    Ti = 8.0 * dt
+        # dead-beat for the identified inertia; with a period of transport delay in the loop (CiA 402
+        # applies a torque at the next SYNC) a quarter of it, which still settles within a plateau
+        K = (inertia / dt if delay == 0 else 0.25 * inertia / dt) if inertia is not None else None
+    Ti = (2.0 if delay == 0 else 8.0) * dt
     law = {"law": "ident_staircase", "times": times, "speeds": values, "K": K, "Ti": Ti, **st.safety}
-    gain = f"K = {K:.4g}" if K is not None else "K = 0.25 inertia / dt (from stage 1)"
+    gain = f"K = {K:.4g}" if K is not None else f"K = {'' if delay == 0 else '0.25 '}inertia / dt (from stage 1)"
     notes = [f"PI velocity loop, {gain}, Ti = {Ti:g} s; accel {st.accel:g}"] + [
         f"plateau {p.speed:+.3g} for {p.end - p.start:.2f} s" for p in plateaus
     ]
@@ -224,11 +224,21 @@ def presliding(st: IdentifySettings, dt: float, breakaway_force: float | None) -
 
 
 def plan(
-    st: IdentifySettings, dt: float, inertia: float | None = None, breakaway_force: float | None = None
+    st: IdentifySettings,
+    dt: float,
+    inertia: float | None = None,
+    breakaway_force: float | None = None,
+    delay: int = 0,
 ) -> list[Experiment]:
     """Every experiment in programme order. Stage-2 laws need ``inertia`` and ``breakaway_force``
-    (their tables hold None until stage 1 is fitted; timings do not depend on them)."""
-    return [relay(st, dt), breakaway(st, dt), staircase(st, dt, inertia), presliding(st, dt, breakaway_force)]
+    (their tables hold None until stage 1 is fitted; timings do not depend on them); ``delay``: periods
+    of transport delay the drive protocol adds to the loop (1 for CiA 402's synchronous RPDO)."""
+    return [
+        relay(st, dt),
+        breakaway(st, dt),
+        staircase(st, dt, inertia, delay),
+        presliding(st, dt, breakaway_force),
+    ]
 
 
 def describe(experiments: list[Experiment], st: IdentifySettings) -> str:

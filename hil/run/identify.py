@@ -36,7 +36,7 @@ from hil.config import ConfigError, Section
 from hil.log.rerun_log import LiveSpec, add_rerun_argument
 from hil.run.identify_fit import Identified, IdentifyError, fit_programme, fit_stage_one
 from hil.scenario import Scenario, load_scenarios
-from hil.wire.profile import registered_profiles
+from hil.wire.profile import Clocking, get_profile, registered_profiles
 from hil.wire.profiles.canhil import DBC as CANHIL_DBC
 
 MODES = ("offline", "lockstep", "realtime")
@@ -243,7 +243,9 @@ def identify(req: IdentifyRequest, echo=print) -> IdentifyOutcome:
     if not req.emulator and req.mode == "offline":
         raise ConfigError("--no-emulator: needs a bus (--mode lockstep or realtime)")
     raw, scn, st = load_programme_scenario(req.scenario)
-    experiments = plan(st, scn.dt)
+    # a protocol whose torque acts one SYNC later (CiA 402's synchronous RPDO) has a period more delay
+    delay = 1 if get_profile(req.profile or "canhil").clocking == Clocking.SYNC_PDO else 0
+    experiments = plan(st, scn.dt, delay=delay)
     if req.dry_run:
         echo(
             f"{req.scenario}: identification programme at {scn.rate_hz:g} Hz "
@@ -264,7 +266,7 @@ def identify(req: IdentifyRequest, echo=print) -> IdentifyOutcome:
             f"stage 1: inertia {one.inertia.values[0]:.5g} {scn.units['inertia']}, smallest break-away "
             f"{one.breakaway_min:.4g} {scn.units['force']}"
         )
-    experiments = plan(st, scn.dt, inertia=float(one.inertia.values[0]), breakaway_force=one.breakaway_min)
+    experiments = plan(st, scn.dt, inertia=float(one.inertia.values[0]), breakaway_force=one.breakaway_min, delay=delay)
     if req.from_log is None:
         data.update(_run_stage(req, raw, stages(experiments, scn.dt)[1], out / "stage2", st.max_missing, echo))
         if req.mode != "offline":

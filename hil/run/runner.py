@@ -435,7 +435,7 @@ def _run_bus_variant(
         if trips and not problems:
             problems.append(f"the drive's watchdog tripped {trips} time(s): torque was zero after that")
         problems += [f for f in results.get("controller", {}).get("drive_faults", []) if not trips]
-        problems += _incomplete(scn, results, req.mode)
+        problems += _incomplete(scn, results, req.mode, emulator=req.emulator)
     metrics = {}
     if (folder / "controller.npz").exists():
         try:
@@ -448,7 +448,7 @@ def _run_bus_variant(
     )
 
 
-def _incomplete(scn: Scenario, results: dict, mode: str = "lockstep") -> list[str]:
+def _incomplete(scn: Scenario, results: dict, mode: str = "lockstep", emulator: bool = True) -> list[str]:
     """A variant whose processes did not complete every period is not a success, whatever they say.
 
     lockstep: the drive advances exactly one period per SYNC, so it must reach every one. realtime: its
@@ -465,7 +465,7 @@ def _incomplete(scn: Scenario, results: dict, mode: str = "lockstep") -> list[st
             f" ({ctrl.get('exit', 'no result')})"
         )
     periods = plant.get("periods")
-    if periods is None or periods < scn.cycles - slack:
+    if emulator and (periods is None or periods < scn.cycles - slack):  # a real drive writes no result
         problems.append(
             f"the drive completed {periods if periods is not None else 'no'} of {scn.cycles} "
             f"periods ({plant.get('exit', 'no result')})"

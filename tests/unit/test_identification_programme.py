@@ -99,8 +99,9 @@ def test_staircase_speeds_are_log_spaced_in_both_directions() -> None:
     assert (
         max(ratios) == pytest.approx(min(ratios)) and pos[0] == st.speeds[1] and pos[-1] == pytest.approx(st.speeds[0])
     )
-    # a quarter of dead-beat for the identified inertia: stable with the extra period of delay of CiA 402
-    assert stair.law["K"] == pytest.approx(0.25 * 1.0 / 1e-3)
+    assert stair.law["K"] == pytest.approx(1.0 / 1e-3)  # dead-beat for the identified inertia
+    (slow,) = [e for e in plan(st, 1e-3, inertia=1.0, delay=1) if e.name == "staircase"]
+    assert slow.law["K"] == pytest.approx(0.25 / 1e-3)  # a period of transport delay: a quarter of it
 
 
 @pytest.mark.parametrize(
