@@ -13,7 +13,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from hil.metrics import INTEGRATOR_COLUMNS, reversal_times
+from hil.metrics import INTEGRATOR_COLUMNS, MIN_FULL_CYCLES, reversal_times
 
 
 def _last_true(mask: np.ndarray) -> np.ndarray:
@@ -70,7 +70,7 @@ def limit_cycle(
     first, last = _first_true(up), _last_true(up)
     with np.errstate(invalid="ignore", divide="ignore"):
         period = (tw[np.maximum(last, 0)] - tw[np.maximum(first, 0)]) / (count - 1)
-    period = np.where(count >= 2, period, math.nan)
+    period = np.where(count >= MIN_FULL_CYCLES + 1, period, math.nan)  # the scalar rule: two full cycles
     settled = amp < min_amplitude
     return np.where(settled, 0.0, amp), np.where(settled, math.nan, period)
 

@@ -190,7 +190,7 @@ def test_offsets_and_negative_scales_encode_and_decode_like_cantools(offset_dbc:
         theirs = bytes(msg.encode(values, strict=True))
         assert mc.encode_dict(values) == theirs, values
         expected = msg.decode(theirs, decode_choices=False)
-        got = mc.decode_dict(theirs)
+        got = dict(zip(mc.signals, mc.decode(theirs), strict=True))
         for name in mc.signals:
             assert got[name] == pytest.approx(expected[name], abs=1e-9), (name, raw)
 
@@ -200,12 +200,18 @@ def test_the_offset_has_its_sign(offset_dbc: Path) -> None:
     # raw 0 of every signal is its offset, physical = raw * scale + offset
     zero = mc.encode_dict({"Temp": -40.0, "Neg": 10.0, "Flip": 100.0, "Big": -250.0, "Tail": 3.0})
     assert zero == bytes(8)
-    assert mc.decode_dict(bytes(8)) == {"Temp": -40.0, "Neg": 10.0, "Flip": 100.0, "Big": -250.0, "Tail": 3.0}
+    assert dict(zip(mc.signals, mc.decode(bytes(8)), strict=True)) == {
+        "Temp": -40.0,
+        "Neg": 10.0,
+        "Flip": 100.0,
+        "Big": -250.0,
+        "Tail": 3.0,
+    }
     # Temp raw 100 -> 100 * 0.5 - 40 = 10 degC; Flip raw 5 -> 5 * -2 + 100 = 90
     data = bytearray(8)
     data[0] = 100
     data[3] = 5
-    got = mc.decode_dict(bytes(data))
+    got = dict(zip(mc.signals, mc.decode(bytes(data)), strict=True))
     assert got["Temp"] == 10.0 and got["Flip"] == 90.0
     with pytest.raises(SignalRangeError, match="Temp"):
         mc.encode_dict({"Temp": -41.0, "Neg": 10.0, "Flip": 100.0, "Big": -250.0, "Tail": 3.0})
