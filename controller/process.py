@@ -24,6 +24,7 @@ from hil.process.loop import TIMING_COLUMNS, BusLink, LockstepClock, MasterLoop,
 from hil.process.node_io import (
     NodeOptions,
     bus_counters,
+    fault_groups,
     make_recorder,
     open_node_bus,
     profile_settings,
@@ -43,14 +44,17 @@ class _ControllerRun:
         self.node = ControllerNode(scn, self.master.torque_range)
         realtime = opts.mode == "realtime"
         self.layout = controller_layout(self.node.signal_names, realtime)  # built once, used every cycle
-        self.groups = prefixed(opts.prefix, labels(self.layout))
+        faults = fault_groups(opts.faults, opts.prefix, "controller")
+        self.groups = {**prefixed(opts.prefix, labels(self.layout)), **faults}
         self.g = list(self.groups)
+        self.with_faults = bool(faults)
         blueprint = None
         if opts.send_blueprint:
             friction_state = ()  # the plant's state names are not known here; friction force is
+            fault_plots = fault_groups(opts.faults, "", "controller", "plant")
             blueprint = rig_blueprint(
                 opts.blueprint_variants or [opts.prefix],
-                blueprint_groups(self.node.signal_names, friction_state, realtime),
+                {**blueprint_groups(self.node.signal_names, friction_state, realtime), **fault_plots},
                 scn.name,
                 scn.metrics.signal,
                 scn.duration,
@@ -88,6 +92,8 @@ class _ControllerRun:
 
     def log_cycle(self, k: int) -> None:
         values = row_values(self.layout, self.node.trace, k, self.timing)
+        if self.with_faults:
+            values.append(self.bus.totals())  # type: ignore[attr-defined]  # a FaultyBus (hil.bus.faults)
         self.rec.append(k, dict(zip(self.g, values, strict=True)))
 
     def started(self) -> None:

@@ -19,6 +19,7 @@ from hil.process.loop import BusLink, DriveLoop, attach
 from hil.process.node_io import (
     NodeOptions,
     bus_counters,
+    fault_groups,
     make_recorder,
     open_node_bus,
     profile_settings,
@@ -40,7 +41,9 @@ class _PlantRun:
         self.node = PlantNode(scn)
         self.plant = RealtimePlant(self.node) if opts.mode == "realtime" else LockstepPlant(self.node)
         self.layout = plant_layout(self.node.friction_state_names)  # built once, used every period
-        self.groups = prefixed(opts.prefix, labels(self.layout))
+        faults = fault_groups(opts.faults, opts.prefix, "plant")
+        self.groups = {**prefixed(opts.prefix, labels(self.layout)), **faults}
+        self.with_faults = bool(faults)
         self.rec = make_recorder("plant", opts, self.groups, scn.dt)
         try:
             self.bus = open_node_bus(opts, self.drive.can_filters())
@@ -63,6 +66,8 @@ class _PlantRun:
     def log_period(self, row: int) -> None:
         """A completed period goes to Rerun (truth at its start, what the drive applied over it)."""
         values = row_values(self.layout, self.node.trace, row)
+        if self.with_faults:
+            values.append(self.bus.totals())  # type: ignore[attr-defined]  # a FaultyBus (hil.bus.faults)
         self.rec.append(row, dict(zip(self.g, values, strict=True)))
 
     def run(self) -> None:

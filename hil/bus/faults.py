@@ -40,6 +40,17 @@ from hil.config import ConfigError
 
 _UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6}
 
+# What FaultyBus.totals() reports, in this order: one series each on the recording's fault plot.
+FAULT_KINDS = (
+    "dropped",
+    "burst_dropped",
+    "duplicated",
+    "corrupted",
+    "flipped",
+    "delayed",
+    "busoff_dropped",
+)
+
 
 class FaultSpecError(ConfigError):
     """A --faults spec that does not parse; the message names the key and the bad value."""
@@ -261,6 +272,12 @@ class FaultyBus(can.BusABC):
     @property
     def counts(self) -> dict[str, Any]:
         return {"spec": self.spec.text, "tx": dict(self._tx.counts), "rx": dict(self._rx.counts)}
+
+    def totals(self) -> tuple[float, ...]:
+        """Faults injected so far per kind of ``FAULT_KINDS``, both directions together (cheap
+        enough to record every cycle)."""
+        tx, rx = self._tx.counts, self._rx.counts
+        return tuple(float(tx[k] + rx[k]) for k in FAULT_KINDS)
 
     # -- sending -----------------------------------------------------------------------------------
     def send(self, msg: can.Message, timeout: float | None = None) -> None:

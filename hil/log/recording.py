@@ -88,6 +88,12 @@ def recording_ids(path: Path | str) -> list[str]:
     return list(dict.fromkeys(ids))
 
 
+def chunk_count(path: Path | str) -> int:
+    """Number of chunks of the recording (static and internal ones included)."""
+    with _chunks(path) as chunks:
+        return sum(1 for _ in chunks)
+
+
 def list_entities(path: Path | str) -> list[str]:
     """Sorted entity paths of the recording, without Rerun's internal ``/__...`` ones."""
     with _chunks(path) as chunks:
@@ -208,6 +214,7 @@ def read_text_logs(path: Path | str, entity_glob: str = "/**") -> list[tuple[str
 
 
 __all__ = [
+    "chunk_count",
     "complete_length",
     "list_entities",
     "read_all_scalars",

@@ -209,9 +209,10 @@ class RigRecorder:
     :func:`normalize_entity`) to the names of its k signals; each group is one entity with a k-wide
     ``Scalars`` row per cycle.  :meth:`append` is the only call meant for the real-time loop.
 
-    A block is handed to the worker when it is full or when its data is older than
-    ``max_latency_s`` (whichever comes first; the block is capped at ``max_latency_s/period_s``
-    cycles), which bounds what a SIGKILL can lose.
+    A block is handed to the worker when it is full (``block`` rows) or when its data is older
+    than ``max_latency_s`` of wall time, whichever comes first: that bounds what a SIGKILL can
+    lose and how stale the live viewer gets, while a loop faster than real time (lockstep,
+    offline) still ships large chunks.
     """
 
     def __init__(
@@ -222,7 +223,7 @@ class RigRecorder:
         live: LiveSpec | None,
         groups: Mapping[str, Sequence[str]],
         period_s: float,
-        block: int = 100,
+        block: int = 4096,
         blueprint: rrb.BlueprintLike | None = None,
         application_id: str = "canhil",
         *,
@@ -251,8 +252,10 @@ class RigRecorder:
         self._ngroups = len(widths)
         if not max_latency_s > 0:
             raise ValueError(f"RigRecorder: max_latency_s must be > 0, got {max_latency_s!r}")
-        cap = max_latency_s / self.period_s  # inf allowed: offline runs may prefer big blocks
-        self.block = max(1, int(min(block, cap)))
+        # The block bounds memory only; what a SIGKILL can lose is bounded by the wall-clock age of
+        # the block (checked on every append), so a lockstep or offline loop that runs faster than
+        # real time ships few large chunks instead of many small ones.
+        self.block = int(block)
         self._max_age_ns = int(min(max_latency_s, 1e9) * 1e9)
         self._log_entity = join_entity(log_prefix, "log", role)
         self._closed = False
@@ -492,7 +495,7 @@ class LiveServer:
 
 
 def _is_timing(group: str) -> bool:
-    return any(p.startswith("timing") for p in _split_unescaped(group))
+    return any(p.startswith("timing") or p == "faults" for p in _split_unescaped(group))
 
 
 def _tab_of(group: str) -> str:
@@ -657,12 +660,15 @@ def _rerun_cli() -> str | None:
 
 
 def merge_recordings(paths: Sequence[Path], out: Path) -> Path:
-    """Merge the per-process .rrd files of one run into ``out`` (one recording id).
+    """Merge the per-process .rrd files of one run into ``out`` (one recording id), compacted.
 
-    Inputs without footer or with a torn last message (a killed process) are accepted.  All
-    inputs must carry the same recording id.  The Python API writes exactly one store, so when an
-    input carries a blueprint the ``rerun rrd merge`` CLI (which keeps it) is used instead; if
-    the CLI fails the recording is merged in Python and the blueprint is dropped with a warning."""
+    ``rerun rrd optimize`` merges and compacts in one pass: the per-process files hold one chunk
+    per block and entity (small, so the live viewer and a SIGKILL see fresh data), the merged file
+    holds few large ones, compressed (several times smaller, and ``rerun rrd stats`` finds nothing
+    to optimise); it keeps the blueprint.  Inputs without footer or with a torn last message (a
+    killed process) are accepted.  All inputs must carry the same recording id.  Without the CLI,
+    or if it fails, the recording is merged in Python (uncompacted; a blueprint is dropped with a
+    warning: the Python API writes exactly one store)."""
     from rerun.chunk import LazyChunkStream, RrdReader
 
     out = Path(out)
@@ -674,13 +680,12 @@ def merge_recordings(paths: Sequence[Path], out: Path) -> Path:
         if len(ids) != 1:
             raise ValueError(f"merge_recordings: inputs hold {len(ids)} recordings, expected one: {sorted(ids)}")
         ((app_id, rec_id),) = ids
-        has_blueprint = any(_quiet(lambda p=p: RrdReader(p).blueprints()) for p in fixed)
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp = out.with_name(out.name + ".part")
-        cli = _rerun_cli() if has_blueprint else None
+        cli = _rerun_cli()
         if cli:
             res = subprocess.run(
-                [cli, "rrd", "merge", *map(str, fixed), "-o", str(tmp)],
+                [cli, "rrd", "optimize", *COMPACTION, *map(str, fixed), "-o", str(tmp)],
                 capture_output=True,
                 text=True,
                 env={**os.environ, "RERUN_ANALYTICS": "0"},
@@ -689,16 +694,31 @@ def merge_recordings(paths: Sequence[Path], out: Path) -> Path:
                 os.replace(tmp, out)
                 return out
             warnings.warn(
-                f"rerun rrd merge failed ({res.stderr.strip()[-300:]}); merging without the blueprint",
+                f"rerun rrd optimize failed ({res.stderr.strip()[-300:]}); merging in Python, uncompacted",
                 RuntimeWarning,
                 stacklevel=2,
             )
-        elif has_blueprint:
-            warnings.warn("rerun CLI not found; the merged file has no blueprint", RuntimeWarning, stacklevel=2)
+        if any(_quiet(lambda p=p: RrdReader(p).blueprints()) for p in fixed):
+            warnings.warn("rerun CLI not usable; the merged file has no blueprint", RuntimeWarning, stacklevel=2)
         streams = [_quiet(lambda p=p: RrdReader(p).stream()) for p in fixed]
         LazyChunkStream.merge(*streams).write_rrd(tmp, application_id=app_id, recording_id=rec_id)
         os.replace(tmp, out)
     return out
+
+
+# Chunks of up to 2 MiB (the size ``rerun rrd stats`` measures against), any number of rows.
+COMPACTION = ("--profile", "object-store", "--max-size", "2MiB")
+
+
+def rrd_stats_warns(path: Path) -> bool | None:
+    """True if ``rerun rrd stats`` calls the recording unoptimised, None without the CLI."""
+    cli = _rerun_cli()
+    if not cli:
+        return None
+    res = subprocess.run(
+        [cli, "rrd", "stats", str(path)], capture_output=True, text=True, env={**os.environ, "RERUN_ANALYTICS": "0"}
+    )
+    return "unoptimized" in (res.stdout + res.stderr)
 
 
 def _quiet(fn: Any) -> Any:
@@ -731,4 +751,5 @@ __all__ = [
     "parse_rerun_mode",
     "raise_on_sigterm",
     "rig_blueprint",
+    "rrd_stats_warns",
 ]

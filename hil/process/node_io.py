@@ -20,6 +20,7 @@ from hil.wire.profile import BusBusy, ProfileSettings
 __all__ = [
     "BusBusy",
     "NodeOptions",
+    "fault_groups",
     "make_recorder",
     "open_node_bus",
     "profile_settings",
@@ -66,6 +67,16 @@ def open_node_bus(opts: NodeOptions, filters: list[Any] | None) -> can.BusABC:
             raise
         bus = FaultyBus(bus, spec)
     return bus
+
+
+def fault_groups(faults: str | None, prefix: str, *roles: str) -> dict[str, list[str]]:
+    """With --faults: per role, the recording group of what was injected on its bus so far, one
+    series per kind (``hil.bus.faults.FAULT_KINDS``) on the cycle timeline; {} without."""
+    if not faults:
+        return {}
+    from hil.bus.faults import FAULT_KINDS
+
+    return {f"{prefix}/faults/{r}" if prefix else f"faults/{r}": list(FAULT_KINDS) for r in roles}
 
 
 def bus_counters(bus: can.BusABC) -> dict[str, int]:

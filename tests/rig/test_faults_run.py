@@ -7,6 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hil.bus.faults import FAULT_KINDS
+from hil.log.recording import read_scalars
 from hil.log.trace import load_trace
 from hil.process.runtime import read_json
 from tests.rigutil import SCENARIOS, hil
@@ -76,3 +78,46 @@ def test_a_bad_faults_spec_is_one_line_before_anything_starts(tmp_path: Path) ->
         assert res.returncode == 2 and "Traceback" not in res.stderr, res.stderr
         assert res.stderr.strip() == "hil: error: --faults: drop=1.5: expected a probability between 0 and 1"
         assert not (tmp_path / command).exists()
+
+
+def test_fault_counts_are_on_the_recordings_cycle_timeline(tmp_path: Path, private_bus: str) -> None:
+    """Every frame delayed by 1 ms, 1 in 20 duplicated: the recording holds, per node and cycle, how
+    many of each were injected so far, the last row agrees with summary.json, and every cycle
+    delays at least the frame that opens or answers it."""
+    spec = "delay=1ms,duplicate=0.05,seed=7"
+    res = hil(
+        "run",
+        WINDUP,
+        "--variant",
+        "Tt=1",
+        "--duration",
+        "1",
+        "--bus",
+        private_bus,
+        "--out",
+        str(tmp_path),
+        "--no-bus-log",
+        "--faults",
+        spec,
+        check=False,
+        timeout=120,
+    )
+    assert res.returncode == 0, res.stdout + res.stderr
+    summary = read_json(tmp_path / "summary.json")
+    (variant,) = summary["variants"]
+    recording = tmp_path / "recording.rrd"
+    for role in ("controller", "plant"):
+        t, counts = read_scalars(recording, f"Tt=1/faults/{role}")
+        np.testing.assert_array_equal(t, np.arange(len(t)))
+        assert len(t) >= 100  # 1 s at 100 Hz
+        kinds = dict(zip(FAULT_KINDS, counts.T, strict=True))
+        assert np.all(np.diff(counts, axis=0) >= 0)  # counts so far never go down
+        assert np.all(np.diff(kinds["delayed"]) >= 1)  # each period sends at least one frame
+        assert kinds["dropped"].max() == 0 and kinds["corrupted"].max() == 0  # not asked for
+        assert kinds["duplicated"][-1] > 0
+        injected = variant[role]["bus_counters"]["faults"]
+        assert injected["spec"] == spec
+        for kind in ("delayed", "duplicated"):
+            total = injected["tx"].get(kind, 0) + injected["rx"].get(kind, 0)
+            # the last recorded cycle comes before the stop frames of the end of run
+            assert kinds[kind][-1] <= total <= kinds[kind][-1] + 10, (role, kind)

@@ -16,6 +16,7 @@ import pytest
 from rerun.chunk import RrdReader
 
 from hil.log.recording import (
+    chunk_count,
     complete_length,
     list_entities,
     read_all_scalars,
@@ -35,6 +36,7 @@ from hil.log.rerun_log import (
     normalize_entity,
     parse_rerun_mode,
     rig_blueprint,
+    rrd_stats_warns,
 )
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -114,10 +116,27 @@ def test_entity_spellings_agree(tmp_path: Path) -> None:
         read_scalars(path, "windup/Tt=2/plant/state")
 
 
-def test_block_is_capped_by_latency() -> None:
-    rec = RigRecorder("plant", "r", None, LiveSpec("off"), GROUPS, period_s=0.01, block=100)
-    assert rec.block == 10  # 100 cycles at 10 ms would be 1 s of data at risk
+def test_loop_faster_than_real_time_ships_large_chunks_and_merges_compact(tmp_path: Path) -> None:
+    """The block age is wall time: 2000 cycles of 10 ms appended in a few ms of wall time (as in
+    lockstep) are a few chunks, not one per 0.1 s of simulated time (200 of them per group)."""
+    path = tmp_path / "p.rrd"
+    rec = RigRecorder("plant", "rid-big", path, None, GROUPS, period_s=0.01, max_latency_s=5.0)
+    for k in range(2000):
+        rec.append(k, _values(k))
     rec.close()
+    assert chunk_count(path) < 4 * len(GROUPS)
+    small = tmp_path / "small.rrd"
+    _record(small, 2000, block=10).close()  # many small chunks, as a live 1 kHz run writes
+    assert chunk_count(small) > 200 * len(GROUPS)
+    merged = merge_recordings([small], tmp_path / "m.rrd")
+    assert chunk_count(merged) < 4 * len(GROUPS) + 4
+    assert merged.stat().st_size < small.stat().st_size / 2
+    assert rrd_stats_warns(merged) is False
+    assert rrd_stats_warns(small) is True
+    for group in GROUPS:
+        t, v = read_scalars(merged, group)
+        np.testing.assert_array_equal(t, np.arange(2000))
+        np.testing.assert_array_equal(v, _expected(t, group))
 
 
 def test_append_checks_groups(tmp_path: Path) -> None:
