@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import atexit
+import contextlib
 import os
 import queue
 import shutil
@@ -229,6 +230,7 @@ class RigRecorder:
         *,
         max_latency_s: float = 0.1,
         log_prefix: str = "",
+        isolate: bool = False,
     ) -> None:
         if not groups:
             raise ValueError("RigRecorder: groups must not be empty")
@@ -263,7 +265,13 @@ class RigRecorder:
         self._last_put: _Block | None = None
         self._last_cycle: int | None = None
         self._errors = 0
+        self._proc: subprocess.Popen[bytes] | None = None
 
+        if isolate and (self.rrd_path is not None or live.live):
+            self._start_process(
+                live, groups, blueprint, application_id, max_latency_s=max_latency_s, log_prefix=log_prefix
+            )
+            return
         sinks = self._make_sinks(live)
         if not sinks:
             # "off" (or nothing to write to): no stream at all, because a RecordingStream without
@@ -293,6 +301,70 @@ class RigRecorder:
         atexit.register(self.close)
 
     # -- setup -------------------------------------------------------------------------------
+
+    def _start_process(
+        self,
+        live: LiveSpec,
+        groups: Mapping[str, Sequence[str]],
+        blueprint: rrb.BlueprintLike | None,
+        application_id: str,
+        *,
+        max_latency_s: float,
+        log_prefix: str,
+    ) -> None:
+        """Hand the Rerun side to a logging process (hil.log.log_process); this process keeps
+        only a ring of rows in shared memory and a pipe for events."""
+        import hil
+        from hil.log import ring
+
+        self.stream = None
+        rows = ring.RING_ROWS
+        ring_path = ring.ring_file(self.role)
+        root = str(Path(hil.__file__).resolve().parents[1])  # the child imports this very hil
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")]))}
+        try:
+            self._ring = ring.Ring(ring_path, self._widths, rows, create=True)
+            self._proc = subprocess.Popen(
+                [sys.executable, "-m", "hil.log.log_process"],
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                env=env,
+            )
+            assert self._proc.stdin is not None and self._proc.stdout is not None
+            settings = {
+                "role": self.role,
+                "recording_id": self.recording_id,
+                "rrd_path": self.rrd_path,
+                "live": live,
+                "groups": {k: list(v) for k, v in groups.items()},
+                "period_s": self.period_s,
+                "blueprint": blueprint,
+                "application_id": application_id,
+                "max_latency_s": max_latency_s,
+                "log_prefix": log_prefix,
+                "ring": str(ring_path),
+                "ring_rows": rows,
+            }
+            ring.send_message(self._proc.stdin.fileno(), settings)
+            line = self._proc.stdout.readline().decode(errors="replace").split()
+            if not line or line[0] != "ready":
+                raise RuntimeError(f"rerun: {self.role}: the logging process did not start")
+        except BaseException:
+            if self._proc is not None:
+                self._proc.kill()
+                self._proc.wait()
+            ring_path.unlink(missing_ok=True)
+            raise
+        self.live_url = None if line[1:] == ["-"] else " ".join(line[1:])
+        self._send = ring.send_message
+        self._fd = self._proc.stdin.fileno()
+        self._rows = rows
+        self._written = 0
+        self._room_until = rows  # rows may be written up to here before looking at what was shipped
+        self._ring_lost = False
+        self.append = self._append_ring  # type: ignore[method-assign]
+        self.event = self._event_pipe  # type: ignore[method-assign]
+        atexit.register(self.close)
 
     def _make_sinks(self, live: LiveSpec) -> list[Any]:
         sinks: list[Any] = []
@@ -368,6 +440,65 @@ class RigRecorder:
         self._last_put = None
         self._deadline_ns = time.perf_counter_ns() + self._max_age_ns
 
+    def _append_ring(self, cycle: int, values: Mapping[str, Sequence[float]]) -> None:
+        """isolate=True: the row goes into the shared ring; publishing it is one counter store."""
+        if len(values) != self._ngroups:
+            self._bad_groups(values)
+        w = self._written
+        if w >= self._room_until:
+            self._wait_for_room(w)
+        i = w % self._rows
+        ring = self._ring
+        vals = ring.values
+        for key, v in values.items():
+            vals[key][i] = v
+        ring.cycles[i] = cycle
+        self._written = w + 1
+        ring.header[0] = w + 1  # last: the logging process never sees half a row
+        self._last_cycle = cycle
+
+    def _wait_for_room(self, w: int) -> None:
+        assert self._proc is not None
+        while True:
+            self._room_until = int(self._ring.header[1]) + self._rows
+            if w < self._room_until:
+                return
+            if self._proc.poll() is not None:  # nothing will ever ship these rows
+                if not self._ring_lost:
+                    print(f"rerun: {self.role}: the logging process is gone; rows are lost", file=sys.stderr)
+                    self._ring_lost = True
+                self._room_until = w + self._rows
+                return
+            time.sleep(0.001)  # 32 s of 1 kHz rows behind: wait rather than overwrite
+
+    def _event_pipe(self, text: str, level: str = "INFO", cycle: int | None = None, prefix: str | None = None) -> None:
+        if self._closed:
+            raise RuntimeError("RigRecorder.event after close()")
+        if cycle is None:
+            cycle = self._last_cycle
+        with contextlib.suppress(OSError):  # the logging process is gone
+            self._send(self._fd, ("event", str(text)[:2000], str(level).upper(), cycle, prefix))
+
+    def _close_process(self) -> None:
+        assert self._proc is not None
+        if not self._stop_sent:
+            with contextlib.suppress(OSError):
+                self._send(self._fd, ("close",))
+            self._stop_sent = True
+        try:
+            self._proc.wait(timeout=60.0)
+        except subprocess.TimeoutExpired:
+            print(f"rerun: {self.role}: the logging process did not finish; killed", file=sys.stderr, flush=True)
+            self._proc.kill()
+            self._proc.wait()
+        for pipe in (self._proc.stdin, self._proc.stdout):
+            if pipe is not None:
+                pipe.close()
+        self._ring.close()
+        self._closed = True
+        self.append = self._append_closed  # type: ignore[method-assign]
+        atexit.unregister(self.close)
+
     def _bad_groups(self, values: Mapping[str, Sequence[float]]) -> None:
         missing = sorted(set(self._widths) - set(values))
         unknown = sorted(set(values) - set(self._widths))
@@ -402,7 +533,7 @@ class RigRecorder:
                 return
             try:
                 if item[0] == _BLOCK:
-                    self._send_block(item[1], item[2])
+                    self._send_rows(item[1].cycles[: item[2]], item[1].values)
                     # A fresh block, never the sent one: pyarrow may still reference its memory.
                     self._pool.put(_Block(self.block, self._widths))
                 else:
@@ -412,10 +543,21 @@ class RigRecorder:
                 if self._errors == 1:
                     print(f"rerun: {self.role}: logging failed: {exc!r}", file=sys.stderr, flush=True)
 
-    def _send_block(self, buf: _Block, n: int) -> None:
+    def ship(self, cycles: np.ndarray, values: Mapping[str, np.ndarray]) -> None:
+        """Send rows now, from the calling thread: the logging process's way in (it reads them
+        from the ring; ``values[group]`` has at least ``len(cycles)`` rows)."""
+        try:
+            self._send_rows(cycles, values)
+        except Exception as exc:
+            self._errors += 1
+            if self._errors == 1:
+                print(f"rerun: {self.role}: logging failed: {exc!r}", file=sys.stderr, flush=True)
+
+    def _send_rows(self, cycles: np.ndarray, values: Mapping[str, np.ndarray]) -> None:
         assert self.stream is not None
-        idx = self._time_columns(buf.cycles[:n])
-        for key, arr in buf.values.items():
+        n = len(cycles)
+        idx = self._time_columns(cycles)
+        for key, arr in values.items():
             w = self._widths[key]
             cols = rr.Scalars.columns(scalars=arr[:n].ravel())
             if w > 1:
@@ -440,6 +582,9 @@ class RigRecorder:
         :func:`raise_on_sigterm`) and registered with ``atexit``.  If a second interrupt hits
         while closing, calling it again (or atexit) finishes the job."""
         if self._closed:
+            return
+        if self._proc is not None:
+            self._close_process()
             return
         if not self._stop_sent:
             if self._n and self._buf is not self._last_put:

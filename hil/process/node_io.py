@@ -5,6 +5,7 @@ Everything here is at the edge (bus, clock, Rerun, files); the nodes themselves 
 
 from __future__ import annotations
 
+import os
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -119,6 +120,8 @@ def make_recorder(
         period_s,
         blueprint=blueprint,
         log_prefix=opts.prefix,
+        # realtime: Rerun's work in a logging process of its own, off the loop's GIL (hil.log.log_process)
+        isolate=opts.mode == "realtime" or os.environ.get("CANHIL_REC_ISOLATE") == "1",
     )
 
 

@@ -320,10 +320,11 @@ import sys, time, numpy as np
 from pathlib import Path
 from hil.log.rerun_log import RigRecorder, rig_blueprint, raise_on_sigterm
 role, rid, out, n, how = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5]
+isolate = sys.argv[6:] == ["isolate"]
 groups = {f"exp/v 1/{role}/state": ["a", "b"], f"exp/v 1/{role}/timing": ["jit"]}
 bp = rig_blueprint(["exp/v 1"], {"ctrl/state": ["a", "b"]}) if role == "ctrl" else None
 raise_on_sigterm()
-rec = RigRecorder(role, rid, Path(out), None, groups, 1e-3, blueprint=bp)
+rec = RigRecorder(role, rid, Path(out), None, groups, 1e-3, blueprint=bp, isolate=isolate)
 rec.event(f"{role} started")
 print("ready", flush=True)
 t0 = time.perf_counter()
@@ -346,10 +347,10 @@ finally:
 """
 
 
-def _child(role: str, rid: str, out: Path, n: int, how: str = "fast") -> subprocess.Popen[str]:
+def _child(role: str, rid: str, out: Path, n: int, how: str = "fast", isolate: bool = False) -> subprocess.Popen[str]:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     return subprocess.Popen(
-        [sys.executable, "-c", CHILD, role, rid, str(out), str(n), how],
+        [sys.executable, "-c", CHILD, role, rid, str(out), str(n), how, *(["isolate"] if isolate else [])],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -479,3 +480,75 @@ def test_serve_given_to_both_processes_does_not_double_bind(tmp_path: Path) -> N
     second.close()
     first.close()
     assert len(read_scalars(tmp_path / "p.rrd", "plant/x")[0]) == 1
+
+
+# -------------------------------------------------------------------------------------------------
+# isolate=True: the Rerun work in a logging process, fed through a shared ring
+
+
+def test_isolated_recorder_round_trips_values_and_events(tmp_path: Path) -> None:
+    path = tmp_path / "p.rrd"
+    rec = RigRecorder("plant", "rid-iso", path, None, GROUPS, PERIOD, isolate=True, log_prefix="windup")
+    assert rec.stream is None  # no Rerun stream in this process
+    rec.event("first")
+    for k in range(3000):
+        rec.append(k, _values(k))
+    rec.event("last", "WARN")
+    with pytest.raises(KeyError, match="missing groups"):
+        rec.append(3000, {"timing": (1.0, 2.0)})
+    rec.close()
+    rec.close()  # idempotent
+    RrdReader(path).store()  # footer written
+    for group in GROUPS:
+        t, v = read_scalars(path, group)
+        np.testing.assert_array_equal(t, np.arange(3000))
+        np.testing.assert_array_equal(v, _expected(t, group))
+    assert read_text_logs(path, "/windup/log/**") == [("first", "INFO"), ("last", "WARN")]
+    with pytest.raises(RuntimeError, match="after close"):
+        rec.append(0, _values(0))
+
+
+def test_isolated_recorder_in_off_mode_starts_no_process(tmp_path: Path) -> None:
+    rec = RigRecorder("plant", "r", tmp_path / "p.rrd", LiveSpec("off"), GROUPS, PERIOD, isolate=True)
+    assert rec._proc is None
+    rec.append(0, _values(0))
+    rec.close()
+    assert not (tmp_path / "p.rrd").exists()
+
+
+def test_isolated_sigkill_of_the_loop_process_loses_nothing(tmp_path: Path) -> None:
+    """The logging process outlives the killed loop process and ships every row in the ring."""
+    out = tmp_path / "plant.rrd"
+    p = _child("plant", "rid-kill-iso", out, 100_000, "paced", isolate=True)
+    seen = _run_until(p, 1200)
+    p.send_signal(signal.SIGKILL)
+    rest, _ = p.communicate(timeout=30)
+    seen = max([seen] + [int(x) for x in rest.split() if x.isdigit()])
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:  # the logging process finishes on its own
+        try:
+            RrdReader(out).store()
+            break
+        except Exception:
+            time.sleep(0.2)
+    t, v = read_scalars(out, "exp/v 1/plant/state")
+    np.testing.assert_array_equal(t, np.arange(len(t)))
+    np.testing.assert_array_equal(v[:, 0], t * 1.5)
+    assert int(t[-1]) >= seen  # every row printed as appended was shipped
+    RrdReader(out).store()  # and the footer is there: it closed cleanly
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_isolated_signal_mid_block_keeps_everything(tmp_path: Path, sig: signal.Signals) -> None:
+    out = tmp_path / "plant.rrd"
+    p = _child("plant", "rid-sig-iso", out, 100_000, "paced", isolate=True)
+    _run_until(p, 333)
+    time.sleep(0.013)
+    p.send_signal(sig)
+    rest, err = p.communicate(timeout=30)
+    assert p.returncode != 0
+    last = int(rest.split("last")[-1].split()[0])
+    t, _ = read_scalars(out, "exp/v 1/plant/state")
+    assert int(t[-1]) in (last - 1, last), err
+    np.testing.assert_array_equal(t, np.arange(len(t)))
+    RrdReader(out).store()
