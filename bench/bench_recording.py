@@ -16,6 +16,7 @@ Figures only: nothing here passes or fails.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
 import subprocess
@@ -40,8 +41,9 @@ def _children_cpu() -> float:
     return ru.ru_utime + ru.ru_stime
 
 
-def run_once(out: Path, rerun: str, variants: list[str]) -> tuple[float, float]:
-    """One ``hil run`` (lockstep, default bus, no bus log): (wall s, CPU s of all its processes)."""
+def run_once(out: Path, rerun: str, variants: list[str]) -> tuple[float, float, float]:
+    """One ``hil run`` (lockstep, default bus, no bus log): (wall s, CPU s of all its processes,
+    median over variants of the controller's SYNC->feedback p50 in µs)."""
     cmd = [sys.executable, "-m", "hil.cli", "run", str(WINDUP), "--mode", "lockstep", "--rerun", rerun]
     cmd += ["--no-bus-log", "--out", str(out)]
     for v in variants:
@@ -51,7 +53,9 @@ def run_once(out: Path, rerun: str, variants: list[str]) -> tuple[float, float]:
     wall, cpu = time.perf_counter() - t0, _children_cpu() - cpu0
     if res.returncode != 0:
         raise SystemExit(f"bench recording: hil run --rerun {rerun} exited {res.returncode}: {res.stderr[-500:]}")
-    return wall, cpu
+    summary = json.loads((out / "summary.json").read_text())
+    rtt = [v["controller"]["timing"]["rtt_us"]["p50"] for v in summary["variants"] if v.get("controller")]
+    return wall, cpu, float(np.median(rtt)) if rtt else float("nan")
 
 
 def recording_figures(path: Path) -> tuple[float, int, bool | None]:
@@ -72,21 +76,29 @@ def main(argv: list[str] | None = None) -> None:
     print(f"recording: windup lockstep, variants {variants or 'all'}, {args.reps} x on/off | {_load()}")
     walls: dict[str, list[float]] = {"off": [], "save": []}
     cpus: dict[str, list[float]] = {"off": [], "save": []}
+    rtts: dict[str, list[float]] = {"off": [], "save": []}
     last: Path | None = None
     with tempfile.TemporaryDirectory(prefix="canhil-bench-rec-") as tmp:
         for i in range(args.reps):
             for mode in ("off", "save") if i % 2 == 0 else ("save", "off"):
                 out = Path(tmp) / f"{mode}-{i}"
-                wall, cpu = run_once(out, mode, variants)
+                wall, cpu, rtt = run_once(out, mode, variants)
                 walls[mode].append(wall)
                 cpus[mode].append(cpu)
-                print(f"  run {i + 1} --rerun {mode:4s}: wall {wall:6.2f} s, CPU {cpu:6.2f} s | {_load()}", flush=True)
+                rtts[mode].append(rtt)
+                print(
+                    f"  run {i + 1} --rerun {mode:4s}: wall {wall:6.2f} s, CPU {cpu:6.2f} s, "
+                    f"SYNC->feedback p50 {rtt:7.0f} us | {_load()}",
+                    flush=True,
+                )
                 if mode == "save":
                     last = out / "recording.rrd"
         w_on, w_off = np.median(walls["save"]), np.median(walls["off"])
         c_on, c_off = np.median(cpus["save"]), np.median(cpus["off"])
         print(f"lockstep wall, recording on / off (median): {w_on:.2f} / {w_off:.2f} s = {w_on / w_off:.2f} x")
         print(f"CPU of all processes, on / off (median):    {c_on:.2f} / {c_off:.2f} s = {c_on / c_off:.2f} x")
+        r_on, r_off = np.median(rtts["save"]), np.median(rtts["off"])
+        print(f"SYNC->feedback p50, on / off (median):      {r_on:.0f} / {r_off:.0f} us = {r_on / r_off:.2f} x")
         if last is not None and last.exists():
             size, chunks, warns = recording_figures(last)
             verdict = {True: "warns: unoptimized", False: "no warning", None: "rerun CLI not found"}[warns]

@@ -120,9 +120,18 @@ def make_recorder(
         period_s,
         blueprint=blueprint,
         log_prefix=opts.prefix,
-        # realtime: Rerun's work in a logging process of its own, off the loop's GIL (hil.log.log_process)
-        isolate=opts.mode == "realtime" or os.environ.get("CANHIL_REC_ISOLATE") == "1",
+        isolate=isolated_logging(opts.mode),
     )
+
+
+def isolated_logging(mode: str) -> bool:
+    """Realtime: Rerun's work in a logging process of its own, off the loop's GIL
+    (hil.log.log_process); lockstep keeps the worker thread (no extra process start per variant).
+    ``CANHIL_REC_ISOLATE=1`` or ``=0`` forces either way (for benchmarks)."""
+    forced = os.environ.get("CANHIL_REC_ISOLATE")
+    if forced in ("0", "1"):
+        return forced == "1"
+    return mode == "realtime"
 
 
 def write_result(opts: NodeOptions, role: str, result: dict) -> None:

@@ -552,3 +552,22 @@ def test_isolated_signal_mid_block_keeps_everything(tmp_path: Path, sig: signal.
     assert int(t[-1]) in (last - 1, last), err
     np.testing.assert_array_equal(t, np.arange(len(t)))
     RrdReader(out).store()
+
+
+def test_isolated_recorder_ships_several_times_a_second(tmp_path: Path) -> None:
+    """A live viewer sees what the file sees: 1.5 s of paced 1 kHz rows arrive in chunks of at
+    most max_latency_s (0.1 s) of data, not in one piece at the end."""
+    path = tmp_path / "p.rrd"
+    rec = RigRecorder("plant", "rid-rate", path, None, {"plant/x": ["x"]}, PERIOD, isolate=True)
+    t0 = time.perf_counter()
+    for k in range(1500):
+        rec.append(k, {"plant/x": (float(k),)})
+        while time.perf_counter() < t0 + (k + 1) * PERIOD:
+            time.sleep(2e-4)
+    rec.close()
+    sizes = []
+    for ch in RrdReader(path).stream():
+        if ch.entity_path == "/plant/x" and not ch.is_static:
+            sizes.append(ch.to_record_batch().num_rows)
+    assert sum(sizes) == 1500
+    assert len(sizes) >= 6, sizes  # at least 4 shipments a second
