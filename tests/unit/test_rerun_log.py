@@ -381,13 +381,16 @@ def test_two_processes_one_recording_after_merge(tmp_path: Path) -> None:
     assert {("ctrl started", "INFO"), ("plant started", "INFO"), ("ctrl done", "INFO")} <= set(logs)
 
 
-def test_merge_python_path_and_mismatched_ids(tmp_path: Path) -> None:
+def test_merge_python_path_and_mismatched_ids(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import hil.log.rerun_log as rerun_log
+
+    monkeypatch.setattr(rerun_log, "_rerun_cli", lambda: None)  # no CLI: merged in Python, uncompacted
     a, b = tmp_path / "a.rrd", tmp_path / "b.rrd"
     _record(a, 100, recording_id="same").close()
     rec = RigRecorder("ctrl", "same", b, None, {"ctrl/u": ["u"]}, PERIOD)
     rec.append(3, {"ctrl/u": (9.0,)})
     rec.close()
-    out = merge_recordings([a, b], tmp_path / "m.rrd")  # no blueprint: LazyChunkStream.merge
+    out = merge_recordings([a, b], tmp_path / "m.rrd")  # LazyChunkStream.merge
     assert recording_ids(out) == ["same"]
     assert set(list_entities(out)) >= {normalize_entity(g) for g in GROUPS} | {"/ctrl/u"}
     other = tmp_path / "o.rrd"
