@@ -6,7 +6,9 @@ Why this shape (rerun-sdk 0.41, measured on the rig box):
 * ``rr.log`` costs ~100 µs per call, far too slow per sample at 1 kHz.  The control loop therefore
   only stores floats into preallocated numpy blocks; a worker thread ships each block with one
   ``send_columns`` per signal group, with explicit ``TimeColumn`` s (``set_time`` is thread-local,
-  so the worker could not inherit the loop's time anyway).
+  so the worker could not inherit the loop's time anyway).  With ``isolate=True`` (realtime runs)
+  even that work leaves the loop's process and its GIL: rows go into a shared-memory ring read by
+  a logging process (``hil.log.log_process``).
 * ``send_columns`` chunks bypass the SDK batcher and the file sink writes them promptly, so after a
   SIGKILL the .rrd holds every block handed over; the loss is bounded by the block age
   (``max_latency_s``), not by the batcher.
@@ -24,6 +26,7 @@ import atexit
 import contextlib
 import os
 import queue
+import select
 import shutil
 import signal
 import socket
@@ -346,7 +349,9 @@ class RigRecorder:
                 "ring_rows": rows,
             }
             ring.send_message(self._proc.stdin.fileno(), settings)
-            line = self._proc.stdout.readline().decode(errors="replace").split()
+            # it imports Rerun and opens the sinks first; a child that hangs must not hang us
+            started, _, _ = select.select([self._proc.stdout], [], [], 60.0)
+            line = self._proc.stdout.readline().decode(errors="replace").split() if started else []
             if not line or line[0] != "ready":
                 raise RuntimeError(f"rerun: {self.role}: the logging process did not start")
         except BaseException:
