@@ -1,7 +1,8 @@
 """``python -m bench`` (or ``./dev bench``): every benchmark of the project, figures only.
 
 python -m bench            rig (realtime 1 kHz, lockstep, offline), bus, friction models
-python -m bench rig|bus|friction|sweep|recording [ARGS]   one of them
+python -m bench rig|bus|friction|sweep [ARGS]   one of them
+python -m bench recording [--reps N]      lockstep with the recording on/off, recording size (idem)
 python -m bench soak --minutes N          long realtime run: memory, losses, overruns (not in the default set)
 python -m bench fuzz --frames N           random frames into the drive: crashes, counts, memory (idem)
 python -m bench supervision --trials 20   kill -9 / repeated Ctrl-C trials (idem)
@@ -17,10 +18,14 @@ SUITES = {
     "bus": "bench.bench_bus",
     "friction": "bench.bench_friction",
     "sweep": "bench.bench_sweep",
-    "recording": "bench.bench_recording",
 }
 # long runs: only when named
-EXTRA = {"soak": "bench.bench_soak", "fuzz": "bench.bench_fuzz", "supervision": "bench.bench_supervision"}
+EXTRA = {
+    "recording": "bench.bench_recording",
+    "soak": "bench.bench_soak",
+    "fuzz": "bench.bench_fuzz",
+    "supervision": "bench.bench_supervision",
+}
 
 
 def main(argv: list[str]) -> int:
