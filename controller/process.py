@@ -16,7 +16,7 @@ from __future__ import annotations
 import can
 
 from controller.node import ControlError, ControllerNode
-from hil.clock import percentiles, try_realtime_priority
+from hil.clock import percentiles
 from hil.log.layout import blueprint_groups, controller_layout, labels, prefixed, row_values
 from hil.log.rerun_log import rig_blueprint
 from hil.log.trace import Trace
@@ -24,6 +24,7 @@ from hil.process.loop import TIMING_COLUMNS, BusLink, LockstepClock, MasterLoop,
 from hil.process.node_io import (
     NodeOptions,
     bus_counters,
+    knobs,
     make_recorder,
     open_node_bus,
     profile_settings,
@@ -31,6 +32,7 @@ from hil.process.node_io import (
     run_node,
     write_result,
 )
+from hil.process.realtime import loop_section
 from hil.scenario import Scenario
 from hil.wire.profile import BusBusy, DriveFault, DriveSilent, get_profile
 
@@ -65,6 +67,7 @@ class _ControllerRun:
         self.timing = Trace(TIMING_COLUMNS, capacity=scn.cycles + 1)
         self.exit_reason = "running"
         self.priority = "SCHED_OTHER"
+        self.knobs = ""  # what the realtime knobs obtained (hil.process.realtime)
         rt = scn.realtime
         clock = (
             WallClock(scn.dt, rt.start_delay, rt.spin_us if rt.wait == "hybrid" else 0.0)
@@ -97,10 +100,11 @@ class _ControllerRun:
             self.rec.event("drive found: lockstep run starts", "INFO", 0)
 
     def run(self) -> None:
-        if self.opts.mode == "realtime" and self.opts.rt_priority > 0:
-            self.priority = try_realtime_priority(self.opts.rt_priority)
-        attach(self.master, self.link)
-        self.loop.run()
+        realtime = self.opts.mode == "realtime"
+        with loop_section(knobs(self.opts), "controller", realtime) as got:
+            self.knobs, self.priority = str(got), got.priority
+            attach(self.master, self.link)
+            self.loop.run()
 
     # -- lifecycle ---------------------------------------------------------------------------------
     def stop_drive(self) -> None:
@@ -136,6 +140,7 @@ class _ControllerRun:
             "clamped": self.node.clamped,
             "drive_faults": loop.drive_faults,
             "priority": self.priority,
+            "knobs": self.knobs,
             "timing": timing,
             "ignored_frames": self.link.census.as_dict(),
             "bus_counters": bus_counters(self.bus),

@@ -88,6 +88,29 @@ def _node_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--liveness-timeout", type=float, default=2.0, help="s of silence after which the other side counts as gone"
     )
+    _knob_args(p)
+
+
+def _knob_args(p: argparse.ArgumentParser) -> None:
+    """The realtime knobs (hil.process.realtime; what they bought: docs/realtime.md)."""
+    p.add_argument(
+        "--rt-priority",
+        type=int,
+        default=0,
+        help="realtime: try SCHED_FIFO with this priority for both nodes' loops (needs privileges)",
+    )
+    p.add_argument(
+        "--cpu",
+        default="",
+        metavar="ROLE=CPUS,...",
+        help="pin the loop threads: controller=0,plant=1 (log=CPUS: every other thread and the bus log)",
+    )
+    p.add_argument(
+        "--gc",
+        default="on",
+        choices=["on", "freeze", "off"],
+        help="the collector in the loop: on; freeze (gc.freeze() after set-up); off (also disabled in the loop)",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -119,12 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--variant", action="append", help="run only this variant (repeatable)")
     p.add_argument("--out", type=Path, help="run folder (default: runs/SCENARIO-MODE-TIME)")
     p.add_argument("--no-bus-log", action="store_true", help="do not write OUT/bus.log")
-    p.add_argument(
-        "--rt-priority",
-        type=int,
-        default=0,
-        help="try SCHED_FIFO with this priority for the controller (needs privileges)",
-    )
+    _knob_args(p)
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser(
@@ -145,7 +163,6 @@ def build_parser() -> argparse.ArgumentParser:
     _node_args(p)
     p.add_argument("--send-blueprint", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--blueprint-variants", default="", help=argparse.SUPPRESS)
-    p.add_argument("--rt-priority", type=int, default=0, help="try SCHED_FIFO with this priority")
     p.set_defaults(func=cmd_node, role="controller")
 
     p = sub.add_parser("check", help="validate scenario files without running them")
@@ -216,6 +233,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         node=args.node,
         bus_log=not args.no_bus_log,
         rt_priority=args.rt_priority,
+        cpu=args.cpu,
+        gc=args.gc,
         duration=args.duration,
         faults=args.faults,
     )
@@ -278,6 +297,9 @@ def cmd_node(args: argparse.Namespace) -> int:
         liveness_timeout=args.liveness_timeout,
         faults=args.faults,
         faults_seed_offset=args.faults_seed_offset,
+        rt_priority=args.rt_priority,
+        cpu=args.cpu,
+        gc=args.gc,
     )
     if opts.faults:
         from hil.bus.faults import FaultSpec
@@ -288,7 +310,6 @@ def cmd_node(args: argparse.Namespace) -> int:
 
         opts.send_blueprint = args.send_blueprint or args.recording_id is None
         opts.blueprint_variants = [v for v in args.blueprint_variants.split(",") if v]
-        opts.rt_priority = args.rt_priority
         return _leave(run_controller(scn, opts), supervised)
     from plant_emulator.process import run_plant
 

@@ -19,6 +19,7 @@ from hil.process.loop import BusLink, DriveLoop, attach
 from hil.process.node_io import (
     NodeOptions,
     bus_counters,
+    knobs,
     make_recorder,
     open_node_bus,
     profile_settings,
@@ -26,6 +27,7 @@ from hil.process.node_io import (
     run_node,
     write_result,
 )
+from hil.process.realtime import loop_section
 from hil.scenario import Scenario
 from hil.wire.frames import DriveState
 from hil.wire.profile import BusBusy, get_profile
@@ -51,6 +53,7 @@ class _PlantRun:
         self.g = list(self.groups)
         self.node.on_period_done = self.log_period
         self.node.on_event = self.rec.event
+        self.knobs = ""  # what the realtime knobs obtained (hil.process.realtime)
         self.loop = DriveLoop(
             self.drive,
             self.plant,
@@ -66,8 +69,10 @@ class _PlantRun:
         self.rec.append(row, dict(zip(self.g, values, strict=True)))
 
     def run(self) -> None:
-        attach(self.drive, self.link)
-        self.loop.run()
+        with loop_section(knobs(self.opts), "plant", self.opts.mode == "realtime") as got:
+            self.knobs = str(got)
+            attach(self.drive, self.link)
+            self.loop.run()
 
     def safe_stop(self, why: str) -> None:
         self.node.zero_torque()
@@ -89,6 +94,7 @@ class _PlantRun:
             "bus": self.opts.bus,
             "profile": self.opts.profile,
             "exit": self.loop.exit_reason,
+            "knobs": self.knobs,
             "periods": self.node.period,
             "syncs_answered": self.node.samples,
             "rejected_frames": d.rejected_frames,

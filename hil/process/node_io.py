@@ -14,6 +14,7 @@ import can
 
 from hil.bus.spec import open_bus
 from hil.log.rerun_log import LiveSpec, RigRecorder
+from hil.process.realtime import Knobs
 from hil.process.runtime import write_json
 from hil.wire.profile import BusBusy, ProfileSettings
 
@@ -47,8 +48,15 @@ class NodeOptions:
     send_blueprint: bool = False
     blueprint_variants: list[str] = field(default_factory=list)
     rt_priority: int = 0  # >0: try SCHED_FIFO with this priority
+    cpu: str = ""  # --cpu ROLE=CPUS,... (hil.process.realtime)
+    gc: str = "on"  # --gc on|freeze|off
     faults: str | None = None  # --faults SPEC (hil.bus.faults): injected on this node's bus
     faults_seed_offset: int = 0  # hil run gives its two nodes different seeds
+
+
+def knobs(opts: NodeOptions) -> Knobs:
+    """The realtime knobs of these options (a bad --cpu/--gc is a one-line ConfigError)."""
+    return Knobs(opts.rt_priority, opts.cpu, opts.gc)
 
 
 def open_node_bus(opts: NodeOptions, filters: list[Any] | None) -> can.BusABC:

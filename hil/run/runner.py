@@ -38,6 +38,7 @@ from hil.log.rerun_log import LiveServer, LiveSpec, RigRecorder, merge_recording
 from hil.log.trace import load_trace
 from hil.metrics import format_figure, summarize
 from hil.process.lifeline import child_env
+from hil.process.realtime import Knobs, pin_thread
 from hil.process.runtime import read_json, slug, write_json
 from hil.run.interrupts import Interrupts
 from hil.run.offline import run_offline
@@ -60,6 +61,8 @@ class RunRequest:
     node: int | None = None  # the drive's node id; None: the profile's default
     bus_log: bool = True
     rt_priority: int = 0
+    cpu: str = ""  # --cpu ROLE=CPUS,... for both nodes (hil.process.realtime)
+    gc: str = "on"  # --gc on|freeze|off for both nodes
     duration: float | None = None  # override the scenario's duration
     report: bool = True  # OUT/report.html and PNG figures at the end
     emulator: bool = True  # False: only the controller, against a real drive on the bus
@@ -142,6 +145,7 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
     name = scenarios[0].name
     out = Path(req.out_dir) if req.out_dir else default_out_dir(name, req.mode)
     check_out_dir(out)
+    knobs = Knobs(req.rt_priority, req.cpu, req.gc)  # a bad --cpu/--gc fails here, before anything runs
     if req.faults:
         from hil.bus.faults import FaultSpec
 
@@ -176,6 +180,8 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
     if monitor:
         try:
             monitor.start()  # also proves that the bus opens, with a clear error if it does not
+            if "log" in knobs.cpus and monitor._thread is not None and monitor._thread.native_id:
+                pin_thread(knobs.cpus["log"], monitor._thread.native_id)
         except BaseException:
             _remove_if_empty(out, created)  # nothing ran: leave no empty run folder behind
             raise
@@ -368,12 +374,9 @@ def node_command(
     if req.faults:
         # the same faults on both nodes' transmissions, from different seeds (no mirrored losses)
         cmd += ["--faults", req.faults, "--faults-seed-offset", "1" if role == "controller" else "0"]
-    if role == "controller":
-        if first:
-            cmd += ["--send-blueprint", "--blueprint-variants", ",".join(slug(n) for n in names)]
-        if req.rt_priority:
-            cmd += ["--rt-priority", str(req.rt_priority)]
-    return cmd
+    if role == "controller" and first:
+        cmd += ["--send-blueprint", "--blueprint-variants", ",".join(slug(n) for n in names)]
+    return cmd + Knobs(req.rt_priority, req.cpu, req.gc).args()
 
 
 def _run_bus_variant(
