@@ -1,153 +1,345 @@
-"""Rig benchmark: the whole loop, in each of the three modes, with a baseline from the same run.
+"""Rig benchmark: the rig side by side with the barest closed loop on the same bus, in one run.
 
-* realtime at 1 kHz for 10 s over the bus: wake-up lateness, SYNC->feedback round trip and
-  command->feedback latency (p50/p99/max), overruns; baseline: a bare loop on the same clock
-  with no bus and no work (what this machine's scheduler gives anyway).
-* lockstep over the bus: control cycles per second; baseline: the same scenario offline.
-* offline: physics substeps and control cycles per second.
+Every figure is a ratio to the echo pair (bench/echo_pair.py) run first on the same bus and machine:
 
-Figures only: nothing here passes or fails.
+- the echo pair: overruns, SYNC->echo RTT p50/p99 (the floor);
+- the rig in realtime with ``--rerun off --no-bus-log``;
+- the rig in realtime as users run it (the Rerun recording and the bus log on): also the bus log's
+  losses and order (``hil.log.bus_order.check_bus_log`` where it exists) and the recording's size;
+- lockstep with ``--rerun off`` and with the recording: wall time, SYNC->feedback p50;
+- the figures of ``bench.bench_startup`` and ``bench.bench_offline`` where those exist.
+
+The "must hold" column checks the figures against issue 10's targets; it is a report, not a test (no
+stopwatch in tests). Realtime figures depend on the machine's load: the load average is printed
+before and after, and ``--repeat N`` interleaves N rounds (echo pair, bare rig, users' rig) so a
+burst of load hits all three alike.
+
+python -m bench rig [--seconds 60] [--bus SPEC] [--repeat N] [--lockstep-seconds 8]
+                    [--rt-priority N] [--cpu ROLE=CPUS,...] [--gc on|freeze|off]
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
+import importlib.util
+import math
 import os
 import platform
 import tempfile
 import time
-from dataclasses import replace
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from pathlib import Path
 
-import numpy as np
-
-from hil.bus.spec import default_bus_spec
-from hil.clock import PeriodicClock
+from bench.echo_pair import EchoPairResult, private_bus, run_pair
 from hil.log.rerun_log import LiveSpec
+from hil.process.realtime import Knobs
 from hil.run.offline import run_offline
 from hil.run.runner import RunRequest, run
 from hil.scenario import load_scenarios
 
 SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "bench_1khz.toml"
+NAN = float("nan")
+
+
+def load() -> str:
+    a, b, c = os.getloadavg() if hasattr(os, "getloadavg") else (NAN, NAN, NAN)
+    return f"{a:.2f} {b:.2f} {c:.2f}"
 
 
 def machine() -> str:
-    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
     return (
         f"{platform.node()} | {platform.system()} {platform.release()} | {os.cpu_count()} CPUs | "
-        f"Python {platform.python_version()} | load {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}"
+        f"Python {platform.python_version()} | load {load()}"
     )
 
 
-def _pct(a: np.ndarray) -> str:
-    a = a[np.isfinite(a)]
-    if not a.size:
-        return "-"
-    return f"{np.percentile(a, 50):8.1f} {np.percentile(a, 99):9.1f} {a.max():9.1f}"
+@dataclass
+class Row:
+    """One line of the side-by-side table."""
+
+    label: str
+    overruns: float = NAN
+    cycles: int = 0
+    rtt_p50: float = NAN
+    rtt_p99: float = NAN
+    wall_s: float = NAN
+    extra: str = ""
+    lost: int | None = None  # bus-log frames the monitor lost (None: no bus log, or it cannot tell)
+    order_lost: int | None = None  # ... and what the bus-order check counts as lost (None: n/a)
 
 
-def bare_loop_lateness(seconds: float, period_s: float = 1e-3, spin_us: float = 200.0) -> np.ndarray:
-    """Lateness (µs) of an empty loop on the rig's scheduler: the floor any rig loop sits on."""
-    n = int(seconds / period_s)
-    clock = PeriodicClock(period_s, time.monotonic_ns() + 10_000_000, spin_us)
-    out = np.empty(n)
-    for k in range(n):
-        out[k] = clock.wait(k) / 1e3
-    return out
+def ratio(a: float, b: float) -> str:
+    if not (math.isfinite(a) and math.isfinite(b)) or b <= 0:
+        return "    -"
+    return f"{a / b:5.2f}"
 
 
-def offline_rate(scn) -> tuple[float, float]:
+def _num(x: float, fmt: str = ".0f") -> str:
+    return format(x, fmt) if math.isfinite(x) else "-"
+
+
+# -- the runs ------------------------------------------------------------------------------------------
+def pair_knobs(knobs: Knobs) -> Knobs:
+    """The rig's knobs for the echo pair: its master is the controller, its echo the plant."""
+    cpu = knobs.cpu.replace("controller=", "master=").replace("plant=", "echo=")
+    return replace(knobs, cpu=cpu)
+
+
+def echo_row(res: EchoPairResult) -> Row:
+    extra = f"error: {res.error}" if res.error else f"echoed {res.echoed}"
+    return Row(
+        "echo pair (floor)",
+        res.overruns,
+        res.cycles,
+        res.rtt_us.get("p50", NAN),
+        res.rtt_us.get("p99", NAN),
+        extra=extra,
+    )
+
+
+def bus_order(path: Path) -> str:
+    """The bus log's order figures from hil.log.bus_order where it exists; 'n/a' otherwise."""
+    if importlib.util.find_spec("hil.log.bus_order") is None:
+        return "order n/a"
+    mod = importlib.import_module("hil.log.bus_order")
+    o = mod.check_bus_log(path)
+    return (
+        f"{o.frames} frames, backwards {o.backwards} (max {o.max_backwards_s * 1e3:.1f} ms), "
+        f"SYNC overtakes {o.sync_overtakes}, lost {o.lost}"
+    )
+
+
+def rig_run(
+    label: str, mode: str, seconds: float, bus: str, out: Path, knobs: Knobs, *, recording: bool, bus_log: bool
+) -> Row:
     t0 = time.perf_counter()
-    run_offline(scn)
-    el = time.perf_counter() - t0
-    return scn.cycles / el, scn.cycles * scn.substeps / el
+    res = run(
+        RunRequest(
+            SCENARIO,
+            mode=mode,
+            bus=bus,
+            out_dir=out,
+            rerun=LiveSpec("save" if recording else "off"),
+            bus_log=bus_log,
+            duration=seconds,
+            report=False,
+            rt_priority=knobs.rt_priority,
+            cpu=knobs.cpu,
+            gc=knobs.gc,
+        ),
+        echo=lambda *_: None,
+    )
+    wall = time.perf_counter() - t0
+    v = res.variants[0] if res.variants else None
+    ctrl = v.controller if v else {}
+    rtt = ctrl.get("timing", {}).get("rtt_us", {})
+    row = Row(
+        label,
+        ctrl.get("overruns", NAN) if mode == "realtime" else NAN,
+        ctrl.get("cycles_planned", 0),
+        rtt.get("p50", NAN),
+        rtt.get("p99", NAN),
+        wall,
+    )
+    notes = []
+    if not res.ok:
+        notes.append(f"NOT OK: {res.reason}")
+    if bus_log:
+        log = res.bus_log or {}
+        notes.append(f"bus log lost {log.get('lost')}")
+        path = out / "bus.log"
+        if path.exists():
+            notes.append(bus_order(path))
+    if recording and res.recording and Path(res.recording).exists():
+        notes.append(f"recording {Path(res.recording).stat().st_size / 1e6:.1f} MB")
+    row.extra = "; ".join(notes)
+    row.lost = (res.bus_log or {}).get("lost")
+    row.order_lost = _order_lost(out / "bus.log") if bus_log else None
+    return row
+
+
+def _order_lost(path: Path) -> int | None:
+    if not path.exists() or importlib.util.find_spec("hil.log.bus_order") is None:
+        return None
+    return int(importlib.import_module("hil.log.bus_order").check_bus_log(path).lost)
+
+
+# -- the table -------------------------------------------------------------------------------------------
+def print_table(rows: list[Row], floor: Row, out: Callable[[str], None] = print) -> None:
+    out(
+        f"  {'':34s} {'overruns':>9s} {'%':>6s} {'x pair':>6s}  {'RTT p50':>7s} {'x pair':>6s}  "
+        f"{'RTT p99':>7s} {'x pair':>6s}  {'wall s':>6s}  notes"
+    )
+    for r in rows:
+        pct = 100.0 * r.overruns / r.cycles if r.cycles and math.isfinite(r.overruns) else NAN
+        out(
+            f"  {r.label:34s} {_num(r.overruns):>9s} {_num(pct, '.2f'):>6s} "
+            f"{ratio(r.overruns, max(floor.overruns, 1.0)):>6s}  {_num(r.rtt_p50):>7s} "
+            f"{ratio(r.rtt_p50, floor.rtt_p50):>6s}  {_num(r.rtt_p99):>7s} {ratio(r.rtt_p99, floor.rtt_p99):>6s}  "
+            f"{_num(r.wall_s, '.1f'):>6s}  {r.extra}"
+        )
+
+
+def must_hold(floor: Row, users: Row, lock_off: Row | None, lock_rec: Row | None) -> list[tuple[str, bool | None]]:
+    """Issue 10's targets that this bench measures; None where the figure is missing."""
+
+    def le(a: float, b: float) -> bool | None:
+        return None if not (math.isfinite(a) and math.isfinite(b)) else a <= b
+
+    lost, order_lost = users.lost, users.order_lost
+    checks: list[tuple[str, bool | None]] = [
+        (
+            f"realtime, recording + bus log: overruns {_num(users.overruns)} <= 1.5 x pair's {_num(floor.overruns)}",
+            le(users.overruns, 1.5 * max(floor.overruns, 1.0)),
+        ),
+        (
+            f"realtime, recording + bus log: RTT p99 {_num(users.rtt_p99)} <= 1.5 x pair's {_num(floor.rtt_p99)} µs",
+            le(users.rtt_p99, 1.5 * floor.rtt_p99),
+        ),
+        (
+            f"realtime: bus-log frames lost {lost} (order check: {'n/a' if order_lost is None else order_lost}) == 0",
+            None if lost is None and order_lost is None else not (lost or order_lost),
+        ),
+    ]
+    if lock_off and lock_rec:
+        checks += [
+            (
+                f"lockstep: wall with recording {lock_rec.wall_s:.1f} s <= 1.2 x --rerun off {lock_off.wall_s:.1f} s",
+                le(lock_rec.wall_s, 1.2 * lock_off.wall_s),
+            ),
+            (
+                f"lockstep: SYNC->feedback p50 {_num(lock_rec.rtt_p50)} <= 1.3 x pair's RTT p50 "
+                f"{_num(floor.rtt_p50)} µs",
+                le(lock_rec.rtt_p50, 1.3 * floor.rtt_p50),
+            ),
+        ]
+    return checks
+
+
+def other_benches(out: Callable[[str], None] = print) -> None:
+    """The figures of the other benches of issue 10 (start-up, offline), where they exist: their
+    ``figures()`` (a list of printable lines) if they have one, else their ``main()``."""
+    for name in ("bench.bench_startup", "bench.bench_offline"):
+        if importlib.util.find_spec(name) is None:
+            out(f"  {name}: n/a (not in this tree)")
+            continue
+        mod = importlib.import_module(name)
+        out(f"  -- {name} --")
+        if hasattr(mod, "figures"):
+            for line in mod.figures():
+                out(f"  {line}")
+        else:
+            import sys
+
+            saved = sys.argv
+            sys.argv = [name]
+            try:
+                mod.main()
+            finally:
+                sys.argv = saved
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(prog="python -m bench.bench_rig")
-    ap.add_argument("--bus", help="bus spec (default: the rig's default bus)")
-    ap.add_argument("--seconds", type=float, default=10.0, help="realtime run length [s]")
-    ap.add_argument("--lockstep-seconds", type=float, default=5.0, help="simulated time of the lockstep run")
+    ap = argparse.ArgumentParser(prog="python -m bench rig", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--bus", help="bus spec (default: a private unixcan channel per run)")
+    ap.add_argument("--seconds", type=float, default=60.0, help="realtime run length [s] (each run)")
+    ap.add_argument("--repeat", type=int, default=1, help="interleaved rounds of the realtime trio")
+    ap.add_argument("--lockstep-seconds", type=float, default=8.0, help="simulated time of the lockstep runs")
+    ap.add_argument("--no-others", action="store_true", help="skip the start-up/offline benches")
+    ap.add_argument("--rt-priority", type=int, default=0, help="for the rig and the echo pair alike")
+    ap.add_argument("--cpu", default="", help="ROLE=CPUS,... (controller/plant for the rig, master/echo for the pair)")
+    ap.add_argument("--gc", default="on", choices=("on", "freeze", "off"))
     args = ap.parse_args(argv)
-    bus, why = (args.bus, "given") if args.bus else default_bus_spec()
+    knobs = Knobs(args.rt_priority, args.cpu, args.gc)
     (scn,) = load_scenarios(SCENARIO)
-    print("== rig benchmark ==")
+    print("== rig benchmark: side by side with the echo pair ==")
     print(f"machine: {machine()}")
-    print(f"bus:     {bus} ({why})")
+    print(f"bus:     {args.bus or 'a private unixcan channel per run'}; knobs: {knobs.args() or 'none'}")
     if os.environ.get("CANHIL_IN_UML"):
         print("NOTE: inside the user-mode Linux guest: timing is NOT representative (slow clock, slow syscalls)")
 
-    # offline
-    cyc, steps = offline_rate(replace(scn, duration=5.0))
-    print(
-        f"\noffline: {cyc:10.0f} control cycles/s, {steps:10.0f} physics substeps/s "
-        f"({scn.substeps} substeps/cycle, {scn.friction['model']} friction)"
-    )
+    t0 = time.perf_counter()
+    run_offline(replace(scn, duration=5.0))
+    offline_s = time.perf_counter() - t0
+    print(f"offline: {scn.cycles // 2} cycles in {offline_s:.2f} s = {scn.cycles / 2 / offline_s:.0f} cycles/s")
 
+    verdicts: list[tuple[str, bool | None]] = []
     with tempfile.TemporaryDirectory(prefix="canhil-bench-") as tmp:
-        # lockstep
-        t0 = time.perf_counter()
-        res = run(
-            RunRequest(
-                SCENARIO,
-                mode="lockstep",
-                bus=bus,
-                out_dir=Path(tmp) / "lockstep",
-                rerun=LiveSpec("off"),
-                bus_log=False,
-                duration=args.lockstep_seconds,
-            ),
-            echo=lambda *_: None,
-        )
-        wall = time.perf_counter() - t0
-        v = res.variants[0]
-        n = v.controller.get("cycles_done", 0)
-        rtt = v.controller.get("timing", {}).get("rtt_us", {})
-        loop_s = n / max(1e-9, wall)
-        print(
-            f"lockstep over {bus}: {n} cycles in {wall:.1f} s wall incl. process start-up = "
-            f"{loop_s:.0f} cycles/s; SYNC->feedback p50 {rtt.get('p50', float('nan')):.0f} µs "
-            f"(=> {1e6 / max(1.0, rtt.get('p50', 1e9)):.0f} cycles/s in the loop itself); "
-            f"offline baseline {cyc:.0f} cycles/s"
-        )
-
-        # realtime: the rig as users run it (Rerun file + bus log), and bare (no logging at all)
-        base = bare_loop_lateness(min(args.seconds, 5.0))
-        rows = {}
-        for label, rerun_mode, bus_log in (("rig, logging on", "save", True), ("rig, no logging", "off", False)):
-            folder = Path(tmp) / f"realtime-{rerun_mode}"
-            res = run(
-                RunRequest(
-                    SCENARIO,
-                    mode="realtime",
-                    bus=bus,
-                    out_dir=folder,
-                    rerun=LiveSpec(rerun_mode),
-                    bus_log=bus_log,
-                    duration=args.seconds,
-                ),
-                echo=lambda *_: None,
-            )
-            rows[label] = (res, dict(np.load(folder / "base" / "timing.npz")))
-        print(
-            f"\nrealtime at {scn.rate_hz:g} Hz for {args.seconds:g} s over {bus} "
-            "('logging on': Rerun .rrd of both processes and the candump -l bus log):"
-        )
-        print(f"  {'figure [µs]':44s} {'p50':>8s} {'p99':>9s} {'max':>9s}")
-        print(f"  {'baseline: bare loop lateness, no bus':44s} {_pct(base)}")
-        for label, (_, timing) in rows.items():
-            print(f"  {label + ': controller wake-up lateness':44s} {_pct(timing['wake_late_us'])}")
-            print(f"  {label + ': SYNC -> feedback (RTT)':44s} {_pct(timing['rtt_us'])}")
-            print(f"  {label + ': command -> feedback echo':44s} {_pct(timing['cmd_to_fb_us'])}")
-        for label, (res, timing) in rows.items():
-            v = res.variants[0]
-            over = int(np.nansum(timing["overrun"]))
-            lost = (res.bus_log or {}).get("lost", 0)
+        base = Path(tmp)
+        floors: list[Row] = []
+        users_rows: list[Row] = []
+        for rep in range(args.repeat):
+            tag = f" #{rep + 1}" if args.repeat > 1 else ""
             print(
-                f"  {label}: overruns {over} of {scn.rate_hz * args.seconds:.0f} cycles; stale frames "
-                f"dropped {v.controller.get('stale_frames')}; bus-log frames lost {lost}; ok={v.ok}"
+                f"\nrealtime {scn.rate_hz:g} Hz x {args.seconds:g} s{tag} (load before {load()}):",
+                flush=True,
             )
-        print("  (command -> feedback includes one control period: the echo rides on the next SYNC's answer)")
+            bus = args.bus or private_bus()
+            floor = echo_row(run_pair(args.seconds, scn.rate_hz, bus, pair_knobs(knobs)))
+            bare = rig_run(
+                "rig --rerun off --no-bus-log",
+                "realtime",
+                args.seconds,
+                args.bus or private_bus(),
+                base / f"rt-bare-{rep}",
+                knobs,
+                recording=False,
+                bus_log=False,
+            )
+            users = rig_run(
+                "rig as users run it (rrd + bus log)",
+                "realtime",
+                args.seconds,
+                args.bus or private_bus(),
+                base / f"rt-users-{rep}",
+                knobs,
+                recording=True,
+                bus_log=True,
+            )
+            print_table([floor, bare, users], floor)
+            print(f"  (load after {load()})")
+            floors.append(floor)
+            users_rows.append(users)
+
+        print(f"\nlockstep, {args.lockstep_seconds * scn.rate_hz:.0f} cycles (wall incl. process start-up and merge):")
+        lock_off = rig_run(
+            "lockstep --rerun off --no-bus-log",
+            "lockstep",
+            args.lockstep_seconds,
+            args.bus or private_bus(),
+            base / "ls-off",
+            knobs,
+            recording=False,
+            bus_log=False,
+        )
+        lock_rec = rig_run(
+            "lockstep as users run it",
+            "lockstep",
+            args.lockstep_seconds,
+            args.bus or private_bus(),
+            base / "ls-users",
+            knobs,
+            recording=True,
+            bus_log=True,
+        )
+        print_table([floors[-1], lock_off, lock_rec], floors[-1])
+        print(f"  (load after {load()})")
+
+        if not args.no_others:
+            print("\nthe other benches of issue 10:")
+            other_benches()
+
+        for rep, (floor, users) in enumerate(zip(floors, users_rows, strict=True)):
+            last = rep == len(floors) - 1
+            verdicts += must_hold(floor, users, lock_off if last else None, lock_rec if last else None)
+    print(f"\nmust hold (issue 10; realtime figures against the echo pair of the same round; load {load()}):")
+    for text, ok in verdicts:
+        mark = "n/a " if ok is None else ("PASS" if ok else "FAIL")
+        print(f"  {mark}  {text}")
+    if args.seconds < 60:
+        print(f"  (realtime runs of {args.seconds:g} s: the target is stated for 60 s)")
 
 
 if __name__ == "__main__":

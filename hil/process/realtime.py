@@ -86,7 +86,7 @@ class Knobs:
     rt_priority: int = 0
     cpu: str = ""  # the --cpu spec, as given (checked by parse_cpu_spec)
     gc: str = "on"
-    cpus: dict[str, frozenset[int]] = field(default_factory=dict, compare=False, repr=False)
+    cpus: dict[str, frozenset[int]] = field(default_factory=dict, init=False, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.rt_priority < 0 or self.rt_priority > 99:
