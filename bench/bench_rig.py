@@ -112,12 +112,21 @@ def bus_order(path: Path) -> str:
 
 
 def rig_run(
-    label: str, mode: str, seconds: float, bus: str, out: Path, knobs: Knobs, *, recording: bool, bus_log: bool
+    label: str,
+    mode: str,
+    seconds: float,
+    bus: str,
+    out: Path,
+    knobs: Knobs,
+    *,
+    recording: bool,
+    bus_log: bool,
+    scenario: Path = SCENARIO,
 ) -> Row:
     t0 = time.perf_counter()
     res = run(
         RunRequest(
-            SCENARIO,
+            scenario,
             mode=mode,
             bus=bus,
             out_dir=out,
