@@ -59,6 +59,7 @@ def test_bad_gc_mode_and_priority_are_refused() -> None:
 
 def test_knobs_reach_both_node_command_lines_and_parse_back() -> None:
     (scn,) = load_scenarios(ROOT / "scenarios" / "bench_1khz.toml")
+    assert scn.source is not None
     req = RunRequest(scn.source, mode="realtime", rt_priority=7, cpu=f"controller={CPUS[0]},plant={CPUS[-1]}", gc="off")
     parser = build_parser()
     for role in ("plant", "controller"):
@@ -117,7 +118,9 @@ def test_log_cpus_pin_every_other_thread() -> None:
     other = threading.Thread(target=stop.wait)
     other.start()
     try:
-        mask = _in_thread(lambda: (pin_other_threads(frozenset({cpu})), os.sched_getaffinity(other.native_id))[1])
+        tid = other.native_id
+        assert tid is not None
+        mask = _in_thread(lambda: (pin_other_threads(frozenset({cpu})), os.sched_getaffinity(tid))[1])
         assert mask == {cpu}
     finally:
         stop.set()
@@ -141,7 +144,12 @@ def test_gc_freeze_keeps_the_collector_on() -> None:
 
 def test_priority_is_only_asked_for_in_realtime(monkeypatch: pytest.MonkeyPatch) -> None:
     asked: list[int] = []
-    monkeypatch.setattr("hil.process.realtime.realtime_priority", lambda p: asked.append(p) or f"SCHED_FIFO {p}")
+
+    def fake(priority: int) -> str:
+        asked.append(priority)
+        return f"SCHED_FIFO {priority}"
+
+    monkeypatch.setattr("hil.process.realtime.realtime_priority", fake)
     with loop_section(Knobs(rt_priority=9), "controller", realtime=False) as got:
         assert got.priority == "SCHED_OTHER"
     with loop_section(Knobs(rt_priority=9), "controller", realtime=True) as got:
