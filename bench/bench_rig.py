@@ -137,6 +137,7 @@ def rig_run(
             rt_priority=knobs.rt_priority,
             cpu=knobs.cpu,
             gc=knobs.gc,
+            switch_us=knobs.switch_us,
         ),
         echo=lambda *_: None,
     )
@@ -260,8 +261,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--rt-priority", type=int, default=0, help="for the rig and the echo pair alike")
     ap.add_argument("--cpu", default="", help="ROLE=CPUS,... (controller/plant for the rig, master/echo for the pair)")
     ap.add_argument("--gc", default="on", choices=("on", "freeze", "off"))
+    ap.add_argument("--gil-switch-us", type=float, default=0.0)
     args = ap.parse_args(argv)
-    knobs = Knobs(args.rt_priority, args.cpu, args.gc)
+    knobs = Knobs(args.rt_priority, args.cpu, args.gc, args.gil_switch_us)
     (scn,) = load_scenarios(SCENARIO)
     print("== rig benchmark: side by side with the echo pair ==")
     print(f"machine: {machine()}")

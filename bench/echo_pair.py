@@ -234,6 +234,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority for both (0: off)")
     ap.add_argument("--cpu", default="", help="pin the loops: master=CPUS,echo=CPUS (e.g. master=0,echo=1)")
     ap.add_argument("--gc", default="on", help="on | freeze | off (in the loop)")
+    ap.add_argument("--gil-switch-us", type=float, default=0.0, help="GIL switch interval (0: Python's)")
     ap.add_argument("--wait", choices=("sleep", "hybrid"), default="sleep", help="how the master waits for a deadline")
     ap.add_argument("--spin-us", type=float, default=200.0, help="hybrid: spin this long before the deadline")
     ap.add_argument("--poll-us", type=float, default=0.0, help="master: poll the socket this long before sleeping")
@@ -247,7 +248,7 @@ def main(argv: list[str] | None = None) -> int:
 
     args = parser().parse_args(argv)
     try:
-        knobs = Knobs(args.rt_priority, args.cpu, args.gc)
+        knobs = Knobs(args.rt_priority, args.cpu, args.gc, args.gil_switch_us)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -111,6 +111,13 @@ def _knob_args(p: argparse.ArgumentParser) -> None:
         choices=["on", "freeze", "off"],
         help="the collector in the loop: on; freeze (gc.freeze() after set-up); off (also disabled in the loop)",
     )
+    p.add_argument(
+        "--gil-switch-us",
+        type=float,
+        default=0.0,
+        metavar="US",
+        help="the nodes' GIL switch interval (0: Python's 5000 µs): how long the loop may wait for the GIL",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -235,6 +242,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         rt_priority=args.rt_priority,
         cpu=args.cpu,
         gc=args.gc,
+        switch_us=args.gil_switch_us,
         duration=args.duration,
         faults=args.faults,
     )
@@ -300,6 +308,7 @@ def cmd_node(args: argparse.Namespace) -> int:
         rt_priority=args.rt_priority,
         cpu=args.cpu,
         gc=args.gc,
+        switch_us=args.gil_switch_us,
     )
     if opts.faults:
         from hil.bus.faults import FaultSpec

@@ -50,13 +50,14 @@ class NodeOptions:
     rt_priority: int = 0  # >0: try SCHED_FIFO with this priority
     cpu: str = ""  # --cpu ROLE=CPUS,... (hil.process.realtime)
     gc: str = "on"  # --gc on|freeze|off
+    switch_us: float = 0.0  # --gil-switch-us
     faults: str | None = None  # --faults SPEC (hil.bus.faults): injected on this node's bus
     faults_seed_offset: int = 0  # hil run gives its two nodes different seeds
 
 
 def knobs(opts: NodeOptions) -> Knobs:
     """The realtime knobs of these options (a bad --cpu/--gc is a one-line ConfigError)."""
-    return Knobs(opts.rt_priority, opts.cpu, opts.gc)
+    return Knobs(opts.rt_priority, opts.cpu, opts.gc, opts.switch_us)
 
 
 def open_node_bus(opts: NodeOptions, filters: list[Any] | None) -> can.BusABC:

@@ -2,7 +2,9 @@
 
 What each one does and what it bought on the machines measured is in docs/realtime.md; in short:
 
-- ``--rt-priority N``: SCHED_FIFO with priority N and mlockall (needs privileges; best effort).
+- ``--rt-priority N``: SCHED_FIFO with priority N and mlockall for the loop's thread, N - 1 for the
+  process's other Python threads (they share the GIL with the loop), and for the runner's bus-log
+  thread (needs privileges; best effort).
 - ``--cpu ROLE=CPUS,...``: pin a role's loop thread (``controller``, ``plant``, ``master``, ``echo``)
   to CPUs, and with ``log=CPUS`` every other thread of the process (Rerun's, the recorder's) and the
   runner's bus-log thread to others. Threads are pinned, not processes: the loop's own thread is the
@@ -11,6 +13,9 @@ What each one does and what it bought on the machines measured is in docs/realti
   generation (``gc.freeze()``), so a collection in the loop no longer walks the imported modules,
   codec tables and preallocated traces; ``off`` also disables the collector for the loop (the loop
   makes no reference cycles, so memory stays bounded by reference counting) and collects once after.
+- ``--gil-switch-us N``: the GIL's switch interval. A loop thread that wakes while another Python
+  thread of its process (the recorder's worker) holds the GIL waits up to this long before the holder
+  is asked to let go; Python's default is 5 ms, five periods at 1 kHz.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import gc
 import os
+import sys
 import threading
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -86,12 +92,15 @@ class Knobs:
     rt_priority: int = 0
     cpu: str = ""  # the --cpu spec, as given (checked by parse_cpu_spec)
     gc: str = "on"
+    switch_us: float = 0.0  # the GIL's switch interval in the nodes (0: Python's own, 5000 µs)
     cpus: dict[str, frozenset[int]] = field(default_factory=dict, init=False, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.rt_priority < 0 or self.rt_priority > 99:
             raise ConfigError(f"--rt-priority: expected 0 (off) to 99, got {self.rt_priority!r}")
         check_gc_mode(self.gc)
+        if not (self.switch_us == 0 or 1 <= self.switch_us <= 100_000):
+            raise ConfigError(f"--gil-switch-us: expected 0 (Python's default) or 1 to 100000, got {self.switch_us!r}")
         object.__setattr__(self, "cpus", parse_cpu_spec(self.cpu))
 
     def args(self) -> list[str]:
@@ -103,6 +112,8 @@ class Knobs:
             out += ["--cpu", self.cpu]
         if self.gc != "on":
             out += ["--gc", self.gc]
+        if self.switch_us:
+            out += ["--gil-switch-us", repr(self.switch_us)]
         return out
 
 
@@ -133,6 +144,37 @@ def realtime_priority(priority: int) -> str:
     return try_realtime_priority(priority)
 
 
+def prioritise_python_threads(priority: int) -> int:
+    """SCHED_FIFO ``priority`` for this process's other Python threads (not the native ones, e.g.
+    Rerun's). Why: a thread that holds the GIL and is preempted by ordinary load makes the realtime
+    loop wait for the GIL behind it (priority inversion); at FIFO it runs its few microseconds and
+    lets go. Returns how many threads got it."""
+    me = threading.get_native_id()
+    n = 0
+    for t in threading.enumerate():
+        tid = t.native_id
+        if tid is None or tid == me or not t.is_alive():
+            continue
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+            n += 1
+        except (AttributeError, OSError):
+            pass
+    return n
+
+
+def tune_log_thread(knobs: Knobs, tid: int | None, realtime: bool) -> None:
+    """The bus-log thread (of the runner): on the log CPUs, and in realtime at FIFO N - 1, so that
+    ordinary load cannot starve it into dropping frames (best effort, like the rest)."""
+    if not tid:
+        return
+    if "log" in knobs.cpus:
+        pin_thread(knobs.cpus["log"], tid)
+    if realtime and knobs.rt_priority > 0:
+        with contextlib.suppress(AttributeError, OSError):
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(max(1, knobs.rt_priority - 1)))
+
+
 @dataclass
 class Obtained:
     """What the knobs got in this process (a knob may be refused: no privileges, no such CPU)."""
@@ -153,12 +195,20 @@ def loop_section(knobs: Knobs, role: str, realtime: bool = True) -> Iterator[Obt
     if realtime and knobs.rt_priority > 0:
         obtained.priority = realtime_priority(knobs.rt_priority)
         got.append(obtained.priority)
+        if obtained.priority.startswith("SCHED_FIFO") and (
+            n := prioritise_python_threads(max(1, knobs.rt_priority - 1))
+        ):
+            got.append(f"{n} other Python thread(s) at FIFO {max(1, knobs.rt_priority - 1)}")
     mine = knobs.cpus.get(role)
     if mine and pin_thread(mine):
         got.append(f"{role} on CPU {'+'.join(map(str, sorted(mine)))}")
     log = knobs.cpus.get("log")
     if log and pin_other_threads(log):
         got.append(f"other threads on CPU {'+'.join(map(str, sorted(log)))}")
+    switch = sys.getswitchinterval()
+    if knobs.switch_us:
+        sys.setswitchinterval(knobs.switch_us / 1e6)
+        got.append(f"GIL switch {knobs.switch_us:g} µs")
     was_enabled = gc.isenabled()
     if knobs.gc in ("freeze", "off"):
         gc.collect()
@@ -170,6 +220,7 @@ def loop_section(knobs: Knobs, role: str, realtime: bool = True) -> Iterator[Obt
     try:
         yield obtained
     finally:
+        sys.setswitchinterval(switch)
         if knobs.gc == "off" and was_enabled:
             gc.enable()
         if knobs.gc in ("freeze", "off"):

@@ -38,7 +38,7 @@ from hil.log.rerun_log import LiveServer, LiveSpec, RigRecorder, merge_recording
 from hil.log.trace import load_trace
 from hil.metrics import format_figure, summarize
 from hil.process.lifeline import child_env
-from hil.process.realtime import Knobs, pin_thread
+from hil.process.realtime import Knobs, tune_log_thread
 from hil.process.runtime import read_json, slug, write_json
 from hil.run.interrupts import Interrupts
 from hil.run.offline import run_offline
@@ -63,6 +63,7 @@ class RunRequest:
     rt_priority: int = 0
     cpu: str = ""  # --cpu ROLE=CPUS,... for both nodes (hil.process.realtime)
     gc: str = "on"  # --gc on|freeze|off for both nodes
+    switch_us: float = 0.0  # --gil-switch-us for both nodes
     duration: float | None = None  # override the scenario's duration
     report: bool = True  # OUT/report.html and PNG figures at the end
     emulator: bool = True  # False: only the controller, against a real drive on the bus
@@ -145,7 +146,7 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
     name = scenarios[0].name
     out = Path(req.out_dir) if req.out_dir else default_out_dir(name, req.mode)
     check_out_dir(out)
-    knobs = Knobs(req.rt_priority, req.cpu, req.gc)  # a bad --cpu/--gc fails here, before anything runs
+    knobs = Knobs(req.rt_priority, req.cpu, req.gc, req.switch_us)  # a bad --cpu/--gc fails here, before anything runs
     if req.faults:
         from hil.bus.faults import FaultSpec
 
@@ -180,8 +181,8 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
     if monitor:
         try:
             monitor.start()  # also proves that the bus opens, with a clear error if it does not
-            if "log" in knobs.cpus and monitor._thread is not None and monitor._thread.native_id:
-                pin_thread(knobs.cpus["log"], monitor._thread.native_id)
+            if monitor._thread is not None:
+                tune_log_thread(knobs, monitor._thread.native_id, realtime=req.mode == "realtime")
         except BaseException:
             _remove_if_empty(out, created)  # nothing ran: leave no empty run folder behind
             raise
@@ -376,7 +377,7 @@ def node_command(
         cmd += ["--faults", req.faults, "--faults-seed-offset", "1" if role == "controller" else "0"]
     if role == "controller" and first:
         cmd += ["--send-blueprint", "--blueprint-variants", ",".join(slug(n) for n in names)]
-    return cmd + Knobs(req.rt_priority, req.cpu, req.gc).args()
+    return cmd + Knobs(req.rt_priority, req.cpu, req.gc, req.switch_us).args()
 
 
 def _run_bus_variant(

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import gc
 import os
+import sys
 import threading
 from pathlib import Path
 
@@ -60,13 +61,20 @@ def test_bad_gc_mode_and_priority_are_refused() -> None:
 def test_knobs_reach_both_node_command_lines_and_parse_back() -> None:
     (scn,) = load_scenarios(ROOT / "scenarios" / "bench_1khz.toml")
     assert scn.source is not None
-    req = RunRequest(scn.source, mode="realtime", rt_priority=7, cpu=f"controller={CPUS[0]},plant={CPUS[-1]}", gc="off")
+    req = RunRequest(
+        scn.source,
+        mode="realtime",
+        rt_priority=7,
+        cpu=f"controller={CPUS[0]},plant={CPUS[-1]}",
+        gc="off",
+        switch_us=300,
+    )
     parser = build_parser()
     for role in ("plant", "controller"):
         cmd = node_command(role, scn, req, "unixcan:x", Path("out"), "rid", [scn.variant], True)
         args = parser.parse_args(cmd[3:])  # after "python -m hil.cli"
         assert args.role == role
-        assert (args.rt_priority, args.cpu, args.gc) == (7, req.cpu, "off")
+        assert (args.rt_priority, args.cpu, args.gc, args.gil_switch_us) == (7, req.cpu, "off", 300.0)
 
 
 def test_default_knobs_add_nothing_to_the_command_line() -> None:
@@ -155,3 +163,14 @@ def test_priority_is_only_asked_for_in_realtime(monkeypatch: pytest.MonkeyPatch)
     with loop_section(Knobs(rt_priority=9), "controller", realtime=True) as got:
         assert got.priority == "SCHED_FIFO 9"
     assert asked == [9]
+
+
+def test_gil_switch_interval_is_set_for_the_loop_and_restored() -> None:
+    before = sys.getswitchinterval()
+    with loop_section(Knobs(switch_us=200), "controller", realtime=False) as got:
+        assert sys.getswitchinterval() == pytest.approx(200e-6)
+        assert "GIL switch 200 µs" in str(got)
+    assert sys.getswitchinterval() == before
+    assert Knobs(switch_us=200).args() == ["--gil-switch-us", "200"]
+    with pytest.raises(ConfigError, match="--gil-switch-us"):
+        Knobs(switch_us=-1)
