@@ -39,6 +39,8 @@ SETTINGS = [
     Setting("gc off in loop", Knobs(gc="off")),
     Setting("hybrid wait (spin 200 µs)", Knobs(), wait="hybrid"),
     Setting("poll socket 300 µs (pair)", Knobs(), poll_us=300.0),
+    Setting("GIL switch 200 µs", Knobs(switch_us=200)),
+    Setting("rt-priority 50 + GIL 200 µs", Knobs(rt_priority=50, switch_us=200)),
 ]
 
 
@@ -67,7 +69,7 @@ def main(argv: list[str] | None = None) -> None:
         for rnd in range(args.rounds):
             print(f"round {rnd + 1}/{args.rounds} (load {load()})", flush=True)
             for s in chosen:
-                pk = Knobs(s.knobs.rt_priority, s.pair_cpu, s.knobs.gc)
+                pk = Knobs(s.knobs.rt_priority, s.pair_cpu, s.knobs.gc, s.knobs.switch_us)
                 p = run_pair(args.seconds, 1000.0, private_bus(), pk, wait=s.wait, poll_us=s.poll_us)
                 row: tuple[float, ...] = (
                     p.overruns,
