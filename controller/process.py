@@ -100,8 +100,7 @@ class _ControllerRun:
             self.rec.event("drive found: lockstep run starts", "INFO", 0)
 
     def run(self) -> None:
-        realtime = self.opts.mode == "realtime"
-        with loop_section(knobs(self.opts), "controller", realtime) as got:
+        with loop_section(knobs(self.opts), "controller") as got:
             self.knobs, self.priority = str(got), got.priority
             attach(self.master, self.link)
             self.loop.run()

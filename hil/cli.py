@@ -97,7 +97,7 @@ def _knob_args(p: argparse.ArgumentParser) -> None:
         "--rt-priority",
         type=int,
         default=0,
-        help="realtime: try SCHED_FIFO with this priority for both nodes' loops (needs privileges)",
+        help="try SCHED_FIFO with this priority for both nodes' loops, realtime and lockstep (needs privileges)",
     )
     p.add_argument(
         "--cpu",

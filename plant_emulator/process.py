@@ -69,7 +69,7 @@ class _PlantRun:
         self.rec.append(row, dict(zip(self.g, values, strict=True)))
 
     def run(self) -> None:
-        with loop_section(knobs(self.opts), "plant", self.opts.mode == "realtime") as got:
+        with loop_section(knobs(self.opts), "plant") as got:
             self.knobs = str(got)
             attach(self.drive, self.link)
             self.loop.run()

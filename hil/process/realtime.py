@@ -4,7 +4,7 @@ What each one does and what it bought on the machines measured is in docs/realti
 
 - ``--rt-priority N``: SCHED_FIFO with priority N and mlockall for the loop's thread, N - 1 for the
   process's other Python threads (they share the GIL with the loop), and for the runner's bus-log
-  thread (needs privileges; best effort).
+  thread; in realtime and lockstep alike (needs privileges; best effort: SCHED_OTHER without them).
 - ``--cpu ROLE=CPUS,...``: pin a role's loop thread (``controller``, ``plant``, ``master``, ``echo``)
   to CPUs, and with ``log=CPUS`` every other thread of the process (Rerun's, the recorder's) and the
   runner's bus-log thread to others. Threads are pinned, not processes: the loop's own thread is the
@@ -163,14 +163,14 @@ def prioritise_python_threads(priority: int) -> int:
     return n
 
 
-def tune_log_thread(knobs: Knobs, tid: int | None, realtime: bool) -> None:
-    """The bus-log thread (of the runner): on the log CPUs, and in realtime at FIFO N - 1, so that
+def tune_log_thread(knobs: Knobs, tid: int | None) -> None:
+    """The bus-log thread (of the runner): on the log CPUs, and at FIFO N - 1, so that
     ordinary load cannot starve it into dropping frames (best effort, like the rest)."""
     if not tid:
         return
     if "log" in knobs.cpus:
         pin_thread(knobs.cpus["log"], tid)
-    if realtime and knobs.rt_priority > 0:
+    if knobs.rt_priority > 0:
         with contextlib.suppress(AttributeError, OSError):
             os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(max(1, knobs.rt_priority - 1)))
 
@@ -187,12 +187,14 @@ class Obtained:
 
 
 @contextlib.contextmanager
-def loop_section(knobs: Knobs, role: str, realtime: bool = True) -> Iterator[Obtained]:
-    """Around a node's loop: priority (realtime only), affinity, the collector; yields what was obtained.
+def loop_section(knobs: Knobs, role: str) -> Iterator[Obtained]:
+    """Around a node's loop: priority, affinity, the collector, the GIL; yields what was obtained.
+    Priority applies in lockstep as well: there it is what keeps the SYNC->answer ping-pong from
+    queueing behind other processes at every hand-over (docs/realtime.md).
     Leaving it gives the collector back (and runs it once), so the next variant starts clean."""
     obtained = Obtained()
     got = obtained.items
-    if realtime and knobs.rt_priority > 0:
+    if knobs.rt_priority > 0:
         obtained.priority = realtime_priority(knobs.rt_priority)
         got.append(obtained.priority)
         if obtained.priority.startswith("SCHED_FIFO") and (

@@ -182,7 +182,7 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
         try:
             monitor.start()  # also proves that the bus opens, with a clear error if it does not
             if monitor._thread is not None:
-                tune_log_thread(knobs, monitor._thread.native_id, realtime=req.mode == "realtime")
+                tune_log_thread(knobs, monitor._thread.native_id)
         except BaseException:
             _remove_if_empty(out, created)  # nothing ran: leave no empty run folder behind
             raise

@@ -22,15 +22,18 @@ def test_knobs_reach_both_nodes_and_lockstep_still_equals_offline(tmp_path: Path
     common = ["run", str(SCENARIOS / "windup.toml"), "--variant", "Tt=1", "--duration", "3", "--rerun", "off"]
     hil(*common, "--mode", "offline", "--out", str(tmp_path / "off"))
     cpu = f"controller={CPUS[0]},plant={CPUS[-1]},log={CPUS[0]}"
-    hil(
-        *common, "--mode", "lockstep", "--bus", private_bus, "--out", str(tmp_path / "bus"), "--cpu", cpu, "--gc", "off"
-    )
+    knobs = ["--cpu", cpu, "--gc", "off", "--rt-priority", "1"]
+    hil(*common, "--mode", "lockstep", "--bus", private_bus, "--out", str(tmp_path / "bus"), *knobs)
     assert_same_traces(tmp_path / "off", tmp_path / "bus", "Tt=1")
     ctrl = read_json(tmp_path / "bus" / "Tt=1" / "controller.json")
     plant = read_json(tmp_path / "bus" / "Tt=1" / "plant.json")
     assert f"controller on CPU {CPUS[0]}" in ctrl["knobs"] and "gc off in the loop" in ctrl["knobs"]
     assert f"plant on CPU {CPUS[-1]}" in plant["knobs"] and "gc off in the loop" in plant["knobs"]
-    assert ctrl["priority"] == "SCHED_OTHER"  # lockstep asks for no priority
+    # the priority is asked for in lockstep too; only a privileged process gets it
+    fifo = hasattr(os, "geteuid") and os.geteuid() == 0
+    for node in (ctrl, plant):
+        assert node["knobs"].startswith("SCHED_FIFO 1, mlockall" if fifo else "SCHED_OTHER")
+    assert ctrl["priority"] == ("SCHED_FIFO 1, mlockall" if fifo else "SCHED_OTHER")
 
 
 def test_a_bad_cpu_spec_stops_hil_run_before_anything_runs(tmp_path: Path) -> None:

@@ -138,19 +138,19 @@ def test_log_cpus_pin_every_other_thread() -> None:
 
 def test_gc_off_disables_the_collector_in_the_loop_and_gives_it_back() -> None:
     assert gc.isenabled()
-    with loop_section(Knobs(gc="off"), "controller", realtime=False) as got:
+    with loop_section(Knobs(gc="off"), "controller") as got:
         assert not gc.isenabled() and gc.get_freeze_count() > 0
         assert "gc off in the loop" in str(got)
     assert gc.isenabled() and gc.get_freeze_count() == 0
 
 
 def test_gc_freeze_keeps_the_collector_on() -> None:
-    with loop_section(Knobs(gc="freeze"), "plant", realtime=False):
+    with loop_section(Knobs(gc="freeze"), "plant"):
         assert gc.isenabled() and gc.get_freeze_count() > 0
     assert gc.get_freeze_count() == 0
 
 
-def test_priority_is_only_asked_for_in_realtime(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_priority_is_asked_for_only_when_given(monkeypatch: pytest.MonkeyPatch) -> None:
     asked: list[int] = []
 
     def fake(priority: int) -> str:
@@ -158,16 +158,24 @@ def test_priority_is_only_asked_for_in_realtime(monkeypatch: pytest.MonkeyPatch)
         return f"SCHED_FIFO {priority}"
 
     monkeypatch.setattr("hil.process.realtime.realtime_priority", fake)
-    with loop_section(Knobs(rt_priority=9), "controller", realtime=False) as got:
+    others: list[int] = []
+
+    def fake_others(priority: int) -> int:
+        others.append(priority)
+        return 1
+
+    monkeypatch.setattr("hil.process.realtime.prioritise_python_threads", fake_others)
+    with loop_section(Knobs(), "controller") as got:
         assert got.priority == "SCHED_OTHER"
-    with loop_section(Knobs(rt_priority=9), "controller", realtime=True) as got:
+    with loop_section(Knobs(rt_priority=9), "controller") as got:
         assert got.priority == "SCHED_FIFO 9"
-    assert asked == [9]
+        assert "1 other Python thread(s) at FIFO 8" in str(got)
+    assert asked == [9] and others == [8]  # the GIL's other holders one below the loop
 
 
 def test_gil_switch_interval_is_set_for_the_loop_and_restored() -> None:
     before = sys.getswitchinterval()
-    with loop_section(Knobs(switch_us=200), "controller", realtime=False) as got:
+    with loop_section(Knobs(switch_us=200), "controller") as got:
         assert sys.getswitchinterval() == pytest.approx(200e-6)
         assert "GIL switch 200 µs" in str(got)
     assert sys.getswitchinterval() == before
