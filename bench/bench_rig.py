@@ -263,7 +263,15 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--gc", default="on", choices=("on", "freeze", "off"))
     ap.add_argument("--gil-switch-us", type=float, default=0.0)
     args = ap.parse_args(argv)
-    knobs = Knobs(args.rt_priority, args.cpu, args.gc, args.gil_switch_us)
+    from hil.bus.spec import BusError, open_bus
+    from hil.config import ConfigError
+
+    try:
+        knobs = Knobs(args.rt_priority, args.cpu, args.gc, args.gil_switch_us)
+        if args.bus:
+            open_bus(args.bus).shutdown()  # a bad or missing bus fails here, in one line
+    except (BusError, ConfigError) as exc:
+        raise SystemExit(f"error: {exc}") from None
     (scn,) = load_scenarios(SCENARIO)
     print("== rig benchmark: side by side with the echo pair ==")
     print(f"machine: {machine()}")

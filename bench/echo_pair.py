@@ -198,7 +198,8 @@ def run_pair(
             echo.wait()
     cycles = round(seconds * rate_hz)
     if master.returncode != 0:
-        return EchoPairResult(bus, rate_hz, cycles, cycles, error=master.stderr.strip()[-400:])
+        last = (master.stderr.strip().splitlines() or [f"exit {master.returncode}"])[-1]
+        return EchoPairResult(bus, rate_hz, cycles, cycles, error=last)
     fig = json.loads(master.stdout.strip().splitlines()[-1])
     echoed = int(echo_out.strip().splitlines()[-1]) if echo_out.strip() else 0
     return EchoPairResult(
@@ -252,8 +253,16 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    if args.role:
-        return _role_main(args, knobs)
+    from hil.bus.spec import BusError
+
+    try:
+        if args.role:
+            return _role_main(args, knobs)
+        if args.bus:
+            open_bus(args.bus).shutdown()  # a bad or missing bus: one line here, not two tracebacks
+    except BusError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     res = run_pair(
         args.seconds,
         args.rate,
