@@ -352,7 +352,11 @@ def main(argv: list[str] | None = None) -> None:
 
         for rep, (floor, users) in enumerate(zip(floors, users_rows, strict=True)):
             last = rep == len(floors) - 1
-            verdicts += must_hold(floor, users, lock_off if last else None, lock_rec if last else None)
+            tag = f"#{rep + 1} " if len(floors) > 1 else ""
+            verdicts += [
+                (tag + text, ok)
+                for text, ok in must_hold(floor, users, lock_off if last else None, lock_rec if last else None)
+            ]
     print(f"\nmust hold (issue 10; realtime figures against the echo pair of the same round; load {load()}):")
     for text, ok in verdicts:
         mark = "n/a " if ok is None else ("PASS" if ok else "FAIL")
