@@ -1,6 +1,6 @@
 """``python -m bench`` (or ``./dev bench``): every benchmark of the project, figures only.
 
-python -m bench            rig (realtime 1 kHz, lockstep, offline), bus, friction models
+python -m bench            rig (side by side with the echo pair: realtime 1 kHz 60 s, lockstep), bus, friction models
 python -m bench rig|bus|friction|sweep [ARGS]   one of them
 python -m bench knobs --seconds 15 --rounds 3  realtime knobs one at a time, pair and rig (not in the default set)
 python -m bench soak --minutes N          long realtime run: memory, losses, overruns (not in the default set)
