@@ -273,7 +273,7 @@ def cmd_node(args: argparse.Namespace) -> int:
 
     from hil.bus.spec import default_bus_spec
     from hil.log.rerun_log import new_recording_id
-    from hil.process.node_io import NodeOptions
+    from hil.process.node_io import NodeOptions, knobs
     from hil.process.runtime import slug
     from hil.run.runner import check_duration, check_out_dir, default_out_dir
     from hil.scenario import load_scenarios
@@ -310,6 +310,7 @@ def cmd_node(args: argparse.Namespace) -> int:
         gc=args.gc,
         switch_us=args.gil_switch_us,
     )
+    knobs(opts)  # a bad --cpu/--gc/--rt-priority: one line, before anything opens
     if opts.faults:
         from hil.bus.faults import FaultSpec
 

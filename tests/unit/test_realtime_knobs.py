@@ -182,3 +182,15 @@ def test_gil_switch_interval_is_set_for_the_loop_and_restored() -> None:
     assert Knobs(switch_us=200).args() == ["--gil-switch-us", "200"]
     with pytest.raises(ConfigError, match="--gil-switch-us"):
         Knobs(switch_us=-1)
+
+
+@pytest.mark.parametrize("role", ["plant", "controller"])
+def test_a_node_refuses_a_bad_knob_in_one_line_before_opening_anything(
+    role: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from hil.cli import main
+
+    scenario = str(ROOT / "scenarios" / "bench_1khz.toml")
+    code = main([role, scenario, "--bus", "unixcan:never-opened", "--gc", "on", "--cpu", "plant=4096"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and err.startswith("hil: error: --cpu:") and "\n" not in err
