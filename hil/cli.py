@@ -88,6 +88,36 @@ def _node_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--liveness-timeout", type=float, default=2.0, help="s of silence after which the other side counts as gone"
     )
+    _knob_args(p)
+
+
+def _knob_args(p: argparse.ArgumentParser) -> None:
+    """The realtime knobs (hil.process.realtime; what they bought: docs/realtime.md)."""
+    p.add_argument(
+        "--rt-priority",
+        type=int,
+        default=0,
+        help="try SCHED_FIFO with this priority for both nodes' loops, realtime and lockstep (needs privileges)",
+    )
+    p.add_argument(
+        "--cpu",
+        default="",
+        metavar="ROLE=CPUS,...",
+        help="pin the loop threads: controller=0,plant=1 (log=CPUS: every other thread and the bus log)",
+    )
+    p.add_argument(
+        "--gc",
+        default="on",
+        choices=["on", "freeze", "off"],
+        help="the collector in the loop: on; freeze (gc.freeze() after set-up); off (also disabled in the loop)",
+    )
+    p.add_argument(
+        "--gil-switch-us",
+        type=float,
+        default=0.0,
+        metavar="US",
+        help="the nodes' GIL switch interval (0: Python's 5000 µs): how long the loop may wait for the GIL",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -119,12 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--variant", action="append", help="run only this variant (repeatable)")
     p.add_argument("--out", type=Path, help="run folder (default: runs/SCENARIO-MODE-TIME)")
     p.add_argument("--no-bus-log", action="store_true", help="do not write OUT/bus.log")
-    p.add_argument(
-        "--rt-priority",
-        type=int,
-        default=0,
-        help="try SCHED_FIFO with this priority for the controller (needs privileges)",
-    )
+    _knob_args(p)
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser(
@@ -145,7 +170,6 @@ def build_parser() -> argparse.ArgumentParser:
     _node_args(p)
     p.add_argument("--send-blueprint", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--blueprint-variants", default="", help=argparse.SUPPRESS)
-    p.add_argument("--rt-priority", type=int, default=0, help="try SCHED_FIFO with this priority")
     p.set_defaults(func=cmd_node, role="controller")
 
     p = sub.add_parser("check", help="validate scenario files without running them")
@@ -216,6 +240,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         node=args.node,
         bus_log=not args.no_bus_log,
         rt_priority=args.rt_priority,
+        cpu=args.cpu,
+        gc=args.gc,
+        switch_us=args.gil_switch_us,
         duration=args.duration,
         faults=args.faults,
     )
@@ -246,7 +273,7 @@ def cmd_node(args: argparse.Namespace) -> int:
 
     from hil.bus.spec import default_bus_spec
     from hil.log.rerun_log import new_recording_id
-    from hil.process.node_io import NodeOptions
+    from hil.process.node_io import NodeOptions, knobs
     from hil.process.runtime import slug
     from hil.run.runner import check_duration, check_out_dir, default_out_dir
     from hil.scenario import load_scenarios
@@ -278,7 +305,12 @@ def cmd_node(args: argparse.Namespace) -> int:
         liveness_timeout=args.liveness_timeout,
         faults=args.faults,
         faults_seed_offset=args.faults_seed_offset,
+        rt_priority=args.rt_priority,
+        cpu=args.cpu,
+        gc=args.gc,
+        switch_us=args.gil_switch_us,
     )
+    knobs(opts)  # a bad --cpu/--gc/--rt-priority: one line, before anything opens
     if opts.faults:
         from hil.bus.faults import FaultSpec
 
@@ -288,7 +320,6 @@ def cmd_node(args: argparse.Namespace) -> int:
 
         opts.send_blueprint = args.send_blueprint or args.recording_id is None
         opts.blueprint_variants = [v for v in args.blueprint_variants.split(",") if v]
-        opts.rt_priority = args.rt_priority
         return _leave(run_controller(scn, opts), supervised)
     from plant_emulator.process import run_plant
 
