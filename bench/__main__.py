@@ -1,7 +1,8 @@
 """``python -m bench`` (or ``./dev bench``): every benchmark of the project, figures only.
 
-python -m bench            rig (realtime 1 kHz, lockstep, offline), bus, friction models
-python -m bench rig|bus|friction|sweep [ARGS]   one of them
+python -m bench            rig (realtime 1 kHz, lockstep, offline), offline, bus, friction models
+python -m bench rig|offline|bus|friction|sweep [ARGS]   one of them
+python -m bench offline [--repeat N]     offline runs against the bare loop of the same physics and PID
 python -m bench soak --minutes N          long realtime run: memory, losses, overruns (not in the default set)
 python -m bench fuzz --frames N           random frames into the drive: crashes, counts, memory (idem)
 python -m bench supervision --trials 20   kill -9 / repeated Ctrl-C trials (idem)
@@ -14,6 +15,7 @@ import sys
 
 SUITES = {
     "rig": "bench.bench_rig",
+    "offline": "bench.bench_offline",
     "bus": "bench.bench_bus",
     "friction": "bench.bench_friction",
     "sweep": "bench.bench_sweep",

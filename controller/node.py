@@ -51,6 +51,8 @@ class ControllerNode:
         )
         self.torque_lo, self.torque_hi = torque_range
         self.clamped = 0
+        # the cycle's row by position (the loop's path: no dict per cycle)
+        self._write_row = self.trace.writer(CONTROLLER_COLUMNS + tuple(f"law_{n}" for n in self.signal_names))
 
     def measurement(self, cycle: int, fb: Feedback) -> Measurement:
         applied = math.nan if fb.applied_torque is None else fb.applied_torque
@@ -64,8 +66,10 @@ class ControllerNode:
 
     def compute(self, cycle: int, fb: Feedback) -> float:
         """The torque command for this cycle (within the wire's range); records the cycle's row."""
-        meas = self.measurement(cycle, fb)
-        ref = self.reference(meas.t)
+        t = cycle * self.dt
+        applied = math.nan if fb.applied_torque is None else fb.applied_torque
+        meas = Measurement(t, fb.position, fb.velocity, applied, bool(fb.saturated))  # as measurement()
+        ref = self.reference(t)
         u = self.law.update(ref, meas)
         if not math.isfinite(u):
             raise ControlError(
@@ -78,21 +82,21 @@ class ControllerNode:
         elif u < self.torque_lo:
             u, self.clamped = self.torque_lo, self.clamped + 1
         nan = math.nan
-        row = {
-            "t": meas.t,
-            "reference": ref,
-            "position": meas.position,
-            "velocity": meas.velocity,
-            "command": u,
-            "applied": meas.applied_torque,
-            "saturated": nan if fb.saturated is None else float(fb.saturated),
-            "drive_state": float(fb.state),
-            "fault_watchdog": float("watchdog" in fb.faults),
-            "rejected": nan if fb.rejected_frames is None else float(fb.rejected_frames),
-            "clamped": float(self.clamped),
-        }
-        for name, value in self.law.signals().items():
-            if name in self.signal_names:  # a law may only report its signals from the first sample
-                row[f"law_{name}"] = value
-        self.trace.put(cycle, row)
+        signals = self.law.signals()
+        # a law may only report its signals from the first sample: the others stay NaN
+        self._write_row(
+            cycle,
+            t,
+            ref,
+            meas.position,
+            meas.velocity,
+            u,
+            applied,
+            nan if fb.saturated is None else float(fb.saturated),
+            float(fb.state),
+            float("watchdog" in fb.faults),
+            nan if fb.rejected_frames is None else float(fb.rejected_frames),
+            float(self.clamped),
+            *[signals.get(name, nan) for name in self.signal_names],
+        )
         return u

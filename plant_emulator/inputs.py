@@ -33,6 +33,8 @@ from plant_emulator.noise import EncoderNoise, NoiseParams
 
 #: plant trace columns the inputs add (recorded in every mode, logged to Rerun)
 INPUT_COLUMNS = ("noise", "disturbance", "friction_level", "temperature")
+#: of them, written at each period start (``noise`` is written when the encoder samples)
+INPUT_ROW_COLUMNS = ("disturbance", "friction_level", "temperature")
 
 
 def _named(section: Section, build):
@@ -131,11 +133,11 @@ class PlantInputs:
         return x + nx, v + nv, nx
 
     def row(self, t: float) -> dict[str, float]:
-        return {
-            "disturbance": self.load(t) if self.load is not None else 0.0,
-            "friction_level": self.level.level,
-            "temperature": self.level.temperature,
-        }
+        return dict(zip(INPUT_ROW_COLUMNS, self.row_values(t), strict=True))
+
+    def row_values(self, t: float) -> tuple[float, float, float]:
+        """The values of INPUT_ROW_COLUMNS at a period start (the loop's path: no dict)."""
+        return (self.load(t) if self.load is not None else 0.0, self.level.level, self.level.temperature)
 
     def end_period(self, t: float, heat: float, period: float) -> None:
         if self.drifts:

@@ -75,3 +75,24 @@ class Axis:
         self.v = v1
         self.t += h
         self.friction_force = f
+
+    def advance(self, torque: float, h: float, n: int, f_sum: float) -> float:
+        """``n`` of :meth:`step` with the torque held; returns ``f_sum`` plus each step's friction force.
+
+        Without a spring or a time-varying load the external force is the same at every step, and the
+        friction model runs all n steps in one call (:meth:`FrictionModel.advance`: the same arithmetic
+        as n calls of ``step``, bit for bit); otherwise it is :meth:`step`, n times."""
+        if n <= 0:
+            return f_sum
+        if self.k or self.disturbance is not None:
+            for _ in range(n):
+                self.step(torque, h)
+                f_sum += self.friction_force
+            return f_sum
+        f_ext = self.external_force(torque)
+        self.x, self.v, self.friction_force, f_sum = self.friction.advance(self.x, self.v, f_ext, self.m, h, n, f_sum)
+        t = self.t
+        for _ in range(n):  # summed step by step, as ``step`` does: t is compared with event times
+            t += h
+        self.t = t
+        return f_sum

@@ -20,7 +20,7 @@ from hil.wire.frames import DriveState
 from hil.wire.profile import DriveSample
 from plant_emulator.drive import EmulatedDrive
 from plant_emulator.friction.registry import build_friction
-from plant_emulator.inputs import INPUT_COLUMNS, PlantInputs
+from plant_emulator.inputs import INPUT_COLUMNS, INPUT_ROW_COLUMNS, PlantInputs
 from plant_emulator.mechanics import Axis
 
 PLANT_COLUMNS = (
@@ -40,6 +40,21 @@ PLANT_COLUMNS = (
     "rejected",
     "last_cmd_t",
     *INPUT_COLUMNS,
+)
+#: written when a period starts, in this order (then the friction state, then INPUT_ROW_COLUMNS)
+PERIOD_START_COLUMNS = (
+    "t",
+    "x",
+    "v",
+    "f_ext",
+    "anchor",
+    "command",
+    "applied",
+    "saturated",
+    "state",
+    "fault_watchdog",
+    "rejected",
+    "last_cmd_t",
 )
 
 
@@ -73,6 +88,17 @@ class PlantNode:
             capacity=scn.cycles + 2,
             limit=scn.cycles + 2 + _overrun_rows(scn.dt),
         )
+        # the per-period rows, by position (the loop's path: no dict per period)
+        self._write_start = self.trace.writer(
+            PERIOD_START_COLUMNS + tuple(f"fs_{n}" for n in self.friction_state_names) + INPUT_ROW_COLUMNS
+        )
+        self._write_friction = self.trace.writer(("friction",))
+        self._write_sample = self.trace.writer(("x_meas", "v_meas", "noise"))
+        self._write_encoder = self.trace.writer(("x_meas", "v_meas"))
+        self._cpu = scn.drive.encoder_counts_per_unit
+        # (row, applied, saturated) of the last period-start row written: what DriveStatus reports
+        self._started: tuple[int, float, bool] = (-1, 0.0, False)
+        self._kept = self.trace.limit if self.trace.limit is not None else math.inf  # rows below are kept
         self.errors = ErrorLog()  # bounded: a flood of bad frames must not grow memory
         self.samples = 0  # periods answered
         self.on_period_done: Callable[[int], None] | None = None
@@ -93,39 +119,49 @@ class PlantNode:
         """n physics substeps. A period's row holds the truth at its start and what the drive
         applied over it; its friction column is the mean friction force over the period, written
         when the period ends, then ``on_period_done(row)`` fires. Realtime catch-up calls this with
-        however many substeps the wall clock says have passed."""
-        ax, d, steps = self.axis, self.drive, self.substeps
-        for _ in range(n):
-            torque, saturated = d.applied()
-            if self.substep % steps == 0:
-                row = {
-                    "t": ax.t,
-                    "x": ax.x,
-                    "v": ax.v,
-                    "f_ext": ax.external_force(torque),
-                    "anchor": ax.anchor(),
-                    "command": d.command,
-                    "applied": torque,
-                    "saturated": float(saturated),
-                    "state": float(d.state),
-                    "fault_watchdog": float(d.fault_watchdog),
-                    "rejected": float(d.rejected_frames),
-                    "last_cmd_t": d.last_command_time if d.last_command_time is not None else float("nan"),
-                }
-                for name, value in self.friction.state().items():
-                    row[f"fs_{name}"] = value
-                row.update(self.inputs.row(ax.t))
-                self.trace.put(self.period, row)
+        however many substeps the wall clock says have passed. The drive's state does not change
+        within one call, so the torque is read once per run of substeps."""
+        ax, d, steps, h = self.axis, self.drive, self.substeps, self.h
+        inputs = self.inputs
+        torque, saturated = d.applied()
+        while n > 0:
+            within = self.substep % steps
+            if within == 0:
+                fs = self.friction.state()
+                last_cmd = d.last_command_time
+                self._write_start(
+                    self.period,
+                    ax.t,
+                    ax.x,
+                    ax.v,
+                    ax.external_force(torque),
+                    ax.anchor(),
+                    d.command,
+                    torque,
+                    float(saturated),
+                    float(d.state),
+                    float(d.fault == "watchdog"),
+                    float(d.rejected_frames),
+                    last_cmd if last_cmd is not None else math.nan,
+                    *[fs[name] for name in self.friction_state_names],
+                    *inputs.row_values(ax.t),
+                )
+                self._started = (self.period, torque, saturated)
                 self._friction_sum = 0.0
                 self._heat = 0.0
-            ax.step(torque, self.h)
-            self._friction_sum += ax.friction_force
-            if self.inputs.needs_power:
-                self._heat += abs(ax.friction_force * ax.v) * self.h
-            self.substep += 1
-            if self.substep % steps == 0:
-                self.trace.set(self.period, "friction", self._friction_sum / steps)
-                self.inputs.end_period(ax.t, self._heat, self.dt)
+            m = min(n, steps - within)
+            if inputs.needs_power:  # the heat of each substep: one step at a time
+                for _ in range(m):
+                    ax.step(torque, h)
+                    self._friction_sum += ax.friction_force
+                    self._heat += abs(ax.friction_force * ax.v) * h
+            else:
+                self._friction_sum = ax.advance(torque, h, m, self._friction_sum)
+            self.substep += m
+            n -= m
+            if within + m == steps:
+                self._write_friction(self.period, self._friction_sum / steps)
+                inputs.end_period(ax.t, self._heat, self.dt)
                 self.period += 1
                 if self.on_period_done is not None:
                     self.on_period_done(self.period - 1)
@@ -140,21 +176,25 @@ class PlantNode:
         ax, d = self.axis, self.drive
         x_sensed, v_sensed, noise = self.inputs.measure(cycle, ax.x, ax.v)
         counts, vel = d.encoder(x_sensed, v_sensed, ax.t)
-        cpu = self.scn.drive.encoder_counts_per_unit
-        self.record_encoder(cycle, counts, vel)
-        self.trace.put(cycle, {"noise": noise})
+        cpu = self._cpu
+        self._write_sample(cycle, counts / cpu, vel / cpu, noise)  # as record_encoder, and the noise
+        row, applied, saturated = self._started
+        if self.period == 0:
+            applied, saturated = 0.0, False
+        elif row != self.period - 1 or row >= self._kept:  # not the period that just ended, or not kept
+            applied, saturated = self._last_applied(), self._last_saturated()
         out = DriveSample(
-            cycle=cycle,
-            t=ax.t,
-            position_counts=counts,
-            velocity_counts=vel,
-            counts_per_unit=cpu,
-            applied_torque=self._last_applied(),
-            saturated=self._last_saturated(),
-            state=d.state,
-            fault=d.fault,
-            bad_frame=d.fault_bad_frame,
-            rejected_frames=d.rejected_frames,
+            cycle,
+            ax.t,
+            counts,
+            vel,
+            cpu,
+            applied,  # torque applied over the period that just ended, and whether it was limited
+            saturated,
+            d.state,
+            d.fault,
+            d.fault_bad_frame,
+            d.rejected_frames,
         )
         d.end_period()
         self.samples += 1
@@ -164,7 +204,7 @@ class PlantNode:
         """What the encoder reported for ``cycle`` (row of the period's cycle: in realtime the plant's
         own period may lag or lead it by one)."""
         cpu = self.scn.drive.encoder_counts_per_unit
-        self.trace.put(cycle, {"x_meas": counts / cpu, "v_meas": vel / cpu})
+        self._write_encoder(cycle, counts / cpu, vel / cpu)
 
     def _last_applied(self) -> float:
         """Torque applied over the period that just ended (what DriveStatus reports)."""

@@ -18,7 +18,7 @@ POSITION = "position"
 Feedback = Annotated[str, choice(FEEDBACK, "measured signal fed back: position or velocity")]
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # not frozen: built every sample, and a frozen __init__ costs several times more
 class Measurement:
     """One sample as the drive reports it, already converted to SI units.
 

@@ -6,11 +6,13 @@ Rerun recording is for people. Appending is a few array stores, cheap enough for
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+RowWriter = Callable[..., None]  # (row, value, value, ...) -> None
 
 
 class Trace:
@@ -27,11 +29,63 @@ class Trace:
         self.length = 0
         self.limit = limit
         self.beyond = 0  # writes refused because the row was at or past the limit
+        self._view()
+
+    def _view(self) -> None:
+        # the loop's writers store through a flat memoryview of the array: a few times cheaper per
+        # value than numpy's scalar assignment; rows below ``_fast`` need neither a grow nor a check
+        self._flat = self._data.data.cast("B").cast("d")
+        rows = self._data.shape[0]
+        self._fast = rows if self.limit is None else min(rows, self.limit)
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        del state["_flat"]  # a memoryview does not pickle; rebuilt on load
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._view()
 
     def _grow(self, need: int) -> None:
         new = np.full((max(need, 2 * self._data.shape[0]), len(self.columns)), np.nan)
         new[: self._data.shape[0]] = self._data
+        self._flat.release()
         self._data = new
+        self._view()
+
+    def _admit(self, row: int) -> bool:
+        """Slow path of a writer: a row past the allocation (grow) or outside the limit (refuse)."""
+        if self.limit is not None and not 0 <= row < self.limit:
+            self.beyond += 1
+            return False
+        if row < 0:
+            raise IndexError(f"trace row {row} < 0")
+        if row >= self._data.shape[0]:
+            self._grow(row + 1)
+        return True
+
+    def writer(self, columns: Sequence[str]) -> RowWriter:
+        """A function ``write(row, v0, v1, ...)`` storing values of these columns, in this order, into
+        one row: the loop's per-period path (``put`` of a dict costs a dict and a lookup per value).
+        Same semantics as ``put``: rows outside the limit are refused and counted."""
+        slots = [self._index[c] for c in columns]  # KeyError: a column this trace does not have
+        args = ", ".join(f"v{i}" for i in range(len(slots)))
+        width = len(self.columns)
+        body = "".join(f"    flat[base + {s}] = v{i}\n" for i, s in enumerate(slots))
+        src = (
+            f"def write(row, {args}):\n"
+            "    if not 0 <= row < trace._fast and not trace._admit(row):\n"
+            "        return\n"
+            "    flat = trace._flat\n"
+            f"    base = row * {width}\n"
+            f"{body}"
+            "    if row >= trace.length:\n"
+            "        trace.length = row + 1\n"
+        )
+        namespace: dict[str, Any] = {"trace": self, "__builtins__": {}}
+        exec(compile(src, f"<trace writer {', '.join(columns)}>", "exec"), namespace)
+        return namespace["write"]
 
     def set(self, row: int, column: str, value: float) -> None:
         if self.limit is not None and not 0 <= row < self.limit:

@@ -183,9 +183,10 @@ class MemoryLink:
         self.inbox: deque[Frame] = deque()
 
     def send(self, frames: Sequence[Frame]) -> None:
+        drive = self.drive
         for f in frames:
-            if self.drive.accepts(f):
-                self.inbox.extend(self.drive.on_frame(f, self.plant, self.clock.now()))
+            if drive.accepts(f):
+                self.inbox.extend(drive.on_frame(f, self.plant, self.clock.t))
 
     def recv(self, timeout: float) -> Frame | None:
         if not self.inbox:
@@ -339,13 +340,14 @@ class MasterLoop:
             if not m.accepts(frame):
                 _ignored(self.link, frame)
                 continue
-            fb = self._deliver(frame, k)
-            m.check(clock.now())
+            now = clock.now()
+            fb = self._deliver(frame, k, now)
+            m.check(now)
             if fb is not None and fb.cycle == k:
                 return fb, time.monotonic_ns()
 
-    def _deliver(self, frame: Frame, cycle: int) -> Feedback | None:
-        self.heard = self.clock.now()  # alive, even if its answers come late
+    def _deliver(self, frame: Frame, cycle: int, now: float | None = None) -> Feedback | None:
+        self.heard = self.clock.now() if now is None else now  # alive, even if its answers come late
         try:
             return self.master.on_frame(frame, self.heard)
         except ValueError as exc:  # a frame that does not decode: logged, never used
@@ -359,16 +361,23 @@ class MasterLoop:
             self.event(self.drive_faults[-1], "ERROR", k)
         u = self.compute(k, fb)
         self.link.send(self.master.command(k, u))
-        self._sent_at[k] = time.monotonic_ns()
-        self._sent_at.pop(k - 1024, None)  # an echo that old is never waited for
-        cmd_lat = math.nan
-        echo = fb.command_echo
-        if echo is not None and echo != self._last_echo and echo in self._sent_at:
-            cmd_lat = (t_rx - self._sent_at[echo]) / 1e3
-            self._last_echo = echo
-        self._timing(
-            k, {"wake_late_us": late_ns / 1e3, "rtt_us": (t_rx - t_open) / 1e3, "cmd_to_fb_us": cmd_lat, "overrun": 0.0}
-        )
+        if self.timing is not None:  # offline has no timing: no bookkeeping for it either
+            self._sent_at[k] = time.monotonic_ns()
+            self._sent_at.pop(k - 1024, None)  # an echo that old is never waited for
+            cmd_lat = math.nan
+            echo = fb.command_echo
+            if echo is not None and echo != self._last_echo and echo in self._sent_at:
+                cmd_lat = (t_rx - self._sent_at[echo]) / 1e3
+                self._last_echo = echo
+            self.timing.put(
+                k,
+                {
+                    "wake_late_us": late_ns / 1e3,
+                    "rtt_us": (t_rx - t_open) / 1e3,
+                    "cmd_to_fb_us": cmd_lat,
+                    "overrun": 0.0,
+                },
+            )
         self.cycles_done = k + 1
         if self.on_cycle is not None:
             self.on_cycle(k)

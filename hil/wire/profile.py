@@ -75,11 +75,13 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from importlib import metadata
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any, ClassVar, Protocol
 
 from hil.wire.frames import DriveState
 
 ENTRY_POINT_GROUP = "canhil.profiles"
+NO_EXTRA: Mapping[str, float] = MappingProxyType({})  # Feedback.extra when a profile adds nothing (read-only)
 
 #: canhil's own profiles, found without an installed entry point (name -> "module:attribute")
 BUILTIN: dict[str, str] = {
@@ -100,32 +102,49 @@ class Clocking(StrEnum):
     REPLY = "reply"  # every command is answered with the drive's state (mit)
 
 
-@dataclass(frozen=True, slots=True)
+# The values exchanged every period (Frame, Feedback, DriveSample) are plain slotted dataclasses, not
+# frozen ones: a frozen dataclass's __init__ sets each field through object.__setattr__, four to five
+# times the cost, and a few of them per period were a good part of an offline run. Treat them as
+# values all the same: nobody changes one after it is built.
+@dataclass(slots=True, unsafe_hash=True, init=False)
 class Frame:
     """One CAN frame as both sides exchange it (a python-can Message is built only at the bus)."""
 
     arbitration_id: int
-    data: bytes = b""
-    is_extended_id: bool = False
-    is_remote_frame: bool = False
-    dlc: int | None = None  # for RTR frames: the requested length
-    is_fd: bool = False  # CAN FD: up to 64 data bytes (moteus); classical CAN: up to 8
+    data: bytes
+    is_extended_id: bool
+    is_remote_frame: bool
+    dlc: int | None  # for RTR frames: the requested length
+    is_fd: bool  # CAN FD: up to 64 data bytes (moteus); classical CAN: up to 8
 
-    def __post_init__(self) -> None:
+    def __init__(
+        self,
+        arbitration_id: int,
+        data: bytes = b"",
+        is_extended_id: bool = False,
+        is_remote_frame: bool = False,
+        dlc: int | None = None,
+        is_fd: bool = False,
+    ) -> None:
         # checked here, not only at the bus: offline must refuse what a bus would refuse
-        if not 0 <= self.arbitration_id < (1 << (29 if self.is_extended_id else 11)):
+        if not 0 <= arbitration_id < (0x20000000 if is_extended_id else 0x800):
             raise ValueError(
-                f"frame id 0x{self.arbitration_id:X} does not fit a "
-                f"{'29' if self.is_extended_id else '11'}-bit identifier"
+                f"frame id 0x{arbitration_id:X} does not fit a {'29' if is_extended_id else '11'}-bit identifier"
             )
-        if len(self.data) > (64 if self.is_fd else 8):
+        if len(data) > (64 if is_fd else 8):
             raise ValueError(
-                f"frame 0x{self.arbitration_id:X}: {len(self.data)} data bytes, more than "
-                f"{'CAN FD' if self.is_fd else 'classical CAN'} carries"
+                f"frame 0x{arbitration_id:X}: {len(data)} data bytes, more than "
+                f"{'CAN FD' if is_fd else 'classical CAN'} carries"
             )
+        self.arbitration_id = arbitration_id
+        self.data = data
+        self.is_extended_id = is_extended_id
+        self.is_remote_frame = is_remote_frame
+        self.dlc = dlc
+        self.is_fd = is_fd
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Feedback:
     """What the master decoded for one period, in scenario units."""
 
@@ -138,7 +157,7 @@ class Feedback:
     faults: tuple[str, ...] = ()  # latched faults by name ("watchdog", ...); empty: none
     rejected_frames: int | None = None  # frames the drive refused, as it reports them; None: not reported
     command_echo: int | None = None  # the cycle whose command the drive applied, if the wire tells
-    extra: Mapping[str, float] = field(default_factory=dict)  # profile-specific values worth logging
+    extra: Mapping[str, float] = field(default_factory=lambda: NO_EXTRA)  # profile-specific values worth logging
 
 
 class DriveFault(RuntimeError):
@@ -172,7 +191,7 @@ class PowerStage(Protocol):
     def clear_fault(self) -> None: ...  # FAULT -> DISABLED with zero torque, never straight to ENABLED
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class DriveSample:
     """What the emulated encoder and power stage report at one sampling instant."""
 

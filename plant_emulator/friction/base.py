@@ -8,6 +8,7 @@ Pure math: no bus, no clock, no logging.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 
 import numpy as np
@@ -41,6 +42,22 @@ class FrictionModel(ABC):
     def state(self) -> dict[str, float]:
         """Internal state to log (e.g. {'z': ...}); empty for memoryless models."""
         return {}
+
+    def advance(
+        self, x: float, v: float, f_ext: float, mass: float, dt: float, n: int, f_sum: float
+    ) -> tuple[float, float, float, float]:
+        """``n`` steps of a free body (symplectic Euler: x += dt v_next) with f_ext held over all of them.
+
+        Exactly ``n`` calls of :meth:`step` with the position update in between; ``f_sum`` accumulates
+        each step's friction force. Returns (x, v, F of the last step, f_sum). A model may override it
+        with the same arithmetic in one loop (no call per step); it must stay bit for bit equal."""
+        step = self.step
+        f = math.nan
+        for _ in range(n):
+            v, f = step(v, f_ext, mass, dt)
+            x += dt * v
+            f_sum += f
+        return x, v, f, f_sum
 
 
 class BatchFrictionModel(ABC):

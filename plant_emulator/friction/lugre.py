@@ -88,6 +88,45 @@ class LuGre(FrictionModel):
         self.z, self.zdot = z1, zdot
         return v + dt * (f_ext - F) / mass, F
 
+    def advance(
+        self, x: float, v: float, f_ext: float, mass: float, dt: float, n: int, f_sum: float
+    ) -> tuple[float, float, float, float]:
+        """``n`` of :meth:`step` and the body's position update in one loop: the same arithmetic in the
+        same order (bit for bit; tests/unit/test_friction_advance.py), without a call per step."""
+        if not (dt > 0.0 and mass > 0.0):
+            raise step_input_error(mass, dt)
+        s0, s1c, s2, Fc, dF, vs, d, vd = (
+            self._sigma0,
+            self._sigma1,
+            self._sigma2,
+            self._Fc,
+            self._dF,
+            self._vs,
+            self._d,
+            self._vd,
+        )
+        exp, expm1 = math.exp, math.expm1
+        z, zdot, F = self.z, self.zdot, math.nan
+        for _ in range(n):
+            speed = v if v >= 0.0 else -v
+            r = speed / vs
+            g = Fc + dF * exp(-(r * r if d == 2.0 else r**d))
+            ah = s0 * speed / g * dt
+            zss = g / s0 if v >= 0.0 else -g / s0
+            z1 = z - (zss - z) * expm1(-ah) if ah > 0.0 else z + dt * v
+            zdot = (z1 - z) / dt
+            s1 = s1c
+            if vd > 0.0:
+                q = v / vd
+                s1 *= exp(-q * q)
+            F = s0 * z1 + s1 * zdot + s2 * v
+            z = z1
+            v = v + dt * (f_ext - F) / mass
+            x += dt * v
+            f_sum += F
+        self.z, self.zdot = z, zdot
+        return x, v, F, f_sum
+
     def state(self) -> dict[str, float]:
         return {"z": self.z, "zdot": self.zdot}
 

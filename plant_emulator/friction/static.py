@@ -9,6 +9,7 @@ All except ``none`` hold the body at exactly v = 0 while |f_ext| is below the ma
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -163,6 +164,18 @@ class NoFriction(FrictionModel):
         if not (dt > 0.0 and mass > 0.0):
             raise step_input_error(mass, dt)
         return v + dt * f_ext / mass, 0.0
+
+    def advance(
+        self, x: float, v: float, f_ext: float, mass: float, dt: float, n: int, f_sum: float
+    ) -> tuple[float, float, float, float]:
+        """``n`` of :meth:`step` with the position update, in one loop (bit for bit the same)."""
+        if not (dt > 0.0 and mass > 0.0):
+            raise step_input_error(mass, dt)
+        for _ in range(n):
+            v = v + dt * f_ext / mass
+            x += dt * v
+            f_sum += 0.0
+        return x, v, 0.0 if n else math.nan, f_sum
 
     def steady_state_force(self, v: float) -> float:
         return 0.0

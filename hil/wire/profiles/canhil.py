@@ -58,12 +58,14 @@ class NodeState(IntEnum):
     FAULT = 4
 
 
-@dataclass(frozen=True, slots=True)
+# The typed messages below are plain slotted dataclasses (a frozen __init__ costs several times more);
+# the per-period paths of both sides work on the codec's value tuples and build none of them.
+@dataclass(slots=True)
 class Sync:
     cycle: int
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class TorqueCmd:
     torque: float
     counter: int
@@ -71,14 +73,14 @@ class TorqueCmd:
     fault_reset: bool = False
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class EncoderFb:
     position_cnt: int
     velocity_cnt: int
     sync: int
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class DriveStatus:
     applied_torque: float
     cmd_counter: int
@@ -90,7 +92,7 @@ class DriveStatus:
     rejected_frames: int
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Heartbeat:
     sender: str  # "drive" or "controller"
     state: int
@@ -133,18 +135,19 @@ class _Port:
         self._order = order
         self._n = len(codec.signals)
         self.limits = {f: codec.limits[f] for f in fields}
+        # in the DBC's own order (the rig's DBC): the compiled functions themselves, no call in between
+        self.encode: Callable[..., bytes] = codec.encode if self._identity else self._encode_reordered
+        self.decode: Callable[[bytes | bytearray], tuple] = codec.decode if self._identity else self._decode_reordered
 
-    def encode(self, *values: float | int) -> bytes:
-        if self._identity:
-            return self.codec.encode(*values)
+    def _encode_reordered(self, *values: float | int) -> bytes:
         full: list[float | int] = [0] * self._n
         for pos, value in zip(self._order, values, strict=True):
             full[pos] = value
         return self.codec.encode(*full)
 
-    def decode(self, data: bytes | bytearray) -> tuple:
+    def _decode_reordered(self, data: bytes | bytearray) -> tuple:
         raw = self.codec.decode(data)
-        return raw if self._identity else tuple(raw[i] for i in self._order)
+        return tuple(raw[i] for i in self._order)
 
 
 class CanhilCodec:
@@ -260,14 +263,19 @@ def apply_command(stage: PowerStage, cmd: TorqueCmd, now: float) -> None:
     A latched fault gives zero torque until the controller clears it (Fault_Reset, or Enable = 0).
     Clearing leads to DISABLED, as a CiA 402 fault reset does: torque needs a later enabled command,
     never the clearing frame itself."""
+    apply_torque(stage, cmd.torque, cmd.enable, cmd.fault_reset, now)
+
+
+def apply_torque(stage: PowerStage, torque: float, enable: bool, fault_reset: bool, now: float) -> None:
+    """:func:`apply_command` on the decoded values (the drive's per-period path builds no TorqueCmd)."""
     stage.feed_watchdog(now)
     if stage.state == DriveState.FAULT:
-        if cmd.fault_reset or not cmd.enable:
+        if fault_reset or not enable:
             stage.clear_fault()
         return
-    if cmd.enable:
+    if enable:
         stage.enable()
-        stage.set_torque(cmd.torque, now)
+        stage.set_torque(torque, now)
     else:
         stage.disable()
 
@@ -277,6 +285,7 @@ def _wrap(value: int, lo: int, hi: int) -> int:
     return (value - lo) % span + lo
 
 
+_STATES = dict(DriveState._value2member_map_)  # Drive_State value -> DriveState (an unknown one: FAULT)
 HB_WINDOW = 10  # drive heartbeats looked at for a second source
 HB_ANOMALIES = 3  # counter going back or standing still this often in the window: two drives
 COUNTER_MAX_DELTA = 3  # lockstep: a counter may move on by up to this (two commands lost in between)
@@ -338,6 +347,11 @@ class CanhilDrive(DriveSide):
         self._pos_range = (int(lo), int(hi))
         vlo, vhi = c.fb.limits["Velocity_Cnt"]
         self._vel_range = (int(vlo), int(vhi))
+        # the per-period path: frame ids and the codec's functions, looked up once
+        self._sync_id, self._cmd_id = c.sync.frame_id, c.cmd.frame_id
+        self._fb_id, self._status_id = c.fb.frame_id, c.status.frame_id
+        self._decode_sync, self._decode_cmd = c.sync.decode, c.cmd.decode
+        self._encode_fb, self._encode_status = c.fb.encode, c.status.encode
 
     def can_filters(self) -> Filters:
         return [{"can_id": fid, "can_mask": 0x7FF, "extended": False} for fid in self._ids]
@@ -348,6 +362,29 @@ class CanhilDrive(DriveSide):
 
     def on_frame(self, frame: Frame, plant: PlantPort, now: float) -> Sequence[Frame]:
         c, fid = self.codec, frame.arbitration_id
+        # the two frames of every period, on the codec's value tuples; a frame that does not decode
+        # takes the general path below, which rejects it
+        if fid == self._sync_id:
+            try:
+                (k,) = self._decode_sync(frame.data)
+            except FrameError:
+                pass
+            else:
+                return self._on_sync(k, plant)
+        elif fid == self._cmd_id:
+            try:
+                torque, counter, enable, fault_reset = self._decode_cmd(frame.data)
+            except FrameError:
+                pass
+            else:
+                problem = self._check_counter(counter)
+                if problem:
+                    self._counter_rejected(counter, problem, plant)
+                    return ()
+                self._counter_errors_in_row = 0
+                self.counter = counter
+                apply_torque(plant.stage, torque, bool(enable), bool(fault_reset), plant.time)
+                return ()
         try:
             decoded = c.decode(fid, frame.data)
         except FrameError as exc:
@@ -452,22 +489,27 @@ class CanhilDrive(DriveSide):
         return self._last_answer
 
     def _answer(self, s: DriveSample, k: int, plant: PlantPort) -> Sequence[Frame]:
-        c = self.codec
-        counts = _wrap(s.position_counts, *self._pos_range)  # a real encoder counter wraps
-        vel = min(max(s.velocity_counts, self._vel_range[0]), self._vel_range[1])
-        if (counts, vel) != (s.position_counts, s.velocity_counts):
+        # what encode_fb and encode_status do, on the values (no DriveStatus built per period)
+        pos, vel = s.position_counts, s.velocity_counts
+        lo, hi = self._pos_range
+        counts = pos if lo <= pos <= hi else _wrap(pos, lo, hi)  # a real encoder counter wraps
+        vlo, vhi = self._vel_range
+        if vel < vlo or vel > vhi:
+            vel = vlo if vel < vlo else vhi
+        if counts != pos or vel != s.velocity_counts:
             plant.reported(k, counts, vel)
-        status = DriveStatus(
-            applied_torque=s.applied_torque,
-            cmd_counter=self.counter,
-            state=int(s.state),
-            saturated=s.saturated,
-            fault_watchdog=s.fault == "watchdog",
-            fault_bad_frame=s.bad_frame,
-            sync=k,
-            rejected_frames=s.rejected_frames,
+        low = k & 0xFF
+        status = self._encode_status(
+            s.applied_torque,
+            self.counter,
+            int(s.state),
+            int(s.saturated),
+            int(s.fault == "watchdog"),
+            int(s.bad_frame),
+            low,
+            min(s.rejected_frames, 255),
         )
-        return (Frame(c.fb.frame_id, c.encode_fb(counts, vel, k)), Frame(c.status.frame_id, c.encode_status(status)))
+        return (Frame(self._fb_id, self._encode_fb(counts, vel, low)), Frame(self._status_id, status))
 
     def _on_heartbeat(self, hb: Heartbeat, fid: int, plant: PlantPort) -> None:
         if hb.sender == "drive":
@@ -547,8 +589,9 @@ class CanhilMaster(MasterSide):
         self._drive_seen = False
         self._want: int | None = None  # the open period
         self._complete = True
-        self._fb: EncoderFb | None = None
-        self._st: DriveStatus | None = None
+        # the open period's EncoderFb and DriveStatus as the codec's value tuples (DBC signal order)
+        self._fb: tuple | None = None
+        self._st: tuple | None = None
         # a second source of the drive's frames: a different answer for the same period, or the drive's
         # heartbeat counter going backwards or standing still again and again (two counters interleaved)
         self._answer_data: dict[int, bytes] = {}
@@ -558,6 +601,9 @@ class CanhilMaster(MasterSide):
         # the other controllers' heartbeats too: two SYNC masters on one bus must never run together
         self.other_ctrl_id = c.ctrl_hb.frame_id
         self._ids = (self.fb_id, self.st_id, self.hb_id, self.other_ctrl_id)
+        self._decode_fb, self._decode_status = c.fb.decode, c.status.decode
+        self._encode_sync, self._encode_cmd = c.sync.encode, c.cmd.encode
+        self._sync_id, self._cmd_id = c.sync.frame_id, c.cmd.frame_id
 
     def can_filters(self) -> Filters:
         return [{"can_id": fid, "can_mask": 0x7FF, "extended": False} for fid in self._ids]
@@ -602,33 +648,35 @@ class CanhilMaster(MasterSide):
             else:
                 self._check_heartbeat_sequence(frame)
             return None
-        decoded = self.codec.decode(fid, frame.data)  # FrameError: the loop logs and ignores it
-        if self._want is not None and getattr(decoded, "sync", None) == self._want & 0xFF:
+        is_fb = fid == self.fb_id
+        if not is_fb and fid != self.st_id:
+            self.codec.decode(fid, frame.data)  # FrameIdError for an id that is none of the rig's
+            return None  # a rig frame the drive never sends (SYNC, TorqueCmd): nothing to complete
+        # EncoderFb or DriveStatus, as the codec's value tuples (FrameError: the loop logs and ignores it)
+        values = self._decode_fb(frame.data) if is_fb else self._decode_status(frame.data)
+        sync = values[2] if is_fb else values[6]
+        want = self._want
+        if want is not None and sync == want & 0xFF:
             seen = self._answer_data.get(fid)
             if seen is not None and seen != frame.data:
                 raise DriveFault(
-                    f"two drives answer on bus {self.bus_name!r}: period {self._want} got two "
-                    f"different {type(decoded).__name__} frames (0x{fid:X}); stopped"
+                    f"two drives answer on bus {self.bus_name!r}: period {want} got two "
+                    f"different {'EncoderFb' if is_fb else 'DriveStatus'} frames (0x{fid:X}); stopped"
                 )
             self._answer_data[fid] = frame.data
-        if self._want is None or self._complete:
+        if want is None or self._complete:
             self.stale_frames += 1
             return None
-        want = self._want & 0xFF
-        if isinstance(decoded, EncoderFb):
-            if decoded.sync == want:
-                self._fb = decoded
-            else:
-                self.stale_frames += 1
-        elif isinstance(decoded, DriveStatus):
-            if decoded.sync == want:
-                self._st = decoded
-            else:
-                self.stale_frames += 1
+        if sync != want & 0xFF:
+            self.stale_frames += 1
+        elif is_fb:
+            self._fb = values
+        else:
+            self._st = values
         if self._fb is None or self._st is None:
             return None
         self._complete = True
-        return self._feedback(self._want, self._fb, self._st)
+        return self._feedback(want, self._fb, self._st)
 
     def _check_heartbeat_sequence(self, frame: Frame) -> None:
         try:
@@ -672,20 +720,23 @@ class CanhilMaster(MasterSide):
             )
         self._drive_seen = True
 
-    def _feedback(self, k: int, fb: EncoderFb, st: DriveStatus) -> Feedback:
+    def _feedback(self, k: int, fb: tuple, st: tuple) -> Feedback:
+        """The period's Feedback from EncoderFb (position, velocity, sync) and DriveStatus (torque,
+        counter echo, state, saturated, watchdog, bad frame, sync, rejected) values."""
         cpu = self.cpu
+        torque, echo, state, saturated, watchdog, _, _, rejected = st
         return Feedback(
-            cycle=k,
-            position=fb.position_cnt / cpu,
-            velocity=fb.velocity_cnt / cpu,
-            applied_torque=st.applied_torque,
-            saturated=st.saturated,
-            state=DriveState(st.state) if st.state in DriveState._value2member_map_ else DriveState.FAULT,
+            k,
+            fb[0] / cpu,
+            fb[1] / cpu,
+            torque,
+            bool(saturated),
+            _STATES.get(state, DriveState.FAULT),
             # a latched fault other than the watchdog (e.g. command counter errors) says only FAULT
-            faults=("watchdog",) if st.fault_watchdog else ("latched",) if st.state == DriveState.FAULT else (),
-            rejected_frames=st.rejected_frames,
+            ("watchdog",) if watchdog else ("latched",) if state == DriveState.FAULT else (),
+            rejected,
             # the counter is the cycle modulo 256: the latest cycle up to k with that low byte
-            command_echo=k - ((k - st.cmd_counter) % self.codec.counter_modulus),
+            k - ((k - echo) % 256),
         )
 
     def open_period(self, cycle: int) -> Sequence[Frame]:
@@ -693,10 +744,11 @@ class CanhilMaster(MasterSide):
         if cycle != self._want:
             self._answer_data.clear()
         self._want, self._complete, self._fb, self._st = cycle, False, None, None
-        return (Frame(self.codec.sync.frame_id, self.codec.encode_sync(cycle)),)
+        return (Frame(self._sync_id, self._encode_sync(cycle % 4294967296)),)  # what encode_sync does
 
     def command(self, cycle: int, torque: float) -> Sequence[Frame]:
-        return (Frame(self.codec.cmd.frame_id, self.codec.encode_cmd(torque, cycle, enable=True)),)
+        # what encode_cmd(torque, cycle, enable=True) does
+        return (Frame(self._cmd_id, self._encode_cmd(torque, cycle % 256, 1, 0)),)
 
     def stop(self, cycle: int) -> Sequence[Frame]:
         """Enable = 0 (zero torque), then Done three times (a heartbeat can be lost on a busy bus; Done

@@ -1,0 +1,47 @@
+"""Trace.writer: the loop's positional row writes store exactly what put() of the same dict stores."""
+
+from __future__ import annotations
+
+import pickle
+
+import numpy as np
+
+from hil.log.trace import Trace
+
+COLUMNS = ("t", "x", "v", "flag")
+
+
+def test_writer_stores_what_put_stores() -> None:
+    a, b = Trace(COLUMNS, capacity=4), Trace(COLUMNS, capacity=4)
+    write = b.writer(("v", "t"))
+    for row in range(10):  # past the capacity: both grow
+        a.put(row, {"v": row * 0.5, "t": float(row)})
+        write(row, row * 0.5, float(row))
+    b.writer(("flag",))(3, True)
+    a.put(3, {"flag": True})
+    assert a.length == b.length == 10
+    for c in COLUMNS:
+        np.testing.assert_array_equal(a.column(c), b.column(c))
+    assert np.isnan(b.column("x")).all()  # never written
+
+
+def test_writer_refuses_rows_outside_the_limit_like_put() -> None:
+    tr = Trace(COLUMNS, capacity=2, limit=5)
+    write = tr.writer(("x",))
+    write(4, 1.0)
+    write(5, 2.0)
+    write(0xFFFFFFFF, 3.0)  # a cycle number from the bus: no allocation of 4e9 rows
+    assert tr.beyond == 2
+    assert tr.length == 5
+    assert tr.get(4, "x") == 1.0
+
+
+def test_trace_pickles_and_its_writers_follow_growth() -> None:
+    tr = Trace(COLUMNS, capacity=1)
+    write = tr.writer(("t",))
+    write(0, 1.0)
+    write(100, 2.0)  # grows: the writer must store into the new array
+    assert tr.get(100, "t") == 2.0
+    back = pickle.loads(pickle.dumps(tr))
+    back.writer(("t",))(101, 3.0)
+    assert back.get(0, "t") == 1.0 and back.get(101, "t") == 3.0
