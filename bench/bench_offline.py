@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import statistics
 import time
 from collections.abc import Callable
@@ -231,16 +232,19 @@ def compare(label: str, scn: Scenario, repeat: int) -> dict[str, float]:
     x_rig = rig.plant.trace.column("x")
     n_diff = sum(1 for a, b in zip(xs, x_rig, strict=True) if a != b)
     worst = max(abs(a - b) for a, b in zip(xs, x_rig, strict=True))
-    t_bare, t_rig = [], []
+    one_period = replace(scn, duration=1.0 / scn.rate_hz)
+    t_bare, t_rig, t_setup = [], [], []
     for _ in range(repeat):  # interleaved: a load spike hits both
         t_bare.append(cpu_seconds(lambda: bare(**kwargs)))
         t_rig.append(cpu_seconds(lambda: run_offline(scn)))
+        t_setup.append(cpu_seconds(lambda: run_offline(one_period)))
     ratios = [r / b for r, b in zip(t_rig, t_bare, strict=True)]
     return dict(
         cycles=scn.cycles,
         substeps=scn.cycles * scn.substeps,
         bare=min(t_bare),
         rig=min(t_rig),
+        setup=min(t_setup),
         ratio=statistics.median(ratios),
         ratio_min=min(ratios),
         ratio_max=max(ratios),
@@ -254,10 +258,15 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--repeat", type=int, default=5, help="interleaved repetitions of each (default 5)")
     ap.add_argument("--duration", type=float, help="simulated seconds of every case (default: hunting 100, windup 80)")
     args = ap.parse_args(argv)
-    print(f"offline vs the bare loop of the same physics and PID, CPU time, best of {args.repeat} (interleaved)")
+    load = os.getloadavg()
+    print(
+        f"offline vs the bare loop of the same physics and PID, CPU time, best of {args.repeat} (interleaved); "
+        f"load {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} CPUs"
+    )
+    print("  rig = run_offline as `hil run --mode offline` calls it; setup = its run of one period (DBC, traces)")
     print(
         f"  {'case':<13}{'cycles':>8}{'bare [s]':>10}{'rig [s]':>10}{'rig/bare':>10}{'(min..max)':>14}"
-        f"{'rig cycles/s':>14}{'substeps/s':>12}  trajectory"
+        f"{'setup [s]':>11}{'rig cycles/s':>14}{'substeps/s':>12}  trajectory"
     )
     for label, file, variant, duration in CASES:
         (scn,) = load_scenarios(SCENARIOS / file, [variant])
@@ -267,7 +276,7 @@ def main(argv: list[str] | None = None) -> None:
         spread = f"({r['ratio_min']:.2f}..{r['ratio_max']:.2f})"
         print(
             f"  {label:<13}{r['cycles']:>8.0f}{r['bare']:>10.3f}{r['rig']:>10.3f}{r['ratio']:>10.2f}"
-            f"{spread:>14}{r['cycles'] / r['rig']:>14.0f}"
+            f"{spread:>14}{r['setup']:>11.3f}{r['cycles'] / r['rig']:>14.0f}"
             f"{r['substeps'] / r['rig']:>12.0f}  {same}"
         )
 

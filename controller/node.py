@@ -53,6 +53,7 @@ class ControllerNode:
         self.clamped = 0
         # the cycle's row by position (the loop's path: no dict per cycle)
         self._write_row = self.trace.writer(CONTROLLER_COLUMNS + tuple(f"law_{n}" for n in self.signal_names))
+        self._nans = (math.nan,) * len(self.signal_names)  # the value of a signal a law did not report
 
     def measurement(self, cycle: int, fb: Feedback) -> Measurement:
         applied = math.nan if fb.applied_torque is None else fb.applied_torque
@@ -97,6 +98,6 @@ class ControllerNode:
             float("watchdog" in fb.faults),
             nan if fb.rejected_frames is None else float(fb.rejected_frames),
             float(self.clamped),
-            *[signals.get(name, nan) for name in self.signal_names],
+            *map(signals.get, self.signal_names, self._nans),
         )
         return u

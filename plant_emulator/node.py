@@ -149,7 +149,7 @@ class PlantNode:
                 self._started = (self.period, torque, saturated)
                 self._friction_sum = 0.0
                 self._heat = 0.0
-            m = min(n, steps - within)
+            m = steps - within if n > steps - within else n
             if inputs.needs_power:  # the heat of each substep: one step at a time
                 for _ in range(m):
                     ax.step(torque, h)
@@ -233,10 +233,7 @@ class LockstepPlant:
     def __init__(self, node: PlantNode) -> None:
         self.node = node
         self.started = False
-
-    @property
-    def stage(self) -> EmulatedDrive:
-        return self.node.drive
+        self.stage: EmulatedDrive = node.drive  # the node's drive for good (an attribute: read every period)
 
     @property
     def time(self) -> float:
@@ -252,10 +249,11 @@ class LockstepPlant:
     def open_period(self, cycle: int) -> None:
         self.started = True
         node = self.node
+        drive, steps = node.drive, node.substeps
         while node.period < cycle:
-            if node.drive.check_watchdog(node.period * node.dt):
+            if drive.check_watchdog(node.period * node.dt):
                 node.event("watchdog: commands stopped, torque -> 0", "ERROR")
-            node.advance_period()
+            node.advance_substeps(steps - node.substep % steps)  # advance_period
 
     def sample(self, cycle: int) -> DriveSample:
         return self.node.sample(cycle)

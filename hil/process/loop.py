@@ -234,6 +234,8 @@ class MasterLoop:
         self.heard = 0.0  # liveness time of the last frame from the drive
         self._sent_at: dict[int, int] = {}  # cycle -> command send time (ns)
         self._last_echo: int | None = None
+        # a profile without liveness checks of its own: no call per frame for them
+        self._checks = type(master).check is not MasterSide.check
 
     def run(self) -> None:
         self.start()
@@ -317,14 +319,18 @@ class MasterLoop:
         RETRY_S: open period k again (the drive answers a repeated opening again without moving time);
         after liveness_timeout in all: None."""
         clock = self.clock
-        end = clock.now() + self.liveness_timeout
+        now = clock.now()
+        end = now + self.liveness_timeout
         while True:
-            got = self.collect(k, min(RETRY_S, max(0.0, end - clock.now())))
-            if got is not None or clock.now() >= end:
+            left = end - now
+            got = self.collect(k, RETRY_S if left > RETRY_S else left if left > 0.0 else 0.0)
+            now = clock.now()
+            if got is not None or now >= end:
                 return got
             self.retries += 1
             self.event(f"no answer to period {k} within {RETRY_S:g} s: opened again", "WARN", k)
             self.link.send(self.master.open_period(k))
+            now = clock.now()
 
     def collect(self, k: int, timeout: float) -> tuple[Feedback, int] | None:
         """The feedback of period ``k`` and when it arrived (ns); None when the time is up."""
@@ -342,7 +348,8 @@ class MasterLoop:
                 continue
             now = clock.now()
             fb = self._deliver(frame, k, now)
-            m.check(now)
+            if self._checks:
+                m.check(now)
             if fb is not None and fb.cycle == k:
                 return fb, time.monotonic_ns()
 

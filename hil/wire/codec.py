@@ -205,7 +205,8 @@ def _compile(msg: Any, limits: Mapping[str, tuple[float, float]]) -> tuple[Calla
             dec.append(f"    r{i} = FUP{i}(FPK{i}((raw >> {start}) & {mask}))[0]")
         else:
             if identity:
-                enc.append(f"    r{i} = round(v{i})")
+                # round() of an int is the int itself, at ten times the cost of asking whether it is one
+                enc.append(f"    r{i} = v{i} if v{i}.__class__ is int else round(v{i})")
             elif sig.offset == 0 and float(sig.scale).is_integer():
                 # cantools' LinearIntegerConversion keeps exact integer division when possible
                 enc.append(f"    r{i} = _lin_int(v{i}, {int(sig.scale)!r}, 0)")
@@ -225,7 +226,7 @@ def _compile(msg: Any, limits: Mapping[str, tuple[float, float]]) -> tuple[Calla
     dec.append(f"    return ({', '.join(outs)}{',' if len(outs) == 1 else ''})")
     src = "\n".join(enc) + "\n\n" + "\n".join(dec) + "\n"
     namespace: dict[str, Any] = {
-        "__builtins__": {"round": round, "len": len},
+        "__builtins__": {"round": round, "len": len, "int": int},
         "_from_bytes": int.from_bytes,
         "_range": _raise_range,
         "_lin_int": _linear_int_raw,
@@ -277,3 +278,24 @@ class DbcCodec:
         if codec is None:
             raise FrameIdError(f"frame id 0x{frame_id:X} is not in {self.path.name}")
         return codec, codec.decode(data)
+
+
+_LOADED: dict[tuple[str, int, int], DbcCodec] = {}
+
+
+def dbc_codec(path: str | Path) -> DbcCodec:
+    """The DbcCodec of this file, parsed and compiled once per process while the file is unchanged
+    (same size and modification time): a profile's two sides, and every run or variant after the
+    first, share it. A DbcCodec is never changed after it is built, so sharing it is safe."""
+    path = Path(path)
+    try:
+        st = path.stat()
+    except OSError:
+        return DbcCodec(path)  # the clear error of load_dbc
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    codec = _LOADED.get(key)
+    if codec is None:
+        if len(_LOADED) >= 32:  # a long-lived process editing its DBCs: do not keep every version
+            _LOADED.clear()
+        codec = _LOADED[key] = DbcCodec(path)
+    return codec

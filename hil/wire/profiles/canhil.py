@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
 
-from hil.wire.codec import DbcCodec, FrameError, FrameIdError, MessageCodec
+from hil.wire.codec import FrameError, FrameIdError, MessageCodec, dbc_codec
 from hil.wire.frames import DriveState, Mode
 from hil.wire.profile import (
     BusBusy,
@@ -154,7 +154,7 @@ class CanhilCodec:
     """Typed access to the canhil frames of one node. Raises FrameError (naming message, signal and value)."""
 
     def __init__(self, dbc_path: str | Path | None = None, node: int | None = None) -> None:
-        self.dbc = DbcCodec(dbc_path or DBC)
+        self.dbc = dbc_codec(dbc_path or DBC)
         self.node = DEFAULT_NODE if node is None else node
         if not 1 <= self.node <= 127:
             raise FrameError(f"--node: the canhil node id must be 1..127, got {self.node}")
@@ -507,7 +507,7 @@ class CanhilDrive(DriveSide):
             int(s.fault == "watchdog"),
             int(s.bad_frame),
             low,
-            min(s.rejected_frames, 255),
+            s.rejected_frames if s.rejected_frames < 255 else 255,
         )
         return (Frame(self._fb_id, self._encode_fb(counts, vel, low)), Frame(self._status_id, status))
 
