@@ -253,14 +253,19 @@ def compare(label: str, scn: Scenario, repeat: int) -> dict[str, float]:
     )
 
 
-def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(prog="python -m bench offline")
-    ap.add_argument("--repeat", type=int, default=5, help="interleaved repetitions of each (default 5)")
-    ap.add_argument("--duration", type=float, help="simulated seconds of every case (default: hunting 100, windup 80)")
-    args = ap.parse_args(argv)
+def figures(repeat: int = 5, duration: float | None = None) -> dict[str, dict[str, float]]:
+    """Every case's figures (CPU seconds, ratio, trajectory check), for ``python -m bench rig`` to fold in."""
+    out = {}
+    for label, file, variant, default in CASES:
+        (scn,) = load_scenarios(SCENARIOS / file, [variant])
+        out[label] = compare(label, replace(scn, duration=duration or default), repeat)
+    return out
+
+
+def report(results: dict[str, dict[str, float]], repeat: int) -> None:
     load = os.getloadavg()
     print(
-        f"offline vs the bare loop of the same physics and PID, CPU time, best of {args.repeat} (interleaved); "
+        f"offline vs the bare loop of the same physics and PID, CPU time, best of {repeat} (interleaved); "
         f"load {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} CPUs"
     )
     print("  rig = run_offline as `hil run --mode offline` calls it; setup = its run of one period (DBC, traces)")
@@ -268,10 +273,7 @@ def main(argv: list[str] | None = None) -> None:
         f"  {'case':<13}{'cycles':>8}{'bare [s]':>10}{'rig [s]':>10}{'rig/bare':>10}{'(min..max)':>14}"
         f"{'setup [s]':>11}{'rig cycles/s':>14}{'substeps/s':>12}  trajectory"
     )
-    for label, file, variant, duration in CASES:
-        (scn,) = load_scenarios(SCENARIOS / file, [variant])
-        scn = replace(scn, duration=args.duration or duration)
-        r = compare(label, scn, args.repeat)
+    for label, r in results.items():
         same = "bit for bit" if r["n_diff"] == 0 else f"{r['n_diff']:.0f} periods differ, max |dx| {r['worst']:.3g}"
         spread = f"({r['ratio_min']:.2f}..{r['ratio_max']:.2f})"
         print(
@@ -279,6 +281,14 @@ def main(argv: list[str] | None = None) -> None:
             f"{spread:>14}{r['setup']:>11.3f}{r['cycles'] / r['rig']:>14.0f}"
             f"{r['substeps'] / r['rig']:>12.0f}  {same}"
         )
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(prog="python -m bench offline")
+    ap.add_argument("--repeat", type=int, default=5, help="interleaved repetitions of each (default 5)")
+    ap.add_argument("--duration", type=float, help="simulated seconds of every case (default: hunting 100, windup 80)")
+    args = ap.parse_args(argv)
+    report(figures(args.repeat, args.duration), args.repeat)
 
 
 if __name__ == "__main__":

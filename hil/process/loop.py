@@ -284,7 +284,9 @@ class MasterLoop:
                     break
             t_open = time.monotonic_ns()
             self.link.send(m.open_period(k))
-            self.link.send(m.cyclic(clock.now()))
+            due = m.cyclic(clock.now())  # a heartbeat every 100 ms; nothing to send in most periods
+            if due:
+                self.link.send(due)
             budget = clock.budget(k)
             if budget is None:  # lockstep: the opening frame or its answer may be lost: open the period again
                 got = self._collect_retrying(k)

@@ -192,7 +192,10 @@ def _compile(msg: Any, limits: Mapping[str, tuple[float, float]]) -> tuple[Calla
         lo, hi = limits[sig.name]
         consts[f"LO{i}"], consts[f"HI{i}"], consts[f"SIG{i}"] = lo, hi, str(sig.name)
         mask = (1 << length) - 1
-        enc.append(f"    if not (LO{i} <= v{i} <= HI{i}): _range(MSG, SIG{i}, v{i}, LO{i}, HI{i})")
+        # the limits inline as literals where they are finite (a constant, not a name looked up per frame)
+        lo_src = _float_literal(lo, "") if math.isfinite(lo) else f"LO{i}"
+        hi_src = _float_literal(hi, "") if math.isfinite(hi) else f"HI{i}"
+        enc.append(f"    if not ({lo_src} <= v{i} <= {hi_src}): _range(MSG, SIG{i}, v{i}, LO{i}, HI{i})")
         identity = sig.scale == 1 and sig.offset == 0
         if sig.is_float:
             fmt = "<f" if length == 32 else "<d"
@@ -210,6 +213,8 @@ def _compile(msg: Any, limits: Mapping[str, tuple[float, float]]) -> tuple[Calla
             elif sig.offset == 0 and float(sig.scale).is_integer():
                 # cantools' LinearIntegerConversion keeps exact integer division when possible
                 enc.append(f"    r{i} = _lin_int(v{i}, {int(sig.scale)!r}, 0)")
+            elif sig.offset == 0:  # x - 0 is x for every float, -0.0 and NaN included: no subtraction
+                enc.append(f"    r{i} = round(v{i} / {scale})")
             else:
                 enc.append(f"    r{i} = round((v{i} - {offset}) / {scale})")
             dec.append(f"    r{i} = (raw >> {start}) & {mask}")
@@ -220,7 +225,9 @@ def _compile(msg: Any, limits: Mapping[str, tuple[float, float]]) -> tuple[Calla
             dec.append(f"    p{i} = r{i}")
         else:
             dec.append(f"    p{i} = r{i} * {scale} + {offset}")
-        dec.append(f"    if not (LO{i} <= p{i} <= HI{i}): _range(MSG, SIG{i}, p{i}, LO{i}, HI{i})")
+        if sig.is_float or not _raw_within(sig, lo, hi):
+            # (an integer field whose every raw value is within the DBC range cannot fail the check)
+            dec.append(f"    if not ({lo_src} <= p{i} <= {hi_src}): _range(MSG, SIG{i}, p{i}, LO{i}, HI{i})")
         outs.append(f"p{i}")
     enc.append(f"    return ({' | '.join(parts) or '0'}).to_bytes({n}, 'little')")
     dec.append(f"    return ({', '.join(outs)}{',' if len(outs) == 1 else ''})")
@@ -235,6 +242,16 @@ def _compile(msg: Any, limits: Mapping[str, tuple[float, float]]) -> tuple[Calla
     }
     exec(compile(src, "<canhil codec>", "exec"), namespace)
     return namespace["encode"], namespace["decode"]
+
+
+def _raw_within(sig: Any, lo: float, hi: float) -> bool:
+    """Every raw value of this integer signal decodes to a physical value within [lo, hi]."""
+    if sig.is_signed:
+        raw_lo, raw_hi = -(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1
+    else:
+        raw_lo, raw_hi = 0, (1 << sig.length) - 1
+    a, b = raw_lo * sig.scale + sig.offset, raw_hi * sig.scale + sig.offset
+    return lo <= min(a, b) and max(a, b) <= hi
 
 
 def _raise_range(msg: str, sig: str, value: Any, lo: float, hi: float) -> None:

@@ -26,6 +26,7 @@ from pathlib import Path
 from hil.wire.codec import FrameError, FrameIdError, MessageCodec, dbc_codec
 from hil.wire.frames import DriveState, Mode
 from hil.wire.profile import (
+    NO_EXTRA,
     BusBusy,
     Clocking,
     DriveFault,
@@ -737,6 +738,7 @@ class CanhilMaster(MasterSide):
             rejected,
             # the counter is the cycle modulo 256: the latest cycle up to k with that low byte
             k - ((k - echo) % 256),
+            NO_EXTRA,
         )
 
     def open_period(self, cycle: int) -> Sequence[Frame]:

@@ -1,0 +1,49 @@
+"""The codec's shortcuts change nothing a frame can show: the DBC is parsed once per unchanged file, and
+a decode range check is left out only where an integer field cannot hold a value outside its range."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from hil.wire.codec import SignalRangeError, dbc_codec
+
+RIG_DBC = Path(__file__).resolve().parents[2] / "dbc" / "canhil.dbc"
+
+
+def test_one_codec_per_unchanged_file_and_a_new_one_when_it_changes(tmp_path: Path) -> None:
+    dbc = tmp_path / "rig.dbc"
+    dbc.write_text(RIG_DBC.read_text())
+    first = dbc_codec(dbc)
+    assert dbc_codec(dbc) is first
+    # the drive state field narrowed to [0|5]: a changed file is parsed again, and its range holds
+    dbc.write_text(dbc.read_text().replace("Drive_State : 40|3@1+ (1,0) [0|7]", "Drive_State : 40|3@1+ (1,0) [0|5]"))
+    st = dbc.stat()
+    os.utime(dbc, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000_000))
+    second = dbc_codec(dbc)
+    assert second is not first
+    status = second.message("DriveStatus")
+    ok = status.encode(0.5, 1, 5, 0, 0, 0, 3, 0)
+    assert status.decode(ok)[2] == 5
+    six = bytearray(ok)
+    six[5] = (six[5] & ~0x07) | 6  # Drive_State = 6: fits the 3 bits, not the DBC's [0|5]
+    with pytest.raises(SignalRangeError, match="Drive_State"):
+        status.decode(bytes(six))
+    assert first.message("DriveStatus").decode(bytes(six))[2] == 6  # the old file's [0|7] took it
+
+
+def test_a_scaled_field_wider_than_its_range_is_still_checked() -> None:
+    status = dbc_codec(RIG_DBC).message("DriveStatus")
+    frame = bytearray(status.encode(0.0, 0, 0, 0, 0, 0, 0, 0))
+    frame[0:4] = (2_100_000_000).to_bytes(4, "little", signed=True)  # 2100 N: the 32 bits hold it, [-2000|2000] not
+    with pytest.raises(SignalRangeError, match="Applied_Torque"):
+        status.decode(bytes(frame))
+
+
+def test_integers_and_floats_encode_as_before() -> None:
+    fb = dbc_codec(RIG_DBC).message("EncoderFb")
+    assert fb.encode(5, -3, 7) == fb.encode(5.0, -3.0, 7.0) == fb.encode(4.6, -3.4, 7.2)
+    assert fb.encode(True, 0, 0) == fb.encode(1, 0, 0)  # a bool is no int here: round() as before
+    assert fb.decode(fb.encode(2.5, 0, 0))[0] == 2  # round half to even, as round() does
