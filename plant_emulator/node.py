@@ -143,7 +143,7 @@ class PlantNode:
                     float(d.fault == "watchdog"),
                     float(d.rejected_frames),
                     last_cmd if last_cmd is not None else math.nan,
-                    *[fs[name] for name in self.friction_state_names],
+                    *map(fs.__getitem__, self.friction_state_names),
                     *inputs.row_values(ax.t),
                 )
                 self._started = (self.period, torque, saturated)
@@ -161,7 +161,8 @@ class PlantNode:
             n -= m
             if within + m == steps:
                 self._write_friction(self.period, self._friction_sum / steps)
-                inputs.end_period(ax.t, self._heat, self.dt)
+                if inputs.drifts:  # what end_period does first (no call per period without drift)
+                    inputs.end_period(ax.t, self._heat, self.dt)
                 self.period += 1
                 if self.on_period_done is not None:
                     self.on_period_done(self.period - 1)
@@ -174,7 +175,10 @@ class PlantNode:
     def sample(self, cycle: int) -> DriveSample:
         """What the encoder and the power stage report for period ``cycle``; records the encoder."""
         ax, d = self.axis, self.drive
-        x_sensed, v_sensed, noise = self.inputs.measure(cycle, ax.x, ax.v)
+        if self.inputs.noise is None:  # what measure() returns without noise, without the call
+            x_sensed, v_sensed, noise = ax.x, ax.v, 0.0
+        else:
+            x_sensed, v_sensed, noise = self.inputs.measure(cycle, ax.x, ax.v)
         counts, vel = d.encoder(x_sensed, v_sensed, ax.t)
         cpu = self._cpu
         self._write_sample(cycle, counts / cpu, vel / cpu, noise)  # as record_encoder, and the noise
