@@ -1,9 +1,10 @@
 """``python -m bench`` (or ``./dev bench``): every benchmark of the project, figures only.
 
-python -m bench            rig (side by side with the echo pair: realtime 1 kHz 60 s, lockstep), bus, friction models
-python -m bench rig|bus|friction|sweep [ARGS]   one of them
-python -m bench recording [--reps N]      lockstep with the recording on/off, recording size (idem)
-python -m bench knobs --seconds 15 --rounds 3  realtime knobs one at a time, pair and rig (not in the default set)
+python -m bench            rig (side by side with the echo pair: realtime 1 kHz 60 s, lockstep), offline, bus, friction models
+python -m bench rig|offline|bus|friction|sweep [ARGS]   one of them
+python -m bench offline [--repeat N]      offline runs against the bare loop of the same physics and PID
+python -m bench recording [--reps N]      lockstep with the recording on/off, recording size (not in the default set)
+python -m bench knobs --seconds 15 --rounds 3  realtime knobs one at a time, pair and rig (idem)
 python -m bench soak --minutes N          long realtime run: memory, losses, overruns (not in the default set)
 python -m bench fuzz --frames N           random frames into the drive: crashes, counts, memory (idem)
 python -m bench supervision --trials 20   kill -9 / repeated Ctrl-C trials (idem)
@@ -16,6 +17,7 @@ import sys
 
 SUITES = {
     "rig": "bench.bench_rig",
+    "offline": "bench.bench_offline",
     "bus": "bench.bench_bus",
     "friction": "bench.bench_friction",
     "sweep": "bench.bench_sweep",

@@ -183,9 +183,10 @@ class MemoryLink:
         self.inbox: deque[Frame] = deque()
 
     def send(self, frames: Sequence[Frame]) -> None:
+        drive = self.drive
         for f in frames:
-            if self.drive.accepts(f):
-                self.inbox.extend(self.drive.on_frame(f, self.plant, self.clock.now()))
+            if drive.accepts(f):
+                self.inbox.extend(drive.on_frame(f, self.plant, self.clock.t))
 
     def recv(self, timeout: float) -> Frame | None:
         if not self.inbox:
@@ -233,6 +234,8 @@ class MasterLoop:
         self.heard = 0.0  # liveness time of the last frame from the drive
         self._sent_at: dict[int, int] = {}  # cycle -> command send time (ns)
         self._last_echo: int | None = None
+        # a profile without liveness checks of its own: no call per frame for them
+        self._checks = type(master).check is not MasterSide.check
 
     def run(self) -> None:
         self.start()
@@ -281,7 +284,9 @@ class MasterLoop:
                     break
             t_open = time.monotonic_ns()
             self.link.send(m.open_period(k))
-            self.link.send(m.cyclic(clock.now()))
+            due = m.cyclic(clock.now())  # a heartbeat every 100 ms; nothing to send in most periods
+            if due:
+                self.link.send(due)
             budget = clock.budget(k)
             if budget is None:  # lockstep: the opening frame or its answer may be lost: open the period again
                 got = self._collect_retrying(k)
@@ -316,14 +321,18 @@ class MasterLoop:
         RETRY_S: open period k again (the drive answers a repeated opening again without moving time);
         after liveness_timeout in all: None."""
         clock = self.clock
-        end = clock.now() + self.liveness_timeout
+        now = clock.now()
+        end = now + self.liveness_timeout
         while True:
-            got = self.collect(k, min(RETRY_S, max(0.0, end - clock.now())))
-            if got is not None or clock.now() >= end:
+            left = end - now
+            got = self.collect(k, RETRY_S if left > RETRY_S else left if left > 0.0 else 0.0)
+            now = clock.now()
+            if got is not None or now >= end:
                 return got
             self.retries += 1
             self.event(f"no answer to period {k} within {RETRY_S:g} s: opened again", "WARN", k)
             self.link.send(self.master.open_period(k))
+            now = clock.now()
 
     def collect(self, k: int, timeout: float) -> tuple[Feedback, int] | None:
         """The feedback of period ``k`` and when it arrived (ns); None when the time is up."""
@@ -339,13 +348,15 @@ class MasterLoop:
             if not m.accepts(frame):
                 _ignored(self.link, frame)
                 continue
-            fb = self._deliver(frame, k)
-            m.check(clock.now())
+            now = clock.now()
+            fb = self._deliver(frame, k, now)
+            if self._checks:
+                m.check(now)
             if fb is not None and fb.cycle == k:
                 return fb, time.monotonic_ns()
 
-    def _deliver(self, frame: Frame, cycle: int) -> Feedback | None:
-        self.heard = self.clock.now()  # alive, even if its answers come late
+    def _deliver(self, frame: Frame, cycle: int, now: float | None = None) -> Feedback | None:
+        self.heard = self.clock.now() if now is None else now  # alive, even if its answers come late
         try:
             return self.master.on_frame(frame, self.heard)
         except ValueError as exc:  # a frame that does not decode: logged, never used
@@ -359,16 +370,23 @@ class MasterLoop:
             self.event(self.drive_faults[-1], "ERROR", k)
         u = self.compute(k, fb)
         self.link.send(self.master.command(k, u))
-        self._sent_at[k] = time.monotonic_ns()
-        self._sent_at.pop(k - 1024, None)  # an echo that old is never waited for
-        cmd_lat = math.nan
-        echo = fb.command_echo
-        if echo is not None and echo != self._last_echo and echo in self._sent_at:
-            cmd_lat = (t_rx - self._sent_at[echo]) / 1e3
-            self._last_echo = echo
-        self._timing(
-            k, {"wake_late_us": late_ns / 1e3, "rtt_us": (t_rx - t_open) / 1e3, "cmd_to_fb_us": cmd_lat, "overrun": 0.0}
-        )
+        if self.timing is not None:  # offline has no timing: no bookkeeping for it either
+            self._sent_at[k] = time.monotonic_ns()
+            self._sent_at.pop(k - 1024, None)  # an echo that old is never waited for
+            cmd_lat = math.nan
+            echo = fb.command_echo
+            if echo is not None and echo != self._last_echo and echo in self._sent_at:
+                cmd_lat = (t_rx - self._sent_at[echo]) / 1e3
+                self._last_echo = echo
+            self.timing.put(
+                k,
+                {
+                    "wake_late_us": late_ns / 1e3,
+                    "rtt_us": (t_rx - t_open) / 1e3,
+                    "cmd_to_fb_us": cmd_lat,
+                    "overrun": 0.0,
+                },
+            )
         self.cycles_done = k + 1
         if self.on_cycle is not None:
             self.on_cycle(k)
