@@ -38,6 +38,17 @@ A member opened with ``drop_when_full=True`` (a bus monitor, a logger) asks neve
 senders drop its frames at once when its queue is full, exactly like a SocketCAN socket, so a slow
 monitor cannot stall a control loop. It says so in its socket file name (``*.drop.sock``).
 
+One order (``hil.bus.arbiter``): a sender holds the channel's wire lock (``flock`` on
+``<channel>/wire``) while it stamps a frame with the bus clock and hands it to every receiver, so all
+sockets get frames in one order with non-decreasing timestamps, like the one wire of a real bus (a
+frame held for a full receiver still reaches that receiver late; waits asked for with
+``peer_timeout`` happen after the lock is released, so nobody else waits). The same lock hold writes
+the frame into the wire record, the channel's last ``arbiter.SLOTS`` frames in shared memory. A member
+opened with ``tap=True`` (a bus logger) is listen-only and reads that record instead of a socket: every
+frame of every sender, in bus order, in batches, with no socket queue to overflow and nobody ever
+waiting for it; if it falls more than ``SLOTS`` frames behind, the overwritten frames are counted in
+``stats.rx_lost`` (never silent). Its socket file (``*.tap``) only marks it present.
+
 Member discovery: the member list is re-read when the directory's mtime changes (one ``stat`` per send)
 and on ENOENT/ECONNREFUSED. Because mtime has coarse (tick) granularity, a listing taken within 50 ms
 of the directory's mtime (2 s where mtimes are whole seconds) is treated as unsure and repeated on the
@@ -68,6 +79,8 @@ from typing import Any
 import can
 from can.bus import CanProtocol
 
+from hil.bus.arbiter import Wire, WireError, open_wire
+
 log = logging.getLogger(__name__)
 
 CAN_EFF_FLAG = 0x80000000
@@ -97,6 +110,8 @@ _SUN_PATH_MAX = 107  # sizeof(sun_path) - 1 for the NUL
 _CHANNEL_RE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,31}")
 _SOCK_SUFFIX = ".sock"
 _DROP_SUFFIX = ".drop.sock"  # member asks senders never to wait for it
+_TAP_SUFFIX = ".tap"  # a listen-only tap: present on the channel, but nobody sends to its socket
+TAP_POLL_S = 0.002  # how often an idle tap looks at the wire record (it only logs: latency is free)
 ENV_DIR = "CANHIL_UNIXCAN_DIR"
 # Bit timing means nothing on a loopback bus; accept and ignore it so specs written for real hardware
 # (pcan:...,bitrate=500000 -> unixcan:...,bitrate=500000) still open.
@@ -119,7 +134,7 @@ IGNORED_OPTIONS = frozenset(
 # keyword arguments like every python-can interface, because python-can tools pass extras such as
 # single_handle).
 OPTIONS = frozenset(
-    {"receive_own_messages", "fd", "ignore_rx_error_frames", "peer_timeout", "drop_when_full", "socket_dir"}
+    {"receive_own_messages", "fd", "ignore_rx_error_frames", "peer_timeout", "drop_when_full", "socket_dir", "tap"}
 )
 
 
@@ -217,9 +232,11 @@ class UnixCanBus(can.BusABC):
         peer_timeout: float = 0.0,
         drop_when_full: bool = False,
         socket_dir: str | None = None,
+        tap: bool = False,
         **kwargs: Any,
     ) -> None:
         self.channel = validate_channel(channel)
+        self._tap = bool(tap)
         if isinstance(peer_timeout, bool) or not isinstance(peer_timeout, int | float) or peer_timeout < 0:
             raise ValueError(f"unixcan peer_timeout must be a number >= 0 (seconds), got {peer_timeout!r}")
         self.channel_info = f"unixcan channel '{self.channel}'"
@@ -237,7 +254,7 @@ class UnixCanBus(can.BusABC):
         self.directory = os.path.join(root, self.channel)
         self._id = secrets.randbits(32)
         self._pid = os.getpid()
-        suffix = _DROP_SUFFIX if drop_when_full else _SOCK_SUFFIX
+        suffix = _TAP_SUFFIX if self._tap else _DROP_SUFFIX if drop_when_full else _SOCK_SUFFIX
         self.path = os.path.join(self.directory, f"{os.getpid()}-{self._id:08x}{suffix}")
         if len(os.fsencode(self.path)) > _SUN_PATH_MAX:
             raise UnixCanError(
@@ -248,11 +265,14 @@ class UnixCanBus(can.BusABC):
         self._rx = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
         self._tx = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)  # unbound; blocking + SO_SNDTIMEO
         try:
-            self._bind()
+            self._wire: Wire = self._bind()
         except BaseException:
             self._rx.close()
             self._tx.close()
             raise
+        # a tap reads the wire record from the frame after its join on, in bus order
+        self._tap_next = self._wire.head()
+        self._tap_pending: collections.deque[bytes] = collections.deque()
         self._tx_lock = threading.Lock()  # one sender at a time keeps per-peer order and counters sane
         self._tx_timeout = -1.0  # SO_SNDTIMEO currently set on self._tx
         self._peers: dict[str, _Peer] = {}
@@ -267,7 +287,9 @@ class UnixCanBus(can.BusABC):
 
     # ---- membership -------------------------------------------------------------------------------
 
-    def _bind(self) -> None:
+    def _bind(self) -> Wire:
+        """Bind our socket under the channel's wire lock (a leaving member checks, under that lock,
+        whether it was the last one and removes the wire file); return the wire, unlocked."""
         # Another member's shutdown may rmdir the (empty) channel directory between our makedirs
         # and bind: retry a few times.
         for _ in range(5):
@@ -280,28 +302,41 @@ class UnixCanBus(can.BusABC):
                     continue  # removed by a member's shutdown between mkdir and the check
                 raise
             try:
-                self._rx.bind(self.path)
-                return
+                wire = open_wire(self.directory)
             except FileNotFoundError:
                 continue
             except OSError as exc:
+                raise UnixCanError(f"unixcan: channel {self.channel!r}: {exc}") from exc
+            try:
+                self._rx.bind(self.path)
+            except OSError as exc:
+                wire.close()
+                if isinstance(exc, FileNotFoundError):
+                    continue
                 raise UnixCanError(
                     f"unixcan: cannot bind {self.path!r} for channel {self.channel!r}: {exc.strerror}"
                 ) from exc
+            wire.release()
+            return wire
         raise UnixCanError(f"unixcan: channel directory {self.directory!r} keeps disappearing")
 
-    def _member_paths(self) -> list[str]:
+    def _member_paths(self, taps: bool = False) -> list[str]:
+        """Other members' socket files: those frames go to, and with ``taps`` the listen-only taps."""
         try:
             names = os.listdir(self.directory)
         except FileNotFoundError:
             return []
         own = os.path.basename(self.path)
-        return [os.path.join(self.directory, n) for n in names if n.endswith(_SOCK_SUFFIX) and n != own]
+        return [
+            os.path.join(self.directory, n)
+            for n in names
+            if (n.endswith(_SOCK_SUFFIX) or (taps and n.endswith(_TAP_SUFFIX))) and n != own
+        ]
 
     def _prune_stale(self) -> None:
         """At join, unlink socket files whose process is gone (connect answers ECONNREFUSED)."""
         with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as probe:
-            for path in self._member_paths():
+            for path in self._member_paths(taps=True):
                 try:
                     probe.connect(path)
                 except ConnectionRefusedError:
@@ -390,58 +425,80 @@ class UnixCanBus(can.BusABC):
         """
         if self._is_shutdown:
             raise can.CanOperationError(f"{self.channel_info}: bus is shut down")
+        if self._tap:
+            raise can.CanOperationError(f"{self.channel_info}: a tap is listen-only, it cannot send")
         body = self._pack(msg)
-        ts = time.time()
-        frame = body + _TRAILER.pack(ts, self._id, 0, _MAGIC, 0)
         wait = self._peer_timeout if timeout is None else max(0.0, float(timeout))
         with self._tx_lock:
             self.stats.sent += 1
             self._refresh()
-            deadline = None
+            if self._wire.forked:  # a forked child shares the parent's lock: it needs a wire of its own
+                self._reopen_wire()
+            waiting: list[tuple[_Peer, bytes]] = []
             gone: list[str] = []
-            for peer in self._peers.values():
-                data = frame
-                if peer.lost:  # tell the receiver how many frames it missed
-                    data = body + _TRAILER.pack(ts, self._id, min(peer.lost, 0xFFFF), _MAGIC, 0)
-                try:
-                    if peer.backlog and not self._flush_peer(peer):
-                        raise BlockingIOError  # still full: behind the older frames, in order
-                    self._tx.sendto(data, socket.MSG_DONTWAIT, peer.path)
-                except BlockingIOError:
-                    if peer.lossy or (wait > 0 and peer.congested):
+            # The frame is on the wire: one sender at a time on the whole channel, so every receiver
+            # and the wire record see the same order, and the timestamps rise along it.
+            with self._wire.held():
+                seq, ts = self._wire.stamp()
+                frame = body + _TRAILER.pack(ts, self._id, 0, _MAGIC, 0)
+                self._wire.record(seq, ts, frame)
+                for peer in self._peers.values():
+                    data = frame
+                    if peer.lost:  # tell the receiver how many frames it missed
+                        data = body + _TRAILER.pack(ts, self._id, min(peer.lost, 0xFFFF), _MAGIC, 0)
+                    try:
+                        if peer.backlog and not self._flush_peer(peer):
+                            raise BlockingIOError  # still full: behind the older frames, in order
+                        self._tx.sendto(data, socket.MSG_DONTWAIT, peer.path)
+                    except BlockingIOError:
+                        if peer.lossy or (wait > 0 and peer.congested):
+                            self._drop(peer)
+                            continue
+                        if wait <= 0 or peer.backlog:
+                            self._hold(peer, data)  # never wait: a slow reader must not stall the sender
+                            continue
+                        waiting.append((peer, data))  # waited for below, off the wire: nobody else waits
+                        continue
+                    except (ConnectionRefusedError, FileNotFoundError) as exc:
+                        if isinstance(exc, ConnectionRefusedError):
+                            self._remove_stale(peer.path)
+                        gone.append(peer.path)
+                        continue
+                    except OSError as exc:
+                        # e.g. EACCES on another user's socket: skip that member, keep the bus usable
+                        if not peer.congested:
+                            log.warning("unixcan %s: cannot send to %s: %s", self.channel, peer.path, exc)
                         self._drop(peer)
                         continue
-                    if wait <= 0 or peer.backlog:
-                        self._hold(peer, data)  # never wait: a slow reader must not stall the sender
-                        continue
-                    if deadline is None:
-                        deadline = time.monotonic() + wait
-                    if not self._send_blocking(data, peer.path, deadline):
+                    peer.lost = 0
+                    peer.congested = False
+                    self.stats.delivered += 1
+                if self._receive_own:
+                    echo = body + _TRAILER.pack(ts, self._id, 0, _MAGIC, _F_ECHO)
+                    try:
+                        self._tx.sendto(echo, socket.MSG_DONTWAIT, self.path)
+                    except BlockingIOError:
+                        self.stats.dropped_full += 1  # we are our own reader: waiting would only stall
+            if waiting:  # peer_timeout > 0: wait for full receivers, the bus free for the others
+                deadline = time.monotonic() + wait
+                for peer, data in waiting:
+                    if self._send_blocking(data, peer.path, deadline):
+                        peer.lost = 0
+                        peer.congested = False
+                        self.stats.delivered += 1
+                    else:
                         self._drop(peer)
-                        continue
-                except (ConnectionRefusedError, FileNotFoundError) as exc:
-                    if isinstance(exc, ConnectionRefusedError):
-                        self._remove_stale(peer.path)
-                    gone.append(peer.path)
-                    continue
-                except OSError as exc:
-                    # e.g. EACCES on another user's socket: skip that member, keep the bus usable
-                    if not peer.congested:
-                        log.warning("unixcan %s: cannot send to %s: %s", self.channel, peer.path, exc)
-                    self._drop(peer)
-                    continue
-                peer.lost = 0
-                peer.congested = False
-                self.stats.delivered += 1
             for path in gone:
                 self._peers.pop(path, None)
                 self._racy = True  # a member left: re-list on the next send
-            if self._receive_own:
-                echo = body + _TRAILER.pack(ts, self._id, 0, _MAGIC, _F_ECHO)
-                try:
-                    self._tx.sendto(echo, socket.MSG_DONTWAIT, self.path)
-                except BlockingIOError:
-                    self.stats.dropped_full += 1  # we are our own reader: waiting would only stall
+
+    def _reopen_wire(self) -> None:
+        self._wire.detach()  # our copy only: the parent's lock stays the parent's
+        try:
+            self._wire = open_wire(self.directory)
+        except (OSError, WireError) as exc:
+            raise can.CanOperationError(f"{self.channel_info}: cannot reopen the wire: {exc}") from exc
+        self._wire.release()
 
     def _send_blocking(self, data: bytes, path: str, deadline: float) -> bool:
         """Wait in the kernel until ``path`` has room (woken when it reads), at most until deadline."""
@@ -533,6 +590,8 @@ class UnixCanBus(can.BusABC):
     # ---- receiving --------------------------------------------------------------------------------
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if self._tap:
+            return self._recv_tap(timeout)
         if self._backlogged and self._tx_lock.acquire(blocking=False):  # a receive is a chance too
             try:
                 self._flush_backlogs()
@@ -561,6 +620,31 @@ class UnixCanBus(can.BusABC):
         if msg.is_error_frame:
             # SocketCAN delivers error frames by its error mask, not by the id filters
             return (None, False) if self._ignore_err else (msg, True)
+        return msg, False
+
+    def _recv_tap(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        """The next frame of the wire record, in bus order; what was overwritten is counted."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while not self._tap_pending:
+            if self._wire.forked:
+                self._reopen_wire()
+            frames, missed, self._tap_next = self._wire.read(self._tap_next)
+            if missed:
+                self.stats.rx_lost += missed
+                log.warning("unixcan %s: tap fell behind the wire record: %d frame(s) lost", self.channel, missed)
+            self._tap_pending.extend(frames)
+            if frames:
+                break
+            left = TAP_POLL_S if deadline is None else min(TAP_POLL_S, deadline - time.monotonic())
+            if left <= 0:
+                return None, False
+            time.sleep(left)
+        msg = self._unpack(self._tap_pending.popleft())
+        if msg is None:
+            return None, False
+        if msg.is_error_frame:
+            return (None, False) if self._ignore_err else (msg, True)
+        msg.is_rx = True  # the tap sent none of them
         return msg, False
 
     def _unpack(self, data: bytes) -> can.Message | None:
@@ -609,6 +693,8 @@ class UnixCanBus(can.BusABC):
         )
 
     def fileno(self) -> int:
+        if self._tap:
+            raise NotImplementedError("a unixcan tap reads the wire record, it has no socket to select on")
         return self._rx.fileno()
 
     # ---- lifecycle --------------------------------------------------------------------------------
@@ -624,9 +710,15 @@ class UnixCanBus(can.BusABC):
                 self._flush_backlogs(wait=0.2)
         super().shutdown()
         owner = os.getpid() == self._pid  # a forked child closing its copy must not unlink ours
-        if owner:
+        if owner and not self._wire.forked:
+            # under the wire lock: a member joining now either is listed below or finds no wire file
+            # and makes a new one; the last member out removes the wire file
+            self._wire.acquire()
             with contextlib.suppress(OSError):
                 os.unlink(self.path)
+            self._wire.close(unlink=not self._member_paths(taps=True))
+        else:
+            self._wire.detach()
         self._rx.close()
         self._tx.close()
         if owner:

@@ -14,6 +14,7 @@ import logging
 import math
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -586,8 +587,8 @@ class BusMonitor:
 
     def __init__(self, spec: str, path: Path, lossless: bool = True) -> None:
         self.spec, self.path = spec, path
-        # realtime: the log must never hold up the rig. A unixcan sender waits for a full receiver;
-        # a monitor that falls behind drops (and counts) instead. SocketCAN drops on its own.
+        # the log never holds up the rig: on unixcan it is a tap (nobody waits for it, in either mode;
+        # ``lossless`` is kept for callers), SocketCAN drops on its own when its buffer is full
         self.lossless = lossless
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -598,11 +599,14 @@ class BusMonitor:
         from hil.bus.spec import parse_bus_spec
 
         spec = parse_bus_spec(self.spec)
-        if spec.interface == "unixcan" and not self.lossless:
-            spec = type(spec)(spec.interface, spec.channel, {**spec.options, "drop_when_full": True})
+        if spec.interface == "unixcan":
+            # a tap reads the bus's own record: every frame in bus order, nobody waits for it, and
+            # what it could not keep is counted (hil.bus.arbiter)
+            spec = type(spec)(spec.interface, spec.channel, {**spec.options, "tap": True})
             # losses are counted and reported once in the summary, not warned about per frame
             logging.getLogger("hil.bus.unixcan").setLevel(logging.ERROR)
         self.bus = open_bus(spec)
+        _widen_receive_buffer(self.bus)
         try:
             self.writer = can.CanutilsLogWriter(self.path, channel=self._channel())
         except Exception:
@@ -621,6 +625,11 @@ class BusMonitor:
                 if msg is not None:
                     self.writer.on_message_received(msg)
                     self.frames += 1
+            # the nodes have finished: what is still queued (the last periods, Done heartbeats) belongs
+            # in the log too
+            while (msg := self.bus.recv(timeout=0)) is not None:
+                self.writer.on_message_received(msg)
+                self.frames += 1
         except Exception as exc:  # the log is a side product: never take the run down
             self.error = f"{type(exc).__name__}: {exc}"
 
@@ -633,11 +642,21 @@ class BusMonitor:
     def stop(self) -> None:
         self._stop.set()
         if self._thread:
-            self._thread.join(timeout=2)
+            self._thread.join(timeout=10)  # it drains what is left first
         try:
             self.writer.stop()
         finally:
             self.bus.shutdown()
+
+
+def _widen_receive_buffer(bus: can.BusABC, size: int = 4 << 20) -> None:
+    """SocketCAN: a larger receive buffer lets the logger thread fall behind longer without a drop.
+
+    The kernel caps the request at net.core.rmem_max for an unprivileged process; best effort."""
+    sock = getattr(bus, "socket", None)
+    if isinstance(sock, socket.socket):
+        with contextlib.suppress(OSError):
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, size)
 
 
 def format_table(result: RunOutcome) -> str:
