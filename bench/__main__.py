@@ -5,6 +5,7 @@ python -m bench rig|bus|friction|sweep [ARGS]   one of them
 python -m bench soak --minutes N          long realtime run: memory, losses, overruns (not in the default set)
 python -m bench fuzz --frames N           random frames into the drive: crashes, counts, memory (idem)
 python -m bench supervision --trials 20   kill -9 / repeated Ctrl-C trials (idem)
+python -m bench buslog --seconds 60       bus.log order and losses, realtime 1 kHz with logging on (idem)
 """
 
 from __future__ import annotations
@@ -19,7 +20,12 @@ SUITES = {
     "sweep": "bench.bench_sweep",
 }
 # long runs: only when named
-EXTRA = {"soak": "bench.bench_soak", "fuzz": "bench.bench_fuzz", "supervision": "bench.bench_supervision"}
+EXTRA = {
+    "soak": "bench.bench_soak",
+    "fuzz": "bench.bench_fuzz",
+    "supervision": "bench.bench_supervision",
+    "buslog": "bench.bench_buslog",
+}
 
 
 def main(argv: list[str]) -> int:
