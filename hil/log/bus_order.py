@@ -44,11 +44,12 @@ class BusLogOrder:
     frames: int
     backwards: int  # timestamp decreases from one line to the next
     max_backwards_s: float  # the largest of them (0.0 if none)
-    syncs: int
+    syncs: int  # SYNCs, a repeat of the same counter (a period opened again) counted once
     sync_overtakes: int  # SYNCs k with an answer logged after SYNC k+1
     unanswered: int  # SYNCs k followed by a SYNC k+1 with some answer to k never logged
     orphan_answers: int  # answers whose SYNC is not in the log (before its SYNC, or that SYNC lost)
     sync_gaps: int  # SYNC counter values skipped within a run (counter restarts at a new variant)
+    sync_repeats: int = 0  # SYNCs that repeated the previous counter (lockstep opened the period again)
     lost: int | None = None  # frames the logger itself reported lost, where the caller knows it
     bad_lines: list[str] = field(default_factory=list)
 
@@ -62,7 +63,8 @@ class BusLogOrder:
         return (
             f"{self.frames} frames, {self.syncs} SYNCs: timestamps backwards {self.backwards} times "
             f"(max {self.max_backwards_s * 1e3:.3f} ms); SYNC overtaken by the next {self.sync_overtakes}, "
-            f"unanswered {self.unanswered}, orphan answers {self.orphan_answers}, SYNC gaps {self.sync_gaps}; "
+            f"unanswered {self.unanswered}, orphan answers {self.orphan_answers}, SYNC gaps {self.sync_gaps}, "
+            f"repeats {self.sync_repeats}; "
             f"frames lost by the logger {lost}"
             + (f"; {len(self.bad_lines)} unreadable line(s)" if self.bad_lines else "")
         )
@@ -107,7 +109,7 @@ def check_bus_log(path: str | Path, protocol: SyncProtocol = CANHIL, lost: int |
     ``lost`` is passed through: how many frames the logger said it missed (a log cannot tell).
     """
     bad: list[str] = []
-    frames = backwards = syncs = overtakes = unanswered = orphans = gaps = 0
+    frames = backwards = syncs = repeats = overtakes = unanswered = orphans = gaps = 0
     max_back = 0.0
     last_ts: float | None = None
     recent: collections.deque[int] = collections.deque(maxlen=_WINDOW)  # SYNC counters, newest last
@@ -133,6 +135,9 @@ def check_bus_log(path: str | Path, protocol: SyncProtocol = CANHIL, lost: int |
         last_ts = ts
         if can_id == protocol.sync_id and len(data) >= off + size:
             cycle = int.from_bytes(data[off : off + size], "little")
+            if cycle == prev_cycle:  # the same period opened again (lockstep retry): one SYNC
+                repeats += 1
+                continue
             if prev_cycle is not None and cycle > prev_cycle + 1:
                 gaps += cycle - prev_cycle - 1
             prev_cycle = cycle
@@ -162,6 +167,7 @@ def check_bus_log(path: str | Path, protocol: SyncProtocol = CANHIL, lost: int |
         backwards=backwards,
         max_backwards_s=max_back,
         syncs=syncs,
+        sync_repeats=repeats,
         sync_overtakes=overtakes,
         unanswered=unanswered,
         orphan_answers=orphans,
@@ -169,6 +175,17 @@ def check_bus_log(path: str | Path, protocol: SyncProtocol = CANHIL, lost: int |
         lost=lost,
         bad_lines=bad,
     )
+
+
+def _lost_from_summary(log: Path) -> int | None:
+    """What the logger of a ``hil run`` reported lost, from the run's summary.json beside the log."""
+    import json
+
+    try:
+        lost = json.loads((log.parent / "summary.json").read_text())["bus_log"]["lost"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return lost if isinstance(lost, int) else None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -181,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{path}: no such file", file=sys.stderr)
             ok = False
             continue
-        order = check_bus_log(path)
+        order = check_bus_log(path, lost=_lost_from_summary(path))
         print(f"{path}: {'in bus order' if order.in_order else 'NOT in bus order'}: {order.summary()}")
         ok = ok and order.in_order
     return 0 if ok else 1

@@ -56,6 +56,7 @@ def test_lockstep_bus_log_on_unixcan_is_in_bus_order_and_complete(tmp_path: Path
     (variant,) = summary["variants"]
     assert order.frames == _sent(summary) == bus_log["frames"]
     assert order.syncs == variant["controller"]["cycles_done"] + 1 == 3001
+    assert order.sync_repeats == variant["controller"]["periods_reopened"]
     assert order.sync_gaps == 0 and order.lost == 0
 
 

@@ -87,6 +87,14 @@ def test_a_missing_answer_a_premature_answer_and_a_skipped_sync(tmp_path: Path) 
     assert not order.in_order
 
 
+def test_a_period_opened_again_is_one_sync_answered_by_either_opening(tmp_path: Path) -> None:
+    frames = periods(10)
+    j = at(frames, sync(5))
+    frames.insert(j + 1, (frames[j][0], sync(5)))  # lockstep retry: SYNC 5 again, answered once
+    order = check_bus_log(write(tmp_path, frames))
+    assert order.in_order and order.syncs == 10 and order.sync_repeats == 1
+
+
 def test_a_new_variant_restarts_the_counter_without_a_gap(tmp_path: Path) -> None:
     order = check_bus_log(write(tmp_path, periods(20) + periods(20, t0=101.0)))
     assert order.in_order and order.syncs == 40 and order.sync_gaps == 0

@@ -16,6 +16,7 @@ import cantools
 import numpy as np
 import pytest
 
+from hil.log.bus_order import check_bus_log
 from hil.log.trace import load_trace
 from hil.process.runtime import read_json
 from hil.wire.profiles.canhil import CanhilCodec
@@ -33,6 +34,11 @@ def test_lockstep_on_vcan_equals_offline(tmp_path: Path, vcan_channel: str) -> N
     assert_same_traces(tmp_path / "off", tmp_path / "bus", "Tt=1", "offline and lockstep over SocketCAN")
     summary = read_json(tmp_path / "bus" / "summary.json")
     assert summary["bus"] == f"socketcan:{vcan_channel}" and summary["ok"]
+    # SocketCAN stamps frames in the kernel as they pass the one vcan queue: the log is in bus order
+    order = check_bus_log(tmp_path / "bus" / "bus.log")
+    (v,) = summary["variants"]
+    assert order.syncs == 401 and order.sync_repeats == v["controller"]["periods_reopened"], order.summary()
+    assert order.in_order and order.sync_gaps == 0, order.summary()
 
 
 def test_realtime_on_vcan_runs_and_ends_safe(tmp_path: Path, vcan_channel: str) -> None:
