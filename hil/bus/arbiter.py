@@ -43,7 +43,12 @@ _MAGIC = 0x57495245  # "WIRE"
 _VERSION = 1
 _SEQ_OFFSET = 16  # offset of (next seq, last timestamp) in the header
 _SEQ_TS = struct.Struct("=Qd")
-READ_BATCH = 1024  # slots copied per lock hold by a reader: bounds how long a reader holds the bus
+READ_BATCH = 512  # slots copied per lock hold by a reader (52 kB): bounds how long it holds the bus
+
+
+def _slot(index: int) -> int:
+    """Byte offset of slot ``index`` in the file."""
+    return _HEADER_SIZE + index * _SLOT_SIZE
 
 
 class WireError(OSError):
@@ -97,7 +102,7 @@ class Wire:
 
     def record(self, seq: int, ts: float, datagram: bytes) -> None:
         """Keep ``datagram`` as frame ``seq`` (taken from ``stamp`` under the same lock hold)."""
-        off = _HEADER_SIZE + (seq % SLOTS) * _SLOT_SIZE
+        off = _slot(seq % SLOTS)
         self._map[off + _SLOT_HEAD.size : off + _SLOT_HEAD.size + len(datagram)] = datagram
         _SLOT_HEAD.pack_into(self._map, off, seq + 1, len(datagram))
         _SEQ_TS.pack_into(self._map, _SEQ_OFFSET, seq + 1, ts)
@@ -107,9 +112,11 @@ class Wire:
         return int(_SEQ_TS.unpack_from(self._map, _SEQ_OFFSET)[0])
 
     def read(self, start: int, limit: int = READ_BATCH) -> tuple[list[bytes], int, int]:
-        """Frames from sequence number ``start`` on: (datagrams, missed, next start). Takes the lock.
+        """Frames from sequence number ``start`` on: (datagrams, missed, next start).
 
-        ``missed`` counts frames already overwritten (the reader fell more than SLOTS behind).
+        Holds the lock only to copy the slots (one or two slices of memory: microseconds, so a reader
+        never holds up a sender); ``missed`` counts frames already overwritten (the reader fell more
+        than SLOTS behind) or torn (a writer killed mid-record).
         """
         with self.held():
             head = self.head()
@@ -118,14 +125,19 @@ class Wire:
                 missed = head - SLOTS - start
                 start = head - SLOTS
             end = min(head, start + limit)
-            out: list[bytes] = []
-            for seq in range(start, end):
-                off = _HEADER_SIZE + (seq % SLOTS) * _SLOT_SIZE
-                tag, size = _SLOT_HEAD.unpack_from(self._map, off)
-                if tag != seq + 1 or size > _MAX_DATAGRAM:  # a writer killed mid-record
-                    missed += 1
-                    continue
-                out.append(self._map[off + _SLOT_HEAD.size : off + _SLOT_HEAD.size + size])
+            first, count = start % SLOTS, end - start
+            if first + count <= SLOTS:
+                raw = self._map[_slot(first) : _slot(first + count)]
+            else:  # the range wraps around the end of the ring
+                raw = self._map[_slot(first) : _slot(SLOTS)] + self._map[_slot(0) : _slot(first + count - SLOTS)]
+        out: list[bytes] = []
+        for n, seq in enumerate(range(start, end)):
+            off = n * _SLOT_SIZE
+            tag, size = _SLOT_HEAD.unpack_from(raw, off)
+            if tag != seq + 1 or size > _MAX_DATAGRAM:
+                missed += 1
+                continue
+            out.append(raw[off + _SLOT_HEAD.size : off + _SLOT_HEAD.size + size])
         return out, missed, end
 
     # ---- lifecycle --------------------------------------------------------------------------------
