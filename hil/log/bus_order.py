@@ -45,7 +45,7 @@ class BusLogOrder:
     backwards: int  # timestamp decreases from one line to the next
     max_backwards_s: float  # the largest of them (0.0 if none)
     syncs: int  # SYNCs, a repeat of the same counter (a period opened again) counted once
-    sync_overtakes: int  # SYNCs k with an answer logged after SYNC k+1
+    sync_overtakes: int  # SYNCs k still lacking an answer at SYNC k+1 that was logged after it
     unanswered: int  # SYNCs k followed by a SYNC k+1 with some answer to k never logged
     orphan_answers: int  # answers whose SYNC is not in the log (before its SYNC, or that SYNC lost)
     sync_gaps: int  # SYNC counter values skipped within a run (counter restarts at a new variant)
@@ -114,13 +114,15 @@ def check_bus_log(path: str | Path, protocol: SyncProtocol = CANHIL, lost: int |
     last_ts: float | None = None
     recent: collections.deque[int] = collections.deque(maxlen=_WINDOW)  # SYNC counters, newest last
     seen: dict[int, set[int]] = {}  # index of a SYNC in the log -> answer ids logged for it
-    late: set[int] = set()  # SYNC indices with an answer logged after a later SYNC
+    short: dict[int, frozenset[int]] = {}  # SYNC index -> answer ids it still lacked at the next SYNC
+    late: set[int] = set()  # SYNC indices with one of those answers logged after a later SYNC
     need = frozenset(protocol.answers)
     off, size = protocol.sync_counter
     prev_cycle: int | None = None
 
     def settle(index: int) -> None:  # SYNC ``index`` has a successor and is beyond reach of answers
         nonlocal overtakes, unanswered
+        short.pop(index, None)
         if need - seen.pop(index, set()):
             unanswered += 1
         if index in late:
@@ -143,6 +145,8 @@ def check_bus_log(path: str | Path, protocol: SyncProtocol = CANHIL, lost: int |
             prev_cycle = cycle
             if syncs >= _WINDOW:
                 settle(syncs - _WINDOW)
+            if syncs:
+                short[syncs - 1] = need - seen.get(syncs - 1, set())
             syncs += 1
             recent.append(cycle)
             continue
@@ -155,8 +159,8 @@ def check_bus_log(path: str | Path, protocol: SyncProtocol = CANHIL, lost: int |
             if cycle & 0xFF == echo:
                 index = syncs - 1 - back
                 seen.setdefault(index, set()).add(can_id)
-                if back:
-                    late.add(index)
+                if back and can_id in short.get(index, ()):
+                    late.add(index)  # (a repeat of an answer it already had is not an overtake)
                 break
         else:
             orphans += 1

@@ -93,6 +93,11 @@ def test_a_period_opened_again_is_one_sync_answered_by_either_opening(tmp_path: 
     frames.insert(j + 1, (frames[j][0], sync(5)))  # lockstep retry: SYNC 5 again, answered once
     order = check_bus_log(write(tmp_path, frames))
     assert order.in_order and order.syncs == 10 and order.sync_repeats == 1
+    # the drive answered both openings, the second pair after the next SYNC: duplicates, not overtakes
+    k = at(frames, sync(6))
+    frames[k + 1 : k + 1] = [(frames[k][0], encoder(5)), (frames[k][0], status(5))]
+    order = check_bus_log(write(tmp_path, frames))
+    assert order.in_order and order.sync_overtakes == 0
 
 
 def test_a_new_variant_restarts_the_counter_without_a_gap(tmp_path: Path) -> None:
