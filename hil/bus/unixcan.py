@@ -271,7 +271,8 @@ class UnixCanBus(can.BusABC):
             self._tx.close()
             raise
         # a tap reads the wire record from the frame after its join on, in bus order
-        self._tap_next = self._wire.head()
+        with self._wire.held():
+            self._tap_next = self._wire.head()
         self._tap_pending: collections.deque[bytes] = collections.deque()
         self._tx_lock = threading.Lock()  # one sender at a time keeps per-peer order and counters sane
         self._tx_timeout = -1.0  # SO_SNDTIMEO currently set on self._tx
