@@ -66,9 +66,15 @@ def one_run(bus: str, mode: str, seconds: float, folder: Path, rerun: str) -> No
         f"SYNCs {order.syncs}: overtaken by the next SYNC {order.sync_overtakes}, unanswered {order.unanswered}, "
         f"orphan answers {order.orphan_answers}, gaps {order.sync_gaps}"
     )
+    one_order = order.backwards == 0 and order.orphan_answers == 0 and (sent is None or sent == logged)
     print(
         f"  controller: {v.controller.get('cycles_done')} cycles, overruns {v.controller.get('overruns')}; "
-        f"run ok={v.ok}; log {'in bus order' if order.in_order else 'NOT in bus order'}"
+        f"run ok={v.ok}"
+    )
+    print(
+        f"  log: one order, nothing missing: {'yes' if one_order else 'NO'}; every SYNC answered before the "
+        f"next: {'yes' if order.in_order else 'no'}"
+        + ("" if order.in_order or mode != "realtime" else " (in realtime: answers after their deadline, see overruns)")
     )
 
 
