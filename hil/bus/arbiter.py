@@ -30,7 +30,7 @@ import mmap
 import os
 import struct
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 WIRE_NAME = "wire"
 SLOTS = 32768  # > 8 s of a 1 kHz rig's ~4 frames per period: a logger may stall that long losing nothing
@@ -68,6 +68,7 @@ class Wire:
         self._pid = os.getpid()
         self._map = mmap.mmap(fd, _HEADER_SIZE + SLOTS * _SLOT_SIZE)
         self._locked = True
+        self.closed = False
 
     # ---- lock -------------------------------------------------------------------------------------
 
@@ -144,6 +145,7 @@ class Wire:
 
     def detach(self) -> None:
         """Forget an inherited handle (a forked child) without touching the lock it shares."""
+        self.closed = True
         with contextlib.suppress(ValueError, BufferError):
             self._map.close()
         with contextlib.suppress(OSError):
@@ -151,6 +153,7 @@ class Wire:
 
     def close(self, unlink: bool = False) -> None:
         """Close the handle; ``unlink`` (the last member, lock held) removes the file too."""
+        self.closed = True
         if unlink:
             with contextlib.suppress(OSError):
                 os.unlink(self.path)
@@ -205,3 +208,43 @@ def _initialise(fd: int, path: str, size: int) -> None:
             f"unixcan: {path!r} is not a wire file of this version (magic {magic:#x}, version {version}, "
             f"{slots} slots of {slot_size} B); remove it when no member is on the channel"
         )
+
+
+def remove_dead_channel(directory: str, alive: Callable[[str], bool]) -> bool:
+    """Remove a channel directory whose members all died (SIGKILL leaves socket files and the wire
+    file behind); True if removed. ``alive(path)`` tells a live member's socket file.
+
+    Under the channel's wire lock, like a member leaving: a member joining meanwhile either is seen
+    alive here or finds the wire file gone and starts a new one.
+    """
+    path = os.path.join(directory, WIRE_NAME)
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CLOEXEC | os.O_NOFOLLOW)
+    except OSError:
+        return False
+    try:
+        if not _try_lock(fd):
+            return False  # a member is sending right now: alive
+        names = os.listdir(directory)
+        others = [n for n in names if n != WIRE_NAME]
+        if any(alive(os.path.join(directory, n)) for n in others):
+            return False
+        for n in others:
+            with contextlib.suppress(OSError):
+                os.unlink(os.path.join(directory, n))
+        os.unlink(path)
+    except OSError:
+        return False
+    finally:
+        os.close(fd)
+    with contextlib.suppress(OSError):
+        os.rmdir(directory)
+    return True
+
+
+def _try_lock(fd: int) -> bool:
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False
+    return True

@@ -79,7 +79,7 @@ from typing import Any
 import can
 from can.bus import CanProtocol
 
-from hil.bus.arbiter import Wire, WireError, open_wire
+from hil.bus.arbiter import WIRE_NAME, Wire, WireError, open_wire, remove_dead_channel
 
 log = logging.getLogger(__name__)
 
@@ -282,6 +282,7 @@ class UnixCanBus(can.BusABC):
         self._dir_mtime = -1
         self._racy = True
         self._prune_stale()
+        self._remove_dead_channels()
         self._rescan()
         kwargs.update(receive_own_messages=receive_own_messages, fd=fd)
         super().__init__(channel=self.channel, can_filters=can_filters, **kwargs)
@@ -344,6 +345,31 @@ class UnixCanBus(can.BusABC):
                     self._remove_stale(path)
                 except OSError:
                     pass
+
+    def _remove_dead_channels(self) -> None:
+        """Remove other channels of this root whose members all died (each left a wire file)."""
+        root = os.path.dirname(self.directory)
+        try:
+            names = os.listdir(root)
+        except OSError:
+            return
+        with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as probe:
+
+            def alive(path: str) -> bool:
+                if not path.endswith((_SOCK_SUFFIX, _TAP_SUFFIX)):
+                    return True  # not ours to judge: leave the directory alone
+                try:
+                    probe.connect(path)
+                except ConnectionRefusedError:
+                    return False
+                except OSError:
+                    return True
+                return True
+
+            for name in names:
+                directory = os.path.join(root, name)
+                if directory != self.directory and os.path.exists(os.path.join(directory, WIRE_NAME)):
+                    remove_dead_channel(directory, alive)
 
     def _remove_stale(self, path: str) -> None:
         with contextlib.suppress(FileNotFoundError):
@@ -711,14 +737,14 @@ class UnixCanBus(can.BusABC):
                 self._flush_backlogs(wait=0.2)
         super().shutdown()
         owner = os.getpid() == self._pid  # a forked child closing its copy must not unlink ours
-        if owner and not self._wire.forked:
+        if owner and not self._wire.forked and not self._wire.closed:
             # under the wire lock: a member joining now either is listed below or finds no wire file
             # and makes a new one; the last member out removes the wire file
             self._wire.acquire()
             with contextlib.suppress(OSError):
                 os.unlink(self.path)
             self._wire.close(unlink=not self._member_paths(taps=True))
-        else:
+        elif not self._wire.closed:
             self._wire.detach()
         self._rx.close()
         self._tx.close()

@@ -181,3 +181,18 @@ def test_tap_option_is_accepted_in_a_bus_spec() -> None:
 
     assert "tap" in unixcan.OPTIONS
     assert parse_bus_spec("unixcan:rig,tap=true").options == {"tap": True}
+
+
+def test_a_channel_whose_members_were_all_killed_is_removed_by_the_next_join(
+    root: str, buses: list[UnixCanBus]
+) -> None:
+    live = make(buses)  # channel "rig": alive, must stay
+    dead = UnixCanBus("gone")
+    dead.send(msg(0, 1))
+    dead._rx.close()  # as after SIGKILL: the socket file and the wire file stay behind
+    dead._wire.detach()
+    gone = os.path.join(root, "gone")
+    assert sorted(os.listdir(gone)) == sorted([os.path.basename(dead.path), arbiter.WIRE_NAME])
+    UnixCanBus("other").shutdown()  # any join sweeps the root
+    assert not os.path.exists(gone)
+    assert os.path.exists(live.path) and os.path.exists(os.path.join(root, "rig", arbiter.WIRE_NAME))
