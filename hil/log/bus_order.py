@@ -50,7 +50,7 @@ class BusLogOrder:
     orphan_answers: int  # answers whose SYNC is not in the log (before its SYNC, or that SYNC lost)
     sync_gaps: int  # SYNC counter values skipped within a run (counter restarts at a new variant)
     sync_repeats: int = 0  # SYNCs that repeated the previous counter (lockstep opened the period again)
-    lost: int | None = None  # frames the logger itself reported lost, where the caller knows it
+    lost: int | None = None  # frames the logger itself reported lost (the run's summary), where known
     bad_lines: list[str] = field(default_factory=list)
 
     @property
@@ -106,8 +106,11 @@ def _frames(path: Path, bad: list[str]) -> Iterator[tuple[float, int, bytes]]:
 def check_bus_log(path: str | Path, protocol: SyncProtocol = CANHIL, lost: int | None = None) -> BusLogOrder:
     """Order figures of the ``candump -l`` log at ``path`` (see the module docstring).
 
-    ``lost`` is passed through: how many frames the logger said it missed (a log cannot tell).
+    ``lost``: how many frames the logger said it missed (a log cannot tell); by default what the
+    run's ``summary.json`` beside the log says (``bus_log.lost``), None where there is none.
     """
+    if lost is None:
+        lost = _lost_from_summary(Path(path))
     bad: list[str] = []
     frames = backwards = syncs = repeats = overtakes = unanswered = orphans = gaps = 0
     max_back = 0.0
@@ -202,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{path}: no such file", file=sys.stderr)
             ok = False
             continue
-        order = check_bus_log(path, lost=_lost_from_summary(path))
+        order = check_bus_log(path)
         print(f"{path}: {'in bus order' if order.in_order else 'NOT in bus order'}: {order.summary()}")
         ok = ok and order.in_order
     return 0 if ok else 1

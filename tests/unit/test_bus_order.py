@@ -141,3 +141,11 @@ def test_canhil_layout_matches_the_dbc() -> None:
         assert CANHIL.answers[msg.frame_id] * 8 == sig.start and sig.length == 8
         encoded = msg.encode({s.name: 0 for s in msg.signals} | {signal: 0xA5})
         assert encoded[CANHIL.answers[msg.frame_id]] == 0xA5
+
+
+def test_lost_comes_from_the_runs_summary_beside_the_log(tmp_path: Path) -> None:
+    path = write(tmp_path, periods(3))
+    assert check_bus_log(path).lost is None  # no summary: not knowable
+    (tmp_path / "summary.json").write_text('{"bus_log": {"lost": 7, "frames": 12}}')
+    assert check_bus_log(path).lost == 7
+    assert check_bus_log(path, lost=0).lost == 0  # the caller's own count wins
