@@ -1,7 +1,9 @@
 """``python -m bench`` (or ``./dev bench``): every benchmark of the project, figures only.
 
-python -m bench            rig (realtime 1 kHz, lockstep, offline), bus, friction models
+python -m bench            rig (side by side with the echo pair: realtime 1 kHz 60 s, lockstep), bus, friction models
 python -m bench rig|bus|friction|sweep [ARGS]   one of them
+python -m bench recording [--reps N]      lockstep with the recording on/off, recording size (idem)
+python -m bench knobs --seconds 15 --rounds 3  realtime knobs one at a time, pair and rig (not in the default set)
 python -m bench soak --minutes N          long realtime run: memory, losses, overruns (not in the default set)
 python -m bench fuzz --frames N           random frames into the drive: crashes, counts, memory (idem)
 python -m bench supervision --trials 20   kill -9 / repeated Ctrl-C trials (idem)
@@ -21,6 +23,8 @@ SUITES = {
 }
 # long runs: only when named
 EXTRA = {
+    "recording": "bench.bench_recording",
+    "knobs": "bench.bench_knobs",
     "soak": "bench.bench_soak",
     "fuzz": "bench.bench_fuzz",
     "supervision": "bench.bench_supervision",

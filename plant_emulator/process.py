@@ -19,6 +19,8 @@ from hil.process.loop import BusLink, DriveLoop, attach
 from hil.process.node_io import (
     NodeOptions,
     bus_counters,
+    fault_groups,
+    knobs,
     make_recorder,
     open_node_bus,
     profile_settings,
@@ -26,6 +28,7 @@ from hil.process.node_io import (
     run_node,
     write_result,
 )
+from hil.process.realtime import loop_section
 from hil.scenario import Scenario
 from hil.wire.frames import DriveState
 from hil.wire.profile import BusBusy, get_profile
@@ -40,7 +43,9 @@ class _PlantRun:
         self.node = PlantNode(scn)
         self.plant = RealtimePlant(self.node) if opts.mode == "realtime" else LockstepPlant(self.node)
         self.layout = plant_layout(self.node.friction_state_names)  # built once, used every period
-        self.groups = prefixed(opts.prefix, labels(self.layout))
+        faults = fault_groups(opts.faults, opts.prefix, "plant")
+        self.groups = {**prefixed(opts.prefix, labels(self.layout)), **faults}
+        self.with_faults = bool(faults)
         self.rec = make_recorder("plant", opts, self.groups, scn.dt)
         try:
             self.bus = open_node_bus(opts, self.drive.can_filters())
@@ -51,6 +56,7 @@ class _PlantRun:
         self.g = list(self.groups)
         self.node.on_period_done = self.log_period
         self.node.on_event = self.rec.event
+        self.knobs = ""  # what the realtime knobs obtained (hil.process.realtime)
         self.loop = DriveLoop(
             self.drive,
             self.plant,
@@ -63,11 +69,15 @@ class _PlantRun:
     def log_period(self, row: int) -> None:
         """A completed period goes to Rerun (truth at its start, what the drive applied over it)."""
         values = row_values(self.layout, self.node.trace, row)
+        if self.with_faults:
+            values.append(self.bus.totals())  # type: ignore[attr-defined]  # a FaultyBus (hil.bus.faults)
         self.rec.append(row, dict(zip(self.g, values, strict=True)))
 
     def run(self) -> None:
-        attach(self.drive, self.link)
-        self.loop.run()
+        with loop_section(knobs(self.opts), "plant") as got:
+            self.knobs = str(got)
+            attach(self.drive, self.link)
+            self.loop.run()
 
     def safe_stop(self, why: str) -> None:
         self.node.zero_torque()
@@ -89,6 +99,7 @@ class _PlantRun:
             "bus": self.opts.bus,
             "profile": self.opts.profile,
             "exit": self.loop.exit_reason,
+            "knobs": self.knobs,
             "periods": self.node.period,
             "syncs_answered": self.node.samples,
             "rejected_frames": d.rejected_frames,

@@ -5,6 +5,7 @@ Everything here is at the edge (bus, clock, Rerun, files); the nodes themselves 
 
 from __future__ import annotations
 
+import os
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,12 +15,14 @@ import can
 
 from hil.bus.spec import open_bus
 from hil.log.rerun_log import LiveSpec, RigRecorder
+from hil.process.realtime import Knobs
 from hil.process.runtime import write_json
 from hil.wire.profile import BusBusy, ProfileSettings
 
 __all__ = [
     "BusBusy",
     "NodeOptions",
+    "fault_groups",
     "make_recorder",
     "open_node_bus",
     "profile_settings",
@@ -47,8 +50,16 @@ class NodeOptions:
     send_blueprint: bool = False
     blueprint_variants: list[str] = field(default_factory=list)
     rt_priority: int = 0  # >0: try SCHED_FIFO with this priority
+    cpu: str = ""  # --cpu ROLE=CPUS,... (hil.process.realtime)
+    gc: str = "on"  # --gc on|freeze|off
+    switch_us: float = 0.0  # --gil-switch-us
     faults: str | None = None  # --faults SPEC (hil.bus.faults): injected on this node's bus
     faults_seed_offset: int = 0  # hil run gives its two nodes different seeds
+
+
+def knobs(opts: NodeOptions) -> Knobs:
+    """The realtime knobs of these options (a bad --cpu/--gc is a one-line ConfigError)."""
+    return Knobs(opts.rt_priority, opts.cpu, opts.gc, opts.switch_us)
 
 
 def open_node_bus(opts: NodeOptions, filters: list[Any] | None) -> can.BusABC:
@@ -66,6 +77,16 @@ def open_node_bus(opts: NodeOptions, filters: list[Any] | None) -> can.BusABC:
             raise
         bus = FaultyBus(bus, spec)
     return bus
+
+
+def fault_groups(faults: str | None, prefix: str, *roles: str) -> dict[str, list[str]]:
+    """With --faults: per role, the recording group of what was injected on its bus so far, one
+    series per kind (``hil.bus.faults.FAULT_KINDS``) on the cycle timeline; {} without."""
+    if not faults:
+        return {}
+    from hil.bus.faults import FAULT_KINDS
+
+    return {f"{prefix}/faults/{r}" if prefix else f"faults/{r}": list(FAULT_KINDS) for r in roles}
 
 
 def bus_counters(bus: can.BusABC) -> dict[str, int]:
@@ -108,7 +129,18 @@ def make_recorder(
         period_s,
         blueprint=blueprint,
         log_prefix=opts.prefix,
+        isolate=isolated_logging(opts.mode),
     )
+
+
+def isolated_logging(mode: str) -> bool:
+    """Realtime: Rerun's work in a logging process of its own, off the loop's GIL
+    (hil.log.log_process); lockstep keeps the worker thread (no extra process start per variant).
+    ``CANHIL_REC_ISOLATE=1`` or ``=0`` forces either way (for benchmarks)."""
+    forced = os.environ.get("CANHIL_REC_ISOLATE")
+    if forced in ("0", "1"):
+        return forced == "1"
+    return mode == "realtime"
 
 
 def write_result(opts: NodeOptions, role: str, result: dict) -> None:
