@@ -148,6 +148,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rt-priority", type=int, default=0, help="try SCHED_FIFO with this priority")
     p.set_defaults(func=cmd_node, role="controller")
 
+    # hil run's own: one node process serving every variant of a run (requests on stdin)
+    p = sub.add_parser("serve", help="(used by hil run) one plant or controller process for every variant of a run")
+    p.add_argument("role", choices=["plant", "controller"])
+    p.add_argument("--reply-fd", type=int, required=True)
+    p.set_defaults(func=cmd_serve)
+
     p = sub.add_parser("check", help="validate scenario files without running them")
     p.add_argument("scenarios", type=Path, nargs="+", help="scenario files (TOML)")
     p.set_defaults(func=cmd_check)
@@ -242,6 +248,32 @@ def cmd_node(args: argparse.Namespace) -> int:
     from hil.process.lifeline import bind_to_parent
 
     supervised = bind_to_parent()  # started by hil run: die with it (SIGTERM: zero torque, flush)
+    return _leave(node_main(args), supervised)
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    """``hil serve ROLE``: one node process for every variant of a ``hil run`` (hil.process.serve)."""
+    from hil.process.lifeline import bind_to_parent
+    from hil.process.serve import serve
+
+    supervised = bind_to_parent()
+    if args.role == "controller":  # the imports of a variant, paid while hil run sets up
+        import controller.process  # noqa: F401
+    else:
+        import plant_emulator.process  # noqa: F401
+    parser = build_parser()
+
+    def run_variant(argv: list[str]) -> int:
+        node_args = parser.parse_args(argv)
+        if node_args.func is not cmd_node or node_args.role != args.role:
+            raise ConfigError(f"hil serve {args.role}: not a {args.role} request: {argv[:1]}")
+        return _dispatch(node_main, node_args)
+
+    return _leave(serve(args.role, run_variant, args.reply_fd), supervised)
+
+
+def node_main(args: argparse.Namespace) -> int:
+    """One variant of ``hil plant`` / ``hil controller`` (also one request of ``hil serve``)."""
     from dataclasses import replace
 
     from hil.bus.spec import default_bus_spec
@@ -289,10 +321,10 @@ def cmd_node(args: argparse.Namespace) -> int:
         opts.send_blueprint = args.send_blueprint or args.recording_id is None
         opts.blueprint_variants = [v for v in args.blueprint_variants.split(",") if v]
         opts.rt_priority = args.rt_priority
-        return _leave(run_controller(scn, opts), supervised)
+        return run_controller(scn, opts)
     from plant_emulator.process import run_plant
 
-    return _leave(run_plant(scn, opts), supervised)
+    return run_plant(scn, opts)
 
 
 def _leave(code: int, supervised: bool) -> int:
@@ -362,8 +394,13 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    return _dispatch(args.func, args)
+
+
+def _dispatch(func, args: argparse.Namespace) -> int:
+    """Run a command; bad input is one line on stderr and exit 2 (no traceback)."""
     try:
-        return int(args.func(args) or 0)
+        return int(func(args) or 0)
     except (ConfigError, DbcError, FrameError, BusError, ProfileError) as exc:
         print(f"hil: error: {exc}", file=sys.stderr)
         return 2

@@ -14,12 +14,13 @@ import logging
 import math
 import os
 import signal
-import subprocess
 import sys
 import threading
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Protocol
 
 import can
 import numpy as np
@@ -37,14 +38,23 @@ from hil.log.layout import (
 from hil.log.rerun_log import LiveServer, LiveSpec, RigRecorder, merge_recordings, new_recording_id, rig_blueprint
 from hil.log.trace import load_trace
 from hil.metrics import format_figure, summarize
+from hil.process import timeline
 from hil.process.lifeline import child_env
 from hil.process.runtime import read_json, slug, write_json
 from hil.run.interrupts import Interrupts
+from hil.run.node_pool import NodePool, ServedNode
 from hil.run.offline import run_offline
 from hil.scenario import Scenario, load_scenarios, profile_options
 from hil.wire.profile import ProfileError, ProfileSettings, get_profile
 
 MODES = ("offline", "lockstep", "realtime")
+
+
+class Process(Protocol):
+    """A node process as the runner waits for it (a served node, per variant; see hil.run.node_pool)."""
+
+    def poll(self) -> int | None: ...
+    def send_signal(self, sig: int) -> None: ...
 
 
 @dataclass
@@ -142,6 +152,7 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
     name = scenarios[0].name
     out = Path(req.out_dir) if req.out_dir else default_out_dir(name, req.mode)
     check_out_dir(out)
+    timeline.mark("run", "start")
     if req.faults:
         from hil.bus.faults import FaultSpec
 
@@ -187,6 +198,9 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
     outcomes: list[VariantOutcome] = []
     interrupted = False
     error: str | None = None
+    # one plant and one controller process for every variant (a new one only after a failed variant);
+    # they die with this process (hil.process.lifeline)
+    pool = NodePool(child_env({**os.environ, "PYTHONUNBUFFERED": "1"}))
     with Interrupts() as stop:
         try:
             for i, scn in enumerate(scenarios):
@@ -203,8 +217,9 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
                     outcome = _run_offline_variant(scn, folder, recording_id, req, names, i == 0, stop)
                 else:
                     assert bus is not None  # chosen above for every mode but offline
-                    outcome = _run_bus_variant(scn, folder, recording_id, req, bus, names, i == 0, stop)
+                    outcome = _run_bus_variant(scn, folder, recording_id, req, bus, names, i == 0, stop, pool)
                 outcomes.append(outcome)
+                timeline.mark("run", "variant done", variant=scn.variant)
                 if outcome.interrupted:
                     break
                 if not outcome.ok:
@@ -215,6 +230,8 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
             error = f"{type(exc).__name__}: {exc}"
             raise
         finally:
+            pool.close()
+            timeline.mark("run", "nodes closed")
             interrupted = stop.requested
             if interrupted:
                 echo(f"interrupted ({stop.name}): keeping what was recorded so far")
@@ -230,6 +247,7 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
                 if monitor.lost:
                     echo(f"bus log: {monitor.lost} frame(s) lost (the logger fell behind; the rig did not wait)")
             recording = _merge(out, outcomes, echo)
+            timeline.mark("run", "merged")
             if server is not None:
                 _linger(server, echo, stop)
             result = RunOutcome(
@@ -252,6 +270,7 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
             write_summary(result)
             if req.report and outcomes:
                 result.report = _report(out, echo)
+            timeline.mark("run", "reported")
     return result
 
 
@@ -385,22 +404,19 @@ def _run_bus_variant(
     names: list[str],
     first: bool,
     stop: Interrupts,
+    pool: NodePool,
 ) -> VariantOutcome:
-    env = child_env({**os.environ, "PYTHONUNBUFFERED": "1"})  # the children die with this process
-    logs = {role: open(folder / f"{role}.log", "w") for role in ("plant", "controller")}  # noqa: SIM115
-    procs: dict[str, subprocess.Popen] = {}
+    procs: dict[str, ServedNode] = {}
     problems: list[str] = []
     interrupted = False
     try:
         roles = ("plant", "controller") if req.emulator else ("controller",)
         for role in roles:  # the drive first: the controller waits for its heartbeat
-            procs[role] = subprocess.Popen(
-                node_command(role, scn, req, bus, folder, recording_id, names, first),
-                stdout=logs[role],
-                stderr=subprocess.STDOUT,
-                env=env,
-                start_new_session=True,
-            )
+            log = folder / f"{role}.log"
+            log.write_text("")  # this variant's log, from empty: the node appends to it
+            # the arguments of `hil plant|controller`, without `python -m hil.cli`
+            argv = node_command(role, scn, req, bus, folder, recording_id, names, first)[3:]
+            procs[role] = pool.start(role, argv, log, scn.variant)
         budget = 60.0 + (scn.duration * 3 if req.mode == "realtime" else scn.cycles * 0.05)
         from hil.process.talk import VariantProgress
 
@@ -417,9 +433,6 @@ def _run_bus_variant(
     except BaseException:
         _stop_all(procs, problems)  # anything else: nothing is left running
         raise
-    finally:
-        for f in logs.values():
-            f.close()
     results = {}
     for role, proc in procs.items():
         path = folder / f"{role}.json"
@@ -473,9 +486,7 @@ def _incomplete(scn: Scenario, results: dict, mode: str = "lockstep", emulator: 
     return problems
 
 
-def _wait_all(
-    procs: dict[str, subprocess.Popen], budget: float, problems: list[str], stop: Interrupts, tick=None
-) -> None:
+def _wait_all(procs: Mapping[str, Process], budget: float, problems: list[str], stop: Interrupts, tick=None) -> None:
     end = time.monotonic() + budget
     while any(p.poll() is None for p in procs.values()):
         if stop.requested:
@@ -489,7 +500,7 @@ def _wait_all(
         time.sleep(0.05)
 
 
-def _stop_all(procs: dict[str, subprocess.Popen], problems: list[str]) -> None:
+def _stop_all(procs: Mapping[str, Process], problems: list[str]) -> None:
     """SIGINT first (they flush and zero the torque), then SIGTERM, then SIGKILL."""
     for sig, grace in ((signal.SIGINT, 5.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 2.0)):
         alive = [p for p in procs.values() if p.poll() is None]

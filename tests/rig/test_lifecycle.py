@@ -91,11 +91,26 @@ def _wait_for_cycles(folder: Path, proc: subprocess.Popen, timeout: float = 60.0
     raise AssertionError("the controller never got going")
 
 
-def _pid_of(role: str, folder: Path) -> int:
-    out = subprocess.run(["pgrep", "-f", f"hil.cli {role} .*--out {folder}"], capture_output=True, text=True)
-    pids = [int(p) for p in out.stdout.split()]
-    assert pids, f"no {role} process found"
-    return pids[0]
+def _pid_of(role: str, runner: subprocess.Popen) -> int:
+    """The runner's child serving ``role`` (hil run starts one `hil serve ROLE` for all variants)."""
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            argv = (entry / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if ppid == runner.pid and b"serve" in argv and role.encode() in argv:
+            return int(entry.name)
+    raise AssertionError(f"no {role} process found")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
 
 
 def test_ctrl_c_stops_both_and_keeps_everything(tmp_path: Path, private_bus: str) -> None:
@@ -122,7 +137,7 @@ def test_killed_controller_watchdog_zeroes_torque(tmp_path: Path, private_bus: s
     proc = _start_run(tmp_path, private_bus, "60")
     folder = tmp_path / "Tt=1"
     _wait_for_cycles(folder, proc)
-    os.kill(_pid_of("controller", folder), signal.SIGKILL)
+    os.kill(_pid_of("controller", proc), signal.SIGKILL)
     out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 1, out  # the run failed, and says why
     summary = read_json(tmp_path / "summary.json")
@@ -149,14 +164,14 @@ def test_sigterm_to_the_runner_stops_both_processes_and_keeps_the_results(tmp_pa
     proc = _start_run(tmp_path, private_bus, "60")
     folder = tmp_path / "Tt=1"
     _wait_for_cycles(folder, proc)
+    pids = {role: _pid_of(role, proc) for role in ("plant", "controller")}
     proc.terminate()  # SIGTERM to the runner alone (a service manager, a CI timeout)
     out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 130, out
     assert read_json(tmp_path / "summary.json")["interrupted"] is True
     for role in ("plant", "controller"):
         assert "interrupted" in read_json(folder / f"{role}.json")["exit"]
-        left = subprocess.run(["pgrep", "-f", f"hil.cli {role} .*--out {folder}"], capture_output=True)
-        assert left.returncode == 1, f"{role} still running"
+        assert not _alive(pids[role]), f"{role} still running"
     assert (tmp_path / "recording.rrd").exists()
 
 
