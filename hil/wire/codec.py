@@ -10,6 +10,7 @@ Anything else (big-endian, multiplexed) falls back to cantools itself, strict. B
 
 from __future__ import annotations
 
+import hashlib
 import math
 import struct
 from collections.abc import Callable, Iterable, Mapping
@@ -277,3 +278,23 @@ class DbcCodec:
         if codec is None:
             raise FrameIdError(f"frame id 0x{frame_id:X} is not in {self.path.name}")
         return codec, codec.decode(data)
+
+
+_SHARED: dict[tuple[str, str], DbcCodec] = {}
+
+
+def shared_codec(path: str | Path) -> DbcCodec:
+    """The compiled codec of a DBC, compiled once per process and content (keyed by the file's
+    SHA-256): the runner checks every variant's profile, and a served node runs variant after
+    variant, all with the same DBC. Codecs hold no state, so sharing one is safe; an edited DBC
+    has another hash and is compiled again."""
+    path = Path(path)
+    try:
+        digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError:
+        return DbcCodec(path)  # a missing or unreadable file: DbcCodec's own clear error
+    key = (str(path.resolve()), digest)
+    codec = _SHARED.get(key)
+    if codec is None:
+        codec = _SHARED[key] = DbcCodec(path)
+    return codec

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
 
-from hil.wire.codec import DbcCodec, FrameError, FrameIdError, MessageCodec
+from hil.wire.codec import FrameError, FrameIdError, MessageCodec, shared_codec
 from hil.wire.frames import DriveState, Mode
 from hil.wire.profile import (
     BusBusy,
@@ -151,7 +151,7 @@ class CanhilCodec:
     """Typed access to the canhil frames of one node. Raises FrameError (naming message, signal and value)."""
 
     def __init__(self, dbc_path: str | Path | None = None, node: int | None = None) -> None:
-        self.dbc = DbcCodec(dbc_path or DBC)
+        self.dbc = shared_codec(dbc_path or DBC)
         self.node = DEFAULT_NODE if node is None else node
         if not 1 <= self.node <= 127:
             raise FrameError(f"--node: the canhil node id must be 1..127, got {self.node}")

@@ -22,7 +22,7 @@ from enum import IntEnum
 from pathlib import Path
 from typing import Any
 
-from hil.wire.codec import DbcCodec, FrameError, MessageCodec
+from hil.wire.codec import FrameError, MessageCodec, shared_codec
 
 DBC_DIR = Path(__file__).resolve().parents[3] / "dbc"
 NODE_BITS = 5  # the command id's width: node_id << 5
@@ -159,7 +159,7 @@ class OdriveCodec:
 
     def __init__(self, gen: Generation, dbc_path: str | Path | None = None) -> None:
         self.gen = gen
-        self.dbc = DbcCodec(dbc_path or gen.dbc)
+        self.dbc = shared_codec(dbc_path or gen.dbc)
         self.by_cmd: dict[int, MessageCodec] = {}
         for codec in self.dbc.messages.values():
             if codec.frame_id > CMD_MASK:
