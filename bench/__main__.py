@@ -2,6 +2,7 @@
 
 python -m bench            rig (realtime 1 kHz, lockstep, offline), bus, friction models
 python -m bench rig|bus|friction|sweep [ARGS]   one of them
+python -m bench startup [--baseline]     ./dev demo's wall time, per phase, and each process's imports
 python -m bench soak --minutes N          long realtime run: memory, losses, overruns (not in the default set)
 python -m bench fuzz --frames N           random frames into the drive: crashes, counts, memory (idem)
 python -m bench supervision --trials 20   kill -9 / repeated Ctrl-C trials (idem)
@@ -19,7 +20,12 @@ SUITES = {
     "sweep": "bench.bench_sweep",
 }
 # long runs: only when named
-EXTRA = {"soak": "bench.bench_soak", "fuzz": "bench.bench_fuzz", "supervision": "bench.bench_supervision"}
+EXTRA = {
+    "startup": "bench.bench_startup",
+    "soak": "bench.bench_soak",
+    "fuzz": "bench.bench_fuzz",
+    "supervision": "bench.bench_supervision",
+}
 
 
 def main(argv: list[str]) -> int:

@@ -14,6 +14,7 @@ import can
 
 from hil.bus.spec import open_bus
 from hil.log.rerun_log import LiveSpec, RigRecorder
+from hil.process import timeline
 from hil.process.runtime import write_json
 from hil.wire.profile import BusBusy, ProfileSettings
 
@@ -144,6 +145,7 @@ def run_node(role: str, opts: NodeOptions, make_run, expected: tuple[type[BaseEx
         sys.setswitchinterval(1e-4)  # the loop gets the GIL back quickly from the Rerun worker thread
     created = not opts.out_dir.exists()
     opts.out_dir.mkdir(parents=True, exist_ok=True)
+    timeline.mark(role, "building")
     try:
         run = make_run()
     except BaseException:
@@ -155,8 +157,10 @@ def run_node(role: str, opts: NodeOptions, make_run, expected: tuple[type[BaseEx
     talk = node_talk(role, opts, run)  # bus, profile, what it waits for, progress, how it ended
     talk.start()
     code = 1
+    timeline.mark(role, "running")
     try:
         run.run()
+        timeline.mark(role, "ran")
         code = run.finished()
     except KeyboardInterrupt as exc:
         shield_from_stop_signals()
@@ -175,6 +179,7 @@ def run_node(role: str, opts: NodeOptions, make_run, expected: tuple[type[BaseEx
         shield_from_stop_signals()  # a second Ctrl-C / SIGTERM must not cut the flush short
         run.close()
         talk.end(code)
+        timeline.mark(role, "closed")
     return code
 
 

@@ -107,14 +107,14 @@ class ServedNode:
 class NodePool:
     """A served node per role, for the variants of one run."""
 
-    def __init__(self, env: dict[str, str]) -> None:
+    def __init__(self, env: dict[str, str], reuse: bool = True) -> None:
         self.env = env
+        self.reuse = reuse  # False: a fresh process per variant, as before (a baseline for bench startup)
         self.nodes: dict[str, ServedNode] = {}
-        self.pids: list[dict[str, int]] = []  # per variant: the process of each role
 
     def start(self, role: str, argv: list[str], log: Path, variant: str) -> ServedNode:
         node = self.nodes.get(role)
-        if node is not None and not node.reusable:
+        if node is not None and not (self.reuse and node.reusable):
             node.close()
             node = None
         if node is None:

@@ -48,6 +48,7 @@ from hil.scenario import Scenario, load_scenarios, profile_options
 from hil.wire.profile import ProfileError, ProfileSettings, get_profile
 
 MODES = ("offline", "lockstep", "realtime")
+FRESH_NODES = "CANHIL_FRESH_NODES"  # "1": new node processes for every variant (bench startup's baseline)
 
 
 class Process(Protocol):
@@ -200,7 +201,7 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
     error: str | None = None
     # one plant and one controller process for every variant (a new one only after a failed variant);
     # they die with this process (hil.process.lifeline)
-    pool = NodePool(child_env({**os.environ, "PYTHONUNBUFFERED": "1"}))
+    pool = NodePool(child_env({**os.environ, "PYTHONUNBUFFERED": "1"}), reuse=os.environ.get(FRESH_NODES) != "1")
     with Interrupts() as stop:
         try:
             for i, scn in enumerate(scenarios):

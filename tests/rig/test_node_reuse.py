@@ -1,0 +1,85 @@
+"""hil run starts one plant and one controller process for all variants of a run (hil serve), and a
+variant served by a process that ran others before gives the traces a run of its own gives."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import pytest
+
+from hil.process import timeline
+from hil.process.runtime import read_json
+from tests.rigutil import ROOT, SCENARIOS, assert_same_traces
+
+pytestmark = pytest.mark.bus
+WINDUP = str(SCENARIOS / "windup.toml")
+
+
+def run(scenario: str, out: Path, bus: str, *variants: str, marks: Path | None = None) -> int:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    env.pop("CANHIL_PARENT_PID", None)
+    env.pop("CANHIL_FRESH_NODES", None)
+    if marks is not None:
+        env[timeline.ENV] = str(marks)
+    args = [a for v in variants for a in ("--variant", v)]
+    cmd = [sys.executable, "-m", "hil.cli", "run", scenario, *args, "--duration", "3", "--bus", bus, "--out", str(out)]
+    res = subprocess.run([*cmd, "--rerun", "off"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    return res.returncode
+
+
+def pids_per_variant(marks: Path) -> dict[str, dict[str, int]]:
+    """variant -> role -> pid of the process that ran it (from the run's timeline marks)."""
+    out: dict[str, dict[str, int]] = defaultdict(dict)
+    for r in timeline.read(marks):
+        if r["what"] == "variant start":
+            out[r["variant"]][r["role"]] = r["pid"]
+    return dict(out)
+
+
+def test_a_multi_variant_run_starts_each_process_once_with_the_traces_of_separate_runs(
+    tmp_path: Path, private_bus: str
+) -> None:
+    variants = ("no anti-windup", "Tt=0.1", "Tt=1")
+    marks = tmp_path / "marks.jsonl"
+    assert run(WINDUP, tmp_path / "all", private_bus, *variants, marks=marks) == 0
+    pids = pids_per_variant(marks)
+    assert sorted(pids) == sorted(variants)
+    for role in ("plant", "controller"):
+        assert len({pids[v][role] for v in variants}) == 1, f"{role}: {pids}"
+    spawned = [r for r in timeline.read(marks) if r["what"] == "spawn"]
+    assert sorted(r["node"] for r in spawned) == ["controller", "plant"]
+    for v in variants[1:]:  # the first variant is a fresh process's anyway
+        alone = tmp_path / f"alone-{v}"
+        assert run(WINDUP, alone, private_bus, v) == 0
+        assert_same_traces(tmp_path / "all", alone, v, "a served and a fresh process")
+    summary = read_json(tmp_path / "all" / "summary.json")
+    assert summary["ok"] is True and [v["name"] for v in summary["variants"]] == list(variants)
+
+
+def test_a_failed_variant_is_reported_and_the_next_one_runs_in_fresh_processes(
+    tmp_path: Path, private_bus: str
+) -> None:
+    # the first variant's law overflows (K * 10 = inf, inf - inf = nan): the controller refuses to send it
+    text = (SCENARIOS / "windup.toml").read_text().replace("amplitude = 1.0", "amplitude = 10.0")
+    text = text.replace(
+        'name = "no anti-windup"\ncontroller = { antiwindup = "none" }', 'name = "broken"\ncontroller = { K = 1e308 }'
+    )
+    assert 'name = "broken"' in text
+    scenario = tmp_path / "broken.toml"
+    scenario.write_text(text)
+    marks = tmp_path / "marks.jsonl"
+    assert run(str(scenario), tmp_path / "run", private_bus, "broken", "Tt=1", marks=marks) == 1
+    summary = read_json(tmp_path / "run" / "summary.json")
+    assert summary["ok"] is False and "broken" in summary["reason"]
+    broken, fine = summary["variants"]
+    assert not broken["ok"] and any("controller exited with 4" in p for p in broken["problems"])
+    assert fine["ok"] and fine["controller"]["cycles_done"] == fine["controller"]["cycles_planned"]
+    pids = pids_per_variant(marks)
+    assert pids["broken"]["controller"] != pids["Tt=1"]["controller"]  # nothing of a failed run carries over
+    alone = tmp_path / "alone"
+    assert run(str(scenario), alone, private_bus, "Tt=1") == 0
+    assert_same_traces(tmp_path / "run", alone, "Tt=1", "a run after a failed variant and a fresh one")
