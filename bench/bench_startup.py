@@ -107,7 +107,8 @@ def phases(rows: list[dict], wall: float) -> list[tuple[str, float]]:
         spawns = [r["t"] for r in rows if r["role"] == "run" and r["what"] == "spawn" and r.get("node") == role]
         serving = [r["t"] for r in rows if r["role"] == role and r["what"] == "serving"]
         if spawns and serving:
-            out.append((f"{role}: process start + imports ({len(spawns)} process(es), first)", serving[0] - spawns[0]))
+            total = sum(b - a for a, b in zip(spawns, serving, strict=False))
+            out.append((f"{role}: process start + imports ({len(spawns)} process(es), sum)", total))
     # per variant, from the controller's marks: start-up (recorder, bus, finding the drive), cycles, flush
     sums: dict[str, float] = defaultdict(float)
     starts = {}
@@ -122,8 +123,11 @@ def phases(rows: list[dict], wall: float) -> list[tuple[str, float]]:
         elif r["what"] == "running" and "b" in starts:
             sums["per-variant: recorder + bus + codec set-up"] += r["t"] - starts["b"]
             starts["r"] = r["t"]
-        elif r["what"] == "ran" and "r" in starts:
-            sums["per-variant: start-up handshake + cycles (sum)"] += r["t"] - starts["r"]
+        elif r["what"] == "drive found" and "r" in starts:
+            sums["per-variant: start-up handshake (finding the drive)"] += r["t"] - starts["r"]
+            starts["c"] = r["t"]
+        elif r["what"] == "ran" and "c" in starts:
+            sums["per-variant: cycles"] += r["t"] - starts["c"]
             starts["x"] = r["t"]
         elif r["what"] == "closed" and "x" in starts:
             sums["per-variant: flush (trace, result, recording)"] += r["t"] - starts["x"]
@@ -144,6 +148,14 @@ def show(title: str, wall: float, rows: list[dict]) -> None:
     print(f"\n{title}: {wall:.2f} s wall   (load {load()})")
     for name, seconds in phases(rows, wall):
         print(f"    {name:<62} {seconds:7.2f} s")
+    cycles = dict(phases(rows, wall)).get("per-variant: cycles")
+    if cycles:
+        from hil.scenario import load_scenarios
+
+        n = sum(scn.cycles for scn in load_scenarios(DEMO))
+        print(
+            f"    lockstep cycles: {n} in {cycles:.2f} s = {cycles / n * 1e6:.0f} µs per cycle"
+        )
     pids = defaultdict(set)
     for r in rows:
         if r["what"] == "variant start":

@@ -18,8 +18,8 @@ import can
 from controller.node import ControlError, ControllerNode
 from hil.clock import percentiles, try_realtime_priority
 from hil.log.layout import blueprint_groups, controller_layout, labels, prefixed, row_values
-from hil.log.rerun_log import rig_blueprint
 from hil.log.trace import Trace
+from hil.process import timeline
 from hil.process.loop import TIMING_COLUMNS, BusLink, LockstepClock, MasterLoop, WallClock, attach
 from hil.process.node_io import (
     NodeOptions,
@@ -46,7 +46,9 @@ class _ControllerRun:
         self.groups = prefixed(opts.prefix, labels(self.layout))
         self.g = list(self.groups)
         blueprint = None
-        if opts.send_blueprint:
+        if opts.send_blueprint and opts.rerun.writes_file:
+            from hil.log.rerun_log import rig_blueprint
+
             friction_state = ()  # the plant's state names are not known here; friction force is
             blueprint = rig_blueprint(
                 opts.blueprint_variants or [opts.prefix],
@@ -91,6 +93,7 @@ class _ControllerRun:
         self.rec.append(k, dict(zip(self.g, values, strict=True)))
 
     def started(self) -> None:
+        timeline.mark("controller", "drive found")
         if self.opts.mode == "realtime":
             self.rec.event(f"drive found: realtime run at {self.scn.rate_hz:g} Hz starts ({self.priority})", "INFO", 0)
         else:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from hil.bus.spec import BusError
 from hil.config import ConfigError
-from hil.log.rerun_log import add_rerun_argument
+from hil.log.live_spec import add_rerun_argument
 from hil.wire.codec import DbcError, FrameError
 from hil.wire.profile import ProfileError
 
@@ -277,7 +277,7 @@ def node_main(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from hil.bus.spec import default_bus_spec
-    from hil.log.rerun_log import new_recording_id
+    from hil.log.live_spec import new_recording_id
     from hil.process.node_io import NodeOptions
     from hil.process.runtime import slug
     from hil.run.runner import check_duration, check_out_dir, default_out_dir

@@ -19,7 +19,6 @@ Why this shape (rerun-sdk 0.41, measured on the rig box):
 
 from __future__ import annotations
 
-import argparse
 import atexit
 import os
 import queue
@@ -32,9 +31,8 @@ import threading
 import time
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 from urllib.parse import urlsplit
 
 import numpy as np
@@ -43,130 +41,20 @@ import rerun.blueprint as rrb
 
 from hil.log.entity import _split_unescaped, entity_path, join_entity, normalize_entity
 from hil.log.layout import LectureView, lecture_views
+from hil.log.live_spec import (
+    DEFAULT_CONNECT_URL,
+    DEFAULT_SERVE_PORT,
+    LiveSpec,
+    RerunModeError,
+    add_rerun_argument,
+    new_recording_id,
+    parse_rerun_mode,
+)
 from hil.log.recording import readable_rrd
 
-DEFAULT_CONNECT_URL = "rerun+http://127.0.0.1:9876/proxy"
-DEFAULT_SERVE_PORT = 9876
-_URL_SCHEMES = ("rerun", "rerun+http", "rerun+https")
 
-# ---------------------------------------------------------------------------------------------
-# (entity paths: hil.log.entity)
-
-
-class RerunModeError(argparse.ArgumentTypeError, ValueError):
-    """Bad ``--rerun`` value; the message names it (argparse shows it as-is)."""
-
-
-Mode = Literal["save", "off", "connect", "serve"]
-
-
-@dataclass(frozen=True)
-class LiveSpec:
-    """What ``--rerun MODE`` asked for.
-
-    ``save`` (default): only the .rrd file.  ``off``: no logging at all, not even the file.
-    ``connect[=URL]``: also push to a running viewer/proxy.  ``serve[=PORT]``: also host a gRPC
-    server on 127.0.0.1 that a viewer can attach to while the process runs (it buffers history
-    for late viewers, up to ``server_memory_limit``).
-    """
-
-    mode: Mode = "save"
-    url: str | None = None  # connect: target; serve: the URL a viewer should open
-    port: int | None = None  # serve only
-    probe: bool = True  # connect: check the port first, drop the live sink if nobody listens
-
-    @property
-    def writes_file(self) -> bool:
-        return self.mode != "off"
-
-    @property
-    def live(self) -> bool:
-        return self.mode in ("connect", "serve")
-
-    def __str__(self) -> str:
-        """The option value that parses back to this spec (to pass on to child processes)."""
-        if self.mode == "connect":
-            return f"connect={self.url}"
-        if self.mode == "serve":
-            return f"serve={self.port}"
-        return self.mode
-
-    def for_peer(self) -> LiveSpec:
-        """Spec for the *other* process of the run: with ``serve``, only one process may bind the
-        port, so the peer pushes into that server instead (no probe: the server may start later)."""
-        if self.mode == "serve":
-            return LiveSpec("connect", url=self.url, probe=False)
-        return self
-
-
-def _port(text: str, what: str) -> int:
-    try:
-        port = int(text)
-    except ValueError:
-        raise RerunModeError(f"--rerun {what}: port must be an integer, got {text!r}") from None
-    if not 1 <= port <= 65535:
-        raise RerunModeError(f"--rerun {what}: port must be in 1..65535, got {text!r}")
-    return port
-
-
-def _connect_url(value: str) -> str:
-    """Accept a full ``rerun+http://host:port/proxy`` URL, ``host:port`` or a bare port."""
-    what = f"connect={value}"
-    if value.isdigit():
-        return f"rerun+http://127.0.0.1:{_port(value, what)}/proxy"
-    if "://" not in value:
-        host, sep, port = value.rpartition(":")
-        if not sep or not host:
-            raise RerunModeError(f"--rerun {what}: expected URL, HOST:PORT or PORT, got {value!r}")
-        return f"rerun+http://{host}:{_port(port, what)}/proxy"
-    parts = urlsplit(value)
-    if parts.scheme not in _URL_SCHEMES:
-        raise RerunModeError(
-            f"--rerun {what}: URL scheme must be one of {', '.join(_URL_SCHEMES)}, got {parts.scheme!r}"
-        )
-    try:
-        url_port = parts.port
-    except ValueError:
-        raise RerunModeError(f"--rerun {what}: bad port in URL {value!r}") from None
-    if not parts.hostname:
-        raise RerunModeError(f"--rerun {what}: URL has no host: {value!r}")
-    if url_port is None:
-        raise RerunModeError(f"--rerun {what}: URL needs an explicit port: {value!r}")
-    return value
-
-
-def parse_rerun_mode(text: str) -> LiveSpec:
-    """Parse ``save | off | connect[=URL] | serve[=PORT]``.  Usable as an argparse ``type=``."""
-    raw = text.strip()
-    mode, sep, value = raw.partition("=")
-    if mode in ("save", "off"):
-        if sep:
-            raise RerunModeError(f"--rerun {raw!r}: mode {mode!r} takes no value")
-        return LiveSpec(mode)  # type: ignore[arg-type]
-    if mode == "connect":
-        if sep and not value:
-            raise RerunModeError(f"--rerun {raw!r}: empty URL after 'connect='")
-        return LiveSpec("connect", url=_connect_url(value) if sep else DEFAULT_CONNECT_URL)
-    if mode == "serve":
-        if sep and not value:
-            raise RerunModeError(f"--rerun {raw!r}: empty port after 'serve='")
-        port = _port(value, raw) if sep else DEFAULT_SERVE_PORT
-        return LiveSpec("serve", url=f"rerun+http://127.0.0.1:{port}/proxy", port=port)
-    raise RerunModeError(f"--rerun: unknown mode {raw!r} (expected save, off, connect[=URL] or serve[=PORT])")
-
-
-def add_rerun_argument(parser: argparse.ArgumentParser) -> None:
-    """Add the shared ``--rerun MODE`` option (default ``save``) to a CLI parser."""
-    parser.add_argument(
-        "--rerun",
-        type=parse_rerun_mode,
-        default=LiveSpec(),
-        metavar="MODE",
-        help="save (default: .rrd only) | off | connect[=URL] (push to a running viewer, default "
-        f"{DEFAULT_CONNECT_URL}) | serve[=PORT] (host a viewer endpoint on 127.0.0.1)",
-    )
-
-
+# the --rerun option (LiveSpec and its parser) lives in hil.log.live_spec, which imports no Rerun: a
+# command line can parse it without paying for ``import rerun``; re-exported here for old callers
 def _listening(url: str, timeout_s: float = 0.3) -> bool:
     parts = urlsplit(url)
     try:
@@ -706,13 +594,6 @@ def _quiet(fn: Any) -> Any:
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*no footer.*")
         return fn()
-
-
-def new_recording_id() -> str:
-    """A fresh id for one run; pass it to both processes (argv or env)."""
-    import uuid
-
-    return str(uuid.uuid4())
 
 
 __all__ = [

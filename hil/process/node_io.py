@@ -8,14 +8,17 @@ from __future__ import annotations
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can
 
 from hil.bus.spec import open_bus
-from hil.log.rerun_log import LiveSpec, RigRecorder
+from hil.log.live_spec import LiveSpec
 from hil.process import timeline
 from hil.process.runtime import write_json
+
+if TYPE_CHECKING:
+    from hil.log.rerun_log import RigRecorder
 from hil.wire.profile import BusBusy, ProfileSettings
 
 __all__ = [
@@ -97,9 +100,26 @@ def profile_settings(scn: Any, opts: NodeOptions) -> ProfileSettings:
     )
 
 
+class NoRecorder:
+    """``--rerun off``: what RigRecorder does then (nothing), without importing Rerun for it."""
+
+    def append(self, cycle: int, values: Any) -> None:
+        pass
+
+    def event(self, text: str, level: str = "INFO", cycle: int | None = None, prefix: str | None = None) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
 def make_recorder(
     role: str, opts: NodeOptions, groups: dict[str, list[str]], period_s: float, blueprint=None
-) -> RigRecorder:
+) -> RigRecorder | NoRecorder:
+    if opts.rerun.mode == "off":
+        return NoRecorder()
+    from hil.log.rerun_log import RigRecorder  # Rerun only where a recording is made
+
     return RigRecorder(
         role,
         opts.recording_id,

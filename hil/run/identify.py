@@ -33,7 +33,7 @@ from controller.identification.fit_data import Series
 from controller.identification.programme import Experiment, Stage, describe, periods, plan, stages
 from controller.identification.settings import IdentifySettings, read_settings
 from hil.config import ConfigError, Section
-from hil.log.rerun_log import LiveSpec, add_rerun_argument
+from hil.log.live_spec import LiveSpec, add_rerun_argument
 from hil.run.identify_fit import Identified, IdentifyError, fit_programme, fit_stage_one
 from hil.scenario import Scenario, load_scenarios
 from hil.wire.profile import Clocking, get_profile, registered_profiles

@@ -28,7 +28,7 @@ MARKER = re.compile(
 
 def table_for(args: str, root: Path) -> str:
     """The comparison table ``hil run ARGS --mode offline`` prints (traces and report kept out of sight)."""
-    from hil.log.rerun_log import LiveSpec
+    from hil.log.live_spec import LiveSpec
     from hil.run.runner import RunRequest, format_table, run
 
     words = shlex.split(args)

@@ -20,7 +20,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import can
 import numpy as np
@@ -35,7 +35,7 @@ from hil.log.layout import (
     plant_row,
     prefixed,
 )
-from hil.log.rerun_log import LiveServer, LiveSpec, RigRecorder, merge_recordings, new_recording_id, rig_blueprint
+from hil.log.live_spec import LiveSpec, new_recording_id
 from hil.log.trace import load_trace
 from hil.metrics import format_figure, summarize
 from hil.process import timeline
@@ -44,8 +44,12 @@ from hil.process.runtime import read_json, slug, write_json
 from hil.run.interrupts import Interrupts
 from hil.run.node_pool import NodePool, ServedNode
 from hil.run.offline import run_offline
+from hil.run.report_ahead import NoReport, ReportAhead
 from hil.scenario import Scenario, load_scenarios, profile_options
 from hil.wire.profile import ProfileError, ProfileSettings, get_profile
+
+if TYPE_CHECKING:
+    from hil.log.rerun_log import LiveServer
 
 MODES = ("offline", "lockstep", "realtime")
 FRESH_NODES = "CANHIL_FRESH_NODES"  # "1": new node processes for every variant (bench startup's baseline)
@@ -193,6 +197,8 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
             raise
     server = None
     if req.rerun.mode == "serve":
+        from hil.log.rerun_log import LiveServer
+
         # one endpoint for the whole run: node processes come and go per variant, the viewer stays
         server = LiveServer(req.rerun, recording_id)
         req = replace(req, rerun=server.peer_spec)
@@ -201,6 +207,7 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
     error: str | None = None
     # one plant and one controller process for every variant (a new one only after a failed variant);
     # they die with this process (hil.process.lifeline)
+    ahead = ReportAhead(out) if req.report else NoReport()  # matplotlib imported while the variants run
     pool = NodePool(child_env({**os.environ, "PYTHONUNBUFFERED": "1"}), reuse=os.environ.get(FRESH_NODES) != "1")
     with Interrupts() as stop:
         try:
@@ -247,17 +254,14 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
                 }
                 if monitor.lost:
                     echo(f"bus log: {monitor.lost} frame(s) lost (the logger fell behind; the rig did not wait)")
-            recording = _merge(out, outcomes, echo)
-            timeline.mark("run", "merged")
-            if server is not None:
-                _linger(server, echo, stop)
+            drawing = req.report and bool(outcomes)
             result = RunOutcome(
                 name,
                 req.mode,
                 bus,
                 reason,
                 out,
-                recording,
+                _recording_target(out, outcomes),  # what the merge will write; corrected below if not
                 outcomes,
                 interrupted,
                 bus_log,
@@ -268,10 +272,24 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
                 planned=len(scenarios),
                 stopped_by=stop.name,
             )
+            if drawing:
+                write_summary(result)  # the report is drawn from it, while the recordings merge
+                ahead.draw()
+            else:
+                ahead.cancel()
+            recording = _merge(out, outcomes, echo)
+            timeline.mark("run", "merged")
+            if drawing:
+                result.report = ahead.result()
+            if recording != result.recording:  # the merge failed: the summary and the report say so
+                result.recording = recording
+                result.report = None
             write_summary(result)
-            if req.report and outcomes:
-                result.report = _report(out, echo)
+            if drawing and result.report is None:
+                result.report = _report(out, echo)  # the report process failed (or was stale): draw here
             timeline.mark("run", "reported")
+            if server is not None:
+                _linger(server, echo, stop)
     return result
 
 
@@ -310,6 +328,8 @@ def _remove_if_empty(out: Path, created: bool) -> None:
 def _run_offline_variant(
     scn: Scenario, folder: Path, recording_id: str, req: RunRequest, names: list[str], first: bool, stop: Interrupts
 ) -> VariantOutcome:
+    from hil.log.rerun_log import RigRecorder, rig_blueprint
+
     with stop.raising():  # a computation with no loop to poll: the first Ctrl-C raises here, only here
         res = run_offline(scn, req.profile, node=req.node, dbc=req.dbc)
     res.plant.trace.save(folder / "plant.npz")
@@ -549,12 +569,19 @@ def _linger(server: LiveServer, echo, stop: Interrupts) -> None:
         server.close()
 
 
+def _recording_target(out: Path, outcomes: list[VariantOutcome]) -> Path | None:
+    """Where the merged recording goes, if there is anything to merge."""
+    return out / "recording.rrd" if any(True for v in outcomes for _ in v.folder.glob("*.rrd")) else None
+
+
 def _merge(out: Path, outcomes: list[VariantOutcome], echo) -> Path | None:
     parts = sorted(p for v in outcomes for p in v.folder.glob("*.rrd"))
     if not parts:
         return None
     target = out / "recording.rrd"
     try:
+        from hil.log.rerun_log import merge_recordings
+
         merge_recordings(parts, target)
     except Exception as exc:  # a merge problem must not lose the per-process files
         echo(f"could not merge recordings ({exc}); per-process .rrd files are kept in {out}")
