@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from hil.process import timeline
-from hil.process.runtime import read_json
+from hil.process.runtime import read_json, slug
 from tests.rigutil import ROOT, SCENARIOS, assert_same_traces
 
 pytestmark = pytest.mark.bus
@@ -58,6 +58,22 @@ def test_a_multi_variant_run_starts_each_process_once_with_the_traces_of_separat
         assert_same_traces(tmp_path / "all", alone, v, "a served and a fresh process")
     summary = read_json(tmp_path / "all" / "summary.json")
     assert summary["ok"] is True and [v["name"] for v in summary["variants"]] == list(variants)
+    # the report, drawn by the process made ready during the run, is the one `hil report` draws
+    html = (tmp_path / "all" / "report.html").read_text()
+    pngs = sorted(p.name for p in (tmp_path / "all").glob("*.png"))
+    assert pngs and all(v in html for v in variants)
+    from hil.run.report import write_report
+
+    again = tmp_path / "again"
+    again.mkdir()
+    (again / "summary.json").write_bytes((tmp_path / "all" / "summary.json").read_bytes())
+    for v in variants:
+        (again / slug(v)).mkdir()
+        for role in ("controller", "plant"):
+            (again / slug(v) / f"{role}.npz").write_bytes((tmp_path / "all" / slug(v) / f"{role}.npz").read_bytes())
+    write_report(again)
+    assert (again / "report.html").read_text() == html
+    assert sorted(p.name for p in again.glob("*.png")) == pngs
 
 
 def test_a_failed_variant_is_reported_and_the_next_one_runs_in_fresh_processes(

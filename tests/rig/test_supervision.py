@@ -70,6 +70,18 @@ def children_of(pid: int) -> list[int]:
     return kids
 
 
+def role_of(pid: int) -> str | None:
+    """The node role a child of hil run serves (`hil serve ROLE`), or None for its other helpers."""
+    try:
+        argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    except OSError:
+        return None
+    for role in ("plant", "controller"):
+        if b"serve" in argv and role.encode() in argv:
+            return role
+    return None
+
+
 def alive(pid: int) -> bool:
     try:
         state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
@@ -97,8 +109,9 @@ def test_sigkill_of_hil_run_takes_both_children_down_within_a_second(tmp_path: P
     proc = start_run(tmp_path, private_bus)
     try:
         wait_until_running(tmp_path, proc)
-        kids = children_of(proc.pid)
-        assert len(kids) == 2, kids
+        kids = children_of(proc.pid)  # the two nodes, and the process that will draw the report
+        roles = sorted(r for r in map(role_of, kids) if r)
+        assert roles == ["controller", "plant"], kids
         proc.kill()
         proc.wait(10)
         deadline = time.monotonic() + 1.0
