@@ -153,9 +153,7 @@ def show(title: str, wall: float, rows: list[dict]) -> None:
         from hil.scenario import load_scenarios
 
         n = sum(scn.cycles for scn in load_scenarios(DEMO))
-        print(
-            f"    lockstep cycles: {n} in {cycles:.2f} s = {cycles / n * 1e6:.0f} µs per cycle"
-        )
+        print(f"    lockstep cycles: {n} in {cycles:.2f} s = {cycles / n * 1e6:.0f} µs per cycle")
     pids = defaultdict(set)
     for r in rows:
         if r["what"] == "variant start":
