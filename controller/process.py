@@ -16,7 +16,7 @@ from __future__ import annotations
 import can
 
 from controller.node import ControlError, ControllerNode
-from hil.clock import percentiles, try_realtime_priority
+from hil.clock import percentiles
 from hil.log.layout import blueprint_groups, controller_layout, labels, prefixed, row_values
 from hil.log.trace import Trace
 from hil.process import timeline
@@ -24,6 +24,8 @@ from hil.process.loop import TIMING_COLUMNS, BusLink, LockstepClock, MasterLoop,
 from hil.process.node_io import (
     NodeOptions,
     bus_counters,
+    fault_groups,
+    knobs,
     make_recorder,
     open_node_bus,
     profile_settings,
@@ -31,6 +33,7 @@ from hil.process.node_io import (
     run_node,
     write_result,
 )
+from hil.process.realtime import loop_section
 from hil.scenario import Scenario
 from hil.wire.profile import BusBusy, DriveFault, DriveSilent, get_profile
 
@@ -43,16 +46,19 @@ class _ControllerRun:
         self.node = ControllerNode(scn, self.master.torque_range)
         realtime = opts.mode == "realtime"
         self.layout = controller_layout(self.node.signal_names, realtime)  # built once, used every cycle
-        self.groups = prefixed(opts.prefix, labels(self.layout))
+        faults = fault_groups(opts.faults, opts.prefix, "controller")
+        self.groups = {**prefixed(opts.prefix, labels(self.layout)), **faults}
         self.g = list(self.groups)
+        self.with_faults = bool(faults)
         blueprint = None
         if opts.send_blueprint and opts.rerun.writes_file:
             from hil.log.rerun_log import rig_blueprint
 
             friction_state = ()  # the plant's state names are not known here; friction force is
+            fault_plots = fault_groups(opts.faults, "", "controller", "plant")
             blueprint = rig_blueprint(
                 opts.blueprint_variants or [opts.prefix],
-                blueprint_groups(self.node.signal_names, friction_state, realtime),
+                {**blueprint_groups(self.node.signal_names, friction_state, realtime), **fault_plots},
                 scn.name,
                 scn.metrics.signal,
                 scn.duration,
@@ -67,6 +73,7 @@ class _ControllerRun:
         self.timing = Trace(TIMING_COLUMNS, capacity=scn.cycles + 1)
         self.exit_reason = "running"
         self.priority = "SCHED_OTHER"
+        self.knobs = ""  # what the realtime knobs obtained (hil.process.realtime)
         rt = scn.realtime
         clock = (
             WallClock(scn.dt, rt.start_delay, rt.spin_us if rt.wait == "hybrid" else 0.0)
@@ -90,6 +97,8 @@ class _ControllerRun:
 
     def log_cycle(self, k: int) -> None:
         values = row_values(self.layout, self.node.trace, k, self.timing)
+        if self.with_faults:
+            values.append(self.bus.totals())  # type: ignore[attr-defined]  # a FaultyBus (hil.bus.faults)
         self.rec.append(k, dict(zip(self.g, values, strict=True)))
 
     def started(self) -> None:
@@ -100,10 +109,10 @@ class _ControllerRun:
             self.rec.event("drive found: lockstep run starts", "INFO", 0)
 
     def run(self) -> None:
-        if self.opts.mode == "realtime" and self.opts.rt_priority > 0:
-            self.priority = try_realtime_priority(self.opts.rt_priority)
-        attach(self.master, self.link)
-        self.loop.run()
+        with loop_section(knobs(self.opts), "controller") as got:
+            self.knobs, self.priority = str(got), got.priority
+            attach(self.master, self.link)
+            self.loop.run()
 
     # -- lifecycle ---------------------------------------------------------------------------------
     def stop_drive(self) -> None:
@@ -139,6 +148,7 @@ class _ControllerRun:
             "clamped": self.node.clamped,
             "drive_faults": loop.drive_faults,
             "priority": self.priority,
+            "knobs": self.knobs,
             "timing": timing,
             "ignored_frames": self.link.census.as_dict(),
             "bus_counters": bus_counters(self.bus),

@@ -6,7 +6,9 @@ Why this shape (rerun-sdk 0.41, measured on the rig box):
 * ``rr.log`` costs ~100 µs per call, far too slow per sample at 1 kHz.  The control loop therefore
   only stores floats into preallocated numpy blocks; a worker thread ships each block with one
   ``send_columns`` per signal group, with explicit ``TimeColumn`` s (``set_time`` is thread-local,
-  so the worker could not inherit the loop's time anyway).
+  so the worker could not inherit the loop's time anyway).  With ``isolate=True`` (realtime runs)
+  even that work leaves the loop's process and its GIL: rows go into a shared-memory ring read by
+  a logging process (``hil.log.log_process``).
 * ``send_columns`` chunks bypass the SDK batcher and the file sink writes them promptly, so after a
   SIGKILL the .rrd holds every block handed over; the loss is bounded by the block age
   (``max_latency_s``), not by the batcher.
@@ -20,8 +22,10 @@ Why this shape (rerun-sdk 0.41, measured on the rig box):
 from __future__ import annotations
 
 import atexit
+import contextlib
 import os
 import queue
+import select
 import shutil
 import signal
 import socket
@@ -97,9 +101,10 @@ class RigRecorder:
     :func:`normalize_entity`) to the names of its k signals; each group is one entity with a k-wide
     ``Scalars`` row per cycle.  :meth:`append` is the only call meant for the real-time loop.
 
-    A block is handed to the worker when it is full or when its data is older than
-    ``max_latency_s`` (whichever comes first; the block is capped at ``max_latency_s/period_s``
-    cycles), which bounds what a SIGKILL can lose.
+    A block is handed to the worker when it is full (``block`` rows) or when its data is older
+    than ``max_latency_s`` of wall time, whichever comes first: that bounds what a SIGKILL can
+    lose and how stale the live viewer gets, while a loop faster than real time (lockstep,
+    offline) still ships large chunks.
     """
 
     def __init__(
@@ -110,12 +115,13 @@ class RigRecorder:
         live: LiveSpec | None,
         groups: Mapping[str, Sequence[str]],
         period_s: float,
-        block: int = 100,
+        block: int = 4096,
         blueprint: rrb.BlueprintLike | None = None,
         application_id: str = "canhil",
         *,
         max_latency_s: float = 0.1,
         log_prefix: str = "",
+        isolate: bool = False,
     ) -> None:
         if not groups:
             raise ValueError("RigRecorder: groups must not be empty")
@@ -139,8 +145,10 @@ class RigRecorder:
         self._ngroups = len(widths)
         if not max_latency_s > 0:
             raise ValueError(f"RigRecorder: max_latency_s must be > 0, got {max_latency_s!r}")
-        cap = max_latency_s / self.period_s  # inf allowed: offline runs may prefer big blocks
-        self.block = max(1, int(min(block, cap)))
+        # The block bounds memory only; what a SIGKILL can lose is bounded by the wall-clock age of
+        # the block (checked on every append), so a lockstep or offline loop that runs faster than
+        # real time ships few large chunks instead of many small ones.
+        self.block = int(block)
         self._max_age_ns = int(min(max_latency_s, 1e9) * 1e9)
         self._log_entity = join_entity(log_prefix, "log", role)
         self._closed = False
@@ -148,7 +156,13 @@ class RigRecorder:
         self._last_put: _Block | None = None
         self._last_cycle: int | None = None
         self._errors = 0
+        self._proc: subprocess.Popen[bytes] | None = None
 
+        if isolate and (self.rrd_path is not None or live.live):
+            self._start_process(
+                live, groups, blueprint, application_id, max_latency_s=max_latency_s, log_prefix=log_prefix
+            )
+            return
         sinks = self._make_sinks(live)
         if not sinks:
             # "off" (or nothing to write to): no stream at all, because a RecordingStream without
@@ -178,6 +192,72 @@ class RigRecorder:
         atexit.register(self.close)
 
     # -- setup -------------------------------------------------------------------------------
+
+    def _start_process(
+        self,
+        live: LiveSpec,
+        groups: Mapping[str, Sequence[str]],
+        blueprint: rrb.BlueprintLike | None,
+        application_id: str,
+        *,
+        max_latency_s: float,
+        log_prefix: str,
+    ) -> None:
+        """Hand the Rerun side to a logging process (hil.log.log_process); this process keeps
+        only a ring of rows in shared memory and a pipe for events."""
+        import hil
+        from hil.log import ring
+
+        self.stream = None
+        rows = ring.RING_ROWS
+        ring_path = ring.ring_file(self.role)
+        root = str(Path(hil.__file__).resolve().parents[1])  # the child imports this very hil
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")]))}
+        try:
+            self._ring = ring.Ring(ring_path, self._widths, rows, create=True)
+            self._proc = subprocess.Popen(
+                [sys.executable, "-m", "hil.log.log_process"],
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                env=env,
+            )
+            assert self._proc.stdin is not None and self._proc.stdout is not None
+            settings = {
+                "role": self.role,
+                "recording_id": self.recording_id,
+                "rrd_path": self.rrd_path,
+                "live": live,
+                "groups": {k: list(v) for k, v in groups.items()},
+                "period_s": self.period_s,
+                "blueprint": blueprint,
+                "application_id": application_id,
+                "max_latency_s": max_latency_s,
+                "log_prefix": log_prefix,
+                "ring": str(ring_path),
+                "ring_rows": rows,
+            }
+            ring.send_message(self._proc.stdin.fileno(), settings)
+            # it imports Rerun and opens the sinks first; a child that hangs must not hang us
+            started, _, _ = select.select([self._proc.stdout], [], [], 60.0)
+            line = self._proc.stdout.readline().decode(errors="replace").split() if started else []
+            if not line or line[0] != "ready":
+                raise RuntimeError(f"rerun: {self.role}: the logging process did not start")
+        except BaseException:
+            if self._proc is not None:
+                self._proc.kill()
+                self._proc.wait()
+            ring_path.unlink(missing_ok=True)
+            raise
+        self.live_url = None if line[1:] == ["-"] else " ".join(line[1:])
+        self._send = ring.send_message
+        self._fd = self._proc.stdin.fileno()
+        self._rows = rows
+        self._written = 0
+        self._room_until = rows  # rows may be written up to here before looking at what was shipped
+        self._ring_lost = False
+        self.append = self._append_ring  # type: ignore[method-assign]
+        self.event = self._event_pipe  # type: ignore[method-assign]
+        atexit.register(self.close)
 
     def _make_sinks(self, live: LiveSpec) -> list[Any]:
         sinks: list[Any] = []
@@ -253,6 +333,65 @@ class RigRecorder:
         self._last_put = None
         self._deadline_ns = time.perf_counter_ns() + self._max_age_ns
 
+    def _append_ring(self, cycle: int, values: Mapping[str, Sequence[float]]) -> None:
+        """isolate=True: the row goes into the shared ring; publishing it is one counter store."""
+        if len(values) != self._ngroups:
+            self._bad_groups(values)
+        w = self._written
+        if w >= self._room_until:
+            self._wait_for_room(w)
+        i = w % self._rows
+        ring = self._ring
+        vals = ring.values
+        for key, v in values.items():
+            vals[key][i] = v
+        ring.cycles[i] = cycle
+        self._written = w + 1
+        ring.header[0] = w + 1  # last: the logging process never sees half a row
+        self._last_cycle = cycle
+
+    def _wait_for_room(self, w: int) -> None:
+        assert self._proc is not None
+        while True:
+            self._room_until = int(self._ring.header[1]) + self._rows
+            if w < self._room_until:
+                return
+            if self._proc.poll() is not None:  # nothing will ever ship these rows
+                if not self._ring_lost:
+                    print(f"rerun: {self.role}: the logging process is gone; rows are lost", file=sys.stderr)
+                    self._ring_lost = True
+                self._room_until = w + self._rows
+                return
+            time.sleep(0.001)  # 32 s of 1 kHz rows behind: wait rather than overwrite
+
+    def _event_pipe(self, text: str, level: str = "INFO", cycle: int | None = None, prefix: str | None = None) -> None:
+        if self._closed:
+            raise RuntimeError("RigRecorder.event after close()")
+        if cycle is None:
+            cycle = self._last_cycle
+        with contextlib.suppress(OSError):  # the logging process is gone
+            self._send(self._fd, ("event", str(text)[:2000], str(level).upper(), cycle, prefix))
+
+    def _close_process(self) -> None:
+        assert self._proc is not None
+        if not self._stop_sent:
+            with contextlib.suppress(OSError):
+                self._send(self._fd, ("close",))
+            self._stop_sent = True
+        try:
+            self._proc.wait(timeout=60.0)
+        except subprocess.TimeoutExpired:
+            print(f"rerun: {self.role}: the logging process did not finish; killed", file=sys.stderr, flush=True)
+            self._proc.kill()
+            self._proc.wait()
+        for pipe in (self._proc.stdin, self._proc.stdout):
+            if pipe is not None:
+                pipe.close()
+        self._ring.close()
+        self._closed = True
+        self.append = self._append_closed  # type: ignore[method-assign]
+        atexit.unregister(self.close)
+
     def _bad_groups(self, values: Mapping[str, Sequence[float]]) -> None:
         missing = sorted(set(self._widths) - set(values))
         unknown = sorted(set(values) - set(self._widths))
@@ -287,7 +426,7 @@ class RigRecorder:
                 return
             try:
                 if item[0] == _BLOCK:
-                    self._send_block(item[1], item[2])
+                    self._send_rows(item[1].cycles[: item[2]], item[1].values)
                     # A fresh block, never the sent one: pyarrow may still reference its memory.
                     self._pool.put(_Block(self.block, self._widths))
                 else:
@@ -297,10 +436,21 @@ class RigRecorder:
                 if self._errors == 1:
                     print(f"rerun: {self.role}: logging failed: {exc!r}", file=sys.stderr, flush=True)
 
-    def _send_block(self, buf: _Block, n: int) -> None:
+    def ship(self, cycles: np.ndarray, values: Mapping[str, np.ndarray]) -> None:
+        """Send rows now, from the calling thread: the logging process's way in (it reads them
+        from the ring; ``values[group]`` has at least ``len(cycles)`` rows)."""
+        try:
+            self._send_rows(cycles, values)
+        except Exception as exc:
+            self._errors += 1
+            if self._errors == 1:
+                print(f"rerun: {self.role}: logging failed: {exc!r}", file=sys.stderr, flush=True)
+
+    def _send_rows(self, cycles: np.ndarray, values: Mapping[str, np.ndarray]) -> None:
         assert self.stream is not None
-        idx = self._time_columns(buf.cycles[:n])
-        for key, arr in buf.values.items():
+        n = len(cycles)
+        idx = self._time_columns(cycles)
+        for key, arr in values.items():
             w = self._widths[key]
             cols = rr.Scalars.columns(scalars=arr[:n].ravel())
             if w > 1:
@@ -325,6 +475,9 @@ class RigRecorder:
         :func:`raise_on_sigterm`) and registered with ``atexit``.  If a second interrupt hits
         while closing, calling it again (or atexit) finishes the job."""
         if self._closed:
+            return
+        if self._proc is not None:
+            self._close_process()
             return
         if not self._stop_sent:
             if self._n and self._buf is not self._last_put:
@@ -380,7 +533,7 @@ class LiveServer:
 
 
 def _is_timing(group: str) -> bool:
-    return any(p.startswith("timing") for p in _split_unescaped(group))
+    return any(p.startswith("timing") or p == "faults" for p in _split_unescaped(group))
 
 
 def _tab_of(group: str) -> str:
@@ -545,12 +698,15 @@ def _rerun_cli() -> str | None:
 
 
 def merge_recordings(paths: Sequence[Path], out: Path) -> Path:
-    """Merge the per-process .rrd files of one run into ``out`` (one recording id).
+    """Merge the per-process .rrd files of one run into ``out`` (one recording id), compacted.
 
-    Inputs without footer or with a torn last message (a killed process) are accepted.  All
-    inputs must carry the same recording id.  The Python API writes exactly one store, so when an
-    input carries a blueprint the ``rerun rrd merge`` CLI (which keeps it) is used instead; if
-    the CLI fails the recording is merged in Python and the blueprint is dropped with a warning."""
+    ``rerun rrd optimize`` merges and compacts in one pass: the per-process files hold one chunk
+    per block and entity (small, so the live viewer and a SIGKILL see fresh data), the merged file
+    holds few large ones, compressed (several times smaller, and ``rerun rrd stats`` finds nothing
+    to optimise); it keeps the blueprint.  Inputs without footer or with a torn last message (a
+    killed process) are accepted.  All inputs must carry the same recording id.  Without the CLI,
+    or if it fails, the recording is merged in Python (uncompacted; a blueprint is dropped with a
+    warning: the Python API writes exactly one store)."""
     from rerun.chunk import LazyChunkStream, RrdReader
 
     out = Path(out)
@@ -562,13 +718,12 @@ def merge_recordings(paths: Sequence[Path], out: Path) -> Path:
         if len(ids) != 1:
             raise ValueError(f"merge_recordings: inputs hold {len(ids)} recordings, expected one: {sorted(ids)}")
         ((app_id, rec_id),) = ids
-        has_blueprint = any(_quiet(lambda p=p: RrdReader(p).blueprints()) for p in fixed)
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp = out.with_name(out.name + ".part")
-        cli = _rerun_cli() if has_blueprint else None
+        cli = _rerun_cli()
         if cli:
             res = subprocess.run(
-                [cli, "rrd", "merge", *map(str, fixed), "-o", str(tmp)],
+                [cli, "rrd", "optimize", *COMPACTION, *map(str, fixed), "-o", str(tmp)],
                 capture_output=True,
                 text=True,
                 env={**os.environ, "RERUN_ANALYTICS": "0"},
@@ -577,16 +732,31 @@ def merge_recordings(paths: Sequence[Path], out: Path) -> Path:
                 os.replace(tmp, out)
                 return out
             warnings.warn(
-                f"rerun rrd merge failed ({res.stderr.strip()[-300:]}); merging without the blueprint",
+                f"rerun rrd optimize failed ({res.stderr.strip()[-300:]}); merging in Python, uncompacted",
                 RuntimeWarning,
                 stacklevel=2,
             )
-        elif has_blueprint:
-            warnings.warn("rerun CLI not found; the merged file has no blueprint", RuntimeWarning, stacklevel=2)
+        if any(_quiet(lambda p=p: RrdReader(p).blueprints()) for p in fixed):
+            warnings.warn("rerun CLI not usable; the merged file has no blueprint", RuntimeWarning, stacklevel=2)
         streams = [_quiet(lambda p=p: RrdReader(p).stream()) for p in fixed]
         LazyChunkStream.merge(*streams).write_rrd(tmp, application_id=app_id, recording_id=rec_id)
         os.replace(tmp, out)
     return out
+
+
+# Chunks of up to 2 MiB (the size ``rerun rrd stats`` measures against), any number of rows.
+COMPACTION = ("--profile", "object-store", "--max-size", "2MiB")
+
+
+def rrd_stats_warns(path: Path) -> bool | None:
+    """True if ``rerun rrd stats`` calls the recording unoptimised, None without the CLI."""
+    cli = _rerun_cli()
+    if not cli:
+        return None
+    res = subprocess.run(
+        [cli, "rrd", "stats", str(path)], capture_output=True, text=True, env={**os.environ, "RERUN_ANALYTICS": "0"}
+    )
+    return "unoptimized" in (res.stdout + res.stderr)
 
 
 def _quiet(fn: Any) -> Any:
@@ -612,4 +782,5 @@ __all__ = [
     "parse_rerun_mode",
     "raise_on_sigterm",
     "rig_blueprint",
+    "rrd_stats_warns",
 ]

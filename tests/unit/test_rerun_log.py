@@ -16,6 +16,7 @@ import pytest
 from rerun.chunk import RrdReader
 
 from hil.log.recording import (
+    chunk_count,
     complete_length,
     list_entities,
     read_all_scalars,
@@ -35,6 +36,7 @@ from hil.log.rerun_log import (
     normalize_entity,
     parse_rerun_mode,
     rig_blueprint,
+    rrd_stats_warns,
 )
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -114,10 +116,27 @@ def test_entity_spellings_agree(tmp_path: Path) -> None:
         read_scalars(path, "windup/Tt=2/plant/state")
 
 
-def test_block_is_capped_by_latency() -> None:
-    rec = RigRecorder("plant", "r", None, LiveSpec("off"), GROUPS, period_s=0.01, block=100)
-    assert rec.block == 10  # 100 cycles at 10 ms would be 1 s of data at risk
+def test_loop_faster_than_real_time_ships_large_chunks_and_merges_compact(tmp_path: Path) -> None:
+    """The block age is wall time: 2000 cycles of 10 ms appended in a few ms of wall time (as in
+    lockstep) are a few chunks, not one per 0.1 s of simulated time (200 of them per group)."""
+    path = tmp_path / "p.rrd"
+    rec = RigRecorder("plant", "rid-big", path, None, GROUPS, period_s=0.01, max_latency_s=5.0)
+    for k in range(2000):
+        rec.append(k, _values(k))
     rec.close()
+    assert chunk_count(path) < 4 * len(GROUPS)
+    small = tmp_path / "small.rrd"
+    _record(small, 2000, block=10).close()  # many small chunks, as a live 1 kHz run writes
+    assert chunk_count(small) > 200 * len(GROUPS)
+    merged = merge_recordings([small], tmp_path / "m.rrd")
+    assert chunk_count(merged) < 4 * len(GROUPS) + 4
+    assert merged.stat().st_size < small.stat().st_size / 2
+    assert rrd_stats_warns(merged) is False
+    assert rrd_stats_warns(small) is True
+    for group in GROUPS:
+        t, v = read_scalars(merged, group)
+        np.testing.assert_array_equal(t, np.arange(2000))
+        np.testing.assert_array_equal(v, _expected(t, group))
 
 
 def test_append_checks_groups(tmp_path: Path) -> None:
@@ -301,10 +320,11 @@ import sys, time, numpy as np
 from pathlib import Path
 from hil.log.rerun_log import RigRecorder, rig_blueprint, raise_on_sigterm
 role, rid, out, n, how = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5]
+isolate = sys.argv[6:] == ["isolate"]
 groups = {f"exp/v 1/{role}/state": ["a", "b"], f"exp/v 1/{role}/timing": ["jit"]}
 bp = rig_blueprint(["exp/v 1"], {"ctrl/state": ["a", "b"]}) if role == "ctrl" else None
 raise_on_sigterm()
-rec = RigRecorder(role, rid, Path(out), None, groups, 1e-3, blueprint=bp)
+rec = RigRecorder(role, rid, Path(out), None, groups, 1e-3, blueprint=bp, isolate=isolate)
 rec.event(f"{role} started")
 print("ready", flush=True)
 t0 = time.perf_counter()
@@ -327,10 +347,10 @@ finally:
 """
 
 
-def _child(role: str, rid: str, out: Path, n: int, how: str = "fast") -> subprocess.Popen[str]:
+def _child(role: str, rid: str, out: Path, n: int, how: str = "fast", isolate: bool = False) -> subprocess.Popen[str]:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     return subprocess.Popen(
-        [sys.executable, "-c", CHILD, role, rid, str(out), str(n), how],
+        [sys.executable, "-c", CHILD, role, rid, str(out), str(n), how, *(["isolate"] if isolate else [])],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -361,13 +381,16 @@ def test_two_processes_one_recording_after_merge(tmp_path: Path) -> None:
     assert {("ctrl started", "INFO"), ("plant started", "INFO"), ("ctrl done", "INFO")} <= set(logs)
 
 
-def test_merge_python_path_and_mismatched_ids(tmp_path: Path) -> None:
+def test_merge_python_path_and_mismatched_ids(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import hil.log.rerun_log as rerun_log
+
+    monkeypatch.setattr(rerun_log, "_rerun_cli", lambda: None)  # no CLI: merged in Python, uncompacted
     a, b = tmp_path / "a.rrd", tmp_path / "b.rrd"
     _record(a, 100, recording_id="same").close()
     rec = RigRecorder("ctrl", "same", b, None, {"ctrl/u": ["u"]}, PERIOD)
     rec.append(3, {"ctrl/u": (9.0,)})
     rec.close()
-    out = merge_recordings([a, b], tmp_path / "m.rrd")  # no blueprint: LazyChunkStream.merge
+    out = merge_recordings([a, b], tmp_path / "m.rrd")  # LazyChunkStream.merge
     assert recording_ids(out) == ["same"]
     assert set(list_entities(out)) >= {normalize_entity(g) for g in GROUPS} | {"/ctrl/u"}
     other = tmp_path / "o.rrd"
@@ -460,3 +483,94 @@ def test_serve_given_to_both_processes_does_not_double_bind(tmp_path: Path) -> N
     second.close()
     first.close()
     assert len(read_scalars(tmp_path / "p.rrd", "plant/x")[0]) == 1
+
+
+# -------------------------------------------------------------------------------------------------
+# isolate=True: the Rerun work in a logging process, fed through a shared ring
+
+
+def test_isolated_recorder_round_trips_values_and_events(tmp_path: Path) -> None:
+    path = tmp_path / "p.rrd"
+    rec = RigRecorder("plant", "rid-iso", path, None, GROUPS, PERIOD, isolate=True, log_prefix="windup")
+    assert rec.stream is None  # no Rerun stream in this process
+    rec.event("first")
+    for k in range(3000):
+        rec.append(k, _values(k))
+    rec.event("last", "WARN")
+    with pytest.raises(KeyError, match="missing groups"):
+        rec.append(3000, {"timing": (1.0, 2.0)})
+    rec.close()
+    rec.close()  # idempotent
+    RrdReader(path).store()  # footer written
+    for group in GROUPS:
+        t, v = read_scalars(path, group)
+        np.testing.assert_array_equal(t, np.arange(3000))
+        np.testing.assert_array_equal(v, _expected(t, group))
+    assert read_text_logs(path, "/windup/log/**") == [("first", "INFO"), ("last", "WARN")]
+    with pytest.raises(RuntimeError, match="after close"):
+        rec.append(0, _values(0))
+
+
+def test_isolated_recorder_in_off_mode_starts_no_process(tmp_path: Path) -> None:
+    rec = RigRecorder("plant", "r", tmp_path / "p.rrd", LiveSpec("off"), GROUPS, PERIOD, isolate=True)
+    assert rec._proc is None
+    rec.append(0, _values(0))
+    rec.close()
+    assert not (tmp_path / "p.rrd").exists()
+
+
+def test_isolated_sigkill_of_the_loop_process_loses_nothing(tmp_path: Path) -> None:
+    """The logging process outlives the killed loop process and ships every row in the ring."""
+    out = tmp_path / "plant.rrd"
+    p = _child("plant", "rid-kill-iso", out, 100_000, "paced", isolate=True)
+    seen = _run_until(p, 1200)
+    p.send_signal(signal.SIGKILL)
+    rest, _ = p.communicate(timeout=30)
+    seen = max([seen] + [int(x) for x in rest.split() if x.isdigit()])
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:  # the logging process finishes on its own
+        try:
+            RrdReader(out).store()
+            break
+        except Exception:
+            time.sleep(0.2)
+    t, v = read_scalars(out, "exp/v 1/plant/state")
+    np.testing.assert_array_equal(t, np.arange(len(t)))
+    np.testing.assert_array_equal(v[:, 0], t * 1.5)
+    assert int(t[-1]) >= seen  # every row printed as appended was shipped
+    RrdReader(out).store()  # and the footer is there: it closed cleanly
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_isolated_signal_mid_block_keeps_everything(tmp_path: Path, sig: signal.Signals) -> None:
+    out = tmp_path / "plant.rrd"
+    p = _child("plant", "rid-sig-iso", out, 100_000, "paced", isolate=True)
+    _run_until(p, 333)
+    time.sleep(0.013)
+    p.send_signal(sig)
+    rest, err = p.communicate(timeout=30)
+    assert p.returncode != 0
+    last = int(rest.split("last")[-1].split()[0])
+    t, _ = read_scalars(out, "exp/v 1/plant/state")
+    assert int(t[-1]) in (last - 1, last), err
+    np.testing.assert_array_equal(t, np.arange(len(t)))
+    RrdReader(out).store()
+
+
+def test_isolated_recorder_ships_several_times_a_second(tmp_path: Path) -> None:
+    """A live viewer sees what the file sees: 1.5 s of paced 1 kHz rows arrive in chunks of at
+    most max_latency_s (0.1 s) of data, not in one piece at the end."""
+    path = tmp_path / "p.rrd"
+    rec = RigRecorder("plant", "rid-rate", path, None, {"plant/x": ["x"]}, PERIOD, isolate=True)
+    t0 = time.perf_counter()
+    for k in range(1500):
+        rec.append(k, {"plant/x": (float(k),)})
+        while time.perf_counter() < t0 + (k + 1) * PERIOD:
+            time.sleep(2e-4)
+    rec.close()
+    sizes = []
+    for ch in RrdReader(path).stream():
+        if ch.entity_path == "/plant/x" and not ch.is_static:
+            sizes.append(ch.to_record_batch().num_rows)
+    assert sum(sizes) == 1500
+    assert len(sizes) >= 6, sizes  # at least 4 shipments a second
