@@ -1,9 +1,10 @@
 """``python -m bench`` (or ``./dev bench``): every benchmark of the project, figures only.
 
-python -m bench            rig (side by side with the echo pair: realtime 1 kHz 60 s, lockstep), offline, bus, friction models
+python -m bench            rig (beside the echo pair: realtime 1 kHz 60 s, lockstep), offline, bus, friction
 python -m bench rig|offline|bus|friction|sweep [ARGS]   one of them
 python -m bench offline [--repeat N]      offline runs against the bare loop of the same physics and PID
-python -m bench recording [--reps N]      lockstep with the recording on/off, recording size (not in the default set)
+python -m bench startup [--baseline]      ./dev demo's wall time per phase, imports per process (named only)
+python -m bench recording [--reps N]      lockstep with the recording on/off, recording size (idem)
 python -m bench knobs --seconds 15 --rounds 3  realtime knobs one at a time, pair and rig (idem)
 python -m bench soak --minutes N          long realtime run: memory, losses, overruns (not in the default set)
 python -m bench fuzz --frames N           random frames into the drive: crashes, counts, memory (idem)
@@ -25,6 +26,7 @@ SUITES = {
 }
 # long runs: only when named
 EXTRA = {
+    "startup": "bench.bench_startup",
     "recording": "bench.bench_recording",
     "knobs": "bench.bench_knobs",
     "soak": "bench.bench_soak",

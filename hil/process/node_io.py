@@ -9,15 +9,19 @@ import os
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can
 
 from hil.bus.spec import open_bus
-from hil.log.rerun_log import LiveSpec, RigRecorder
+from hil.log.live_spec import LiveSpec
+from hil.process import timeline
 from hil.process.realtime import Knobs
 from hil.process.runtime import write_json
 from hil.wire.profile import BusBusy, ProfileSettings
+
+if TYPE_CHECKING:
+    from hil.log.rerun_log import RigRecorder
 
 __all__ = [
     "BusBusy",
@@ -117,9 +121,26 @@ def profile_settings(scn: Any, opts: NodeOptions) -> ProfileSettings:
     )
 
 
+class NoRecorder:
+    """``--rerun off``: what RigRecorder does then (nothing), without importing Rerun for it."""
+
+    def append(self, cycle: int, values: Any) -> None:
+        pass
+
+    def event(self, text: str, level: str = "INFO", cycle: int | None = None, prefix: str | None = None) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
 def make_recorder(
     role: str, opts: NodeOptions, groups: dict[str, list[str]], period_s: float, blueprint=None
-) -> RigRecorder:
+) -> RigRecorder | NoRecorder:
+    if opts.rerun.mode == "off":
+        return NoRecorder()
+    from hil.log.rerun_log import RigRecorder  # Rerun only where a recording is made
+
     return RigRecorder(
         role,
         opts.recording_id,
@@ -176,6 +197,7 @@ def run_node(role: str, opts: NodeOptions, make_run, expected: tuple[type[BaseEx
         sys.setswitchinterval(1e-4)  # the loop gets the GIL back quickly from the Rerun worker thread
     created = not opts.out_dir.exists()
     opts.out_dir.mkdir(parents=True, exist_ok=True)
+    timeline.mark(role, "building")
     try:
         run = make_run()
     except BaseException:
@@ -187,8 +209,10 @@ def run_node(role: str, opts: NodeOptions, make_run, expected: tuple[type[BaseEx
     talk = node_talk(role, opts, run)  # bus, profile, what it waits for, progress, how it ended
     talk.start()
     code = 1
+    timeline.mark(role, "running")
     try:
         run.run()
+        timeline.mark(role, "ran")
         code = run.finished()
     except KeyboardInterrupt as exc:
         shield_from_stop_signals()
@@ -207,6 +231,7 @@ def run_node(role: str, opts: NodeOptions, make_run, expected: tuple[type[BaseEx
         shield_from_stop_signals()  # a second Ctrl-C / SIGTERM must not cut the flush short
         run.close()
         talk.end(code)
+        timeline.mark(role, "closed")
     return code
 
 

@@ -15,12 +15,13 @@ import math
 import os
 import signal
 import socket
-import subprocess
 import sys
 import threading
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING, Protocol
 
 import can
 import numpy as np
@@ -35,18 +36,32 @@ from hil.log.layout import (
     plant_row,
     prefixed,
 )
-from hil.log.rerun_log import LiveServer, LiveSpec, RigRecorder, merge_recordings, new_recording_id, rig_blueprint
+from hil.log.live_spec import LiveSpec, new_recording_id
 from hil.log.trace import load_trace
 from hil.metrics import format_figure, summarize
+from hil.process import timeline
 from hil.process.lifeline import child_env
 from hil.process.realtime import Knobs, tune_log_thread
 from hil.process.runtime import read_json, slug, write_json
 from hil.run.interrupts import Interrupts
+from hil.run.node_pool import NodePool, ServedNode
 from hil.run.offline import run_offline
+from hil.run.report_ahead import NoReport, ReportAhead
 from hil.scenario import Scenario, load_scenarios, profile_options
 from hil.wire.profile import ProfileError, ProfileSettings, get_profile
 
+if TYPE_CHECKING:
+    from hil.log.rerun_log import LiveServer
+
 MODES = ("offline", "lockstep", "realtime")
+FRESH_NODES = "CANHIL_FRESH_NODES"  # "1": new node processes for every variant (bench startup's baseline)
+
+
+class Process(Protocol):
+    """A node process as the runner waits for it (a served node, per variant; see hil.run.node_pool)."""
+
+    def poll(self) -> int | None: ...
+    def send_signal(self, sig: int) -> None: ...
 
 
 @dataclass
@@ -147,6 +162,7 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
     name = scenarios[0].name
     out = Path(req.out_dir) if req.out_dir else default_out_dir(name, req.mode)
     check_out_dir(out)
+    timeline.mark("run", "start")
     knobs = Knobs(req.rt_priority, req.cpu, req.gc, req.switch_us)  # a bad --cpu/--gc fails here, before anything runs
     if req.faults:
         from hil.bus.faults import FaultSpec
@@ -189,12 +205,18 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
             raise
     server = None
     if req.rerun.mode == "serve":
+        from hil.log.rerun_log import LiveServer
+
         # one endpoint for the whole run: node processes come and go per variant, the viewer stays
         server = LiveServer(req.rerun, recording_id)
         req = replace(req, rerun=server.peer_spec)
     outcomes: list[VariantOutcome] = []
     interrupted = False
     error: str | None = None
+    # one plant and one controller process for every variant (a new one only after a failed variant);
+    # they die with this process (hil.process.lifeline)
+    ahead = ReportAhead(out) if req.report else NoReport()  # matplotlib imported while the variants run
+    pool = NodePool(child_env({**os.environ, "PYTHONUNBUFFERED": "1"}), reuse=os.environ.get(FRESH_NODES) != "1")
     with Interrupts() as stop:
         try:
             for i, scn in enumerate(scenarios):
@@ -211,8 +233,9 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
                     outcome = _run_offline_variant(scn, folder, recording_id, req, names, i == 0, stop)
                 else:
                     assert bus is not None  # chosen above for every mode but offline
-                    outcome = _run_bus_variant(scn, folder, recording_id, req, bus, names, i == 0, stop)
+                    outcome = _run_bus_variant(scn, folder, recording_id, req, bus, names, i == 0, stop, pool)
                 outcomes.append(outcome)
+                timeline.mark("run", "variant done", variant=scn.variant)
                 if outcome.interrupted:
                     break
                 if not outcome.ok:
@@ -223,6 +246,8 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
             error = f"{type(exc).__name__}: {exc}"
             raise
         finally:
+            pool.close()
+            timeline.mark("run", "nodes closed")
             interrupted = stop.requested
             if interrupted:
                 echo(f"interrupted ({stop.name}): keeping what was recorded so far")
@@ -237,16 +262,14 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
                 }
                 if monitor.lost:
                     echo(f"bus log: {monitor.lost} frame(s) lost (the logger fell behind; the rig did not wait)")
-            recording = _merge(out, outcomes, echo)
-            if server is not None:
-                _linger(server, echo, stop)
+            drawing = req.report and bool(outcomes)
             result = RunOutcome(
                 name,
                 req.mode,
                 bus,
                 reason,
                 out,
-                recording,
+                _recording_target(out, outcomes),  # what the merge will write; corrected below if not
                 outcomes,
                 interrupted,
                 bus_log,
@@ -257,9 +280,24 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
                 planned=len(scenarios),
                 stopped_by=stop.name,
             )
+            if drawing:
+                write_summary(result)  # the report is drawn from it, while the recordings merge
+                ahead.draw()
+            else:
+                ahead.cancel()
+            recording = _merge(out, outcomes, echo)
+            timeline.mark("run", "merged")
+            if drawing:
+                result.report = ahead.result()
+            if recording != result.recording:  # the merge failed: the summary and the report say so
+                result.recording = recording
+                result.report = None
             write_summary(result)
-            if req.report and outcomes:
-                result.report = _report(out, echo)
+            if drawing and result.report is None:
+                result.report = _report(out, echo)  # the report process failed (or was stale): draw here
+            timeline.mark("run", "reported")
+            if server is not None:
+                _linger(server, echo, stop)
     return result
 
 
@@ -298,6 +336,8 @@ def _remove_if_empty(out: Path, created: bool) -> None:
 def _run_offline_variant(
     scn: Scenario, folder: Path, recording_id: str, req: RunRequest, names: list[str], first: bool, stop: Interrupts
 ) -> VariantOutcome:
+    from hil.log.rerun_log import RigRecorder, rig_blueprint
+
     with stop.raising():  # a computation with no loop to poll: the first Ctrl-C raises here, only here
         res = run_offline(scn, req.profile, node=req.node, dbc=req.dbc)
     res.plant.trace.save(folder / "plant.npz")
@@ -390,22 +430,19 @@ def _run_bus_variant(
     names: list[str],
     first: bool,
     stop: Interrupts,
+    pool: NodePool,
 ) -> VariantOutcome:
-    env = child_env({**os.environ, "PYTHONUNBUFFERED": "1"})  # the children die with this process
-    logs = {role: open(folder / f"{role}.log", "w") for role in ("plant", "controller")}  # noqa: SIM115
-    procs: dict[str, subprocess.Popen] = {}
+    procs: dict[str, ServedNode] = {}
     problems: list[str] = []
     interrupted = False
     try:
         roles = ("plant", "controller") if req.emulator else ("controller",)
         for role in roles:  # the drive first: the controller waits for its heartbeat
-            procs[role] = subprocess.Popen(
-                node_command(role, scn, req, bus, folder, recording_id, names, first),
-                stdout=logs[role],
-                stderr=subprocess.STDOUT,
-                env=env,
-                start_new_session=True,
-            )
+            log = folder / f"{role}.log"
+            log.write_text("")  # this variant's log, from empty: the node appends to it
+            # the arguments of `hil plant|controller`, without `python -m hil.cli`
+            argv = node_command(role, scn, req, bus, folder, recording_id, names, first)[3:]
+            procs[role] = pool.start(role, argv, log, scn.variant)
         budget = 60.0 + (scn.duration * 3 if req.mode == "realtime" else scn.cycles * 0.05)
         from hil.process.talk import VariantProgress
 
@@ -422,9 +459,6 @@ def _run_bus_variant(
     except BaseException:
         _stop_all(procs, problems)  # anything else: nothing is left running
         raise
-    finally:
-        for f in logs.values():
-            f.close()
     results = {}
     for role, proc in procs.items():
         path = folder / f"{role}.json"
@@ -478,9 +512,7 @@ def _incomplete(scn: Scenario, results: dict, mode: str = "lockstep", emulator: 
     return problems
 
 
-def _wait_all(
-    procs: dict[str, subprocess.Popen], budget: float, problems: list[str], stop: Interrupts, tick=None
-) -> None:
+def _wait_all(procs: Mapping[str, Process], budget: float, problems: list[str], stop: Interrupts, tick=None) -> None:
     end = time.monotonic() + budget
     while any(p.poll() is None for p in procs.values()):
         if stop.requested:
@@ -494,7 +526,7 @@ def _wait_all(
         time.sleep(0.05)
 
 
-def _stop_all(procs: dict[str, subprocess.Popen], problems: list[str]) -> None:
+def _stop_all(procs: Mapping[str, Process], problems: list[str]) -> None:
     """SIGINT first (they flush and zero the torque), then SIGTERM, then SIGKILL."""
     for sig, grace in ((signal.SIGINT, 5.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 2.0)):
         alive = [p for p in procs.values() if p.poll() is None]
@@ -542,12 +574,19 @@ def _linger(server: LiveServer, echo, stop: Interrupts) -> None:
         server.close()
 
 
+def _recording_target(out: Path, outcomes: list[VariantOutcome]) -> Path | None:
+    """Where the merged recording goes, if there is anything to merge."""
+    return out / "recording.rrd" if any(True for v in outcomes for _ in v.folder.glob("*.rrd")) else None
+
+
 def _merge(out: Path, outcomes: list[VariantOutcome], echo) -> Path | None:
     parts = sorted(p for v in outcomes for p in v.folder.glob("*.rrd"))
     if not parts:
         return None
     target = out / "recording.rrd"
     try:
+        from hil.log.rerun_log import merge_recordings
+
         merge_recordings(parts, target)
     except Exception as exc:  # a merge problem must not lose the per-process files
         echo(f"could not merge recordings ({exc}); per-process .rrd files are kept in {out}")

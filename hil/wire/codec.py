@@ -10,6 +10,7 @@ Anything else (big-endian, multiplexed) falls back to cantools itself, strict. B
 
 from __future__ import annotations
 
+import hashlib
 import math
 import struct
 from collections.abc import Callable, Iterable, Mapping
@@ -297,22 +298,21 @@ class DbcCodec:
         return codec, codec.decode(data)
 
 
-_LOADED: dict[tuple[str, int, int], DbcCodec] = {}
+_SHARED: dict[tuple[str, str], DbcCodec] = {}
 
 
-def dbc_codec(path: str | Path) -> DbcCodec:
-    """The DbcCodec of this file, parsed and compiled once per process while the file is unchanged
-    (same size and modification time): a profile's two sides, and every run or variant after the
-    first, share it. A DbcCodec is never changed after it is built, so sharing it is safe."""
+def shared_codec(path: str | Path) -> DbcCodec:
+    """The compiled codec of a DBC, compiled once per process and content (keyed by the file's
+    SHA-256): the runner checks every variant's profile, and a served node runs variant after
+    variant, all with the same DBC. Codecs hold no state, so sharing one is safe; an edited DBC
+    has another hash and is compiled again."""
     path = Path(path)
     try:
-        st = path.stat()
+        digest = hashlib.sha256(path.read_bytes()).hexdigest()
     except OSError:
-        return DbcCodec(path)  # the clear error of load_dbc
-    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
-    codec = _LOADED.get(key)
+        return DbcCodec(path)  # a missing or unreadable file: DbcCodec's own clear error
+    key = (str(path.resolve()), digest)
+    codec = _SHARED.get(key)
     if codec is None:
-        if len(_LOADED) >= 32:  # a long-lived process editing its DBCs: do not keep every version
-            _LOADED.clear()
-        codec = _LOADED[key] = DbcCodec(path)
+        codec = _SHARED[key] = DbcCodec(path)
     return codec

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from hil.wire.codec import SignalRangeError, dbc_codec
+from hil.wire.codec import SignalRangeError, shared_codec
 
 RIG_DBC = Path(__file__).resolve().parents[2] / "dbc" / "canhil.dbc"
 
@@ -16,13 +16,13 @@ RIG_DBC = Path(__file__).resolve().parents[2] / "dbc" / "canhil.dbc"
 def test_one_codec_per_unchanged_file_and_a_new_one_when_it_changes(tmp_path: Path) -> None:
     dbc = tmp_path / "rig.dbc"
     dbc.write_text(RIG_DBC.read_text())
-    first = dbc_codec(dbc)
-    assert dbc_codec(dbc) is first
+    first = shared_codec(dbc)
+    assert shared_codec(dbc) is first
     # the drive state field narrowed to [0|5]: a changed file is parsed again, and its range holds
     dbc.write_text(dbc.read_text().replace("Drive_State : 40|3@1+ (1,0) [0|7]", "Drive_State : 40|3@1+ (1,0) [0|5]"))
     st = dbc.stat()
     os.utime(dbc, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000_000))
-    second = dbc_codec(dbc)
+    second = shared_codec(dbc)
     assert second is not first
     status = second.message("DriveStatus")
     ok = status.encode(0.5, 1, 5, 0, 0, 0, 3, 0)
@@ -35,7 +35,7 @@ def test_one_codec_per_unchanged_file_and_a_new_one_when_it_changes(tmp_path: Pa
 
 
 def test_a_scaled_field_wider_than_its_range_is_still_checked() -> None:
-    status = dbc_codec(RIG_DBC).message("DriveStatus")
+    status = shared_codec(RIG_DBC).message("DriveStatus")
     frame = bytearray(status.encode(0.0, 0, 0, 0, 0, 0, 0, 0))
     frame[0:4] = (2_100_000_000).to_bytes(4, "little", signed=True)  # 2100 N: the 32 bits hold it, [-2000|2000] not
     with pytest.raises(SignalRangeError, match="Applied_Torque"):
@@ -43,7 +43,7 @@ def test_a_scaled_field_wider_than_its_range_is_still_checked() -> None:
 
 
 def test_integers_and_floats_encode_as_before() -> None:
-    fb = dbc_codec(RIG_DBC).message("EncoderFb")
+    fb = shared_codec(RIG_DBC).message("EncoderFb")
     assert fb.encode(5, -3, 7) == fb.encode(5.0, -3.0, 7.0) == fb.encode(4.6, -3.4, 7.2)
     assert fb.encode(True, 0, 0) == fb.encode(1, 0, 0)  # a bool is no int here: round() as before
     assert fb.decode(fb.encode(2.5, 0, 0))[0] == 2  # round half to even, as round() does
