@@ -4,13 +4,21 @@ Dask distributed rather than Ray: it is pure Python and pip-installable as the o
 ``canhil[cluster]``, its LocalCluster runs on loopback for tests, and it retries a failed task by
 itself (``retries=``); Ray brings a large native runtime and its own services for no gain here.
 Results stream back as batches finish; each finished batch is written at once (see store.py).
+
+An engine is opened (workers started and warmed: imports done, codec compiled), then runs tasks,
+then closes; ``Engine.startup_s`` is the opening's wall time, so a benchmark can report the
+cluster's start apart from the sweep's throughput. Every outcome carries the batch's timing inside
+its worker (worker id, wall start/end, CPU seconds of the task), from which idle gaps per worker
+and the engine's own CPU (everything that is not a task) follow.
 """
 
 from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Callable, Iterator, Sequence
+import time
+import uuid
+from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from typing import Any
@@ -24,12 +32,75 @@ class EngineError(RuntimeError):
     """The engine cannot start (Dask not installed, no cluster at --address)."""
 
 
+@dataclass(frozen=True)
+class BatchTiming:
+    """One batch as its worker saw it."""
+
+    worker: str  # host:pid of the process that ran it
+    started: float  # time.time() when the task began in the worker
+    finished: float
+    cpu_s: float  # CPU seconds of the thread that ran the task
+
+
 @dataclass
 class BatchOutcome:
     task: Task
     rows: list[dict[str, Any]] | None
     error: str = ""
     attempts: int = 1
+    timing: BatchTiming | None = None
+
+
+def timed_run_task(task: Task) -> tuple[list[dict[str, Any]], BatchTiming]:
+    """``run_task`` with its timing; top-level so worker processes can unpickle it."""
+    started, cpu0 = time.time(), time.thread_time()
+    rows = run_task(task)
+    timing = BatchTiming(f"{os.uname().nodename}:{os.getpid()}", started, time.time(), time.thread_time() - cpu0)
+    return rows, timing
+
+
+def warm_worker() -> int:
+    """What the first task would pay otherwise: the batch loop's imports and the codec's compilation."""
+    from hil.run.batch import run_batch  # noqa: F401  (the import is the point)
+    from hil.wire.profiles.canhil import CanhilCodec
+
+    CanhilCodec()
+    return os.getpid()
+
+
+class Engine:
+    """Runs tasks, yielding each outcome as it finishes (any order)."""
+
+    name = "engine"
+    workers = 1
+    startup_s = 0.0
+
+    def run(self, tasks: Sequence[Task], retries: int = 2) -> Iterator[BatchOutcome]:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self) -> Engine:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def open_engine(engine: str = "local", workers: int | None = None, address: str | None = None) -> Engine:
+    """Start (and warm) the engine's workers; the caller closes it (``with open_engine(...) as e``)."""
+    t0 = time.perf_counter()
+    opened: Engine
+    if engine == "local":
+        n = workers or os.cpu_count() or 1
+        opened = InProcess() if n <= 1 else LocalPool(n)
+    elif engine == "dask":
+        opened = DaskEngine(workers, address)
+    else:
+        raise EngineError(f"--engine: expected one of {', '.join(ENGINES)}, got {engine!r}")
+    opened.startup_s = time.perf_counter() - t0
+    return opened
 
 
 def run_batches(
@@ -40,77 +111,124 @@ def run_batches(
     retries: int = 2,
 ) -> Iterator[BatchOutcome]:
     """Yield every task's outcome as it finishes (any order); failed tasks after ``retries`` retries."""
-    if engine == "local":
-        yield from _local(tasks, workers or os.cpu_count() or 1, retries)
-    elif engine == "dask":
-        yield from _dask(tasks, workers, address, retries)
-    else:
-        raise EngineError(f"--engine: expected one of {', '.join(ENGINES)}, got {engine!r}")
+    with open_engine(engine, workers, address) as opened:
+        yield from opened.run(tasks, retries)
 
 
-def _local(tasks: Sequence[Task], workers: int, retries: int) -> Iterator[BatchOutcome]:
-    if workers <= 1:
+def _error(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {exc}"
+
+
+class InProcess(Engine):
+    name = "in process"
+
+    def run(self, tasks: Sequence[Task], retries: int = 2) -> Iterator[BatchOutcome]:
         for task in tasks:
-            yield _attempt(task, run_task, retries)
-        return
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        attempts: dict[Future, tuple[Task, int]] = {pool.submit(run_task, t): (t, 1) for t in tasks}
+            error = ""
+            for n in range(1, retries + 2):
+                try:
+                    rows, timing = timed_run_task(task)
+                except Exception as exc:
+                    error = _error(exc)
+                    continue
+                yield BatchOutcome(task, rows, attempts=n, timing=timing)
+                break
+            else:
+                yield BatchOutcome(task, None, error, attempts=retries + 1)
+
+
+class LocalPool(Engine):
+    """Forked worker processes (they inherit this process's imports, so start-up is a fork)."""
+
+    name = "local pool"
+
+    def __init__(self, workers: int) -> None:
+        self.workers = workers
+        self.pool = ProcessPoolExecutor(max_workers=workers)
+        # the pool forks a worker per submission until it has them all: one warm-up each
+        for fut in [self.pool.submit(warm_worker) for _ in range(workers)]:
+            fut.result()
+
+    def run(self, tasks: Sequence[Task], retries: int = 2) -> Iterator[BatchOutcome]:
+        attempts: dict[Future, tuple[Task, int]] = {self.pool.submit(timed_run_task, t): (t, 1) for t in tasks}
         while attempts:
             done, _ = wait(attempts, return_when=FIRST_COMPLETED)
             for fut in done:
                 task, n = attempts.pop(fut)
                 try:
-                    yield BatchOutcome(task, fut.result(), attempts=n)
+                    rows, timing = fut.result()
                 except Exception as exc:
                     if n <= retries:
-                        attempts[pool.submit(run_task, task)] = (task, n + 1)
+                        attempts[self.pool.submit(timed_run_task, task)] = (task, n + 1)
                     else:
-                        yield BatchOutcome(task, None, f"{type(exc).__name__}: {exc}", attempts=n)
+                        yield BatchOutcome(task, None, _error(exc), attempts=n)
+                    continue
+                yield BatchOutcome(task, rows, attempts=n, timing=timing)
+
+    def close(self) -> None:
+        self.pool.shutdown(cancel_futures=True)
 
 
-def _attempt(task: Task, fn: Callable[[Task], list[dict[str, Any]]], retries: int) -> BatchOutcome:
-    error = ""
-    for n in range(1, retries + 2):
+class DaskEngine(Engine):
+    """A Dask cluster: the one at ``address``, or a private LocalCluster on loopback with one
+    single-threaded worker process per core (numpy here makes no BLAS calls, and Dask's nanny sets
+    OMP/MKL/OPENBLAS_NUM_THREADS=1 in its workers anyway, so two workers never oversubscribe two cores)."""
+
+    name = "dask"
+
+    def __init__(self, workers: int | None, address: str | None) -> None:
         try:
-            return BatchOutcome(task, fn(task), attempts=n)
-        except Exception as exc:
-            error = f"{type(exc).__name__}: {exc}"
-    return BatchOutcome(task, None, error, attempts=retries + 1)
+            import dask
+            from dask.distributed import Client, LocalCluster
+        except ImportError:
+            raise EngineError("--engine dask needs Dask distributed: pip install 'canhil[cluster]'") from None
+        self.cluster: Any = None
+        self.client: Any = None
+        try:
+            if address:
+                self.client = Client(address, timeout=10)
+            else:
+                # the worker's statistical profiler samples the task thread's stack every 10 ms under the GIL:
+                # CPU taken from the sweep for a dashboard nobody looks at here
+                with dask.config.set({"distributed.worker.profile.enabled": False}):
+                    self.cluster = LocalCluster(
+                        n_workers=workers or os.cpu_count() or 1,
+                        threads_per_worker=1,
+                        processes=True,
+                        host="127.0.0.1",
+                        dashboard_address=None,
+                        silence_logs=logging.ERROR,
+                    )
+                self.client = Client(self.cluster)
+        except OSError as exc:
+            raise EngineError(f"--address {address}: no Dask scheduler answers ({exc})") from exc
+        try:
+            if self.cluster is not None:
+                self.client.wait_for_workers(len(self.cluster.workers), timeout=120)
+            self.workers = len(self.client.run(warm_worker))  # every worker imports before the clock of a sweep
+        except Exception:
+            self.close()
+            raise
 
+    def run(self, tasks: Sequence[Task], retries: int = 2) -> Iterator[BatchOutcome]:
+        from dask.distributed import as_completed
 
-def _dask(tasks: Sequence[Task], workers: int | None, address: str | None, retries: int) -> Iterator[BatchOutcome]:
-    try:
-        from dask.distributed import Client, LocalCluster, as_completed
-    except ImportError:
-        raise EngineError("--engine dask needs Dask distributed: pip install 'canhil[cluster]'") from None
-    cluster = None
-    try:
-        if address:
-            client = Client(address, timeout=10)
-        else:
-            # a private cluster on loopback, one single-threaded worker process per core
-            cluster = LocalCluster(
-                n_workers=workers or os.cpu_count() or 1,
-                threads_per_worker=1,
-                processes=True,
-                host="127.0.0.1",
-                dashboard_address=None,
-                silence_logs=logging.ERROR,
-            )
-            client = Client(cluster)
-    except OSError as exc:
-        raise EngineError(f"--address {address}: no Dask scheduler answers ({exc})") from exc
-    try:
+        run_id = uuid.uuid4().hex[:8]  # two sweeps on one cluster must not share task keys
         futures = {
-            client.submit(run_task, t, retries=retries, pure=False, key=f"canhil-sweep-{t.start}"): t for t in tasks
+            self.client.submit(timed_run_task, t, retries=retries, pure=False, key=f"canhil-{run_id}-{t.start}"): t
+            for t in tasks
         }
         for fut in as_completed(futures):
             task = futures[fut]
             try:
-                yield BatchOutcome(task, fut.result(), attempts=1)
+                rows, timing = fut.result()
             except Exception as exc:
-                yield BatchOutcome(task, None, f"{type(exc).__name__}: {exc}", attempts=retries + 1)
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+                yield BatchOutcome(task, None, _error(exc), attempts=retries + 1)
+                continue
+            yield BatchOutcome(task, rows, attempts=1, timing=timing)
+
+    def close(self) -> None:
+        if self.client is not None:
+            self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()

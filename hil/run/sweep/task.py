@@ -6,7 +6,6 @@ top-level function, so local worker processes and Dask workers run the very same
 
 from __future__ import annotations
 
-import copy
 import math
 import traceback
 from collections.abc import Sequence
@@ -32,25 +31,30 @@ class Task:
 
 
 def point_scenario(raw: dict[str, Any], variant: str, point: dict[str, Value], source: str | None) -> Scenario:
-    """The variant with the point's values set (dotted keys below the variant's tables)."""
-    raw = copy.deepcopy(raw)
-    variants = raw.get("variant") or []
-    if not variants:
-        variants = raw["variant"] = [{"name": "base"}]
+    """The variant with the point's values set (dotted keys below the variant's tables).
+
+    Only the chosen variant goes into the scenario built, and only the tables on a swept key's path
+    are copied (the scenario's merge copies the rest): building a point costs a fraction of
+    stepping it, not a deep copy of every variant of the file."""
+    variants = raw.get("variant") or [{"name": "base"}]
     table = next((v for v in variants if isinstance(v, dict) and v.get("name") == variant), None)
     if table is None:
         names = [v.get("name") for v in variants if isinstance(v, dict)]
         raise ConfigError(f"no variant named {variant!r} (has: {', '.join(map(repr, names))})")
+    table = dict(table)
     for key, value in point.items():
         *path, leaf = key.split(".")
         node = table
         for part in path:
-            nxt = node.setdefault(part, {})
+            nxt = node.get(part, {})
             if not isinstance(nxt, dict):
                 raise ConfigError(f"{key}: {part!r} is {nxt!r}, not a table")
+            node[part] = nxt = dict(nxt)  # copied on the way down: raw stays as it was
             node = nxt
         node[leaf] = value
-    return scenarios_from_dict(raw, [variant], source=Path(source) if source else None)[0]
+    one = {k: v for k, v in raw.items() if k != "variant"}
+    one["variant"] = [table]
+    return scenarios_from_dict(one, [variant], source=Path(source) if source else None)[0]
 
 
 def _scalar_figures(scn: Scenario) -> dict[str, float]:

@@ -1,0 +1,64 @@
+"""The sweep engines as the benchmark uses them: opened once, warmed, then tasks; every batch says
+which worker ran it and what it cost, and a private Dask LocalCluster gives the in-process rows."""
+
+from __future__ import annotations
+
+import math
+import os
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from hil.run.sweep.engine import EngineError, open_engine
+from hil.run.sweep.spec import SweepSpec, parse_grid
+from hil.run.sweep.task import Task
+
+ROOT = Path(__file__).resolve().parents[2]
+WINDUP = ROOT / "scenarios" / "windup.toml"
+
+
+def _tasks() -> list[Task]:
+    raw = tomllib.loads(WINDUP.read_text())
+    points = SweepSpec(grid=(parse_grid("controller.Tt=0.05:5:12:log"), parse_grid("scenario.duration=1"))).points()
+    return [Task(raw, str(WINDUP), "Tt=1", a, tuple(points[a : a + 3])) for a in range(0, len(points), 3)]
+
+
+def _norm(rows: list[dict]) -> list[dict]:
+    return [{k: ("nan" if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()} for r in rows]
+
+
+def _run(engine: str, workers: int) -> tuple[list[dict], set[str], int]:
+    tasks = _tasks()
+    with open_engine(engine, workers) as opened:
+        outcomes = list(opened.run(tasks, retries=0))
+        seen = opened.workers
+    assert len(outcomes) == len(tasks) and all(o.rows is not None for o in outcomes)
+    rows = sorted((r for o in outcomes for r in o.rows or []), key=lambda r: r["point"])
+    for o in outcomes:
+        t = o.timing
+        assert t is not None and t.started <= t.finished and t.cpu_s > 0
+    return _norm(rows), {o.timing.worker for o in outcomes if o.timing}, seen
+
+
+def test_in_process_runs_here() -> None:
+    rows, workers, _ = _run("local", 1)
+    assert [r["point"] for r in rows] == list(range(12))
+    assert workers == {f"{os.uname().nodename}:{os.getpid()}"}
+
+
+def test_local_pool_and_private_dask_cluster_give_the_in_process_rows() -> None:
+    pytest.importorskip("dask.distributed")
+    here, _, _ = _run("local", 1)
+    pool, pool_workers, _ = _run("local", 2)
+    dask_rows, dask_workers, dask_seen = _run("dask", 2)
+    assert pool == here and dask_rows == here
+    me = f"{os.uname().nodename}:{os.getpid()}"
+    # the work ran in the workers, not in this process, and both workers of each engine were up
+    assert me not in pool_workers and me not in dask_workers
+    assert dask_seen == 2 and len(dask_workers) >= 1
+
+
+def test_unknown_engine_is_named() -> None:
+    with pytest.raises(EngineError, match="'ray'"):
+        open_engine("ray")
