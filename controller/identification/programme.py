@@ -150,6 +150,13 @@ def breakaway(st: IdentifySettings, dt: float) -> Experiment:
     return Experiment("breakaway", 1, "break-away force vs torque rate", duration, law, ramps=tuple(ramps), notes=notes)
 
 
+def loop_gain(delay: int) -> float:
+    """K dt / m of the velocity loop: the proportional loop on m v' = u with ``delay`` periods of
+    transport delay, z^d (z - 1) + g = 0, has a double root at z = d / (d + 1) for g = d^d / (d + 1)^(d + 1):
+    1 (dead-beat) without delay, 1/4 with one period, 4/27 with two, 27/256 with three."""
+    return float(delay**delay / (delay + 1) ** (delay + 1))
+
+
 def staircase(st: IdentifySettings, dt: float, inertia: float | None, delay: int = 0) -> Experiment:
     speeds = staircase_speeds(st)
     times, values, plateaus = [0.0], [0.0], []
@@ -169,13 +176,14 @@ def staircase(st: IdentifySettings, dt: float, inertia: float | None, delay: int
     values.append(0.0)
     duration = t + st.rest
     K: float | None = st.velocity_gain
+    g = loop_gain(delay)
     if st.velocity_gain <= 0:
-        # dead-beat for the identified inertia; with a period of transport delay in the loop (CiA 402
-        # applies a torque at the next SYNC) a quarter of it, which still settles within a plateau
-        K = (inertia / dt if delay == 0 else 0.25 * inertia / dt) if inertia is not None else None
-    Ti = (2.0 if delay == 0 else 8.0) * dt
+        # dead-beat for the identified inertia without delay; with d periods of transport delay in the
+        # loop (CiA 402 applies a torque at the next SYNC; realtime adds more) the critically damped gain
+        K = g * inertia / dt if inertia is not None else None
+    Ti = 2.0 * (delay + 1) ** 2 * dt
     law = {"law": "ident_staircase", "times": times, "speeds": values, "K": K, "Ti": Ti, **st.safety}
-    gain = f"K = {K:.4g}" if K is not None else f"K = {'' if delay == 0 else '0.25 '}inertia / dt (from stage 1)"
+    gain = f"K = {K:.4g}" if K is not None else f"K = {'' if delay == 0 else f'{g:.3g} '}inertia / dt (from stage 1)"
     notes = [f"PI velocity loop, {gain}, Ti = {Ti:g} s; accel {st.accel:g}"] + [
         f"plateau {p.speed:+.3g} for {p.end - p.start:.2f} s" for p in plateaus
     ]

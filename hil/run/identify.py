@@ -231,6 +231,22 @@ def _concat_logs(parts: list[Path], target: Path) -> None:
                     shutil.copyfileobj(src, dst)
 
 
+def loop_delay(clocking: Clocking, mode: str) -> int:
+    """Periods of transport delay the staircase's velocity loop is designed for (programme.loop_gain).
+
+    A protocol whose torque acts one SYNC later (CiA 402's synchronous RPDO) has a period more, in
+    every mode. In realtime the drive profiles other than canhil add two more: the command lands
+    somewhere in the drive's period (ODrive's RTR polls and MIT's replies have no SYNC both sides act
+    on; CiA 402's RPDO waits for the next SYNC on the wall clock) and the sample it shows up in is
+    late by up to a period more; at the dead-beat or one-period gain the loop rings up to the torque
+    ceiling (seen through cia402 and odrive-0.5 at 100 Hz: the applied torque 3 to 4 periods behind
+    the command)."""
+    delay = 1 if clocking == Clocking.SYNC_PDO else 0
+    if mode == "realtime" and clocking != Clocking.SYNC_ECHO:
+        delay += 2
+    return delay
+
+
 def identify(req: IdentifyRequest, echo=print) -> IdentifyOutcome:
     if req.mode not in MODES:
         raise ConfigError(f"--mode: expected one of {', '.join(MODES)}, got {req.mode!r}")
@@ -243,8 +259,7 @@ def identify(req: IdentifyRequest, echo=print) -> IdentifyOutcome:
     if not req.emulator and req.mode == "offline":
         raise ConfigError("--no-emulator: needs a bus (--mode lockstep or realtime)")
     raw, scn, st = load_programme_scenario(req.scenario)
-    # a protocol whose torque acts one SYNC later (CiA 402's synchronous RPDO) has a period more delay
-    delay = 1 if get_profile(req.profile or "canhil").clocking == Clocking.SYNC_PDO else 0
+    delay = loop_delay(get_profile(req.profile or "canhil").clocking, req.mode)
     experiments = plan(st, scn.dt, delay=delay)
     if req.dry_run:
         echo(

@@ -213,9 +213,8 @@ def test_a_truth_the_fit_does_not_assume_is_reproduced_in_steady_state(name: str
 
 
 # -- realtime, safety, dry run, bad input ----------------------------------------------------------
-@pytest.mark.bus
-def test_short_programme_in_realtime_over_a_bus(tmp_path: Path, private_bus: str) -> None:
-    """The same programme, shortened and at 100 Hz (the shared host cannot hold 1 kHz), in realtime."""
+def _short_programme(tmp_path: Path, **identify: object) -> Path:
+    """The same programme, shortened and at 100 Hz (the shared host cannot hold 1 kHz), for realtime."""
     raw = tomllib.loads(IDENTIFY.read_text())
     raw["scenario"].update(rate_hz=100, substeps=50)
     raw["drive"]["watchdog_timeout"] = 0.5
@@ -230,8 +229,16 @@ def test_short_programme_in_realtime_over_a_bus(tmp_path: Path, private_bus: str
         plateau_time=0.2,
         max_missing=0.6,  # a loaded host misses periods; they are left out of the fits
     )
+    raw["identify"].update(identify)
     path = tmp_path / "short.toml"
     path.write_text(dumps(raw))
+    return path
+
+
+@pytest.mark.bus
+def test_short_programme_in_realtime_over_a_bus(tmp_path: Path, private_bus: str) -> None:
+    """The same programme, shortened and at 100 Hz (the shared host cannot hold 1 kHz), in realtime."""
+    path = _short_programme(tmp_path)
     hil("identify", str(path), "--mode", "realtime", "--bus", private_bus, "--out", str(tmp_path / "rt"), timeout=300)
     p = read_json(tmp_path / "rt" / "summary.json")["parameters"]
     # function over the bus, not precision: the loaded host misses periods (they are left out of the fits)
@@ -240,6 +247,59 @@ def test_short_programme_in_realtime_over_a_bus(tmp_path: Path, private_bus: str
     assert p["Fc"]["value"] == pytest.approx(1.0, rel=0.1)
     assert p["m"]["value"] == pytest.approx(1.0, rel=0.3)
     assert (tmp_path / "rt" / "identified.toml").exists()
+
+
+@pytest.mark.bus
+@pytest.mark.slow
+@pytest.mark.parametrize("profile", ["odrive-0.5", "odrive-0.6", "cia402"])
+def test_short_programme_in_realtime_through_each_drive_profile(profile: str, tmp_path: Path, private_bus: str) -> None:
+    """Realtime through the other drive protocols: the programme runs to its end (no abort: the
+    staircase's loop is designed for the realtime delay of a protocol without a SYNC echo) and what
+    it identifies is the axis, roughly. Behaviour, not precision: the accuracy through these profiles
+    is tested offline/lockstep; here the host's load decides how many periods are late."""
+    # the plateaus twice as long: the delay-tolerant loop settles in ~15 periods, not 1
+    path = _short_programme(tmp_path, plateau_time=0.4)
+    raw = tomllib.loads(path.read_text())
+    raw["drive"]["watchdog_timeout"] = 2.0  # CiA 402 stops on a late RPDO (EMCY 0x8250) on a loaded host
+    path.write_text(dumps(raw))
+    out = tmp_path / "rt"
+    res = hil(
+        "identify",
+        str(path),
+        "--mode",
+        "realtime",
+        "--profile",
+        profile,
+        "--bus",
+        private_bus,
+        "--out",
+        str(out),
+        timeout=400,
+        check=False,
+    )
+    assert res.returncode == 0, f"{profile}: {res.stderr[-2000:]}"
+    assert "aborted" not in res.stderr and "Traceback" not in res.stderr
+    for stage in ("stage1", "stage2"):  # each run went through the profile's own frames
+        (run,) = read_json(out / stage / "summary.json")["variants"]
+        assert run["plant"]["profile"] == run["controller"]["profile"] == profile
+    summary = read_json(out / "summary.json")
+    s = summary["parameters"]
+    assert all(math.isfinite(v["value"]) for v in s.values())
+    assert s["m"]["value"] == pytest.approx(1.0, rel=0.3)
+    # the staircase held speeds through the profile: where it moved well above vs, the friction it measured
+    # is the true static map's (median over the plateaus; the fit's five parameters trade off on a loaded
+    # host, the measured steady states do not)
+    t = {k: v["true"] for k, v in s.items()}
+
+    def true_map(v: float) -> float:
+        sgn = math.copysign(1.0, v)
+        return sgn * (t["Fc"] + (t["Fs"] - t["Fc"]) * math.exp(-(abs(v / t["vs"]) ** t["delta"]))) + t["sigma2"] * v
+
+    stair = summary["staircase"]
+    moved = [(v, f) for v, f in zip(stair["velocity"], stair["force"], strict=True) if abs(v) > 2 * t["vs"]]
+    assert len(moved) >= 3, stair
+    assert float(np.median([abs(f / true_map(v) - 1) for v, f in moved])) < 0.05, moved
+    assert (out / "identified.toml").exists()
 
 
 def test_dry_run_prints_the_programme_and_moves_nothing(tmp_path: Path) -> None:

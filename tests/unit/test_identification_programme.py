@@ -131,3 +131,30 @@ def test_toml_writer_round_trips_every_scenario_file() -> None:
         assert tomllib.loads(dumps(raw)) == raw, path.name
     odd = {"a": {"b c": [1, 2.5, math.inf], "s": 'q"\\\nü', "t": [{"x": 1}, {"y": {"z": True}}]}}
     assert tomllib.loads(dumps(odd)) == odd
+
+
+@pytest.mark.parametrize("delay", [0, 1, 2, 3, 4])
+def test_the_staircase_gain_is_critically_damped_for_its_delay(delay: int) -> None:
+    """z^d (z - 1) + g: a double root at d / (d + 1) (no overshoot, the fastest such loop), every root
+    inside the unit circle; dead-beat without delay, a quarter with one period (CiA 402 in lockstep)."""
+    import numpy as np
+
+    from controller.identification.programme import loop_gain
+
+    g = loop_gain(delay)
+    coeffs = [1.0, -1.0] + [0.0] * (delay - 1) + [g] if delay else [1.0, g - 1.0]
+    z0 = delay / (delay + 1)
+    assert np.polyval(coeffs, z0) == pytest.approx(0.0, abs=1e-12)
+    if delay:  # without delay the one root sits at 0: dead-beat
+        assert np.polyval(np.polyder(coeffs), z0) == pytest.approx(0.0, abs=1e-12)
+    assert max(abs(np.roots(coeffs))) < 1.0
+    assert (loop_gain(0), loop_gain(1)) == (1.0, 0.25)
+
+
+def test_realtime_through_a_profile_without_a_sync_echo_designs_for_two_periods_more() -> None:
+    from hil.run.identify import loop_delay
+    from hil.wire.profile import Clocking
+
+    assert [loop_delay(c, "lockstep") for c in Clocking] == [1 if c == Clocking.SYNC_PDO else 0 for c in Clocking]
+    assert loop_delay(Clocking.SYNC_ECHO, "realtime") == 0  # canhil: as before
+    assert loop_delay(Clocking.POLL, "realtime") == 2 and loop_delay(Clocking.SYNC_PDO, "realtime") == 3
