@@ -37,6 +37,8 @@ def plateau_means(data: Series, plateaus, window: float = 0.4) -> tuple[np.ndarr
                 f"staircase: the plateau at {p.speed:g} ({p.start:g}..{p.end:g} s) is not in the "
                 f"trace of {len(data.u)} periods"
             )
+        if not np.isfinite(data.v[a:b]).any():
+            continue  # realtime: every sample of the window came late; left out like any missing sample
         vs.append(float(np.nanmean(data.v[a:b])))
         fs.append(float(np.mean(data.u[a:b])))
         sd.append(float(np.std(data.u[a:b])))

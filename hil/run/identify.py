@@ -235,15 +235,15 @@ def loop_delay(clocking: Clocking, mode: str) -> int:
     """Periods of transport delay the staircase's velocity loop is designed for (programme.loop_gain).
 
     A protocol whose torque acts one SYNC later (CiA 402's synchronous RPDO) has a period more, in
-    every mode. In realtime the drive profiles other than canhil add two more: the command lands
-    somewhere in the drive's period (ODrive's RTR polls and MIT's replies have no SYNC both sides act
-    on; CiA 402's RPDO waits for the next SYNC on the wall clock) and the sample it shows up in is
-    late by up to a period more; at the dead-beat or one-period gain the loop rings up to the torque
-    ceiling (seen through cia402 and odrive-0.5 at 100 Hz: the applied torque 3 to 4 periods behind
-    the command)."""
+    every mode. In realtime a command lands somewhere in the drive's period instead of at its start:
+    through canhil (the drive answers each SYNC) one period more; through a profile without that echo
+    (ODrive's RTR polls, MIT's replies, CiA 402's RPDO waiting for the next SYNC on the wall clock) the
+    sample it shows in is late by up to a period besides, so two more. The dead-beat gain has no margin
+    for either: on a loaded host it rang up to the torque ceiling and the staircase aborted (seen through
+    canhil, cia402 and odrive-0.5 at 100 Hz, the applied torque 3 to 4 periods behind the command)."""
     delay = 1 if clocking == Clocking.SYNC_PDO else 0
-    if mode == "realtime" and clocking != Clocking.SYNC_ECHO:
-        delay += 2
+    if mode == "realtime":
+        delay += 1 if clocking == Clocking.SYNC_ECHO else 2
     return delay
 
 

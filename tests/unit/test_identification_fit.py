@@ -158,3 +158,19 @@ def test_breakaway_prediction_falls_with_the_rate_and_matches_a_measured_ramp() 
     data = Series(dt, x, v, u)
     (measured,) = measured_breakaway(data, [Ramp(0.0, 0.999, rate)], 1e-3)
     assert measured == pytest.approx(predicted_breakaway(model, rate, dt, 4.0, 1e-3, 10))
+
+
+def test_a_plateau_whose_every_sample_came_late_is_left_out() -> None:
+    """Realtime: when no sample of a plateau's window arrived, that plateau is left out of the static
+    map (like any missing sample) instead of a NaN point that breaks the least squares."""
+    from controller.identification.fit_static import plateau_means
+    from controller.identification.programme import Plateau
+
+    dt, n = 0.01, 300
+    v = np.concatenate([np.full(100, 0.1), np.full(100, 0.2), np.full(100, 0.3)])
+    v[150:200] = np.nan  # the last half of the second plateau: its whole averaging window
+    u = np.concatenate([np.full(100, 1.1), np.full(100, 1.2), np.full(100, 1.3)])[: n - 1]
+    data = Series(dt, np.cumsum(np.nan_to_num(v)) * dt, v, u)
+    plateaus = [Plateau(0.0, 1.0, 0.1), Plateau(1.0, 2.0, 0.2), Plateau(2.0, 2.98, 0.3)]
+    speeds, forces, _ = plateau_means(data, plateaus)
+    assert speeds.tolist() == pytest.approx([0.1, 0.3]) and forces.tolist() == pytest.approx([1.1, 1.3])

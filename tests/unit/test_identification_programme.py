@@ -151,10 +151,12 @@ def test_the_staircase_gain_is_critically_damped_for_its_delay(delay: int) -> No
     assert (loop_gain(0), loop_gain(1)) == (1.0, 0.25)
 
 
-def test_realtime_through_a_profile_without_a_sync_echo_designs_for_two_periods_more() -> None:
+def test_realtime_designs_the_staircase_for_the_wall_clock_delay() -> None:
     from hil.run.identify import loop_delay
     from hil.wire.profile import Clocking
 
+    # offline and lockstep: as before (dead-beat; one period through CiA 402)
     assert [loop_delay(c, "lockstep") for c in Clocking] == [1 if c == Clocking.SYNC_PDO else 0 for c in Clocking]
-    assert loop_delay(Clocking.SYNC_ECHO, "realtime") == 0  # canhil: as before
+    assert loop_delay(Clocking.SYNC_ECHO, "offline") == 0
+    assert loop_delay(Clocking.SYNC_ECHO, "realtime") == 1  # canhil
     assert loop_delay(Clocking.POLL, "realtime") == 2 and loop_delay(Clocking.SYNC_PDO, "realtime") == 3
