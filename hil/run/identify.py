@@ -231,6 +231,22 @@ def _concat_logs(parts: list[Path], target: Path) -> None:
                     shutil.copyfileobj(src, dst)
 
 
+def loop_delay(clocking: Clocking, mode: str) -> int:
+    """Periods of transport delay the staircase's velocity loop is designed for (programme.loop_gain).
+
+    A protocol whose torque acts one SYNC later (CiA 402's synchronous RPDO) has a period more, in
+    every mode. In realtime a command lands somewhere in the drive's period instead of at its start:
+    through canhil (the drive answers each SYNC) one period more; through a profile without that echo
+    (ODrive's RTR polls, MIT's replies, CiA 402's RPDO waiting for the next SYNC on the wall clock) the
+    sample it shows in is late by up to a period besides, so two more. The dead-beat gain has no margin
+    for either: on a loaded host it rang up to the torque ceiling and the staircase aborted (seen through
+    canhil, cia402 and odrive-0.5 at 100 Hz, the applied torque 3 to 4 periods behind the command)."""
+    delay = 1 if clocking == Clocking.SYNC_PDO else 0
+    if mode == "realtime":
+        delay += 1 if clocking == Clocking.SYNC_ECHO else 2
+    return delay
+
+
 def identify(req: IdentifyRequest, echo=print) -> IdentifyOutcome:
     if req.mode not in MODES:
         raise ConfigError(f"--mode: expected one of {', '.join(MODES)}, got {req.mode!r}")
@@ -243,8 +259,7 @@ def identify(req: IdentifyRequest, echo=print) -> IdentifyOutcome:
     if not req.emulator and req.mode == "offline":
         raise ConfigError("--no-emulator: needs a bus (--mode lockstep or realtime)")
     raw, scn, st = load_programme_scenario(req.scenario)
-    # a protocol whose torque acts one SYNC later (CiA 402's synchronous RPDO) has a period more delay
-    delay = 1 if get_profile(req.profile or "canhil").clocking == Clocking.SYNC_PDO else 0
+    delay = loop_delay(get_profile(req.profile or "canhil").clocking, req.mode)
     experiments = plan(st, scn.dt, delay=delay)
     if req.dry_run:
         echo(
