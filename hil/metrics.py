@@ -60,7 +60,12 @@ def time_fraction(flag: np.ndarray) -> float:
 MIN_FULL_CYCLES = 2  # a limit-cycle period is only reported from at least this many full cycles
 
 
-def limit_cycle(t: np.ndarray, x: np.ndarray, window: float = 0.25, min_amplitude: float = 1e-6) -> tuple[float, float]:
+def limit_cycle(
+    t: np.ndarray,
+    x: np.ndarray,
+    window: float = 0.25,
+    min_amplitude: float = 1e-6,  # no mutate(1e-06 -> 2e-06): every caller passes min_amplitude
+) -> tuple[float, float]:
     """(amplitude, period) of a sustained oscillation over the last ``window`` fraction of the run.
 
     x is detrended by a straight line first, so a stick-slip staircase (a mass dragged along by a
@@ -77,8 +82,8 @@ def limit_cycle(t: np.ndarray, x: np.ndarray, window: float = 0.25, min_amplitud
     tw, xw = t[start:], x[start:]
     if len(tw) > 2 and np.ptp(tw) > 0:
         xw = xw - np.polyval(np.polyfit(tw, xw, 1), tw)
-    else:
-        xw = xw - np.nanmean(xw)
+    else:  # <= 2 samples or one instant: < 3 crossings or spacing 0, no period; amplitude same either way
+        xw = xw - np.nanmean(xw)  # no mutate(- -> +): half the peak-to-peak is the same about -mean or +mean
     amp = float((np.nanmax(xw) - np.nanmin(xw)) / 2)
     if amp < min_amplitude:
         return 0.0, math.nan

@@ -29,11 +29,13 @@ import importlib.util
 import math
 import os
 import random
+import re
 import signal
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -51,7 +53,7 @@ TESTS = {
     "controller/laws": [PINNED, "tests/unit/test_laws_*.py"],
     "plant_emulator/drive.py": ["tests/unit/test_drive.py", PINNED],
     "hil/wire/codec.py": [PINNED, "tests/unit/test_codec.py", "tests/unit/test_codec_hostile.py"],
-    "hil/metrics.py": [PINNED],
+    "hil/metrics.py": [PINNED, "tests/unit/test_metrics_*.py"],
 }
 # imported once in the parent so every forked child starts warm
 WARM = ("numpy", "scipy.integrate", "scipy.linalg", "scipy.signal", "cantools", "can", "pytest", "_pytest.main")
@@ -133,15 +135,41 @@ def _skipped_nodes(tree: ast.AST) -> set[int]:
     return skip
 
 
-def _points(tree: ast.AST, source_lines: list[str]) -> list[tuple[ast.AST, str, object]]:
-    """(node, description, how) for every mutation point, in a fixed order."""
+EXCLUDE = re.compile(r"#\s*no mutate(?:\((?P<what>[^)]*)\))?:\s*(?P<reason>.*)$")
+
+
+def exclusion(line: str, what: str) -> str | None:
+    """The reason a mutant is excluded as equivalent, from a ``# no mutate: reason`` comment on its
+    line (every mutant of the line) or ``# no mutate(< -> <=): reason`` (only that one); else None.
+    A marker without a reason is an error: an exclusion must say why the mutant changes nothing."""
+    m = EXCLUDE.search(line)
+    if m is None or (m["what"] is not None and m["what"].strip() != what):
+        return None
+    if not m["reason"].strip():
+        raise SystemExit(f"mutate: '# no mutate' without a reason: {line.strip()}")
+    return m["reason"].strip()
+
+
+def _points(tree: ast.AST, source_lines: list[str], excluded: list | None = None) -> list[tuple[Any, str, Any]]:
+    """(node, description, how) for every mutation point, in a fixed order; the points marked
+    equivalent are left out (and appended to ``excluded`` as (line, description, reason))."""
     skip = _skipped_nodes(tree)
-    out: list[tuple[ast.AST, str, object]] = []
+    out: list[tuple[Any, str, Any]] = []
+    for node, what, how in _all_points(tree, skip):
+        line = source_lines[node.lineno - 1] if node.lineno <= len(source_lines) else ""
+        reason = exclusion(line, what)
+        if reason is None:
+            out.append((node, what, how))
+        elif excluded is not None:
+            excluded.append((node.lineno, what, reason))
+    return out
+
+
+def _all_points(tree: ast.AST, skip: set[int]) -> list[tuple[Any, str, Any]]:
+    out: list[tuple[Any, str, Any]] = []
+    node: Any
     for node in ast.walk(tree):
         if id(node) in skip or not hasattr(node, "lineno"):
-            continue
-        line = source_lines[node.lineno - 1] if node.lineno <= len(source_lines) else ""
-        if "pragma: no mutate" in line:
             continue
         if isinstance(node, ast.BinOp) and type(node.op) in _BINOP:
             new = _BINOP[type(node.op)]
@@ -152,38 +180,40 @@ def _points(tree: ast.AST, source_lines: list[str]) -> list[tuple[ast.AST, str, 
         elif isinstance(node, ast.Compare):
             for i, op in enumerate(node.ops):
                 if type(op) in _CMP:
-                    new = _CMP[type(op)]
-                    out.append((node, f"{_SYMBOL[type(op)]} -> {_SYMBOL[new]}", ("cmp", i, new)))
+                    cmp = _CMP[type(op)]
+                    out.append((node, f"{_SYMBOL[type(op)]} -> {_SYMBOL[cmp]}", ("cmp", i, cmp)))
         elif isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub | ast.Not):
             out.append((node, "drop unary " + ("-" if isinstance(node.op, ast.USub) else "not"), ("unary",)))
         elif isinstance(node, ast.BoolOp):
             out.append((node, "and -> or" if isinstance(node.op, ast.And) else "or -> and", ("boolop",)))
         elif isinstance(node, ast.Constant) and type(node.value) in (int, float, bool):
-            v = node.value
+            v: Any = node.value
+            changed: float
             if isinstance(v, bool):
-                new = not v
+                changed = not v
             elif isinstance(v, int):
-                new = v + 1
+                changed = v + 1
             elif v == 0.0:
-                new = 1.0
+                changed = 1.0
             elif math.isinf(v) or math.isnan(v):
                 continue
             else:
-                new = v * 2
-            out.append((node, f"{v!r} -> {new!r}", ("const", new)))
+                changed = v * 2
+            out.append((node, f"{v!r} -> {changed!r}", ("const", changed)))
     return out
 
 
-def mutation_points(path: Path) -> list[tuple[int, str]]:
+def mutation_points(path: Path, excluded: list | None = None) -> list[tuple[int, str]]:
     source = path.read_text()
     tree = ast.parse(source)
-    return [(node.lineno, what) for node, what, _ in _points(tree, source.splitlines())]
+    return [(node.lineno, what) for node, what, _ in _points(tree, source.splitlines(), excluded)]
 
 
 def mutated_code(path: Path, index: int):
     source = path.read_text()
     tree = ast.parse(source)
     points = _points(tree, source.splitlines())
+    node: Any
     node, _, how = points[index]
     kind = how[0]
     if kind in ("binop", "augop"):
@@ -296,26 +326,41 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--timeout", type=float, help="s per mutant (default: 3 x the baseline + 10)")
     ap.add_argument("--list", action="store_true", help="only list the mutants")
+    ap.add_argument(
+        "--excluded", action="store_true", help="list the mutants marked equivalent ('# no mutate: reason') and why"
+    )
     args = ap.parse_args(argv)
     sys.path.insert(0, str(ROOT))
     mutants = []
+    excluded: list[tuple[str, int, str, str]] = []
     for rel in target_files(args.paths):
-        for i, (line, what) in enumerate(mutation_points(ROOT / rel)):
+        marked: list[tuple[int, str, str]] = []
+        for i, (line, what) in enumerate(mutation_points(ROOT / rel, marked)):
             mutants.append(Mutant(rel, i, line, what))
+        excluded += [(rel, *e) for e in marked]
     total = len(mutants)
+    if args.excluded:
+        for rel, line, what, reason in excluded:
+            print(f"{rel}:{line}: {what}  -- {reason}")
+        print(f"{len(excluded)} mutants excluded as equivalent")
+        return 0
     if args.sample and args.sample < total:
         mutants = sorted(random.Random(args.seed).sample(mutants, args.sample), key=lambda m: (m.path, m.index))
     if args.list:
         for m in mutants:
             print(f"{m.path}:{m.line}: {m.what}")
-        print(f"{len(mutants)} of {total} mutants")
+        print(f"{len(mutants)} of {total} mutants ({len(excluded)} excluded as equivalent)")
         return 0
     for name in WARM:
         __import__(name)
     groups: dict[str, list[Mutant]] = {}
     for m in mutants:
         groups.setdefault(m.path, []).append(m)
-    print(f"mutate: {len(mutants)} of {total} mutants in {len(groups)} files", flush=True)
+    print(
+        f"mutate: {len(mutants)} of {total} mutants in {len(groups)} files"
+        f" ({len(excluded)} more excluded as equivalent: --excluded lists them with the reason)",
+        flush=True,
+    )
     killed_all = 0
     survivors: list[Mutant] = []
     per_file: list[tuple[str, int, int]] = []
@@ -341,7 +386,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {rel:48s} {killed:4d}/{len(ms):<4d} killed  ({base:.0f} s per clean run)", flush=True)
     n = len(mutants)
     share = killed_all / n if n else math.nan
-    print(f"\nkilled {killed_all} of {n} mutants: {100 * share:.1f} %", end="")
+    print(f"\nkilled {killed_all} of {n} mutants: {100 * share:.1f} % ({len(excluded)} excluded as equivalent)", end="")
     if args.sample and n < total:
         half = 1.96 * math.sqrt(share * (1 - share) / n) if n else math.nan
         print(
