@@ -49,11 +49,23 @@ TARGETS = (
 PINNED = "tests/unit/test_pinned_from_first_principles.py"
 # the unit tests that exercise each area (the rest of the unit tier tests buses, files and tools)
 TESTS = {
-    "plant_emulator/friction": [PINNED, "tests/unit/test_friction_*.py"],
-    "controller/laws": [PINNED, "tests/unit/test_laws_*.py"],
-    "plant_emulator/drive.py": ["tests/unit/test_drive.py", PINNED],
-    "hil/wire/codec.py": [PINNED, "tests/unit/test_codec.py", "tests/unit/test_codec_hostile.py"],
-    "hil/metrics.py": [PINNED, "tests/unit/test_metrics_*.py"],
+    "plant_emulator/friction": [PINNED, "tests/unit/test_friction_defaults.py", "tests/unit/test_friction_*.py"],
+    "controller/laws": [
+        PINNED,
+        "tests/unit/test_laws_defaults.py",
+        "tests/unit/test_rst_pole_placement.py",
+        "tests/unit/test_rst_design.py",
+        "tests/unit/test_model_following.py",
+        "tests/unit/test_laws_*.py",
+    ],
+    "plant_emulator/drive.py": [PINNED, "tests/unit/test_drive.py"],
+    "hil/wire/codec.py": [
+        "tests/unit/test_codec_against_cantools.py",
+        PINNED,
+        "tests/unit/test_codec.py",
+        "tests/unit/test_codec_hostile.py",
+    ],
+    "hil/metrics.py": ["tests/unit/test_metrics_definitions.py", PINNED, "tests/unit/test_metrics_*.py"],
 }
 # imported once in the parent so every forked child starts warm
 WARM = ("numpy", "scipy.integrate", "scipy.linalg", "scipy.signal", "cantools", "can", "pytest", "_pytest.main")
@@ -325,6 +337,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sample", type=int, help="test a random sample of this many mutants")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--timeout", type=float, help="s per mutant (default: 3 x the baseline + 10)")
+    ap.add_argument(
+        "--only-from",
+        metavar="FILE",
+        help="run only the mutants named in FILE, one 'path:line: what' a line (e.g. the survivors of a run)",
+    )
     ap.add_argument("--list", action="store_true", help="only list the mutants")
     ap.add_argument(
         "--excluded", action="store_true", help="list the mutants marked equivalent ('# no mutate: reason') and why"
@@ -344,6 +361,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{rel}:{line}: {what}  -- {reason}")
         print(f"{len(excluded)} mutants excluded as equivalent")
         return 0
+    if args.only_from:
+        wanted = {m.group(1) for m in re.finditer(r"(\S+\.py:\d+: .+?)\s*$", Path(args.only_from).read_text(), re.M)}
+        mutants = [m for m in mutants if f"{m.path}:{m.line}: {m.what}" in wanted]
     if args.sample and args.sample < total:
         mutants = sorted(random.Random(args.seed).sample(mutants, args.sample), key=lambda m: (m.path, m.index))
     if args.list:
