@@ -50,7 +50,7 @@ def test_the_step_counts_and_their_errors() -> None:
     assert tr.t.size == 4
     for kwargs, name in (({"t_end": 0.1, "dt": 0.0}, "dt"), ({"t_end": 0.0, "dt": 0.01}, "t_end")):
         with pytest.raises(ValueError, match=name):
-            ex.simulate_force(NoFriction(), lambda t: 1.0, **kwargs)
+            ex.simulate_force(NoFriction(), lambda t: 1.0, t_end=kwargs["t_end"], dt=kwargs["dt"])
 
 
 PROFILE = [(0.0, 0.0), (5.0, 0.5), (10.0, 1.0), (14.9, 1.0), (15.0, 1.0), (25.0, 0.0), (35.0, -1.0), (39.0, -1.0)]
