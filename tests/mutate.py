@@ -49,10 +49,16 @@ TARGETS = (
 PINNED = "tests/unit/test_pinned_from_first_principles.py"
 # the unit tests that exercise each area (the rest of the unit tier tests buses, files and tools)
 TESTS = {
-    "plant_emulator/friction": [PINNED, "tests/unit/test_friction_defaults.py", "tests/unit/test_friction_*.py"],
+    "plant_emulator/friction": [
+        PINNED,
+        "tests/unit/test_friction_defaults.py",
+        "tests/unit/test_friction_experiments.py",
+        "tests/unit/test_friction_*.py",
+    ],
     "controller/laws": [
         PINNED,
         "tests/unit/test_laws_defaults.py",
+        "tests/unit/test_pid_difference_equations.py",
         "tests/unit/test_rst_pole_placement.py",
         "tests/unit/test_rst_design.py",
         "tests/unit/test_model_following.py",
