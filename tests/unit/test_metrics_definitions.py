@@ -27,6 +27,9 @@ def test_the_settling_band_is_inclusive() -> None:
     y = np.array([0.0, 0.5, 1.0, 1.0])
     assert metrics.settling_time(t, np.ones(4), y, band=0.5) == 1.0
     assert metrics.settling_time(t, np.ones(4), y, band=0.25) == 2.0
+    # the band is relative to the step: a step of 4 with band 0.25 allows |y - r| <= 1
+    assert metrics.settling_time(t, np.full(4, 4.0), np.array([0.0, 3.0, 4.0, 4.0]), band=0.25) == 1.0
+    assert metrics.settling_time(t, np.full(4, 4.0), np.array([0.0, 2.9, 4.0, 4.0]), band=0.25) == 2.0
 
 
 def test_iae_needs_two_samples_and_no_more() -> None:
