@@ -52,6 +52,7 @@ TESTS = {
     "plant_emulator/friction": [
         PINNED,
         "tests/unit/test_friction_defaults.py",
+        "tests/unit/test_friction_steady_state_and_symmetry.py",
         "tests/unit/test_friction_experiments.py",
         "tests/unit/test_friction_*.py",
     ],
