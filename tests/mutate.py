@@ -60,6 +60,7 @@ TESTS = {
         PINNED,
         "tests/unit/test_laws_defaults.py",
         "tests/unit/test_pid_difference_equations.py",
+        "tests/unit/test_compensator_equations.py",
         "tests/unit/test_rst_pole_placement.py",
         "tests/unit/test_rst_design.py",
         "tests/unit/test_model_following.py",
