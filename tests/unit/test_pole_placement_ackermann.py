@@ -14,7 +14,7 @@ from controller.laws.checks import check_limits, deadzone, sat, sign
 from controller.laws.placement import check_monic, feedback_gain, observer_gain, poly_from_roots
 
 
-def sorted_roots(x: np.ndarray) -> np.ndarray:
+def sorted_roots(x: object) -> np.ndarray:
     return np.array(sorted(np.asarray(x, dtype=complex), key=lambda z: (round(z.real, 9), z.imag)))
 
 
