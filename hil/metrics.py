@@ -24,7 +24,7 @@ def overshoot_percent(ref: np.ndarray, y: np.ndarray) -> float:
     step = r1 - r0
     if step == 0:
         return math.nan
-    peak = np.nanmax((y - r1) * np.sign(step))
+    peak = np.nanmax((y - r1) * np.sign(step))  # no mutate(* -> /): sign(step) is +-1 here (step != 0)
     return float(max(peak, 0.0) / abs(step) * 100.0)
 
 
