@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import cmath
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -48,10 +49,11 @@ PROCESSES = [
 
 @pytest.mark.parametrize(("num", "den"), PROCESSES)
 @pytest.mark.parametrize("h", [0.01, 0.3])
-@pytest.mark.filterwarnings("ignore::scipy.signal.BadCoefficients")  # scipy's own note on the leading zero
 def test_zoh_is_scipys(num: list[float], den: list[float], h: float) -> None:
     B, A = zoh(num, den, h)
-    nd, dd, _ = scipy.signal.cont2discrete((num, den), h, method="zoh")
+    with warnings.catch_warnings():  # scipy's own note on a leading zero of num
+        warnings.simplefilter("ignore")
+        nd, dd, _ = scipy.signal.cont2discrete((num, den), h, method="zoh")
     nd, dd = np.atleast_1d(np.squeeze(nd)), np.atleast_1d(np.squeeze(dd))
     n = len(den) - 1
     nd = np.pad(nd, (n + 1 - nd.size, 0))  # both in q^-1, leading coefficient first
