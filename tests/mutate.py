@@ -53,6 +53,7 @@ TESTS = {
         PINNED,
         "tests/unit/test_friction_defaults.py",
         "tests/unit/test_friction_steady_state_and_symmetry.py",
+        "tests/unit/test_friction_state_and_memory.py",
         "tests/unit/test_friction_experiments.py",
         "tests/unit/test_friction_*.py",
     ],
