@@ -64,6 +64,7 @@ TESTS = {
         "tests/unit/test_compensator_equations.py",
         "tests/unit/test_statespace_and_rst_equations.py",
         "tests/unit/test_state_feedback_equations.py",
+        "tests/unit/test_model_following_equations.py",
         "tests/unit/test_rst_pole_placement.py",
         "tests/unit/test_pole_placement_ackermann.py",
         "tests/unit/test_rst_design.py",
