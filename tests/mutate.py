@@ -375,8 +375,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{len(excluded)} mutants excluded as equivalent")
         return 0
     if args.only_from:
-        wanted = {m.group(1) for m in re.finditer(r"(\S+\.py:\d+: .+?)\s*$", Path(args.only_from).read_text(), re.M)}
+        text = Path(args.only_from).read_text()
+        wanted = {m.group(1) for m in re.finditer(r"(\S+\.py:\d+: .+?)\s*$", text, re.M)}
         mutants = [m for m in mutants if f"{m.path}:{m.line}: {m.what}" in wanted]
+        now_equivalent = [e for e in excluded if f"{e[0]}:{e[1]}: {e[2]}" in wanted]
+        print(
+            f"mutate: {len(wanted)} mutants named in {args.only_from}: {len(mutants)} to run, "
+            f"{len(now_equivalent)} now marked equivalent, "
+            f"{len(wanted) - len(mutants) - len(now_equivalent)} no longer exist"
+        )
+        for rel, line, what, reason in now_equivalent:
+            print(f"    equivalent: {rel}:{line}: {what}  -- {reason}")
     if args.sample and args.sample < total:
         mutants = sorted(random.Random(args.seed).sample(mutants, args.sample), key=lambda m: (m.path, m.index))
     if args.list:
