@@ -80,6 +80,33 @@ TESTS = {
     ],
     "hil/metrics.py": ["tests/unit/test_metrics_definitions.py", PINNED, "tests/unit/test_metrics_*.py"],
 }
+# the test files most likely to catch a mutant of a module, run first (same set as its area's, only
+# reordered: with -x a caught mutant stops at the first failing test instead of after the slow ones)
+FIRST = {
+    "controller/laws/batch": ["tests/unit/test_laws_batch_equals_scalar.py"],
+    "controller/laws/pid.py": ["tests/unit/test_pid_difference_equations.py"],
+    "controller/laws/cascade.py": [
+        "tests/unit/test_model_following_equations.py",
+        "tests/unit/test_laws_state_feedback.py",
+    ],
+    "controller/laws/composite.py": ["tests/unit/test_laws_batch_equals_scalar.py"],
+    "controller/laws/model_following.py": ["tests/unit/test_model_following_equations.py"],
+    "controller/laws/state_feedback.py": ["tests/unit/test_state_feedback_equations.py"],
+    "controller/laws/statespace.py": ["tests/unit/test_statespace_and_rst_equations.py"],
+    "controller/laws/rst.py": ["tests/unit/test_statespace_and_rst_equations.py"],
+    "controller/laws/rst_design.py": ["tests/unit/test_rst_pole_placement.py", "tests/unit/test_rst_design.py"],
+    "controller/laws/placement.py": ["tests/unit/test_pole_placement_ackermann.py"],
+    "controller/laws/checks.py": ["tests/unit/test_pole_placement_ackermann.py"],
+    "controller/laws/registry.py": ["tests/unit/test_laws_registry.py", "tests/unit/test_rst_design.py"],
+    "controller/laws/coulomb_adaptive.py": ["tests/unit/test_compensator_equations.py"],
+    "controller/laws/coulomb_feedforward.py": ["tests/unit/test_compensator_equations.py"],
+    "controller/laws/dither.py": ["tests/unit/test_compensator_equations.py"],
+    "controller/laws/knocker.py": ["tests/unit/test_compensator_equations.py"],
+    "controller/laws/lugre_observer.py": ["tests/unit/test_compensator_equations.py"],
+    "plant_emulator/friction/experiments.py": ["tests/unit/test_friction_experiments.py"],
+    "plant_emulator/friction/stability.py": ["tests/unit/test_friction_stability.py"],
+    "plant_emulator/friction/registry.py": ["tests/unit/test_friction_registry.py"],
+}
 # imported once in the parent so every forked child starts warm
 WARM = ("numpy", "scipy.integrate", "scipy.linalg", "scipy.signal", "cantools", "can", "pytest", "_pytest.main")
 
@@ -300,7 +327,10 @@ def tests_for(rel: str) -> list[str]:
             files: list[str] = []
             for pattern in patterns:
                 files += sorted(str(p.relative_to(ROOT)) for p in ROOT.glob(pattern))
-            return list(dict.fromkeys(files))
+            files = list(dict.fromkeys(files))
+            first = max((k for k in FIRST if rel == k or rel.startswith(k + "/")), key=len, default=None)
+            ahead = [f for f in FIRST.get(first, []) if f in files] if first else []
+            return ahead + [f for f in files if f not in ahead]
     raise SystemExit(f"mutate: no tests mapped for {rel}")
 
 
@@ -409,12 +439,13 @@ def main(argv: list[str] | None = None) -> int:
     baselines: dict[tuple[str, ...], float] = {}  # one clean run per set of tests, not per file
     for rel, ms in groups.items():
         tests = tests_for(rel)
-        if tuple(tests) not in baselines:
-            failed, baselines[tuple(tests)] = run_mutant(None, tests, 3600)
+        key = tuple(sorted(tests))  # the same set in another order: the same clean run
+        if key not in baselines:
+            failed, baselines[key] = run_mutant(None, tests, 3600)
             if failed:
                 print(f"{rel}: the tests fail without any mutant: fix them first ({' '.join(tests)})")
                 return 2
-        base = baselines[tuple(tests)]
+        base = baselines[key]
         timeout = args.timeout or 3 * base + 10
         killed = 0
         for m in ms:
