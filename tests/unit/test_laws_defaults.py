@@ -1,6 +1,6 @@
 """The control laws' defaults are the textbook settings docs/theory.md states, and their bounds the physics.
 
-PID (Åström & Hägglund 2006, docs/theory.md §pid): b = 1 (the error itself in P), c = 0 (no
+PID (Åström & Hägglund 2006, docs/theory.md §pid-discrete): b = 1 (the error itself in P), c = 0 (no
 derivative kick), N = 10 (the middle of 3..20), no integral (Ti = inf) and no derivative (Td = 0)
 unless asked, the tracking time Tt = sqrt(Ti Td), or Ti without derivative action, no anti-windup,
 no deadzone, no feed-forward. The LuGre observer's model (docs/theory.md §comp-lugre-observer)
