@@ -139,3 +139,35 @@ def test_parameter_blocks_are_frozen_and_slotted() -> None:
         for f in dataclasses.fields(obj)[:1]:
             with pytest.raises(dataclasses.FrozenInstanceError):
                 setattr(obj, f.name, getattr(obj, f.name))
+
+
+@pytest.mark.parametrize("v", [2e-4, -5e-4])
+def test_bliman_sorine_from_rest_is_exponential_in_the_path(v: float) -> None:
+    # §bliman-sorine: each element is a first-order Dahl in the travelled path s: X = X_ss (1 - e^(-s/L))
+    dt, sg = 1e-3, math.copysign(1.0, v)
+    one = BlimanSorine1(BlimanSorine1.Params(f1=0.7, eps_f=2e-5))
+    two = BlimanSorine2(BlimanSorine2.Params(f1=1.9, f2=0.4, eps_f=1e-4, eta=0.2))
+    for k in range(1, 60):
+        s = k * abs(v) * dt
+        _, F1 = one.step(v, 0.0, math.inf, dt)
+        _, F2 = two.step(v, 0.0, math.inf, dt)
+        assert pytest.approx(sg * 0.7 * (1 - math.exp(-s / 2e-5)), rel=1e-9, abs=1e-12) == F1
+        expected = sg * (1.9 * (1 - math.exp(-s / (0.2 * 1e-4))) - 0.4 * (1 - math.exp(-s / 1e-4)))
+        assert pytest.approx(expected, rel=1e-9, abs=1e-12) == F2
+    assert two.state()["X1"] == pytest.approx(sg * 1.9 * (1 - math.exp(-59 * abs(v) * dt / 2e-5)))
+
+
+def test_armstrong_stuck_is_the_implicit_spring_damper() -> None:
+    # §armstrong: stuck, m x'' = f - sigma0 xp - sigma1 v, integrated implicitly (backward Euler)
+    m, dt, f = 0.5, 1e-3, 0.3
+    p = ArmstrongParams(Fc=1.0, Fs_inf=0.5, sigma0=1e4, sigma1=20.0, tauL=0.0)
+    arm = Armstrong(p)
+    v = xp = 0.0
+    for _ in range(200):
+        v_new = (v + dt / m * (f - p.sigma0 * xp)) / (1 + dt / m * p.sigma1 + dt / m * dt * p.sigma0)
+        xp += dt * v_new
+        got_v, F = arm.step(v, f, m, dt)
+        assert got_v == pytest.approx(v_new, rel=1e-12, abs=1e-15)
+        assert pytest.approx(p.sigma0 * xp + p.sigma1 * v_new, rel=1e-12, abs=1e-15) == F
+        v = v_new
+    assert arm.state()["stuck"] == 1.0 and arm.state()["xp"] == pytest.approx(f / p.sigma0, rel=0.01)  # ringing down
