@@ -19,6 +19,7 @@ import pytest
 
 from plant_emulator.friction.experiments import simulate_force, simulate_velocity
 from plant_emulator.friction.registry import FRICTION_MODELS, make_friction
+from plant_emulator.friction.stribeck import stribeck_magnitude
 
 FC, FS, FV, VS, D = 0.7, 1.9, 0.3, 2e-3, 1.5
 PARAMS: dict[str, dict[str, object]] = {
@@ -121,3 +122,12 @@ def test_a_step_needs_a_positive_mass_and_step(model: str) -> None:
     with pytest.raises(ValueError, match="dt"):
         f.step(0.1, 0.0, 1.0, math.nan)
     assert all(isinstance(x, float) for x in f.state().values())
+
+
+def test_the_stribeck_magnitude_is_exponential_unless_asked() -> None:
+    # §static-maps: C(|v|) = Fc + (Fs - Fc) exp(-(|v|/vs)^d), the Lorentzian 1/(1 + r^d) only when asked
+    for speed in (0.0, 5e-4, 2e-3, 0.1):
+        r = speed / VS
+        assert stribeck_magnitude(speed, FC, FS, VS, D) == pytest.approx(FC + (FS - FC) * math.exp(-(r**D)))
+        assert stribeck_magnitude(speed, FC, FS, VS, 2.0) == pytest.approx(FC + (FS - FC) * math.exp(-(r**2)))
+        assert stribeck_magnitude(speed, FC, FS, VS, D, True) == pytest.approx(FC + (FS - FC) / (1 + r**D))
