@@ -50,7 +50,7 @@ class EmulatedDrive:
         self.watchdog_trips = 0
         self._last_counts: int | None = None
         self._last_t: float | None = None
-        self._last_vel = 0
+        self._last_vel = 0  # no mutate(0 -> 1): read only after a first sample has set it
 
     # -- commands (the PowerStage protocol) ----------------------------------------------------------
     @property

@@ -134,7 +134,7 @@ class MessageCodec:
             raise FrameLengthError(f"{self.name}: frame of {len(data)} bytes, the DBC says {self.length}")
         d = self.message.decode(bytes(data), decode_choices=False, scaling=True)
         out = tuple(d[s] for s in self.signals)
-        for name, value in zip(self.signals, out, strict=True):
+        for name, value in zip(self.signals, out, strict=True):  # no mutate(True -> False): built from signals
             _check_range(self.name, name, value, *self.limits[name])
         return out
 

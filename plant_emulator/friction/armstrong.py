@@ -86,7 +86,7 @@ class Armstrong(FrictionModel):
         while len(hist) > 2 and hist[1][0] <= target:
             hist.popleft()
         (t0, v0), (t1, v1) = hist[0], hist[1]
-        if target <= t0 or t0 == -math.inf:  # before the recorded history: the reset velocity
+        if target <= t0 or t0 == -math.inf:  # no mutate(<= -> <): before the history or at t0: v0 either way
             return v0
         if target >= t1:
             return v1
@@ -105,7 +105,7 @@ class Armstrong(FrictionModel):
             v1 = (v + k * (f_ext - p.sigma0 * self.xp)) / (1.0 + k * p.sigma1 + k * dt * p.sigma0)
             self.xp += dt * v1
             F = p.sigma0 * self.xp + p.sigma1 * v1
-            if abs(p.sigma0 * self.xp) > self.breakaway_force():
+            if abs(p.sigma0 * self.xp) > self.breakaway_force():  # no mutate(> -> >=): measure zero
                 self.stuck = False
                 self.Fs_slide = self.static_level()
                 self.xp = 0.0
@@ -115,7 +115,7 @@ class Armstrong(FrictionModel):
         self.Fs_last = self.Fs_slide / (1.0 + r * r)
         fc = sg * (p.Fc + self.Fs_last)
         v1 = (v + dt * (f_ext - fc) / mass) / (1.0 + dt * p.Fv / mass)
-        if v1 * sg <= 0.0 and (v != 0.0 or v1 != 0.0):
+        if v1 * sg <= 0.0 and (v != 0.0 or v1 != 0.0):  # no mutate(<= -> <): v1 == 0 exactly with v != 0: measure zero
             # friction brought the body to rest: stick, preloading the spring with the held force
             self.stuck = True
             self.t_dwell = 0.0
