@@ -63,7 +63,7 @@ class Bristle(FrictionModel):
         total = 0.0
         for i, b in enumerate(bonds):
             e = x - b
-            if e > ds or e < -ds:
+            if e > ds or e < -ds:  # no mutate(> -> >=): a deflection exactly at the break value: measure zero
                 b = x - ds * (2.0 * self._rng.random() - 1.0)
                 bonds[i] = b
                 self.snaps += 1

@@ -102,7 +102,7 @@ class BatchDahl(BatchFrictionModel):
         beta = self.sigma * np.abs(v) * dt / self.Fc
         u0 = np.clip(1.0 - self.F * s / self.Fc, 0.0, 2.0)
         one = self.alpha == 1.0
-        e = np.where(one, 0.5, 1.0 - self.alpha)  # placeholder exponent where alpha == 1
+        e = np.where(one, 0.5, 1.0 - self.alpha)  # no mutate(0.5 -> 1.0): a placeholder, masked out (alpha == 1)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             base = u0**e - e * beta
             general = np.where(u0 > 0.0, np.maximum(base, 0.0) ** (1.0 / e), 0.0)

@@ -79,7 +79,7 @@ def presliding_force_profile(t: float, peak: float = 1.425) -> float:
         return peak * t / 10.0
     if t < 15.0:
         return peak
-    if t < 35.0:
+    if t < 35.0:  # no mutate(< -> <=): the profile is continuous at t = 35 (both give -peak)
         return peak * (1.0 - (t - 15.0) / 10.0)
     if t < 40.0:
         return -peak
