@@ -80,9 +80,9 @@ class SlidingStickModel(FrictionModel):
             return dt * (f_ext - F) / mass, F
         self._stuck = False
         cm = self.magnitude(abs(v))
-        fc = cm if v > 0 else -cm
+        fc = cm if v > 0 else -cm  # no mutate(> -> >=): v != 0 here: |v| > DV >= 0 outside the window
         v1 = (v + dt * (f_ext - fc) / mass) / (1.0 + dt * c.Fv / mass)
-        if cm > 0.0 and v1 * v < 0.0:
+        if cm > 0.0 and v1 * v < 0.0:  # no mutate(* -> /): v != 0 here, so v1 / v and v1 * v have one sign
             return 0.0, f_ext + mass * v / dt
         return v1, fc + c.Fv * v1
 
@@ -132,7 +132,7 @@ class BatchSlidingStickModel(BatchFrictionModel):
         window = np.abs(v) <= self.DV
         hold = window & (np.abs(f_ext) <= self.F_stick)
         sf = np.sign(f_ext)
-        F_break = np.where(self.karnopp, self.F_stick, self.Fs_map) * sf
+        F_break = np.where(self.karnopp, self.F_stick, self.Fs_map) * sf  # no mutate(* -> /): sf is +-1 where used
         v_break = np.where(self.karnopp, v, 0.0) + dt * (f_ext - F_break) / mass
         breaking = window & ~hold
         F = np.where(hold, f_ext, np.where(breaking, F_break, F))
