@@ -4,6 +4,11 @@ from __future__ import annotations
 
 import rerun as rr
 
+from hil.log.layout import SHARED_GROUPS
+
+# "<group leaf>: <label>": a series of an entity shared by several groups (hil.log.layout)
+SHARED_SEP = ": "
+
 
 def _split_unescaped(path: str) -> list[str]:
     """Split on '/' that is not preceded by an escaping backslash."""
@@ -48,5 +53,14 @@ def join_entity(*paths: str) -> str:
     return normalize_entity("/".join(normalize_entity(p) for p in paths))
 
 
-# ---------------------------------------------------------------------------------------------
-# --rerun MODE
+def shared_entity(group: str) -> tuple[str, str] | None:
+    """``(entity, leaf)`` if ``group`` (any spelling, variant prefix included) is one of the
+    layout's shared groups (``"Tt=1/plant/position"`` -> ``("/Tt\\=1/plant", "position")``), else None."""
+    parts = _split_unescaped(normalize_entity(group))
+    if len(parts) >= 2 and f"{parts[-2]}/{parts[-1]}" in SHARED_GROUPS:
+        return "/" + "/".join(parts[:-1]), parts[-1]
+    return None
+
+
+def shared_name(leaf: str, label: str) -> str:
+    return f"{leaf}{SHARED_SEP}{label}"

@@ -13,6 +13,26 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+# Groups whose series the layout fixes (whatever the law or friction model) share one entity per
+# side and variant, ``<variant>/ctrl`` or ``<variant>/plant``: every entity costs a row id, a
+# ``cycle`` and a ``sim_time`` value and a list offset per row, more than the floats of a small
+# group (the demo's recording: 11 entities per variant 2.25 MB, these merged 1.39 MB). Each series
+# of a shared entity is named ``"<group leaf>: <label>"`` (``"position: measured"``), which is how
+# readers (hil.log.recording) find a group again; the law's and the friction model's groups vary
+# in width between variants and stay entities of their own.
+SHARED_GROUPS = frozenset(
+    {
+        "ctrl/position",
+        "ctrl/velocity",
+        "ctrl/torque",
+        "plant/position",
+        "plant/velocity",
+        "plant/torque",
+        "plant/inputs",
+        "plant/drive",
+    }
+)
+
 # group -> [(series label, source)]; a source is a column of the process's trace, "timing:<col>"
 # for the controller's timing trace, or None for a constant 0 (a placeholder series)
 Layout = dict[str, list[tuple[str, str | None]]]

@@ -21,9 +21,10 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from hil.log.entity import normalize_entity
+from hil.log.entity import SHARED_SEP, join_entity, normalize_entity, shared_entity
 
 _SCALARS = "Scalars:scalars"
+_NAMES = "SeriesLines:names"
 _MAGIC = b"RRF2"
 _FILE_HEADER = 12  # magic, version, options
 _MSG_HEADER = struct.Struct("<QQ")  # kind, payload length; kind 0 = end of stream (footer follows)
@@ -135,40 +136,80 @@ def _sorted_concat(parts: list[tuple[np.ndarray, np.ndarray]], entity: str) -> t
     return t[order], v[order]
 
 
-def read_all_scalars(path: Path | str, timeline: str = "cycle") -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """:func:`read_scalars` for every entity with Scalars on ``timeline``, in one pass over the
-    file (keys are canonical entity paths)."""
+def _static_names(rb: pa.RecordBatch) -> list[str] | None:
+    if _NAMES not in rb.schema.names:
+        return None
+    rows = [r for r in rb.column(_NAMES).to_pylist() if r is not None]
+    return [str(n) for n in rows[-1]] if rows else None
+
+
+def _groups_of(entity: str, names: list[str] | None) -> dict[str, list[int]]:
+    """A shared entity's groups (hil.log.layout.SHARED_GROUPS): group path -> its columns, from the
+    series names ``"<leaf>: <label>"``; {} for any other entity."""
+    out: dict[str, list[int]] = {}
+    for i, name in enumerate(names or ()):
+        leaf, sep, _ = name.partition(SHARED_SEP)
+        group = join_entity(entity, leaf) if sep and leaf else None
+        if group is None or shared_entity(group) != (entity, normalize_entity(leaf)[1:]):
+            return {}
+        out.setdefault(group, []).append(i)
+    return out
+
+
+def _scan(path: Path | str, timeline: str, want: set[str] | None) -> tuple[dict, dict, set[str]]:
+    """Scalars rows and static series names of the entities in ``want`` (all if None)."""
     found: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    names: dict[str, list[str] | None] = {}
+    seen: set[str] = set()
     with _chunks(path) as chunks:
         for ch in chunks:
-            if ch.is_static:
+            seen.add(ch.entity_path)
+            if want is not None and ch.entity_path not in want:
                 continue
-            rows = _scalar_rows(ch.to_record_batch(), timeline)
+            rb = ch.to_record_batch()
+            if ch.is_static:
+                names[ch.entity_path] = _static_names(rb) or names.get(ch.entity_path)
+                continue
+            rows = _scalar_rows(rb, timeline)
             if rows is not None:
                 found.setdefault(ch.entity_path, []).append(rows)
-    return {e: _sorted_concat(parts, e) for e, parts in sorted(found.items())}
+    return found, names, seen
+
+
+def read_all_scalars(path: Path | str, timeline: str = "cycle") -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """:func:`read_scalars` for every entity with Scalars on ``timeline``, in one pass over the
+    file (keys are canonical entity paths; a shared entity's groups come as the groups' paths)."""
+    found, names, _ = _scan(path, timeline, None)
+    out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for e, parts in sorted(found.items()):
+        t, v = _sorted_concat(parts, e)
+        groups = _groups_of(e, names.get(e))
+        if groups and len(names.get(e) or ()) == v.shape[1]:
+            out.update({g: (t, v[:, cols]) for g, cols in groups.items()})
+        else:
+            out[e] = (t, v)
+    return dict(sorted(out.items()))
 
 
 def read_scalars(path: Path | str, entity: str, timeline: str = "cycle") -> tuple[np.ndarray, np.ndarray]:
     """All Scalars rows of ``entity`` on ``timeline``, sorted by time (stable).
 
-    Returns ``(t, values)``: ``t`` int64 (cycle number; nanoseconds for ``sim_time``/``log_time``),
-    ``values`` float64 of shape (n, k).  Raises KeyError if the entity has no such rows."""
+    ``entity`` may be a shared group (``"Tt=1/plant/position"``, hil.log.layout.SHARED_GROUPS):
+    its columns of the side's entity.  Returns ``(t, values)``: ``t`` int64 (cycle number;
+    nanoseconds for ``sim_time``/``log_time``), ``values`` float64 of shape (n, k).  Raises
+    KeyError if the entity has no such rows."""
     want = normalize_entity(entity)
-    parts: list[tuple[np.ndarray, np.ndarray]] = []
-    seen = set()
-    with _chunks(path) as chunks:
-        for ch in chunks:
-            seen.add(ch.entity_path)
-            if ch.entity_path != want or ch.is_static:
-                continue
-            rows = _scalar_rows(ch.to_record_batch(), timeline)
-            if rows is not None:
-                parts.append(rows)
-    if not parts:
-        known = sorted(e for e in seen if not e.startswith("/__"))
-        raise KeyError(f"read_scalars: no Scalars for {want!r} on timeline {timeline!r} in {path}; entities: {known}")
-    return _sorted_concat(parts, want)
+    shared = shared_entity(want)
+    found, names, seen = _scan(path, timeline, {want} | ({shared[0]} if shared else set()))
+    if want in found:
+        return _sorted_concat(found[want], want)
+    if shared and shared[0] in found:
+        cols = _groups_of(shared[0], names.get(shared[0])).get(want)
+        if cols:
+            t, v = _sorted_concat(found[shared[0]], shared[0])
+            return t, v[:, cols]
+    known = sorted(e for e in seen if not e.startswith("/__"))
+    raise KeyError(f"read_scalars: no Scalars for {want!r} on timeline {timeline!r} in {path}; entities: {known}")
 
 
 def _glob_regex(glob: str) -> re.Pattern[str]:

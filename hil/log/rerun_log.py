@@ -45,7 +45,14 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from hil.log.entity import _split_unescaped, entity_path, join_entity, normalize_entity
+from hil.log.entity import (
+    _split_unescaped,
+    entity_path,
+    join_entity,
+    normalize_entity,
+    shared_entity,
+    shared_name,
+)
 from hil.log.layout import LectureView, lecture_views
 from hil.log.recording import readable_rrd
 
@@ -206,12 +213,32 @@ class _Block:
         self.values = {key: np.zeros((size, w), dtype=np.float64) for key, w in widths.items()}
 
 
+def _entities(groups: Mapping[str, Sequence[str]]) -> dict[str, tuple[list[str], list[str]]]:
+    """entity path -> (its groups, its series names): one entity per group, except the layout's
+    shared groups, which share their side's entity (hil.log.layout.SHARED_GROUPS)."""
+    out: dict[str, tuple[list[str], list[str]]] = {}
+    for key, names in groups.items():
+        shared = shared_entity(key)
+        if shared is None:
+            out[normalize_entity(key)] = ([key], list(names))
+            continue
+        entity, leaf = shared
+        keys, series = out.setdefault(entity, ([], []))
+        if keys and shared_entity(keys[0]) is None:
+            raise ValueError(f"RigRecorder: group {keys[0]!r} is also the shared entity of {key!r}")
+        keys.append(key)
+        series.extend(shared_name(leaf, n) for n in names)
+    return out
+
+
 class RigRecorder:
     """Logs one rig process's signals into its own .rrd (and optionally live).
 
     ``groups`` maps an entity path (e.g. ``"windup/Tt=1/plant/state"``; see
     :func:`normalize_entity`) to the names of its k signals; each group is one entity with a k-wide
-    ``Scalars`` row per cycle.  :meth:`append` is the only call meant for the real-time loop.
+    ``Scalars`` row per cycle, except the layout's shared groups (``<variant>/plant/position``...),
+    which are series ``"position: true"``... of one entity per side (``<variant>/plant``).
+    :meth:`append` is the only call meant for the real-time loop.
 
     A block is handed to the worker when it is full (``block`` rows) or when its data is older
     than ``max_latency_s`` of wall time, whichever comes first: that bounds what a SIGKILL can
@@ -248,7 +275,7 @@ class RigRecorder:
         self.live_url: str | None = None
         self.period_s = float(period_s)
         self._period_ns = round(self.period_s * 1e9)
-        self._entities = {key: normalize_entity(key) for key in groups}
+        self._entities = _entities(groups)
         widths = {key: len(names) for key, names in groups.items()}
         for key, w in widths.items():
             if w < 1:
@@ -288,8 +315,8 @@ class RigRecorder:
         self.stream = rr.RecordingStream(application_id, recording_id=self.recording_id)
         self.stream.set_sinks(*sinks, default_blueprint=blueprint)
         # Static styling, logged once; it also pays the ~0.3 s first-call cost before the loop runs.
-        for key, names in groups.items():
-            self.stream.log(self._entities[key], rr.SeriesLines(names=list(names)), static=True)
+        for entity, (_, names) in self._entities.items():
+            self.stream.log(entity, rr.SeriesLines(names=names), static=True)
         self._warm_up()
 
         self._pool: queue.SimpleQueue[_Block] = queue.SimpleQueue()
@@ -562,12 +589,13 @@ class RigRecorder:
         assert self.stream is not None
         n = len(cycles)
         idx = self._time_columns(cycles)
-        for key, arr in values.items():
-            w = self._widths[key]
-            cols = rr.Scalars.columns(scalars=arr[:n].ravel())
-            if w > 1:
-                cols = cols.partition(lengths=np.full(n, w, dtype=np.int32))
-            self.stream.send_columns(self._entities[key], indexes=idx, columns=cols)
+        for entity, (keys, names) in self._entities.items():
+            # a shared entity's row is its groups side by side (one copy, in the worker)
+            arr = values[keys[0]][:n] if len(keys) == 1 else np.hstack([values[k][:n] for k in keys])
+            cols = rr.Scalars.columns(scalars=arr.ravel())
+            if len(names) > 1:
+                cols = cols.partition(lengths=np.full(n, len(names), dtype=np.int32))
+            self.stream.send_columns(entity, indexes=idx, columns=cols)
 
     def _send_event(self, entity: str, text: str, level: str, cycle: int | None) -> None:
         assert self.stream is not None
@@ -661,6 +689,49 @@ def _readable(variant: str) -> str:
     return variant.replace("_", " ") or "run"
 
 
+class _Plots:
+    """The entities of one plot and their visualizer overrides, per group shown: a shared group
+    (hil.log.layout.SHARED_GROUPS) is its columns of the side's entity, the side's other series
+    hidden and unnamed there (so that they take no legend entry of their own)."""
+
+    def __init__(self, groups: Mapping[str, Sequence[str]]) -> None:
+        self.groups = groups
+        self.shown: dict[str, dict[str, tuple[list[str] | None, list[bool] | None]]] = {}
+
+    def add(self, variant: str, group: str, legend: list[str] | None = None, visible: list[bool] | None = None) -> str:
+        shared = shared_entity(group)
+        path = join_entity(variant, shared[0]) if shared else join_entity(variant, group)
+        self.shown.setdefault(path, {})[group] = (legend, visible)
+        return path
+
+    @property
+    def contents(self) -> list[str]:
+        return list(self.shown)
+
+    def overrides(self) -> dict[Any, Any] | None:
+        out: dict[Any, Any] = {}
+        for path, per_group in self.shown.items():
+            ((first, (legend, visible)),) = list(per_group.items())[:1]
+            shared = shared_entity(first)
+            if shared is None:
+                if legend is not None or visible is not None:
+                    out[path] = rr.SeriesLines(names=legend, visible_series=visible)
+                continue
+            names: list[str] = []
+            shows: list[bool] = []
+            for member, labels in self.groups.items():
+                if (s := shared_entity(member)) is None or s[0] != shared[0]:
+                    continue
+                legend, visible = per_group.get(member, (None, [False] * len(labels)))
+                on = visible if visible is not None else [True] * len(labels)
+                names.extend(legend if legend is not None else labels)
+                shows.extend(on)
+                if member not in per_group:
+                    names[-len(labels) :] = [""] * len(labels)
+            out[path] = rr.SeriesLines(names=names, visible_series=shows)
+        return out or None
+
+
 def _lecture_view(
     view: LectureView, vs: list[str], labels: list[str], groups: Mapping[str, Sequence[str]], duration: float | None
 ) -> rrb.TimeSeriesView | None:
@@ -675,28 +746,26 @@ def _lecture_view(
         return None
     ref_group = view.reference_group or view.group
     ref_names = list(groups.get(ref_group, ()))
-    paths = [join_entity(v, view.group) for v in vs]
-    overrides: dict[Any, Any] = {}  # entity path -> visualizer overrides
-    for path, label in zip(paths, labels, strict=True):
+    plots = _Plots(groups)
+    for v, label in zip(vs, labels, strict=True):
         legend = [(label if len(shown) == 1 else f"{n} {label}") if n in shown else n for n in names]
         visible = [n in shown for n in names]
         if view.reference in names and ref_group == view.group:
             legend[names.index(view.reference)] = "reference"
             visible[names.index(view.reference)] = True
-        overrides[path] = rr.SeriesLines(names=legend, visible_series=visible)
-    contents = list(paths)
+        plots.add(v, view.group, legend, visible)
     if view.reference in ref_names and ref_group != view.group:
-        ref_path = join_entity(vs[0], ref_group)
-        contents.append(ref_path)
-        overrides[ref_path] = rr.SeriesLines(
-            names=["reference" if n == view.reference else n for n in ref_names],
-            visible_series=[n == view.reference for n in ref_names],
+        plots.add(
+            vs[0],
+            ref_group,
+            ["reference" if n == view.reference else n for n in ref_names],
+            [n == view.reference for n in ref_names],
         )
     return rrb.TimeSeriesView(
         name=view.title,
         origin="/",
-        contents=contents,
-        overrides=overrides,
+        contents=plots.contents,
+        overrides=plots.overrides(),
         plot_legend=rrb.PlotLegend(getattr(rrb.Corner2D, view.legend), visible=True),
         time_ranges=_WHOLE_RUN,
         axis_x=_time_axis(duration),
@@ -754,17 +823,16 @@ def rig_blueprint(
                     )
                 )
             continue
-        paths = [join_entity(v, group) for v in vs]
-        overrides: dict[Any, Any] = {}  # entity path -> visualizer overrides
-        if len(vs) > 1:
-            for path, label in zip(paths, labels, strict=True):
-                overrides[path] = rr.SeriesLines(names=[f"{n} [{label}]" for n in names])
+        plots = _Plots(groups)
+        for v, label in zip(vs, labels, strict=True):
+            legend = [f"{n} [{label}]" for n in names] if len(vs) > 1 else None
+            plots.add(v, group, legend)
         tabs[tab].append(
             rrb.TimeSeriesView(
                 name=group,
                 origin="/",
-                contents=paths,
-                overrides=overrides or None,
+                contents=plots.contents,
+                overrides=plots.overrides(),
                 plot_legend=rrb.PlotLegend(rrb.Corner2D.RightTop, visible=True),
                 time_ranges=_WHOLE_RUN,
                 axis_x=_time_axis(duration),

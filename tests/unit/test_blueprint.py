@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from hil.log.layout import blueprint_groups, controller_groups, lecture_views
+from typing import Any
+
+from hil.log.layout import SHARED_GROUPS, blueprint_groups, lecture_views
 from hil.log.rerun_log import rig_blueprint
 
 VARIANTS = ["no_anti-windup", "Tt=0.1", "Tt=1"]
@@ -36,7 +38,8 @@ def test_each_variant_has_one_visible_entry_and_the_reference_one_name() -> None
     for overrides in y_view.visualizer_overrides.values():
         lines = overrides[0] if isinstance(overrides, list) else overrides
         names, visible = _names(lines), _visible(lines)
-        assert len(names) == len(controller_groups()["ctrl/position"])
+        # ctrl/position shares the controller's entity with the layout's other fixed groups
+        assert len(names) == sum(len(v) for g, v in groups.items() if g in SHARED_GROUPS and g.startswith("ctrl/"))
         shown += [n for n, vis in zip(names, visible, strict=True) if vis]
     # every variant's measured output under its own name; the common reference under one name
     assert sorted(set(shown)) == sorted(["reference", "no anti-windup", "Tt=0.1", "Tt=1"])
@@ -45,7 +48,9 @@ def test_each_variant_has_one_visible_entry_and_the_reference_one_name() -> None
         for overrides in view.visualizer_overrides.values():
             lines = overrides[0] if isinstance(overrides, list) else overrides
             entries |= {n for n, vis in zip(_names(lines), _visible(lines), strict=True) if not vis}
-        assert entries == {hidden}  # one legend entry for the hidden signal, not one per variant
+        # one legend entry for the hidden signal, not one per variant; the shared entity's other
+        # groups are unnamed (no entry of their own)
+        assert entries - {""} == {hidden}
 
 
 def test_the_law_gets_one_plot_per_variant() -> None:
@@ -53,3 +58,24 @@ def test_the_law_gets_one_plot_per_variant() -> None:
     law = next(c for c in bp.root_container.contents if c.name == "law")
     assert len(law.contents) == len(VARIANTS)
     assert all(len(v.contents) == 1 for v in law.contents)
+
+
+def test_a_shared_group_plot_shows_its_own_columns_only() -> None:
+    """Groups of the layout share one entity per side; each group's plot still shows exactly its
+    series, the side's others hidden and unnamed."""
+    groups = blueprint_groups(["e", "P"], ["z"])
+    bp = rig_blueprint(VARIANTS, groups, "windup", "position", 80.0)
+    plant: Any = next(c for c in bp.root_container.contents if c.name == "plant")
+    members = [g for g in groups if g in SHARED_GROUPS and g.startswith("plant/")]
+    for view in plant.contents:
+        if view.name not in members:
+            assert view.name == "plant/friction" and len(view.contents) == len(VARIANTS)
+            continue
+        assert len(view.contents) == len(VARIANTS)
+        for overrides in view.visualizer_overrides.values():
+            lines = overrides[0] if isinstance(overrides, list) else overrides
+            names, visible = _names(lines), _visible(lines)
+            expect = [g == view.name for g in members for _ in groups[g]]
+            assert visible == expect
+            assert all(n for n, vis in zip(names, visible, strict=True) if vis)
+            assert not any(n for n, vis in zip(names, visible, strict=True) if not vis)

@@ -574,3 +574,35 @@ def test_isolated_recorder_ships_several_times_a_second(tmp_path: Path) -> None:
             sizes.append(ch.to_record_batch().num_rows)
     assert sum(sizes) == 1500
     assert len(sizes) >= 6, sizes  # at least 4 shipments a second
+
+
+def test_shared_groups_are_one_entity_per_side_and_read_back_exactly(tmp_path: Path) -> None:
+    """The layout's fixed groups (hil.log.layout.SHARED_GROUPS) are columns of one entity per side
+    and variant (a recording's size is mostly per-entity overhead); read back by group path they
+    are exactly what was appended, on both timelines; the law and the friction stay entities."""
+    from hil.log.layout import SHARED_GROUPS, controller_groups, plant_groups, prefixed
+
+    variant = "windup/Tt=1.5 fast"
+    groups = {**prefixed(variant, controller_groups(["e", "I"])), **prefixed(variant, plant_groups(["z"]))}
+    rng = np.random.default_rng(7)
+    n = 300
+    data = {g: rng.standard_normal((n, len(names))) for g, names in groups.items()}
+    path = tmp_path / "offline.rrd"
+    rec = RigRecorder("offline", "rid-shared", path, None, groups, PERIOD, block=128)
+    for k in range(n):
+        rec.append(k, {g: data[g][k] for g in groups})
+    rec.close()
+    merged = merge_recordings([path], tmp_path / "m.rrd")
+    ents = set(list_entities(merged))
+    assert {normalize_entity(f"{variant}/ctrl"), normalize_entity(f"{variant}/plant")} <= ents
+    assert normalize_entity(f"{variant}/plant/friction") in ents and normalize_entity(f"{variant}/ctrl/law") in ents
+    assert not {normalize_entity(f"{variant}/{g}") for g in SHARED_GROUPS} & ents
+    every = read_all_scalars(merged)
+    assert set(every) == {normalize_entity(g) for g in groups}
+    for g in groups:
+        t, v = read_scalars(merged, g)
+        np.testing.assert_array_equal(t, np.arange(n))
+        np.testing.assert_array_equal(v, data[g])
+        np.testing.assert_array_equal(every[normalize_entity(g)][1], data[g])
+        ts, _ = read_scalars(merged, g, timeline="sim_time")
+        np.testing.assert_array_equal(ts, np.arange(n) * 1_000_000)
