@@ -1,4 +1,5 @@
-"""Which signals each rig process logs to Rerun, grouped into one entity (one plot) per group.
+"""Which signals each rig process logs to Rerun, grouped into one plot per group (an entity of its
+own, or columns of its side's entity for the ``SHARED_GROUPS``).
 
 One table per process says, for every group, its series labels and the trace column each comes
 from; the group names, the legend labels and the per-cycle values are all derived from it, so
