@@ -22,7 +22,7 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
-from typing import Any, Protocol
+from typing import Any, Protocol, cast
 
 import can
 
@@ -268,6 +268,11 @@ class MasterLoop:
     def periods(self) -> None:
         clock, m = self.clock, self.master
         k = 0
+        if self._in_memory():
+            self._memory_periods(
+                cast(MemoryLink, self.link)
+            )  # offline: the same calls without the bus path's machinery
+            k = self.cycles
         while k < self.cycles:
             late = clock.wait(k)
             if clock.realtime and late >= (period := clock.period_ns):  # type: ignore[attr-defined]
@@ -315,6 +320,82 @@ class MasterLoop:
             self.link.send(m.open_period(self.cycles))
             budget = clock.budget(self.cycles)
             self.collect(self.cycles, self.liveness_timeout if budget is None else budget)
+
+    def _in_memory(self) -> bool:
+        """Offline as run_offline builds it: MemoryLink's own send/recv (no subclass or instance that
+        watches them), a virtual clock, no timing row."""
+        link = self.link
+        return (
+            type(link) is MemoryLink
+            and "send" not in vars(link)
+            and "recv" not in vars(link)
+            and type(self.clock) is VirtualClock
+            and self.timing is None
+        )
+
+    def _memory_periods(self, link: MemoryLink) -> None:
+        """Offline: the periods of :meth:`periods` with the drive side in memory. The master's and the
+        drive side's methods are called with the same frames in the same order as over
+        :class:`MemoryLink` (answers queue in its inbox; a period whose answer is not there takes
+        the general path, where virtual time passes and the drive's own clock runs); what is left out
+        is what a virtual clock makes constant: waits, budgets, timestamps, the timing row."""
+        m, drive, plant, clock = self.master, link.drive, link.plant, link.clock
+        inbox = link.inbox
+        pop, extend = inbox.popleft, inbox.extend
+        d_accepts, d_on_frame = drive.accepts, drive.on_frame
+        m_accepts, m_on_frame, m_open, m_cyclic, m_command = (
+            m.accepts,
+            m.on_frame,
+            m.open_period,
+            m.cyclic,
+            m.command,
+        )
+        compute, on_cycle, checks = self.compute, self.on_cycle, self._checks
+        for k in range(self.cycles):
+            for f in m_open(k):
+                if d_accepts(f):
+                    extend(d_on_frame(f, plant, clock.t))
+            due = m_cyclic(clock.t)  # a heartbeat every 100 ms; nothing to send in most periods
+            if due:
+                for f in due:
+                    if d_accepts(f):
+                        extend(d_on_frame(f, plant, clock.t))
+            fb = None
+            while inbox:  # what collect() reads before it has to wait
+                frame = pop()
+                if not m_accepts(frame):
+                    _ignored(link, frame)
+                    continue
+                self.heard = now = clock.t
+                try:
+                    got = m_on_frame(frame, now)
+                except ValueError as exc:  # as _deliver: logged, never used
+                    self.event(f"bad frame from drive ignored: {exc}", "WARN", k)
+                    got = None
+                if checks:
+                    m.check(now)
+                if got is not None and got.cycle == k:
+                    fb = got
+                    break
+            if fb is None:
+                answer = self._collect_retrying(k)
+                if answer is None:
+                    raise DriveSilent(
+                        f"the drive did not answer period {k} within {self.liveness_timeout:g} s "
+                        f"({self.retries} period(s) opened again so far)"
+                    )
+                fb = answer[0]
+            # step() without the timing row
+            if fb.faults and not self.drive_faults:
+                self.drive_faults.append(f"drive reports {', '.join(fb.faults)} fault at cycle {k}")
+                self.event(self.drive_faults[-1], "ERROR", k)
+            u = compute(k, fb)
+            for f in m_command(k, u):
+                if d_accepts(f):
+                    extend(d_on_frame(f, plant, clock.t))
+            self.cycles_done = k + 1
+            if on_cycle is not None:
+                on_cycle(k)
 
     def _collect_retrying(self, k: int) -> tuple[Feedback, int] | None:
         """Lockstep: a lost SYNC (or a lost answer) must not stall the run for good. No answer within
