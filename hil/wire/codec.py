@@ -196,8 +196,13 @@ def _compile(msg: Any, limits: Mapping[str, tuple[float, float]]) -> tuple[Calla
         # the limits inline as literals where they are finite (a constant, not a name looked up per frame)
         lo_src = _float_literal(lo, "") if math.isfinite(lo) else f"LO{i}"
         hi_src = _float_literal(hi, "") if math.isfinite(hi) else f"HI{i}"
-        enc.append(f"    if not ({lo_src} <= v{i} <= {hi_src}): _range(MSG, SIG{i}, v{i}, LO{i}, HI{i})")
         identity = sig.scale == 1 and sig.offset == 0
+        # an integer field's integral limits as int literals: the same comparison for every number, but
+        # an int compared with an int (what the loop passes) is cheaper than with a float
+        int_limits = identity and not sig.is_float and float(lo).is_integer() and float(hi).is_integer()
+        lo_enc = repr(int(lo)) if int_limits else lo_src
+        hi_enc = repr(int(hi)) if int_limits else hi_src
+        enc.append(f"    if not ({lo_enc} <= v{i} <= {hi_enc}): _range(MSG, SIG{i}, v{i}, LO{i}, HI{i})")
         if sig.is_float:
             fmt = "<f" if length == 32 else "<d"
             consts[f"PK{i}"] = struct.Struct(fmt).pack
@@ -218,13 +223,18 @@ def _compile(msg: Any, limits: Mapping[str, tuple[float, float]]) -> tuple[Calla
                 enc.append(f"    r{i} = round(v{i} / {scale})")
             else:
                 enc.append(f"    r{i} = round((v{i} - {offset}) / {scale})")
-            dec.append(f"    r{i} = (raw >> {start}) & {mask}")
+            shifted = "raw" if start == "0" else f"(raw >> {start})"
+            # an unsigned field without scaling: the raw bits are the value, no second name for them
+            dec.append(f"    {'p' if identity and not sig.is_signed else 'r'}{i} = {shifted} & {mask}")
             if sig.is_signed:
                 dec.append(f"    if r{i} & {1 << (length - 1)}: r{i} -= {1 << length}")
-        parts.append(f"((r{i} & {mask}) << {start})")
-        if identity:
+        # an unsigned integer field checked within [0, mask] is its own raw value: no mask needed
+        bare = int_limits and not sig.is_signed and lo >= 0 and hi <= mask
+        field = f"r{i}" if bare else f"(r{i} & {mask})"
+        parts.append(field if start == "0" else f"({field} << {start})")
+        if identity and (sig.is_float or sig.is_signed):
             dec.append(f"    p{i} = r{i}")
-        else:
+        elif not identity:
             dec.append(f"    p{i} = r{i} * {scale} + {offset}")
         if sig.is_float or not _raw_within(sig, lo, hi):
             # (an integer field whose every raw value is within the DBC range cannot fail the check)
