@@ -63,6 +63,9 @@ class _ControllerRun:
             raise
         self.link = BusLink(self.bus, notifier=self.master.needs_notifier)
         self.timing = Trace(TIMING_COLUMNS, capacity=scn.cycles + 1)
+        # a long run's traces on disk, not in memory
+        self.node.trace.spill_to(opts.out_dir / "controller.rows")
+        self.timing.spill_to(opts.out_dir / "timing.rows")
         self.exit_reason = "running"
         self.priority = "SCHED_OTHER"
         rt = scn.realtime
@@ -149,6 +152,8 @@ class _ControllerRun:
                 lambda: self.node.trace.save(self.opts.out_dir / "controller.npz"),
                 lambda: self.timing.save(self.opts.out_dir / "timing.npz"),
                 lambda: write_result(self.opts, "controller", self.result()),
+                self.node.trace.close,
+                self.timing.close,
                 lambda: self.rec.event(f"controller exits: {self.exit_reason}", "INFO", self.loop.cycles_done),
                 self.rec.close,
                 self.link.close,

@@ -6,6 +6,7 @@ Pure numpy on the per-cycle traces; the same functions score offline, lockstep a
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -126,7 +127,7 @@ def reversal_error(
     return float(max(worst))
 
 
-def last_finite(controller: dict[str, np.ndarray], suffix: str) -> float:
+def last_finite(controller: Mapping[str, np.ndarray], suffix: str) -> float:
     """Final value of the first law signal whose column ends with ``suffix`` (e.g. the adaptive
     Coulomb estimate ``law_adaptive_coulomb.a_hat``); NaN if the law logs none."""
     for key in sorted(controller):
@@ -141,7 +142,7 @@ def last_finite(controller: dict[str, np.ndarray], suffix: str) -> float:
 INTEGRATOR_COLUMNS = ("law_outer.I", "law_I", "law_q")
 
 
-def integrator_peak(controller: dict[str, np.ndarray]) -> float:
+def integrator_peak(controller: Mapping[str, np.ndarray]) -> float:
     """max |I| of the law's (outer) integrator: how far it wound up. NaN if the law has none."""
     for key in INTEGRATOR_COLUMNS:
         if key in controller:
@@ -151,7 +152,7 @@ def integrator_peak(controller: dict[str, np.ndarray]) -> float:
     return math.nan
 
 
-def breakaway_force(plant: dict[str, np.ndarray], velocity: float) -> float:
+def breakaway_force(plant: Mapping[str, np.ndarray], velocity: float) -> float:
     """The external force on the body when |v| first exceeds ``velocity`` after a rest (NaN if never)."""
     v, f = plant.get("v"), plant.get("f_ext")
     if v is None or f is None:
@@ -160,7 +161,7 @@ def breakaway_force(plant: dict[str, np.ndarray], velocity: float) -> float:
     return float(abs(f[moving[0]])) if moving.size else math.nan
 
 
-def windup_area(controller: dict[str, np.ndarray], plant: dict[str, np.ndarray]) -> float:
+def windup_area(controller: Mapping[str, np.ndarray], plant: Mapping[str, np.ndarray]) -> float:
     """How much the controller's unsaturated output wound up past what the actuator delivered:
     the integral of |v - u| dt, from the drive (command vs applied over the same period) or, for a
     law with its own actuator model (which never commands past its limit), from the law's v and u."""
@@ -177,7 +178,7 @@ def windup_area(controller: dict[str, np.ndarray], plant: dict[str, np.ndarray])
 
 
 def steady_figures(
-    controller: dict[str, np.ndarray], plant: dict[str, np.ndarray], window: float
+    controller: Mapping[str, np.ndarray], plant: Mapping[str, np.ndarray], window: float
 ) -> tuple[float, float, float, float]:
     """(mean error r - x, RMS error, mean integrator, std of the integrator) over the last ``window`` fraction of
     the run, on the emulator's true position (not the noisy measurement): where the loop really sits
@@ -208,8 +209,8 @@ def _abs_max(a: np.ndarray | None) -> float:
 
 
 def summarize(
-    controller: dict[str, np.ndarray],
-    plant: dict[str, np.ndarray],
+    controller: Mapping[str, np.ndarray],
+    plant: Mapping[str, np.ndarray],
     *,
     signal: str = "position",
     settle_band: float = 0.02,

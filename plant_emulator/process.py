@@ -48,6 +48,7 @@ class _PlantRun:
             self.rec.close()
             raise
         self.link = BusLink(self.bus, notifier=self.drive.needs_notifier)
+        self.node.trace.spill_to(opts.out_dir / "plant.rows")  # a long run's trace on disk, not in memory
         self.g = list(self.groups)
         self.node.on_period_done = self.log_period
         self.node.on_event = self.rec.event
@@ -112,6 +113,7 @@ class _PlantRun:
             lambda: self.link.send(self.drive.shutdown(self.plant, 0.0)),
             lambda: self.node.trace.trim("t"),  # the closing sample has no period of its own
             lambda: self.node.trace.save(self.opts.out_dir / "plant.npz"),
+            self.node.trace.close,
             lambda: write_result(self.opts, "plant", self.result()),
             lambda: self.rec.event(f"plant exits: {self.loop.exit_reason}", "INFO", self.node.period),
             self.rec.close,

@@ -190,6 +190,7 @@ def raise_on_sigterm() -> None:
 # recorder
 
 _BLOCK, _EVENT, _STOP = 0, 1, 2
+_POOL_BLOCKS = 3  # spare blocks ready for the loop
 
 
 class _Block:
@@ -212,6 +213,9 @@ class RigRecorder:
     A block is handed to the worker when it is full or when its data is older than
     ``max_latency_s`` (whichever comes first; the block is capped at ``max_latency_s/period_s``
     cycles), which bounds what a SIGKILL can lose.
+
+    ``footer=False``: the .rrd gets no footer, so the sink keeps nothing per chunk in memory; what a
+    process that records for hours needs (Rerun's ``FileSink(write_footer=...)``).
     """
 
     def __init__(
@@ -228,6 +232,7 @@ class RigRecorder:
         *,
         max_latency_s: float = 0.1,
         log_prefix: str = "",
+        footer: bool = True,
     ) -> None:
         if not groups:
             raise ValueError("RigRecorder: groups must not be empty")
@@ -260,6 +265,7 @@ class RigRecorder:
         self._last_put: _Block | None = None
         self._last_cycle: int | None = None
         self._errors = 0
+        self._footer = footer
 
         sinks = self._make_sinks(live)
         if not sinks:
@@ -279,7 +285,7 @@ class RigRecorder:
         self._warm_up()
 
         self._pool: queue.SimpleQueue[_Block] = queue.SimpleQueue()
-        for _ in range(3):
+        for _ in range(_POOL_BLOCKS):
             self._pool.put(_Block(self.block, widths))
         self._q: queue.SimpleQueue[tuple] = queue.SimpleQueue()
         self._buf = _Block(self.block, widths)
@@ -295,7 +301,9 @@ class RigRecorder:
         sinks: list[Any] = []
         if self.rrd_path is not None:
             self.rrd_path.parent.mkdir(parents=True, exist_ok=True)
-            sinks.append(rr.FileSink(str(self.rrd_path)))
+            # without a footer the sink keeps no per-chunk metadata (it grows with every block sent);
+            # the file stays a valid RRD, and merge_recordings reads it
+            sinks.append(rr.FileSink(str(self.rrd_path), write_footer=self._footer))
         if live.mode == "connect" and live.url:
             if live.probe and not _listening(live.url):
                 warnings.warn(
@@ -401,7 +409,10 @@ class RigRecorder:
                 if item[0] == _BLOCK:
                     self._send_block(item[1], item[2])
                     # A fresh block, never the sent one: pyarrow may still reference its memory.
-                    self._pool.put(_Block(self.block, self._widths))
+                    # Only up to the pool's size: a loop that outran the worker allocated extra blocks,
+                    # and refilling one per block sent would keep the largest backlog ever seen for good
+                    if self._pool.qsize() < _POOL_BLOCKS:
+                        self._pool.put(_Block(self.block, self._widths))
                 else:
                     self._send_event(*item[1:])
             except Exception as exc:  # keep the worker alive; a dead worker would lose everything

@@ -2,15 +2,25 @@
 
 The run's summary, the lockstep-equals-offline comparison and the tests read these files; the
 Rerun recording is for people. Appending is a few array stores, cheap enough for the loop.
+
+A trace of a long run (a shift of realtime at 500 Hz is ~10^7 rows) must not live in memory:
+:meth:`Trace.spill_to` keeps only a window of recent rows and appends finished rows to a raw file,
+which :meth:`Trace.save` turns into the same .npz as before without loading it whole.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import os
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+SPILL_WINDOW = 8192  # rows kept in memory once spilling: 16 s at 500 Hz, far more than any look-back
+# rows allocated up front at most: a long run's capacity would otherwise be touched (NaN-filled) at
+# start-up, hundreds of MB before spilling begins; past it a trace grows by doubling
+PREALLOCATE_MAX = 1 << 16
 
 
 class Trace:
@@ -23,46 +33,121 @@ class Trace:
     def __init__(self, columns: Iterable[str], capacity: int = 1024, limit: int | None = None) -> None:
         self.columns = tuple(columns)
         self._index = {c: i for i, c in enumerate(self.columns)}
-        self._data = np.full((max(capacity, 1), len(self.columns)), np.nan)
+        self._data = np.full((min(max(capacity, 1), PREALLOCATE_MAX), len(self.columns)), np.nan)
         self.length = 0
         self.limit = limit
         self.beyond = 0  # writes refused because the row was at or past the limit
+        # spilling (off until spill_to): rows below _base are on disk, _data holds rows _base.._base+window
+        self._base = 0
+        self._fd: int | None = None
+        self.spill_path: Path | None = None
+        self.late = 0  # writes refused because their row was already on disk
+        self._saved = False
+
+    # -- bounded memory ----------------------------------------------------------------------------
+    def spill_to(self, path: str | Path, window: int = SPILL_WINDOW) -> None:
+        """From now on keep at most ``window`` rows in memory; older rows go to ``path`` (raw float64,
+        row-major, truncated here). Values are unchanged bit for bit: only where they are kept."""
+        if window < 2:
+            raise ValueError(f"Trace.spill_to: window must be >= 2 rows, got {window!r}")
+        self.spill_path = Path(path)
+        self._fd = os.open(self.spill_path, os.O_RDWR | os.O_CREAT | os.O_TRUNC, 0o644)
+        old, base = self._data, self._base
+        self._data = np.full((window, len(self.columns)), np.nan)
+        keep_from = max(base, self.length - window // 2)
+        self._write_rows(old[: keep_from - base])
+        kept = old[keep_from - base : self.length - base]
+        self._data[: len(kept)] = kept
+        self._base = keep_from
+
+    def _write_rows(self, rows: np.ndarray) -> None:
+        assert self._fd is not None
+        if not rows.size:
+            return
+        view = memoryview(np.ascontiguousarray(rows, dtype=np.float64).tobytes())
+        while view:
+            view = view[os.write(self._fd, view) :]
+
+    def _make_room(self, row: int) -> None:
+        """Writing ``row`` beyond the window: move the oldest rows to disk (whole gaps as NaN rows)."""
+        if self._fd is None:
+            self._grow(row + 1)
+            return
+        mem = self._data.shape[0]
+        new_base = row + 1 - mem // 2  # keep half a window of look-back behind the new row
+        k = new_base - self._base
+        moved = min(k, mem)
+        self._write_rows(self._data[:moved])
+        gap = k - moved
+        while gap > 0:  # rows never written in between (a jump of the cycle number)
+            n = min(gap, mem)
+            self._write_rows(np.full((n, len(self.columns)), np.nan))
+            gap -= n
+        if moved < mem:
+            self._data[: mem - moved] = self._data[moved:]
+        self._data[max(mem - moved, 0) :] = np.nan
+        self._base = new_base
 
     def _grow(self, need: int) -> None:
         new = np.full((max(need, 2 * self._data.shape[0]), len(self.columns)), np.nan)
         new[: self._data.shape[0]] = self._data
         self._data = new
 
-    def set(self, row: int, column: str, value: float) -> None:
+    def _slot(self, row: int) -> int | None:
+        """Where ``row`` lives in memory (making room if needed); None if it may not be written."""
         if self.limit is not None and not 0 <= row < self.limit:
             self.beyond += 1
-            return
-        if row >= self._data.shape[0]:
-            self._grow(row + 1)
-        self._data[row, self._index[column]] = value
+            return None
+        i = row - self._base
+        if i < 0:
+            self.late += 1
+            return None
+        if i >= self._data.shape[0]:
+            self._make_room(row)
+            i = row - self._base
         if row >= self.length:
             self.length = row + 1
+        return i
+
+    # -- writing -----------------------------------------------------------------------------------
+    def set(self, row: int, column: str, value: float) -> None:
+        i = self._slot(row)
+        if i is not None:
+            self._data[i, self._index[column]] = value
 
     def put(self, row: int, values: dict[str, float]) -> None:
-        if self.limit is not None and not 0 <= row < self.limit:
-            self.beyond += 1
+        i = self._slot(row)
+        if i is None:
             return
-        if row >= self._data.shape[0]:
-            self._grow(row + 1)
-        r = self._data[row]
+        r = self._data[i]
         idx = self._index
         for k, v in values.items():
             r[idx[k]] = v
-        if row >= self.length:
-            self.length = row + 1
 
+    # -- reading -----------------------------------------------------------------------------------
     def get(self, row: int, column: str) -> float:
-        if not 0 <= row < self._data.shape[0]:
-            return float("nan")
-        return float(self._data[row, self._index[column]])
+        i = row - self._base
+        if 0 <= i < self._data.shape[0]:
+            return float(self._data[i, self._index[column]])
+        if 0 <= row < self._base and self._fd is not None:
+            width = len(self.columns)
+            raw = os.pread(self._fd, 8, (row * width + self._index[column]) * 8)
+            return float(np.frombuffer(raw, dtype=np.float64)[0])
+        return float("nan")
+
+    def _spilled(self) -> np.ndarray:
+        """The rows on disk as a read-only (rows, columns) array backed by the file."""
+        if self._fd is None or self._base == 0:
+            return np.empty((0, len(self.columns)))
+        assert self.spill_path is not None
+        return np.memmap(self.spill_path, dtype=np.float64, mode="r", shape=(self._base, len(self.columns)))
 
     def column(self, name: str) -> np.ndarray:
-        return self._data[: self.length, self._index[name]].copy()
+        c = self._index[name]
+        tail = self._data[: self.length - self._base, c]
+        if self._base == 0:
+            return tail.copy()
+        return np.concatenate([self._spilled()[:, c], tail])
 
     def as_dict(self) -> dict[str, np.ndarray]:
         return {c: self.column(c) for c in self.columns}
@@ -70,15 +155,69 @@ class Trace:
     def trim(self, column: str) -> None:
         """Drop trailing rows where ``column`` was never written (e.g. a last sample with no period)."""
         c = self._index[column]
-        while self.length and np.isnan(self._data[self.length - 1, c]):
+        while self.length > self._base and np.isnan(self._data[self.length - 1 - self._base, c]):
             self.length -= 1
 
     def save(self, path: str | Path) -> None:
         path = Path(path)
         tmp = path.with_suffix(".tmp.npz")
-        arrays: dict[str, Any] = self.as_dict()  # numpy's stub types **kwds like its keyword flags
+        arrays: dict[str, Any]  # numpy's stub types **kwds like its keyword flags
+        if self._fd is None:
+            arrays = self.as_dict()
+        else:
+            # every row to disk, then stream the file's columns into the .npz (numpy writes a
+            # non-contiguous array in buffered chunks): the whole trace is never in memory at once
+            self._make_room_to(self.length)
+            table = self._spilled()
+            arrays = {c: table[:, i] for i, c in enumerate(self.columns)}
         np.savez(tmp, **arrays)
         tmp.replace(path)  # atomic: a reader never sees half a file
+        self._saved = True
+
+    def _make_room_to(self, row: int) -> None:
+        """Move every row below ``row`` to disk (save: the file then holds the whole trace)."""
+        if row > self._base:
+            mem = self._data.shape[0]
+            k = row - self._base
+            self._write_rows(self._data[: min(k, mem)])
+            if k < mem:
+                self._data[: mem - k] = self._data[k:]
+            self._data[max(mem - k, 0) :] = np.nan
+            self._base = row
+
+    def close(self) -> None:
+        """Close the spill file; delete it once :meth:`save` has put everything it holds in the .npz
+        (unsaved, it stays: the rows of a run that could not be saved)."""
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+            if self._saved and self.spill_path is not None:
+                self.spill_path.unlink(missing_ok=True)
+
+
+class LazyTrace(Mapping[str, np.ndarray]):
+    """A saved trace whose columns are read from the .npz only when asked for (and then kept): a
+    summary of a long run needs a few of its columns, not all of them in memory."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        with np.load(self.path) as data:
+            self._names = tuple(data.files)
+        self._loaded: dict[str, np.ndarray] = {}
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        if key not in self._loaded:
+            if key not in self._names:
+                raise KeyError(key)
+            with np.load(self.path) as data:
+                self._loaded[key] = data[key]
+        return self._loaded[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._names)
+
+    def __len__(self) -> int:
+        return len(self._names)
 
 
 def load_trace(path: str | Path) -> dict[str, np.ndarray]:

@@ -361,6 +361,9 @@ class MasterLoop:
         self.link.send(self.master.command(k, u))
         self._sent_at[k] = time.monotonic_ns()
         self._sent_at.pop(k - 1024, None)  # an echo that old is never waited for
+        if len(self._sent_at) > 2048:  # overruns skip cycles, so some k - 1024 never come by: prune
+            for old in [c for c in self._sent_at if c < k - 1024]:
+                del self._sent_at[old]
         cmd_lat = math.nan
         echo = fb.command_echo
         if echo is not None and echo != self._last_echo and echo in self._sent_at:

@@ -108,6 +108,9 @@ def make_recorder(
         period_s,
         blueprint=blueprint,
         log_prefix=opts.prefix,
+        # a node streams for as long as the run lasts: an RRD footer would keep every chunk's metadata
+        # in memory until exit (~80 B per cycle at 500 Hz); the runner's merged recording has one
+        footer=False,
     )
 
 

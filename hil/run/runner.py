@@ -18,6 +18,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -35,7 +36,7 @@ from hil.log.layout import (
     prefixed,
 )
 from hil.log.rerun_log import LiveServer, LiveSpec, RigRecorder, merge_recordings, new_recording_id, rig_blueprint
-from hil.log.trace import load_trace
+from hil.log.trace import LazyTrace
 from hil.metrics import format_figure, summarize
 from hil.process.lifeline import child_env
 from hil.process.runtime import read_json, slug, write_json
@@ -506,8 +507,9 @@ def _stop_all(procs: dict[str, subprocess.Popen], problems: list[str]) -> None:
 
 # -- results ---------------------------------------------------------------------------------------
 def _metrics(scn: Scenario, folder: Path) -> dict:
-    ctrl = load_trace(folder / "controller.npz")
-    plant = load_trace(folder / "plant.npz") if (folder / "plant.npz").exists() else {}
+    # the columns the figures need, read from the files: a long run's traces are never loaded whole
+    ctrl = LazyTrace(folder / "controller.npz")
+    plant: Mapping[str, np.ndarray] = LazyTrace(folder / "plant.npz") if (folder / "plant.npz").exists() else {}
     m = scn.metrics
     out = summarize(
         ctrl,
@@ -521,7 +523,7 @@ def _metrics(scn: Scenario, folder: Path) -> dict:
     )
     timing_path = folder / "timing.npz"
     if timing_path.exists():
-        timing = load_trace(timing_path)
+        timing = LazyTrace(timing_path)
         out["overruns"] = int(np.nansum(timing["overrun"])) if "overrun" in timing else 0
     return out
 

@@ -1,0 +1,99 @@
+"""A spilling trace keeps a bounded window in memory and saves exactly what an in-memory one saves."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from hil.log.trace import LazyTrace, Trace, load_trace
+
+COLUMNS = ("t", "x", "u")
+
+
+def _fill(tr: Trace, rows: range, rng: np.random.Generator) -> None:
+    for r in rows:
+        tr.put(r, {"t": r * 0.002, "x": float(rng.standard_normal())})
+        tr.set(r, "u", float(rng.standard_normal()))
+
+
+def test_spilled_trace_saves_the_same_bits_as_one_in_memory(tmp_path: Path) -> None:
+    plain, spilled = Trace(COLUMNS), Trace(COLUMNS)
+    spilled.spill_to(tmp_path / "x.rows", window=64)
+    rows = range(1000)
+    _fill(plain, rows, np.random.default_rng(3))
+    _fill(spilled, rows, np.random.default_rng(3))
+    # a jump over never-written rows (a cycle number from the bus) is NaN there, as in memory
+    for tr in (plain, spilled):
+        tr.put(1500, {"t": 3.0})
+    assert spilled._data.shape[0] == 64  # the window, however many rows were written
+    assert spilled.length == plain.length == 1501
+    plain.save(tmp_path / "plain.npz")
+    spilled.save(tmp_path / "spilled.npz")
+    a, b = load_trace(tmp_path / "plain.npz"), load_trace(tmp_path / "spilled.npz")
+    assert a.keys() == b.keys()
+    for key in a:
+        assert a[key].tobytes() == b[key].tobytes(), key
+    assert math.isnan(b["x"][1200]) and b["t"][1500] == 3.0
+
+
+def test_rows_on_disk_read_back_and_late_writes_are_counted(tmp_path: Path) -> None:
+    tr = Trace(COLUMNS)
+    tr.spill_to(tmp_path / "x.rows", window=16)
+    for r in range(100):
+        tr.put(r, {"t": float(r)})
+    assert tr.get(3, "t") == 3.0  # on disk by now
+    assert tr.get(99, "t") == 99.0
+    assert math.isnan(tr.get(500, "t"))
+    tr.put(2, {"t": -1.0})  # its row is on disk already: refused, counted, not changed
+    assert tr.late == 1 and tr.get(2, "t") == 2.0
+    np.testing.assert_array_equal(tr.column("t"), np.arange(100.0))
+
+
+def test_rows_written_before_spilling_are_kept(tmp_path: Path) -> None:
+    tr = Trace(COLUMNS)
+    for r in range(40):
+        tr.put(r, {"t": float(r)})
+    tr.spill_to(tmp_path / "x.rows", window=8)
+    for r in range(40, 50):
+        tr.put(r, {"t": float(r)})
+    np.testing.assert_array_equal(tr.column("t"), np.arange(50.0))
+
+
+def test_trim_and_close(tmp_path: Path) -> None:
+    tr = Trace(COLUMNS)
+    spill = tmp_path / "x.rows"
+    tr.spill_to(spill, window=8)
+    for r in range(30):
+        tr.put(r, {"t": float(r)})
+    tr.set(30, "x", 1.0)  # a last sample with no period: no "t"
+    tr.trim("t")
+    assert tr.length == 30
+    tr.close()
+    assert spill.exists()  # never saved: the rows stay on disk
+    tr = Trace(COLUMNS)
+    tr.spill_to(spill, window=8)
+    tr.put(20, {"t": 1.0})
+    tr.save(tmp_path / "t.npz")
+    tr.close()
+    assert not spill.exists()  # saved: the .npz has it all
+
+
+def test_the_limit_still_refuses_rows_from_the_bus(tmp_path: Path) -> None:
+    tr = Trace(COLUMNS, limit=100)
+    tr.spill_to(tmp_path / "x.rows", window=8)
+    tr.put(0xFFFFFFFF, {"t": 1.0})  # SYNC 0xFFFFFFFF must not make a file of 2^32 rows either
+    assert tr.beyond == 1 and tr.length == 0
+    assert (tmp_path / "x.rows").stat().st_size == 0
+
+
+def test_lazy_trace_loads_only_what_is_asked(tmp_path: Path) -> None:
+    tr = Trace(COLUMNS)
+    for r in range(10):
+        tr.put(r, {"t": float(r), "x": 2.0 * r})
+    tr.save(tmp_path / "t.npz")
+    lazy = LazyTrace(tmp_path / "t.npz")
+    assert set(lazy) == set(COLUMNS) and len(lazy) == 3 and "x" in lazy
+    np.testing.assert_array_equal(lazy["x"], 2.0 * np.arange(10))
+    assert set(lazy._loaded) == {"x"}
