@@ -4,10 +4,11 @@
 
 Runs ``hil run`` (realtime, recording on, bus log on) on the 1 kHz bench scenario at ``--rate`` for
 N minutes and prints, every ``--sample`` seconds, the resident memory of the runner and of both node
-processes; at the end the frames lost (bus log, both nodes' interfaces), overruns, watchdog trips and
-the memory growth of each process from the first sample after warm-up to the last. Baseline in the
-same run: the first sample (what the processes need once they run), against which growth is measured.
-Figures only: nothing passes or fails.
+processes and the load average; at the end the frames lost (bus log, both nodes' interfaces), overruns,
+watchdog trips and, per process, the memory growth as a slope: MiB per hour, a least-squares line through
+the samples after ``--warmup`` (start-up, first allocations and the recorder's first blocks are not
+growth), with a verdict against ``--budget`` (MiB/hour per process: a shift of 8 h at the default budget
+adds under 40 MiB to any process). Baseline in the same run: the first sample after warm-up.
 """
 
 from __future__ import annotations
@@ -54,6 +55,15 @@ def children(pid: int) -> dict[str, int]:
     return found
 
 
+def fifo(pid: int, priority: int) -> str:
+    """SCHED_FIFO for a process's main thread (its pid is that thread's id): the node's loop."""
+    try:
+        os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as exc:
+        return f"pid {pid}: SCHED_FIFO {priority} refused ({exc.strerror})"
+    return f"pid {pid}: loop thread SCHED_FIFO {priority}"
+
+
 def soak_scenario(folder: Path, rate: float, seconds: float) -> Path:
     text = SCENARIO.read_text()
     lines = []
@@ -75,6 +85,18 @@ def main() -> None:
     ap.add_argument("--bus", help="bus spec (default: the run's own unixcan channel)")
     ap.add_argument("--sample", type=float, default=10.0, help="s between memory samples")
     ap.add_argument("--out", type=Path, help="run folder (default: a temporary one)")
+    ap.add_argument("--warmup", type=float, default=120.0, help="s before memory growth counts")
+    ap.add_argument("--budget", type=float, default=5.0, help="MiB/hour each process may grow after warm-up")
+    ap.add_argument(
+        "--fifo",
+        type=int,
+        default=0,
+        help="put both nodes' loop threads (only those: not the recorder) under SCHED_FIFO with this priority, "
+        "without the mlockall of hil run --rt-priority (RSS stays comparable); for a loaded machine",
+    )
+    ap.add_argument(
+        "--rerun", default="save", help="logging of the run (hil run --rerun; 'off' isolates the recorder's share)"
+    )
     args = ap.parse_args(sys.argv[1:])
     seconds = args.minutes * 60.0
     with tempfile.TemporaryDirectory(prefix="soak-") as tmp:
@@ -82,6 +104,7 @@ def main() -> None:
         out = args.out or folder / "run"
         scenario = soak_scenario(folder, args.rate, seconds)
         cmd = [sys.executable, "-m", "hil.cli", "run", str(scenario), "--mode", "realtime", "--out", str(out)]
+        cmd += ["--rerun", args.rerun]
         if "[[variant]]" in scenario.read_text():
             cmd += ["--variant", _first_variant(scenario)]
         if args.bus:
@@ -96,20 +119,28 @@ def main() -> None:
             env={**os.environ, "PYTHONUNBUFFERED": "1"},
         )
         samples: list[tuple[float, dict[str, int | None]]] = []
+        loads: list[float] = []
+        boosted: set[int] = set()
         t0 = time.monotonic()
-        print(f"{'t s':>7} {'runner MiB':>11} {'plant MiB':>10} {'controller MiB':>15}", flush=True)
+        print(f"{'t s':>7} {'runner MiB':>11} {'plant MiB':>10} {'controller MiB':>15} {'load 1 min':>11}", flush=True)
         while proc.poll() is None:
-            time.sleep(args.sample)
+            time.sleep(args.sample if len(boosted) >= 2 or not args.fifo else 1.0)  # boost at once
             kids = children(proc.pid)
+            if args.fifo:
+                for pid in set(kids.values()) - boosted:
+                    boosted.add(pid)
+                    print(f"soak: {fifo(pid, args.fifo)}", flush=True)
             row = {"runner": rss_kib(proc.pid), **{r: rss_kib(p) for r, p in kids.items()}}
             if len(kids) == 2:
                 samples.append((time.monotonic() - t0, row))
+                loads.append(os.getloadavg()[0])
                 print(
                     f"{samples[-1][0]:7.0f} "
                     + " ".join(
                         f"{(row.get(k) or 0) / 1024:{w}.1f}"
                         for k, w in (("runner", 11), ("plant", 10), ("controller", 15))
-                    ),
+                    )
+                    + f" {loads[-1]:11.2f}",
                     flush=True,
                 )
         output = proc.stdout.read() if proc.stdout else ""
@@ -119,7 +150,7 @@ def main() -> None:
             print("soak: no summary.json")
             return
         summary = json.loads(summary_path.read_text())
-        report(summary, samples)
+        report(summary, samples, loads, args.warmup, args.budget)
         if proc.returncode:
             print(f"soak: hil run exited {proc.returncode}: {summary.get('reason')}")
 
@@ -130,7 +161,24 @@ def _first_variant(scenario: Path) -> str:
     return load_scenarios(scenario)[0].variant
 
 
-def report(summary: dict, samples: list[tuple[float, dict[str, int | None]]]) -> None:
+def slope_mib_per_hour(points: list[tuple[float, float]]) -> float:
+    """Least-squares slope of (seconds, KiB) points, in MiB per hour."""
+    n = len(points)
+    mt = sum(t for t, _ in points) / n
+    mv = sum(v for _, v in points) / n
+    var = sum((t - mt) ** 2 for t, _ in points)
+    if var == 0:
+        return 0.0
+    return sum((t - mt) * (v - mv) for t, v in points) / var * 3600.0 / 1024.0
+
+
+def report(
+    summary: dict,
+    samples: list[tuple[float, dict[str, int | None]]],
+    loads: list[float] | None = None,
+    warmup: float = 120.0,
+    budget: float = 5.0,
+) -> None:
     (variant,) = summary["variants"] or [{}]
     plant, ctrl = variant.get("plant", {}), variant.get("controller", {})
     bus_log = summary.get("bus_log") or {}
@@ -150,15 +198,31 @@ def report(summary: dict, samples: list[tuple[float, dict[str, int | None]]]) ->
     for key in ("wake_late_us", "rtt_us"):
         s = timing.get(key, {})
         print(f"{key:17s} p50 {s.get('p50')}  p99 {s.get('p99')}  max {s.get('max')}")
-    if len(samples) >= 2:
-        (ta, first), (tb, last) = samples[0], samples[-1]
+    if loads:
+        print(
+            f"load average      1 min: min {min(loads):.2f}  mean {sum(loads) / len(loads):.2f}  max {max(loads):.2f}"
+        )
+    steady = [(t, row) for t, row in samples if t >= warmup]
+    if len(steady) < 3:
+        print(f"RSS growth        too few samples after the {warmup:g} s warm-up for a slope ({len(steady)})")
+    else:
+        (ta, first), (tb, last) = steady[0], steady[-1]
+        verdicts = []
         for role in ("runner", "plant", "controller"):
+            points = [(t, float(v)) for t, row in steady if (v := row.get(role))]
             a, b = first.get(role), last.get(role)
-            if a and b:
-                print(
-                    f"RSS {role:11s}   {a / 1024:.1f} MiB at {ta:.0f} s -> {b / 1024:.1f} MiB at {tb:.0f} s "
-                    f"({(b - a) / 1024:+.1f} MiB)"
-                )
+            if len(points) < 3 or not a or not b:
+                continue
+            slope = slope_mib_per_hour(points)
+            within = slope <= budget
+            verdicts.append(within)
+            print(
+                f"RSS {role:11s}   {a / 1024:.1f} MiB at {ta:.0f} s -> {b / 1024:.1f} MiB at {tb:.0f} s "
+                f"({(b - a) / 1024:+.1f} MiB); slope {slope:+.2f} MiB/h "
+                f"({'within' if within else 'OVER'} the budget of {budget:g} MiB/h)"
+            )
+        if verdicts:
+            print(f"memory verdict    {'flat: every process within' if all(verdicts) else 'GROWS: over'} the budget")
     print(f"ok                {summary.get('ok')}  {summary.get('reason') or ''}")
 
 
