@@ -56,12 +56,18 @@ def children(pid: int) -> dict[str, int]:
 
 
 def fifo(pid: int, priority: int) -> str:
-    """SCHED_FIFO for a process's main thread (its pid is that thread's id): the node's loop."""
-    try:
-        os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(priority))
-    except OSError as exc:
-        return f"pid {pid}: SCHED_FIFO {priority} refused ({exc.strerror})"
-    return f"pid {pid}: loop thread SCHED_FIFO {priority}"
+    """SCHED_FIFO for every thread of a node: the loop thread at ``priority``, the others (recorder,
+    bus) one below. Only the loop would not do: a recorder thread preempted while it holds the GIL
+    stalls the loop behind it (priority inversion; seen as 4 s late wake-ups at load 15 on 2 cores)."""
+    done, refused = 0, ""
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        tid = int(task.name)
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority if tid == pid else priority - 1))
+            done += 1
+        except OSError as exc:
+            refused = f"; refused for {tid} ({exc.strerror})"
+    return f"pid {pid}: {done} thread(s) SCHED_FIFO {priority} (loop) / {priority - 1}{refused}"
 
 
 def soak_scenario(folder: Path, rate: float, seconds: float) -> Path:
@@ -91,7 +97,7 @@ def main() -> None:
         "--fifo",
         type=int,
         default=0,
-        help="put both nodes' loop threads (only those: not the recorder) under SCHED_FIFO with this priority, "
+        help="put both nodes' threads under SCHED_FIFO (the loop at this priority, the others one below), "
         "without the mlockall of hil run --rt-priority (RSS stays comparable); for a loaded machine",
     )
     ap.add_argument(
@@ -127,9 +133,11 @@ def main() -> None:
             time.sleep(args.sample if len(boosted) >= 2 or not args.fifo else 1.0)  # boost at once
             kids = children(proc.pid)
             if args.fifo:
-                for pid in set(kids.values()) - boosted:
-                    boosted.add(pid)
-                    print(f"soak: {fifo(pid, args.fifo)}", flush=True)
+                for pid in kids.values():  # every sample: threads started later (the recorder's) too
+                    note = fifo(pid, args.fifo)
+                    if pid not in boosted:
+                        boosted.add(pid)
+                        print(f"soak: {note}", flush=True)
             row = {"runner": rss_kib(proc.pid), **{r: rss_kib(p) for r, p in kids.items()}}
             if len(kids) == 2:
                 samples.append((time.monotonic() - t0, row))
