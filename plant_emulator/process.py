@@ -101,6 +101,7 @@ class _PlantRun:
             "bus_counters": bus_counters(self.bus),
             "syncs_repeated": getattr(self.drive, "repeated_syncs", 0),
             "counter_errors": getattr(self.drive, "counter_errors", 0),
+            "crc_errors": getattr(self.drive, "crc_errors", 0),  # commands failing the E2E CRC
             "second_drive": getattr(self.drive, "second_drive", None),
             "foreign_done": getattr(self.drive, "foreign_done", 0),
             "commands_lost": getattr(self.drive, "commands_lost", 0),

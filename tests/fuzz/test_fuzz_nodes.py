@@ -14,6 +14,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from hil.wire.e2e import e2e_p01_crc
 from hil.wire.profile import Frame
 from tests.fuzzkit import FD_LENGTHS, HOSTILE_F32, HOSTILE_F64, HOSTILE_INT, DriveUnderFuzz, MasterUnderFuzz
 
@@ -94,5 +95,6 @@ def test_hostile_command_values_encoded_raw(torque: float, counter: int, enable:
     fz = DriveUnderFuzz("lockstep")
     c = fz.codec
     raw = int.from_bytes(struct.pack("<f", torque), "little", signed=False)
-    data = raw.to_bytes(4, "little") + bytes([counter, int(enable) | (int(reset) << 1), 0, 0])
-    fz.deliver(Frame(c.cmd.frame_id, data))
+    data = bytearray(raw.to_bytes(4, "little") + bytes([counter, int(enable) | (int(reset) << 1), 0, 0]))
+    data[c.cmd_crc_byte] = e2e_p01_crc(c.cmd.frame_id, data, c.cmd_crc_byte)  # a valid E2E CRC: the range check's turn
+    fz.deliver(Frame(c.cmd.frame_id, bytes(data)))

@@ -11,6 +11,7 @@ import pytest
 
 from hil.bus.spec import open_bus
 from hil.process.runtime import read_json
+from hil.wire.e2e import e2e_p01_crc
 from hil.wire.profiles.canhil import CanhilCodec
 from tests.rigutil import ROOT, SCENARIOS, hil
 
@@ -129,9 +130,10 @@ def test_drive_rejects_bad_frames_and_never_applies_them(tmp_path: Path, private
             return got[proto.status.frame_id]
 
         good = proto.encode_cmd(0.05, 1, True)
-        too_big = int(2100 / 1e-6).to_bytes(4, "little", signed=True) + bytes([2, 1, 0, 0])
+        too_big = bytearray(int(2100 / 1e-6).to_bytes(4, "little", signed=True) + bytes([2, 1, 0, 0]))
+        too_big[7] = e2e_p01_crc(proto.cmd.frame_id, too_big, 7)  # intact on the wire: the range check's case
         bus.send(_msg(proto.cmd.frame_id, good[:7]))  # wrong length
-        bus.send(_msg(proto.cmd.frame_id, too_big))  # out of the DBC range (2100 Nm)
+        bus.send(_msg(proto.cmd.frame_id, bytes(too_big)))  # out of the DBC range (2100 Nm)
         st0 = exchange(0)
         st1 = exchange(1)
         assert st1.rejected_frames == 2 and st1.applied_torque == 0.0  # nothing bad was applied

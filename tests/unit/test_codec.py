@@ -70,11 +70,11 @@ def test_out_of_range_and_nan_are_rejected_with_names() -> None:
     cmd = DbcCodec(RIG_DBC).message("TorqueCmd")
     _lo, hi = cmd.limits["Torque_Cmd"]
     with pytest.raises(SignalRangeError, match=r"TorqueCmd\.Torque_Cmd = nan"):
-        cmd.encode(float("nan"), 0, 1, 0)
+        cmd.encode(float("nan"), 0, 1, 0, 0)
     with pytest.raises(SignalRangeError, match=r"TorqueCmd\.Torque_Cmd = .*outside"):
-        cmd.encode(hi * 1.5, 0, 1, 0)
+        cmd.encode(hi * 1.5, 0, 1, 0, 0)
     with pytest.raises(SignalRangeError, match=r"TorqueCmd\.Cmd_Counter"):
-        cmd.encode(0.0, 256, 1, 0)
+        cmd.encode(0.0, 256, 1, 0, 0)
     # a frame whose raw bits decode beyond the DBC's physical range is refused on decode too
     raw_too_big = round(hi * 1.01 / 1e-6).to_bytes(4, "little", signed=True) + bytes(4)
     with pytest.raises(SignalRangeError, match=r"TorqueCmd\.Torque_Cmd"):

@@ -20,8 +20,11 @@ def test_node_id_moves_the_drives_frames_as_canopen_does(node: int) -> None:
         0x700 + node,
     )
     assert (c.sync.frame_id, c.ctrl_hb.frame_id) == (0x080, 0x710)  # bus-wide
-    # and the encoding itself does not depend on the node
-    assert c.encode_cmd(0.05, 7, True) == CanhilCodec().encode_cmd(0.05, 7, True)
+    # and the encoding itself does not depend on the node, but for the E2E CRC (byte 7), which covers
+    # the frame id: a command meant for another node fails this node's check
+    mine, theirs = c.encode_cmd(0.05, 7, True), CanhilCodec().encode_cmd(0.05, 7, True)
+    assert mine[:7] == theirs[:7]
+    assert (mine[7] == theirs[7]) == (node == 1)
 
 
 @pytest.mark.parametrize(

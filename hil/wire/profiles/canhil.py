@@ -2,7 +2,9 @@
 
 Clocking is a SYNC echo: the master sends ``Sync`` (cycle k); the drive answers with ``EncoderFb`` and
 ``DriveStatus`` that carry the low byte of k; the master then sends ``TorqueCmd`` (torque, a rolling
-counter, Enable, Fault_Reset), which the drive applies from then on and echoes in the next status.
+counter, Enable, Fault_Reset, and a CRC as AUTOSAR E2E Profile 1 computes it: :mod:`hil.wire.e2e`),
+which the drive applies from then on and echoes in the next status. A command whose CRC does not match
+is rejected and counted (``crc_errors``), never applied.
 Both nodes send a heartbeat every 100 ms with their state and their mode (lockstep or realtime), which
 is the start-up handshake: a master starts only after hearing a drive for three heartbeat periods with
 no other master on the bus, and ends the run with Enable = 0 and a ``Done`` heartbeat.
@@ -23,7 +25,8 @@ from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
 
-from hil.wire.codec import DbcCodec, FrameError, FrameIdError, MessageCodec
+from hil.wire.codec import DbcCodec, DbcError, FrameError, FrameIdError, MessageCodec
+from hil.wire.e2e import e2e_p01_crc
 from hil.wire.frames import DriveState, Mode
 from hil.wire.profile import (
     BusBusy,
@@ -103,7 +106,7 @@ CanhilFrame = Sync | TorqueCmd | EncoderFb | DriveStatus | Heartbeat
 # message -> the signals the rig reads/writes, in the order of the dataclass fields
 _LAYOUT: dict[str, tuple[str, ...]] = {
     "Sync": ("Sync_Cycle",),
-    "TorqueCmd": ("Torque_Cmd", "Cmd_Counter", "Enable", "Fault_Reset"),
+    "TorqueCmd": ("Torque_Cmd", "Cmd_Counter", "Enable", "Fault_Reset", "Cmd_Crc"),
     "EncoderFb": ("Position_Cnt", "Velocity_Cnt", "Fb_Sync"),
     "DriveStatus": (
         "Applied_Torque",
@@ -119,6 +122,23 @@ _LAYOUT: dict[str, tuple[str, ...]] = {
     "Controller_Heartbeat": ("Ctrl_Hb_State", "Ctrl_Hb_Counter", "Ctrl_Hb_Mode"),
 }
 _PER_NODE = ("TorqueCmd", "EncoderFb", "DriveStatus", "Drive_Heartbeat")  # ids move with the node id
+
+
+class FrameCrcError(FrameError):
+    """A frame whose end-to-end CRC does not match its data id and payload (corrupted on the way)."""
+
+
+def _crc_byte(codec: MessageCodec, signal: str, dbc_name: str) -> int:
+    """The byte that carries ``signal``: the E2E CRC must be one whole unscaled byte of the frame."""
+    sig = next(s for s in codec.message.signals if s.name == signal)
+    little = sig.byte_order == "little_endian"
+    aligned = sig.start % 8 == (0 if little else 7)
+    if sig.length != 8 or not aligned or sig.is_signed or sig.scale != 1 or sig.offset != 0:
+        raise DbcError(
+            f"{dbc_name}: {codec.name}.{signal} must be one whole unsigned byte (8 bits from a byte "
+            f"boundary, scale 1, offset 0) to carry the E2E CRC; got start {sig.start}, length {sig.length}"
+        )
+    return sig.start // 8
 
 
 class _Port:
@@ -165,6 +185,8 @@ class CanhilCodec:
         self.drive_hb, self.ctrl_hb = ports["Drive_Heartbeat"], ports["Controller_Heartbeat"]
         self.sync_modulus = 1 << 32
         self.counter_modulus = 256
+        # E2E: the command's CRC covers its frame id (the data id) and every other byte of the frame
+        self.cmd_crc_byte = _crc_byte(self.cmd.codec, "Cmd_Crc", self.dbc.path.name)
         ids = [p.frame_id for p in ports.values()]
         if len(set(ids)) != len(ids) or max(ids) >= 0x800:
             raise FrameError(
@@ -189,7 +211,20 @@ class CanhilCodec:
         return self.sync.encode(cycle % self.sync_modulus)
 
     def encode_cmd(self, torque: float, counter: int, enable: bool, fault_reset: bool = False) -> bytes:
-        return self.cmd.encode(torque, counter % self.counter_modulus, int(enable), int(fault_reset))
+        data = bytearray(self.cmd.encode(torque, counter % self.counter_modulus, int(enable), int(fault_reset), 0))
+        data[self.cmd_crc_byte] = e2e_p01_crc(self.cmd.frame_id, data, self.cmd_crc_byte)
+        return bytes(data)
+
+    def cmd_crc_problem(self, data: bytes | bytearray) -> str | None:
+        """Why a TorqueCmd payload fails the E2E check (None if it passes; a wrong length is the
+        codec's to report)."""
+        i = self.cmd_crc_byte
+        if len(data) != self.cmd.codec.length:
+            return None
+        want = e2e_p01_crc(self.cmd.frame_id, data, i)
+        if data[i] == want:
+            return None
+        return f"TorqueCmd: E2E CRC 0x{data[i]:02X} does not match the payload (expected 0x{want:02X})"
 
     def encode_fb(self, position_cnt: int, velocity_cnt: int, sync: int) -> bytes:
         return self.fb.encode(position_cnt, velocity_cnt, sync & 0xFF)
@@ -221,7 +256,11 @@ class CanhilCodec:
         return Sync(*self.sync.decode(data))
 
     def _dec_cmd(self, data: bytes | bytearray) -> TorqueCmd:
-        t, c, e, r = self.cmd.decode(data)
+        # integrity before content: a corrupted frame is a CRC error, whatever its signals say
+        problem = self.cmd_crc_problem(data)
+        if problem:
+            raise FrameCrcError(problem)
+        t, c, e, r, _crc = self.cmd.decode(data)
         return TorqueCmd(t, c, bool(e), bool(r))
 
     def _dec_fb(self, data: bytes | bytearray) -> EncoderFb:
@@ -315,6 +354,7 @@ class CanhilDrive(DriveSide):
             )
         self._last_counter: int | None = None
         self.counter_errors = 0  # commands rejected for their counter
+        self.crc_errors = 0  # commands rejected for their E2E CRC (corrupted on the way)
         self.commands_lost = 0  # gaps in the counter of accepted commands
         self._counter_errors_in_row = 0
         self._last_answer: Sequence[Frame] = ()
@@ -350,6 +390,11 @@ class CanhilDrive(DriveSide):
         c, fid = self.codec, frame.arbitration_id
         try:
             decoded = c.decode(fid, frame.data)
+        except FrameCrcError as exc:
+            self.crc_errors += 1
+            plant.reject(f"{exc}: not applied")
+            plant.event(f"rejected command frame: {exc}", "WARN")
+            return ()
         except FrameError as exc:
             plant.reject(str(exc))  # never applied, counted, flagged in the next status
             what = "command frame" if fid == c.cmd.frame_id else "frame"

@@ -1,0 +1,52 @@
+"""End-to-end protection of a frame's payload the way AUTOSAR E2E Profile 1 does it: a CRC-8 over the
+data id and the data.
+
+References: AUTOSAR, "E2E Protocol Specification" (AUTOSAR_PRS_E2EProtocol, Foundation), Profile 1;
+AUTOSAR, "Specification of CRC Routines" (AUTOSAR_SWS_CRCLibrary), 8-bit SAE J1850 CRC calculation.
+
+- The CRC routine is CRC-8 SAE J1850: polynomial 0x1D, no reflection; the CRC library's
+  ``Crc_CalculateCRC8`` starts from 0xFF and XORs the result with 0xFF (check value of "123456789":
+  0x4B).
+- Profile 1 uses that routine with start value 0x00 and final XOR 0x00 in effect (it passes the
+  library 0xFF-complemented values to cancel the library's own 0xFF), computed over the data id's low
+  byte, then its high byte (data id mode "both", Profile 1 variant 1A), then every byte of the data
+  except the one that carries the CRC.
+
+Pure: no bus, no DBC; :mod:`hil.wire.profiles.canhil` places the CRC where the DBC says.
+"""
+
+from __future__ import annotations
+
+SAE_J1850_POLY = 0x1D
+
+
+def _table(poly: int) -> tuple[int, ...]:
+    out = []
+    for byte in range(256):
+        crc = byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ poly) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        out.append(crc)
+    return tuple(out)
+
+
+_TABLE = _table(SAE_J1850_POLY)
+
+
+def crc8_sae_j1850(data: bytes | bytearray, start: int = 0xFF, xor_out: int = 0xFF) -> int:
+    """CRC-8 SAE J1850 of ``data``; the defaults are the CRC library's (``Crc_CalculateCRC8``)."""
+    crc = start & 0xFF
+    table = _TABLE
+    for byte in data:
+        crc = table[crc ^ byte]
+    return crc ^ (xor_out & 0xFF)
+
+
+def e2e_p01_crc(data_id: int, data: bytes | bytearray, crc_byte: int) -> int:
+    """The Profile 1 CRC of ``data`` under ``data_id`` (16 bit, mode "both"), skipping byte ``crc_byte``."""
+    if not 0 <= data_id <= 0xFFFF:
+        raise ValueError(f"E2E Profile 1: data id must be 0..0xFFFF, got {data_id!r}")
+    if not 0 <= crc_byte < len(data):
+        raise ValueError(f"E2E Profile 1: CRC byte {crc_byte} is outside a {len(data)}-byte frame")
+    covered = bytes((data_id & 0xFF, data_id >> 8)) + bytes(data[:crc_byte]) + bytes(data[crc_byte + 1 :])
+    return crc8_sae_j1850(covered, start=0x00, xor_out=0x00)
