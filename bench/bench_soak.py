@@ -94,6 +94,12 @@ def main() -> None:
     ap.add_argument("--warmup", type=float, default=120.0, help="s before memory growth counts")
     ap.add_argument("--budget", type=float, default=5.0, help="MiB/hour each process may grow after warm-up")
     ap.add_argument(
+        "--liveness-timeout",
+        type=float,
+        help="hil run --liveness-timeout: a node stalled longer than the default 2 s ends the run, and "
+        "a soak for memory should outlive a stall (it is still counted: overruns, watchdog trips)",
+    )
+    ap.add_argument(
         "--fifo",
         type=int,
         default=0,
@@ -111,6 +117,8 @@ def main() -> None:
         scenario = soak_scenario(folder, args.rate, seconds)
         cmd = [sys.executable, "-m", "hil.cli", "run", str(scenario), "--mode", "realtime", "--out", str(out)]
         cmd += ["--rerun", args.rerun]
+        if args.liveness_timeout is not None:
+            cmd += ["--liveness-timeout", repr(args.liveness_timeout)]
         if "[[variant]]" in scenario.read_text():
             cmd += ["--variant", _first_variant(scenario)]
         if args.bus:
@@ -133,8 +141,10 @@ def main() -> None:
             time.sleep(args.sample if len(boosted) >= 2 or not args.fifo else 1.0)  # boost at once
             kids = children(proc.pid)
             if args.fifo:
-                for pid in kids.values():  # every sample: threads started later (the recorder's) too
-                    note = fifo(pid, args.fifo)
+                # every sample: threads started later (the recorder's) too; the runner as well, which
+                # drains the nodes' output pipes (a node printing into a full pipe waits for it)
+                for pid in (*kids.values(), proc.pid):
+                    note = fifo(pid, args.fifo if pid != proc.pid else args.fifo - 1)
                     if pid not in boosted:
                         boosted.add(pid)
                         print(f"soak: {note}", flush=True)

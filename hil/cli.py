@@ -125,6 +125,11 @@ def build_parser() -> argparse.ArgumentParser:
         default=0,
         help="try SCHED_FIFO with this priority for the controller (needs privileges)",
     )
+    p.add_argument(
+        "--liveness-timeout",
+        type=float,
+        help="s of silence after which either node counts the other as gone (default: the nodes' 2 s)",
+    )
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser(
@@ -218,6 +223,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         rt_priority=args.rt_priority,
         duration=args.duration,
         faults=args.faults,
+        liveness_timeout=args.liveness_timeout,
     )
     result = run(req)
     print()

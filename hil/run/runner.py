@@ -62,6 +62,7 @@ class RunRequest:
     bus_log: bool = True
     rt_priority: int = 0
     duration: float | None = None  # override the scenario's duration
+    liveness_timeout: float | None = None  # None: the nodes' default
     report: bool = True  # OUT/report.html and PNG figures at the end
     emulator: bool = True  # False: only the controller, against a real drive on the bus
     faults: str | None = None  # --faults SPEC for both nodes (hil.bus.faults)
@@ -366,6 +367,8 @@ def node_command(
         cmd += ["--node", str(req.node)]
     if req.duration is not None:
         cmd += ["--duration", repr(req.duration)]
+    if req.liveness_timeout is not None:
+        cmd += ["--liveness-timeout", repr(req.liveness_timeout)]
     if req.faults:
         # the same faults on both nodes' transmissions, from different seeds (no mirrored losses)
         cmd += ["--faults", req.faults, "--faults-seed-offset", "1" if role == "controller" else "0"]
