@@ -56,9 +56,9 @@ def children(pid: int) -> dict[str, int]:
 
 
 def fifo(pid: int, priority: int) -> str:
-    """SCHED_FIFO for every thread of a node: the loop thread at ``priority``, the others (recorder,
-    bus) one below. Only the loop would not do: a recorder thread preempted while it holds the GIL
-    stalls the loop behind it (priority inversion; seen as 4 s late wake-ups at load 15 on 2 cores)."""
+    """SCHED_FIFO for every thread of a process: the loop thread at ``priority``, the others (recorder,
+    bus) one below, so that a thread holding the GIL is never preempted by the machine's other work
+    while the loop waits for it."""
     done, refused = 0, ""
     for task in Path(f"/proc/{pid}/task").iterdir():
         tid = int(task.name)
