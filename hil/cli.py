@@ -150,6 +150,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, help="run folder (default: runs/SCENARIO-MODE-TIME)")
     p.add_argument("--no-bus-log", action="store_true", help="do not write OUT/bus.log")
     _knob_args(p)
+    p.add_argument(
+        "--liveness-timeout",
+        type=float,
+        help="s of silence after which either node counts the other as gone (default: the nodes' 2 s)",
+    )
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser(
@@ -251,6 +256,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         switch_us=args.gil_switch_us,
         duration=args.duration,
         faults=args.faults,
+        liveness_timeout=args.liveness_timeout,
     )
     result = run(req)
     print()

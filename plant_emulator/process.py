@@ -53,6 +53,7 @@ class _PlantRun:
             self.rec.close()
             raise
         self.link = BusLink(self.bus, notifier=self.drive.needs_notifier)
+        self.node.trace.spill_to(opts.out_dir / "plant.rows")  # a long run's trace on disk, not in memory
         self.g = list(self.groups)
         self.node.on_period_done = self.log_period
         self.node.on_event = self.rec.event
@@ -111,6 +112,7 @@ class _PlantRun:
             "bus_counters": bus_counters(self.bus),
             "syncs_repeated": getattr(self.drive, "repeated_syncs", 0),
             "counter_errors": getattr(self.drive, "counter_errors", 0),
+            "crc_errors": getattr(self.drive, "crc_errors", 0),  # commands failing the E2E CRC
             "second_drive": getattr(self.drive, "second_drive", None),
             "foreign_done": getattr(self.drive, "foreign_done", 0),
             "commands_lost": getattr(self.drive, "commands_lost", 0),
@@ -123,6 +125,7 @@ class _PlantRun:
             lambda: self.link.send(self.drive.shutdown(self.plant, 0.0)),
             lambda: self.node.trace.trim("t"),  # the closing sample has no period of its own
             lambda: self.node.trace.save(self.opts.out_dir / "plant.npz"),
+            self.node.trace.close,
             lambda: write_result(self.opts, "plant", self.result()),
             lambda: self.rec.event(f"plant exits: {self.loop.exit_reason}", "INFO", self.node.period),
             self.rec.close,

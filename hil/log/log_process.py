@@ -67,6 +67,7 @@ def main() -> int:
         application_id=cfg["application_id"],
         max_latency_s=cfg["max_latency_s"],
         log_prefix=cfg["log_prefix"],
+        footer=cfg.get("footer", True),
     )
     sys.stdout.write(f"ready {rec.live_url or '-'}\n")
     sys.stdout.flush()

@@ -37,7 +37,7 @@ from hil.log.layout import (
     prefixed,
 )
 from hil.log.live_spec import LiveSpec, new_recording_id
-from hil.log.trace import load_trace
+from hil.log.trace import LazyTrace
 from hil.metrics import format_figure, summarize
 from hil.process import timeline
 from hil.process.lifeline import child_env
@@ -81,6 +81,7 @@ class RunRequest:
     gc: str = "on"  # --gc on|freeze|off for both nodes
     switch_us: float = 0.0  # --gil-switch-us for both nodes
     duration: float | None = None  # override the scenario's duration
+    liveness_timeout: float | None = None  # None: the nodes' default
     report: bool = True  # OUT/report.html and PNG figures at the end
     emulator: bool = True  # False: only the controller, against a real drive on the bus
     faults: str | None = None  # --faults SPEC for both nodes (hil.bus.faults)
@@ -413,6 +414,8 @@ def node_command(
         cmd += ["--node", str(req.node)]
     if req.duration is not None:
         cmd += ["--duration", repr(req.duration)]
+    if req.liveness_timeout is not None:
+        cmd += ["--liveness-timeout", repr(req.liveness_timeout)]
     if req.faults:
         # the same faults on both nodes' transmissions, from different seeds (no mirrored losses)
         cmd += ["--faults", req.faults, "--faults-seed-offset", "1" if role == "controller" else "0"]
@@ -543,8 +546,9 @@ def _stop_all(procs: Mapping[str, Process], problems: list[str]) -> None:
 
 # -- results ---------------------------------------------------------------------------------------
 def _metrics(scn: Scenario, folder: Path) -> dict:
-    ctrl = load_trace(folder / "controller.npz")
-    plant = load_trace(folder / "plant.npz") if (folder / "plant.npz").exists() else {}
+    # the columns the figures need, read from the files: a long run's traces are never loaded whole
+    ctrl = LazyTrace(folder / "controller.npz")
+    plant: Mapping[str, np.ndarray] = LazyTrace(folder / "plant.npz") if (folder / "plant.npz").exists() else {}
     m = scn.metrics
     out = summarize(
         ctrl,
@@ -558,7 +562,7 @@ def _metrics(scn: Scenario, folder: Path) -> dict:
     )
     timing_path = folder / "timing.npz"
     if timing_path.exists():
-        timing = load_trace(timing_path)
+        timing = LazyTrace(timing_path)
         out["overruns"] = int(np.nansum(timing["overrun"])) if "overrun" in timing else 0
     return out
 
