@@ -45,13 +45,13 @@ def test_the_spare_block_pool_does_not_keep_a_backlog(tmp_path: Path, monkeypatc
     pool's own few spare blocks stay."""
     rec = RigRecorder("plant", "rec-3", tmp_path / "p.rrd", LiveSpec(), GROUPS, 0.002, block=10, footer=False)
     release = threading.Event()
-    send = rec._send_block
+    send = rec._send_rows
 
-    def slow_send(buf, n):
+    def slow_send(cycles, values):
         release.wait(10)  # the worker is stuck (a loaded machine) until released
-        send(buf, n)
+        send(cycles, values)
 
-    monkeypatch.setattr(rec, "_send_block", slow_send)
+    monkeypatch.setattr(rec, "_send_rows", slow_send)
     for k in range(10 * 40):  # 40 blocks while the worker is stuck: 37 allocated by the loop
         rec.append(k, {"plant/x": (float(k),)})
     release.set()

@@ -97,3 +97,26 @@ def test_lazy_trace_loads_only_what_is_asked(tmp_path: Path) -> None:
     assert set(lazy) == set(COLUMNS) and len(lazy) == 3 and "x" in lazy
     np.testing.assert_array_equal(lazy["x"], 2.0 * np.arange(10))
     assert set(lazy._loaded) == {"x"}
+
+
+def test_row_writers_on_a_spilled_window_save_what_they_save_in_memory(tmp_path: Path) -> None:
+    """The loop's row writers (Trace.writer) on a spilling trace: same bits as in memory, rows past
+    the window moved to disk, a row already on disk refused and counted as late, the limit kept."""
+    plain, spilled = Trace(COLUMNS, limit=900), Trace(COLUMNS, limit=900)
+    spilled.spill_to(tmp_path / "w.rows", window=32)
+    rng = np.random.default_rng(5)
+    values = rng.standard_normal((1000, 2))
+    for tr in (plain, spilled):
+        write = tr.writer(("x", "t"))
+        for r in range(1000):  # 100 rows past the limit: refused by both
+            write(r, float(values[r, 0]), float(values[r, 1]))
+    assert spilled._data.shape[0] == 32
+    assert plain.beyond == spilled.beyond == 100
+    spilled.writer(("x",))(3, 1.0)  # long on disk: refused, and row 3 keeps its value
+    assert spilled.late == 1
+    plain.save(tmp_path / "plain.npz")
+    spilled.save(tmp_path / "spilled.npz")
+    a, b = load_trace(tmp_path / "plain.npz"), load_trace(tmp_path / "spilled.npz")
+    for c in COLUMNS:
+        np.testing.assert_array_equal(a[c], b[c])
+    np.testing.assert_array_equal(b["x"], values[:900, 0])
