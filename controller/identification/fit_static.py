@@ -15,7 +15,8 @@ from __future__ import annotations
 import numpy as np
 
 from controller.identification.fit_data import Series
-from controller.identification.fit_stats import FitResult, nonlinear_fit
+from controller.identification.fit_stats import FitResult, linear_fit, nonlinear_fit
+from controller.identification.resolution import Quanta, slope, slope_is_finer
 
 NAMES = ("Fc", "Fs", "vs", "delta", "sigma2")
 
@@ -25,9 +26,13 @@ def stribeck(v: np.ndarray, Fc: float, Fs: float, vs: float, delta: float, sigma
     return np.sign(v) * (Fc + (Fs - Fc) * np.exp(-(np.abs(v / vs) ** delta))) + sigma2 * v
 
 
-def plateau_means(data: Series, plateaus, window: float = 0.4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def plateau_means(
+    data: Series, plateaus, window: float = 0.4, quanta: Quanta | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(mean velocity, mean applied force, standard deviation of the force) over the last ``window`` of
-    each plateau (the loop and the contact have settled by then)."""
+    each plateau (the loop and the contact have settled by then). With ``quanta`` whose position slope
+    over the window is finer than the reported velocity (a coarse velocity field, MIT's 12 bits), the
+    velocity is the least-squares slope of the positions over the window instead of the mean."""
     vs, fs, sd = [], [], []
     for p in plateaus:
         a = data.index(p.end - window * (p.end - p.start))
@@ -39,7 +44,10 @@ def plateau_means(data: Series, plateaus, window: float = 0.4) -> tuple[np.ndarr
             )
         if not np.isfinite(data.v[a:b]).any():
             continue  # realtime: every sample of the window came late; left out like any missing sample
-        vs.append(float(np.nanmean(data.v[a:b])))
+        if quanta is not None and slope_is_finer(quanta, (b - a) * data.dt):
+            vs.append(slope(data.x[a : b + 1], data.dt))
+        else:
+            vs.append(float(np.nanmean(data.v[a:b])))
         fs.append(float(np.mean(data.u[a:b])))
         sd.append(float(np.std(data.u[a:b])))
     return np.array(vs), np.array(fs), np.array(sd)
@@ -78,3 +86,14 @@ def fit_static_map(v: np.ndarray, F: np.ndarray) -> FitResult:
     assert best is not None
     best.extra["v"], best.extra["F"] = v, F
     return best
+
+
+def fit_coulomb_viscous(v: np.ndarray, F: np.ndarray) -> FitResult:
+    """Least squares for (Fc, sigma2) of F = sgn(v) Fc + sigma2 v: the static map where the plateaus
+    lie above the Stribeck region (its Fs, vs, delta are not identifiable from them)."""
+    v, F = np.asarray(v, dtype=float), np.asarray(F, dtype=float)
+    if len(v) < 3:
+        raise ValueError(f"static map: need at least 3 plateaus, got {len(v)}")
+    res = linear_fit(np.column_stack([np.sign(v), v]), F, ("Fc", "sigma2"))
+    res.extra["v"], res.extra["F"] = v, F
+    return res

@@ -21,7 +21,13 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from controller.identification.resolution import Quanta
 from controller.identification.settings import IdentifySettings
+
+#: share of the torque ceiling one velocity quantum may move the velocity loop's command by: a loop
+#: designed for a fine encoder (dead-beat, K = m / dt) turns a coarse velocity field (MIT's 24 mm/s)
+#: into torque jumps of tens of newtons
+QUANTUM_TORQUE_SHARE = 0.1
 
 
 @dataclass(frozen=True)
@@ -157,7 +163,9 @@ def loop_gain(delay: int) -> float:
     return float(delay**delay / (delay + 1) ** (delay + 1))
 
 
-def staircase(st: IdentifySettings, dt: float, inertia: float | None, delay: int = 0) -> Experiment:
+def staircase(
+    st: IdentifySettings, dt: float, inertia: float | None, delay: int = 0, quanta: Quanta | None = None
+) -> Experiment:
     speeds = staircase_speeds(st)
     times, values, plateaus = [0.0], [0.0], []
     t, v_prev = 0.0, 0.0
@@ -182,9 +190,17 @@ def staircase(st: IdentifySettings, dt: float, inertia: float | None, delay: int
         # loop (CiA 402 applies a torque at the next SYNC; realtime adds more) the critically damped gain
         K = g * inertia / dt if inertia is not None else None
     Ti = 2.0 * (delay + 1) ** 2 * dt
+    coarse = ""
+    if quanta is not None and K is not None and inertia is not None and st.velocity_gain <= 0:
+        gain_limit = QUANTUM_TORQUE_SHARE * st.torque_ceiling / quanta.velocity
+        if gain_limit < K:
+            # a slower, critically damped PI (m s^2 + K s + K / Ti, Ti = 4 m / K): one velocity quantum
+            # moves the command by a tenth of the ceiling; the plateaus' means still hold the speed
+            K, Ti = gain_limit, 4.0 * inertia / gain_limit
+            coarse = f" (limited by the velocity quantum {quanta.velocity:.3g})"
     law = {"law": "ident_staircase", "times": times, "speeds": values, "K": K, "Ti": Ti, **st.safety}
     gain = f"K = {K:.4g}" if K is not None else f"K = {'' if delay == 0 else f'{g:.3g} '}inertia / dt (from stage 1)"
-    notes = [f"PI velocity loop, {gain}, Ti = {Ti:g} s; accel {st.accel:g}"] + [
+    notes = [f"PI velocity loop, {gain}{coarse}, Ti = {Ti:.4g} s; accel {st.accel:g}"] + [
         f"plateau {p.speed:+.3g} for {p.end - p.start:.2f} s" for p in plateaus
     ]
     return Experiment(
@@ -237,14 +253,16 @@ def plan(
     inertia: float | None = None,
     breakaway_force: float | None = None,
     delay: int = 0,
+    quanta: Quanta | None = None,
 ) -> list[Experiment]:
     """Every experiment in programme order. Stage-2 laws need ``inertia`` and ``breakaway_force``
     (their tables hold None until stage 1 is fitted; timings do not depend on them); ``delay``: periods
-    of transport delay the drive protocol adds to the loop (1 for CiA 402's synchronous RPDO)."""
+    of transport delay the drive protocol adds to the loop (1 for CiA 402's synchronous RPDO); ``quanta``:
+    the feedback's resolution on the profile's wire (the velocity loop's gain respects it)."""
     return [
         relay(st, dt),
         breakaway(st, dt),
-        staircase(st, dt, inertia, delay),
+        staircase(st, dt, inertia, delay, quanta),
         presliding(st, dt, breakaway_force),
     ]
 

@@ -23,7 +23,7 @@ import shutil
 import sys
 import time
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +31,7 @@ import numpy as np
 
 from controller.identification.fit_data import Series
 from controller.identification.programme import Experiment, Stage, describe, periods, plan, stages
+from controller.identification.resolution import Quanta
 from controller.identification.settings import IdentifySettings, read_settings
 from hil.config import ConfigError, Section
 from hil.log.live_spec import LiveSpec, add_rerun_argument
@@ -67,6 +68,7 @@ class IdentifyOutcome:
     identified: Identified | None = None
     truth: dict[str, float] | None = None
     data: dict[str, Series] = field(default_factory=dict)
+    quanta: dict[str, Any] | None = None  #: the profile's feedback resolution (summary.json)
 
 
 def load_programme_scenario(path: Path) -> tuple[dict[str, Any], Scenario, IdentifySettings]:
@@ -247,6 +249,38 @@ def loop_delay(clocking: Clocking, mode: str) -> int:
     return delay
 
 
+def profile_quanta(req: IdentifyRequest, scn: Scenario, st: IdentifySettings) -> Quanta:
+    """The feedback's resolution on the profile's wire (read from the profile's master side, which knows
+    its fields' scaling and the scenario's ``[profile.NAME]`` ranges), and the settings it constrains:
+    the travel must lie inside the position field, the break-away threshold above the velocity quantum."""
+    from hil.scenario import profile_options
+    from hil.wire.profile import ProfileError, ProfileSettings
+
+    name = req.profile or "canhil"
+    try:
+        master = get_profile(name).make_master(
+            ProfileSettings(node=req.node, dbc=req.dbc, options=profile_options(scn, name))
+        )
+    except ProfileError as exc:
+        raise ConfigError(f"{req.scenario} [profile.{name}]: {exc}") from None
+    fq = master.feedback_quanta(scn.drive.encoder_counts_per_unit)
+    q = Quanta(fq.position, fq.velocity, fq.torque, fq.position_range)
+    where = f"{req.scenario}: identify"
+    if q.position_range is not None:
+        lo, hi = q.position_range
+        if not (lo <= st.travel[0] and st.travel[1] <= hi):
+            raise ConfigError(
+                f"{where}.travel: {list(st.travel)!r} leaves the position range [{lo:g}, {hi:g}] that profile "
+                f"{name} carries; keep the programme inside it"
+            )
+    if st.breakaway_velocity < 2 * q.velocity:
+        raise ConfigError(
+            f"{where}.breakaway_velocity: {st.breakaway_velocity:g} is below two velocity quanta "
+            f"({2 * q.velocity:.3g}) of profile {name}: an axis at rest would count as sliding; raise it"
+        )
+    return q
+
+
 def identify(req: IdentifyRequest, echo=print) -> IdentifyOutcome:
     if req.mode not in MODES:
         raise ConfigError(f"--mode: expected one of {', '.join(MODES)}, got {req.mode!r}")
@@ -260,7 +294,8 @@ def identify(req: IdentifyRequest, echo=print) -> IdentifyOutcome:
         raise ConfigError("--no-emulator: needs a bus (--mode lockstep or realtime)")
     raw, scn, st = load_programme_scenario(req.scenario)
     delay = loop_delay(get_profile(req.profile or "canhil").clocking, req.mode)
-    experiments = plan(st, scn.dt, delay=delay)
+    quanta = profile_quanta(req, scn, st)
+    experiments = plan(st, scn.dt, delay=delay, quanta=quanta)
     if req.dry_run:
         echo(
             f"{req.scenario}: identification programme at {scn.rate_hz:g} Hz "
@@ -272,27 +307,37 @@ def identify(req: IdentifyRequest, echo=print) -> IdentifyOutcome:
     if req.from_log is not None:
         # stage 2's timing does not depend on stage 1's results: the log is cut by the programme alone
         data = series_from_log(req.from_log, req.dbc or CANHIL_DBC, stages(experiments, scn.dt), scn)
-        one = fit_stage_one(data, experiments, st)
+        one = fit_stage_one(data, experiments, st, quanta)
     else:
         echo(describe(experiments, st))
         data = _run_stage(req, raw, stages(experiments, scn.dt)[0], out / "stage1", st.max_missing, echo)
-        one = fit_stage_one(data, experiments, st)
+        one = fit_stage_one(data, experiments, st, quanta)
         echo(
             f"stage 1: inertia {one.inertia.values[0]:.5g} {scn.units['inertia']}, smallest break-away "
             f"{one.breakaway_min:.4g} {scn.units['force']}"
         )
-    experiments = plan(st, scn.dt, inertia=float(one.inertia.values[0]), breakaway_force=one.breakaway_min, delay=delay)
+    experiments = plan(
+        st,
+        scn.dt,
+        inertia=float(one.inertia.values[0]),
+        breakaway_force=one.breakaway_min,
+        delay=delay,
+        quanta=quanta,
+    )
     if req.from_log is None:
         data.update(_run_stage(req, raw, stages(experiments, scn.dt)[1], out / "stage2", st.max_missing, echo))
         if req.mode != "offline":
             _concat_logs([out / "stage1" / "bus.log", out / "stage2" / "bus.log"], out / "bus.log")
-    ident = fit_programme(data, experiments, st, 1.0 / scn.drive.encoder_counts_per_unit, scn.units)
     from hil.run.identify_fit import truth_of
     from plant_emulator.friction.registry import build_friction
 
     truth = truth_of(raw.get("plant", {}), build_friction(Section(scn.friction, "plant.friction")))
+    assumed = truth or {}  # the input scenario's values stand in for what the wire cannot resolve
+    ident = fit_programme(
+        data, experiments, st, 1.0 / scn.drive.encoder_counts_per_unit, scn.units, quanta, assumed or {}
+    )
     emulated = req.emulator and req.from_log is None  # a log may come from a real drive: no "true" column
-    outcome = IdentifyOutcome(out, st, experiments, ident, truth if emulated else None, data)
+    outcome = IdentifyOutcome(out, st, experiments, ident, truth if emulated else None, data, asdict(quanta))
     from hil.run.identify_report import write_outputs
 
     out.mkdir(parents=True, exist_ok=True)

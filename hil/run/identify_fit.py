@@ -17,10 +17,17 @@ from controller.identification.fit_breakaway import measured_breakaway, predicte
 from controller.identification.fit_data import Series
 from controller.identification.fit_inertia import fit_inertia
 from controller.identification.fit_presliding import fit_presliding
-from controller.identification.fit_static import fit_static_map, plateau_means
+from controller.identification.fit_static import fit_coulomb_viscous, fit_static_map, plateau_means, stribeck
 from controller.identification.fit_stats import Estimate, FitResult
 from controller.identification.lugre_sim import LuGreModel
 from controller.identification.programme import Experiment
+from controller.identification.resolution import (
+    NotIdentifiable,
+    Quanta,
+    presliding_unresolved,
+    slowest_resolvable_speed,
+    stribeck_unresolved,
+)
 from controller.identification.settings import IdentifySettings
 
 #: the identified parameters in the order they are reported, with their [plant.friction] key
@@ -58,16 +65,25 @@ class Identified:
     breakaway: list[dict]
     fits: dict[str, FitResult]
     notes: list[str] = field(default_factory=list)
+    #: parameters the protocol's resolution cannot support (not a number: the reason and the quantum)
+    unidentified: dict[str, NotIdentifiable] = field(default_factory=dict)
+    #: the input scenario's values, used in their place (identified.toml, the break-away prediction)
+    assumed: dict[str, float] = field(default_factory=dict)
+
+    def values(self) -> dict[str, float]:
+        """Every parameter: identified, or the input scenario's value where it is not identifiable."""
+        return {**{k: e.value for k, e in self.params.items()}, **{k: self.assumed[k] for k in self.unidentified}}
 
     def model(self) -> LuGreModel:
-        p = {k: e.value for k, e in self.params.items()}
+        p = self.values()
         return LuGreModel(
             p["m"], p["sigma0"], p["sigma1"], p["sigma2"], p["Fc"], max(p["Fs"], p["Fc"]), p["vs"], p["delta"]
         )
 
     def plant_table(self) -> dict:
-        """``[plant]`` keys of the identified axis: inertia and a LuGre ``[plant.friction]``."""
-        p = {k: e.value for k, e in self.params.items()}
+        """``[plant]`` keys of the identified axis: inertia and a LuGre ``[plant.friction]`` (parameters
+        that are not identifiable keep the input scenario's value)."""
+        p = self.values()
         friction: dict[str, str | float] = {"model": "lugre"}
         for name, key in FRICTION_KEYS.items():
             friction[key] = float(p[name])
@@ -85,10 +101,37 @@ def _window(dt: float) -> int:
     return max(2, round(0.01 / dt))
 
 
-def fit_stage_one(data: dict[str, Series], experiments: list[Experiment], st: IdentifySettings) -> StageOne:
+def _inertia_window(data: Series, min_speed: float, quanta: Quanta | None) -> int:
+    """Periods per inertia window: about 10 ms, or longer where the velocity quantum is coarse: the
+    velocity change over a window must span ``VELOCITY_SPAN`` quanta (a regressor with noise of the order
+    of its own size biases the mass low)."""
+    dt = data.dt
+    window = _window(dt)
+    if quanta is None:
+        return window
+    fast = np.abs(data.v) > min_speed
+    lag = max(1, round(0.1 / dt))
+    dv = np.abs(data.v[lag:] - data.v[:-lag])[fast[lag:] & fast[:-lag]]
+    if not len(dv):
+        return window
+    accel = float(np.median(dv)) / (lag * dt)
+    if accel <= 0:
+        return window
+    return max(window, math.ceil(VELOCITY_SPAN * quanta.velocity / (accel * dt)))
+
+
+VELOCITY_SPAN = 25.0
+
+
+def fit_stage_one(
+    data: dict[str, Series], experiments: list[Experiment], st: IdentifySettings, quanta: Quanta | None = None
+) -> StageOne:
     plan = _by_name(experiments)
+    relay = data["relay"]
     try:
-        inertia = fit_inertia(data["relay"], min_speed=st.step_speed / 4, window=_window(data["relay"].dt))
+        inertia = fit_inertia(
+            relay, min_speed=st.step_speed / 4, window=_inertia_window(relay, st.step_speed / 4, quanta)
+        )
     except ValueError as exc:
         raise IdentifyError(str(exc)) from exc
     forces = measured_breakaway(data["breakaway"], plan["breakaway"].ramps, st.breakaway_velocity)
@@ -107,17 +150,46 @@ def fit_programme(
     st: IdentifySettings,
     resolution: float,
     units: dict[str, str],
+    quanta: Quanta | None = None,
+    assumed: dict[str, float] | None = None,
 ) -> Identified:
-    """Every parameter with its 95 % interval, from the four experiments' traces."""
+    """Every parameter with its 95 % interval, from the four experiments' traces. ``quanta``: the
+    profile's feedback resolution (what it cannot resolve is reported not identifiable, and ``assumed``,
+    the input scenario's values, stand in for it)."""
     plan = _by_name(experiments)
     f, v, p = units["force"], units["velocity"], units["position"]
     notes: list[str] = []
+    q = quanta or Quanta(resolution, resolution)
+    unidentified: dict[str, NotIdentifiable] = {}
     # static map
-    v_pl, F_pl, _ = plateau_means(data["staircase"], plan["staircase"].plateaus)
-    static = fit_static_map(v_pl, F_pl)
-    sv = dict(zip(static.names, (float(x) for x in static.values), strict=True))
+    stair = plan["staircase"]
+    v_pl, F_pl, sd_pl = plateau_means(data["staircase"], stair.plateaus, quanta=quanta)
+    window = 0.4 * min(pl.end - pl.start for pl in stair.plateaus)
+    v_res = slowest_resolvable_speed(q, window)
+    keep = np.abs(v_pl) >= v_res
+    if quanta is not None and not keep.all():
+        notes.append(
+            f"staircase: {int((~keep).sum())} plateau(s) slower than the slowest resolvable speed {v_res:.3g} {v} "
+            f"(velocity resolution {min(q.velocity, q.position / window):.3g} {v} over {window:.3g} s) left out"
+        )
+        v_pl, F_pl, sd_pl = v_pl[keep], F_pl[keep], sd_pl[keep]
+    line = fit_coulomb_viscous(v_pl, F_pl)
+    slowest = int(np.argmin(np.abs(v_pl)))
+    rise = abs(F_pl[slowest] - float(line.values[0]) * np.sign(v_pl[slowest]) - float(line.values[1]) * v_pl[slowest])
+    # the force resolution at a plateau: the torque quantum, or the spread of the force over its window
+    noise = max(q.torque or 0.0, float(np.median(sd_pl)) / math.sqrt(max(1.0, window / data["staircase"].dt)))
+    stribeck_gap = stribeck_unresolved(float(abs(v_pl[slowest])), rise, noise, v, f, q) if quanta else None
+    if stribeck_gap is None:
+        static = fit_static_map(v_pl, F_pl)
+        sv = dict(zip(static.names, (float(x) for x in static.values), strict=True))
+    else:
+        static = line
+        for name in ("Fs", "vs", "delta"):
+            unidentified[name] = stribeck_gap
+        sv = {"Fc": float(line.values[0]), "sigma2": float(line.values[1])}
+        sv.update({k: float((assumed or {}).get(k, math.nan)) for k in ("Fs", "vs", "delta")})
     # inertia at speeds where the Stribeck term has died out
-    min_speed = max(st.step_speed / 4, 20 * sv["vs"])
+    min_speed = max(st.step_speed / 4, 20 * sv["vs"]) if math.isfinite(sv["vs"]) else st.step_speed / 4
     if min_speed > st.step_speed / 2:
         notes.append(
             f"inertia: the relay's speed {st.step_speed:g} is not far above the fitted Stribeck velocity "
@@ -125,13 +197,17 @@ def fit_programme(
         )
         min_speed = st.step_speed / 2
     try:
-        inertia = fit_inertia(data["relay"], min_speed=min_speed, window=_window(data["relay"].dt))
+        relay = data["relay"]
+        inertia = fit_inertia(relay, min_speed=min_speed, window=_inertia_window(relay, min_speed, quanta))
     except ValueError as exc:
         raise IdentifyError(str(exc)) from exc
     mass = float(inertia.values[0])
     # pre-sliding
-    pre = fit_presliding(data["presliding"], plan["presliding"].steps, sv, mass, resolution)
-    if not pre.extra["resolved"]:
+    pre = fit_presliding(data["presliding"], plan["presliding"].steps, sv, mass, q.position)
+    pre_gap = presliding_unresolved(q, pre.extra["span_counts"] * q.position, p) if quanta else None
+    if pre_gap is not None:
+        unidentified["sigma0"] = unidentified["sigma1"] = pre_gap
+    elif not pre.extra["resolved"]:
         notes.append(
             f"pre-sliding: the displacement spans {pre.extra['span_counts']:.1f} counts only; sigma0 is "
             f"a lower bound (the contact is stiffer than the encoder resolves), sigma1 a guess (zeta = 0.5)"
@@ -142,21 +218,38 @@ def fit_programme(
         "presliding": "pre-sliding response, LuGre output-error fit",
     }
     force_rate = f"{f}/s"
-    params = {
-        "m": inertia.estimate("m", units["inertia"], srcs["relay"]),
-        "Fc": static.estimate("Fc", f, srcs["staircase"]),
-        "Fs": static.estimate("Fs", f, srcs["staircase"]),
-        "vs": static.estimate("vs", v, srcs["staircase"]),
-        "delta": static.estimate("delta", "-", srcs["staircase"]),
-        "sigma2": static.estimate("sigma2", f"{f} s/{p}", srcs["staircase"]),
-        "sigma0": pre.estimate("sigma0", f"{f}/{p}", srcs["presliding"]),
-        "sigma1": pre.estimate("sigma1", f"{f} s/{p}", srcs["presliding"]),
+    if stribeck_gap is not None:
+        srcs["staircase"] = "velocity staircase above the Stribeck region, least squares Fc sgn v + sigma2 v"
+    units_of = {
+        "m": units["inertia"],
+        "Fc": f,
+        "Fs": f,
+        "vs": v,
+        "delta": "-",
+        "sigma2": f"{f} s/{p}",
+        "sigma0": f"{f}/{p}",
+        "sigma1": f"{f} s/{p}",
     }
+    fit_of = {"m": (inertia, "relay"), "sigma0": (pre, "presliding"), "sigma1": (pre, "presliding")}
+    params = {}
+    for name in PARAMETERS:
+        if name in unidentified:
+            continue
+        fit, src = fit_of.get(name, (static, "staircase"))
+        params[name] = fit.estimate(name, units_of[name], srcs[src])
     checks = {
         "sigma2_relay": inertia.estimate("sigma2", f"{f} s/{p}", srcs["relay"]),
         "Fc_relay": inertia.estimate("Fc", f, srcs["relay"]),
     }
-    ident = Identified(params, checks, [], {"static": static, "inertia": inertia, "presliding": pre}, notes)
+    ident = Identified(
+        params,
+        checks,
+        [],
+        {"static": static, "inertia": inertia, "presliding": pre},
+        notes,
+        unidentified,
+        {k: float(x) for k, x in (assumed or {}).items()},
+    )
     # break-away: measured vs predicted by the fitted model
     model = ident.model()
     measured = measured_breakaway(data["breakaway"], plan["breakaway"].ramps, st.breakaway_velocity)
@@ -190,9 +283,7 @@ def truth_of(plant: dict, friction_model) -> dict[str, float] | None:
 
 def static_rms_error(ident: Identified, friction_model, speeds: np.ndarray) -> float:
     """RMS over ``speeds`` of (fitted map - the truth's steady-state friction), relative to the truth's RMS."""
-    from controller.identification.fit_static import stribeck
-
-    p = {k: e.value for k, e in ident.params.items()}
+    p = ident.values()
     fit = stribeck(speeds, p["Fc"], p["Fs"], p["vs"], p["delta"], p["sigma2"])
     true = np.array([friction_model.steady_state_force(float(s)) for s in speeds])
     return float(np.sqrt(np.mean((fit - true) ** 2)) / np.sqrt(np.mean(true**2)))

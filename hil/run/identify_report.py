@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from hil.process.runtime import write_json
-from hil.run.identify_fit import PARAMETERS, Identified
+from hil.run.identify_fit import FRICTION_KEYS, PARAMETERS, Identified
 
 LABELS = {
     "m": "m",
@@ -42,6 +42,13 @@ def format_parameters(ident: Identified, truth: dict[str, float] | None = None) 
     header = ["parameter", "identified", "95 % interval", "unit"] + (["true", "error %"] if truth else [])
     rows = []
     for name in PARAMETERS:
+        if name in ident.unidentified:
+            gap = ident.unidentified[name]
+            row = [LABELS[name], "not identifiable", f"({gap.quantum_name} quantum {gap.quantum:.3g} {gap.unit})", ""]
+            if truth:
+                row += [f"{truth.get(name, math.nan):.6g}", "-"]
+            rows.append(row)
+            continue
         e = ident.params[name]
         lo, hi = e.interval
         row = [LABELS[name], f"{e.value:.6g}", f"[{lo:.6g}, {hi:.6g}]" if math.isfinite(e.ci95) else "-", e.unit]
@@ -62,6 +69,9 @@ def format_parameters(ident: Identified, truth: dict[str, float] | None = None) 
         c = ident.checks[check_name]
         lines.append(f"check: {check_name} = {c.value:.5g} ± {c.ci95:.2g} {c.unit} ({c.source})")
     lines += [f"note: {n}" for n in ident.notes]
+    for reason in dict.fromkeys(g.reason for g in ident.unidentified.values()):
+        names = ", ".join(k for k, g in ident.unidentified.items() if g.reason == reason)
+        lines.append(f"not identifiable: {names}: {reason}")
     return "\n".join(lines)
 
 
@@ -69,6 +79,14 @@ def summary_dict(outcome, req, scn) -> dict:
     ident: Identified = outcome.identified
     params = {}
     for name in PARAMETERS:
+        if name in ident.unidentified:
+            d = ident.unidentified[name].as_dict()
+            if name in ident.assumed:
+                d["kept_input_value"] = ident.assumed[name]
+            if outcome.truth:
+                d["true"] = outcome.truth[name]
+            params[name] = d
+            continue
         d = ident.params[name].as_dict()
         if outcome.truth:
             t = outcome.truth[name]
@@ -89,6 +107,7 @@ def summary_dict(outcome, req, scn) -> dict:
             "force": static.extra["F"].tolist(),
             "rms_residual": static.rms,
         },
+        "quanta": outcome.quanta,
         "presliding": {
             "rms_residual": ident.fits["presliding"].rms,
             "span_counts": ident.fits["presliding"].extra.get("span_counts"),
@@ -110,12 +129,31 @@ def write_outputs(outcome, raw: dict[str, Any], req, scn) -> None:
         f"{raw.get('scenario', {}).get('name', 'scenario')} with the plant identified by hil identify\n"
         f"from {req.scenario} ({'bus log ' + str(req.from_log) if req.from_log else req.mode}).",
     )
-    (out / "identified.toml").write_text(text)
+    (out / "identified.toml").write_text(annotate_unidentified(text, ident))
     write_json(out / "summary.json", summary_dict(outcome, req, scn))
     try:
         write_figures(outcome, scn.units)
     except ImportError as exc:  # matplotlib missing: the numbers are written, the pictures are not
         print(f"hil identify: no figures ({exc})")
+
+
+def annotate_unidentified(text: str, ident: Identified) -> str:
+    """Mark each [plant.friction] key that is not identifiable: it keeps the input scenario's value."""
+    keys = {FRICTION_KEYS[name]: gap for name, gap in ident.unidentified.items() if name in FRICTION_KEYS}
+    out, section = [], ""
+    for line in text.splitlines():
+        stripped = line.strip()
+        if stripped.startswith("["):
+            section = stripped
+        key = stripped.split("=", 1)[0].strip() if "=" in stripped else ""
+        if section == "[plant.friction]" and key in keys and "#" not in line:
+            gap = keys[key]
+            line += (
+                f"  # not identified (input scenario's value): {gap.quantum_name} quantum "
+                f"{gap.quantum:.3g} {gap.unit} too coarse"
+            )
+        out.append(line)
+    return "\n".join(out) + ("\n" if text.endswith("\n") else "")
 
 
 def write_figures(outcome, units: dict[str, str]) -> None:
@@ -128,7 +166,7 @@ def write_figures(outcome, units: dict[str, str]) -> None:
 
     ident: Identified = outcome.identified
     out: Path = outcome.out_dir
-    p = {k: e.value for k, e in ident.params.items()}
+    p = ident.values()
     v_u, f_u, x_u = units["velocity"], units["force"], units["position"]
     # Stribeck curve
     static = ident.fits["static"]

@@ -160,6 +160,19 @@ class Feedback:
     extra: Mapping[str, float] = field(default_factory=lambda: NO_EXTRA)  # profile-specific values worth logging
 
 
+@dataclass(frozen=True, slots=True)
+class FeedbackQuanta:
+    """The wire's resolution of the feedback, in scenario units: the smallest step of the position,
+    velocity and torque a master decodes, and the position range the field holds (None: unbounded,
+    e.g. an encoder count that wraps far beyond any travel). Identification decides from these what the
+    protocol can resolve (``hil identify``)."""
+
+    position: float
+    velocity: float
+    torque: float | None = None  # None: a float on the wire (finer than anything measured)
+    position_range: tuple[float, float] | None = None
+
+
 class DriveFault(RuntimeError):
     """The drive reports a fault, or refuses to enable: the master stops, zero torque, then disable."""
 
@@ -348,6 +361,11 @@ class MasterSide(ABC):
     def check(self, now: float) -> None:
         """Raise :class:`DriveSilent` when the drive's heartbeat or feedback is overdue (profile timeouts)."""
         return None
+
+    def feedback_quanta(self, counts_per_unit: float) -> FeedbackQuanta:
+        """The feedback's resolution on this wire. Default: one encoder count of position and one count
+        per second of velocity (integer count fields); a profile with a coarser field overrides it."""
+        return FeedbackQuanta(1.0 / counts_per_unit, 1.0 / counts_per_unit)
 
 
 @dataclass(frozen=True, slots=True)

@@ -26,7 +26,17 @@ from collections import deque
 from collections.abc import Sequence
 
 from hil.wire.frames import DriveState
-from hil.wire.profile import Clocking, DriveFault, DriveSilent, Feedback, Filters, Frame, MasterSide, ProfileSettings
+from hil.wire.profile import (
+    Clocking,
+    DriveFault,
+    DriveSilent,
+    Feedback,
+    FeedbackQuanta,
+    Filters,
+    Frame,
+    MasterSide,
+    ProfileSettings,
+)
 from hil.wire.profiles.mit_drive import mit_settings
 from hil.wire.profiles.mit_wire import (
     ENTER_MOTOR_MODE,
@@ -133,6 +143,17 @@ class MitMaster(MasterSide):
             saturated=abs(reply.torque - self.last_command) > 1.5 * self.r.torque_lsb,
             state=DriveState.ENABLED,
             extra={"temperature": float(reply.temperature)} if reply.temperature is not None else {},
+        )
+
+    def feedback_quanta(self, counts_per_unit: float) -> FeedbackQuanta:
+        """The reply's fixed point (16-bit position, 12-bit velocity and torque over the motor's ranges),
+        or the emulated encoder's count where that is coarser."""
+        r, k = self.r, self.s.units_per_rad
+        return FeedbackQuanta(
+            position=max(2 * r.p_max / 65535 * k, 1.0 / counts_per_unit),
+            velocity=max(2 * r.v_max / 4095 * k, 1.0 / counts_per_unit),
+            torque=r.torque_lsb,
+            position_range=(-r.p_max * k, r.p_max * k),
         )
 
     def describe(self, frame: Frame) -> tuple[str, dict[str, float | str]]:
