@@ -72,7 +72,8 @@ class Identified:
 
     def values(self) -> dict[str, float]:
         """Every parameter: identified, or the input scenario's value where it is not identifiable."""
-        return {**{k: e.value for k, e in self.params.items()}, **{k: self.assumed[k] for k in self.unidentified}}
+        given = {k: self.assumed.get(k, math.nan) for k in self.unidentified}
+        return {**{k: e.value for k, e in self.params.items()}, **given}
 
     def model(self) -> LuGreModel:
         p = self.values()
@@ -86,8 +87,10 @@ class Identified:
         p = self.values()
         friction: dict[str, str | float] = {"model": "lugre"}
         for name, key in FRICTION_KEYS.items():
-            friction[key] = float(p[name])
-        friction["Fs"] = max(float(friction["Fs"]), float(friction["Fc"]))  # a map without a Stribeck peak: Fs = Fc
+            if math.isfinite(p[name]):  # nan: not identifiable, no value given: the model's default applies
+                friction[key] = float(p[name])
+        if "Fs" in friction:
+            friction["Fs"] = max(float(friction["Fs"]), float(friction["Fc"]))  # a map without a Stribeck peak: Fs = Fc
         return {"inertia": float(p["m"]), "friction": friction}
 
 

@@ -431,12 +431,84 @@ def test_the_programme_through_each_drive_profile(profile: str, tmp_path: Path) 
     _assert_within_tolerance(s["parameters"], truth, profile)
 
 
-def test_mit_mode_cannot_resolve_the_programme_and_stops_safely(tmp_path: Path) -> None:
-    """MIT mode's 12-bit velocity (24 mm/s steps with the AK80-9 ranges) cannot hold the staircase's
-    slow plateaus: the programme's own safety aborts to zero torque and says why, nothing is fitted."""
-    res = hil(
-        "identify", str(IDENTIFY), "--mode", "offline", "--profile", "mit", "--out", str(tmp_path / "m"), check=False
+# -- a coarse drive: MIT mode --------------------------------------------------------------------
+def _mit_programme(tmp_path: Path) -> Path:
+    """scenarios/identify.toml planned for MIT mode's AK80-9 fields (position 16 bits over ±12.5, velocity
+    12 bits over ±50): a travel inside the position field, relay and staircase speeds the 24 mm/s velocity
+    quantum resolves, and a break-away threshold above it (an axis at rest reads -q/2: the firmware
+    truncates)."""
+    raw = tomllib.loads(IDENTIFY.read_text())
+    raw["identify"].update(
+        travel=[-10.0, 10.0],
+        step_speed=2.0,
+        step_duration=3.0,
+        speeds=[0.05, 2.0],
+        speeds_per_decade=2,
+        plateau_time=1.5,
+        accel=2.0,
+        breakaway_velocity=0.05,
     )
-    assert res.returncode != 0
-    assert "aborted to zero torque" in res.stderr and "Traceback" not in res.stderr
-    assert not (tmp_path / "m" / "identified.toml").exists()
+    path = tmp_path / "mit.toml"
+    path.write_text(dumps(raw))
+    return path
+
+
+@pytest.mark.bus
+def test_mit_mode_identifies_what_its_resolution_supports(tmp_path: Path, private_bus: str) -> None:
+    """Through MIT mode in lockstep the programme runs to its end. m, Fc and sigma2 come out within
+    tolerances set by the quanta: the plateau force is off by at most one torque quantum q_u (the firmware
+    truncates the command and the reply), the same on every plateau, so Fc is within 2 q_u / Fc and sigma2
+    within 2 q_u / (sigma2 * speed span); the inertia window spans 25 velocity quanta (4 % per window,
+    averaged over the windows: 2 %). The Stribeck part and sigma0, sigma1 are reported not identifiable,
+    with the quantum that decides it, and identified.toml keeps the input values there, marked."""
+    path = _mit_programme(tmp_path)
+    out = tmp_path / "mit"
+    res = hil(
+        "identify", str(path), "--mode", "lockstep", "--profile", "mit", "--bus", private_bus, "--out", str(out),
+        timeout=900,
+    )  # fmt: skip
+    summary = read_json(out / "summary.json")
+    p, q = summary["parameters"], summary["quanta"]
+    assert q["position"] == pytest.approx(25 / 65535) and q["velocity"] == pytest.approx(100 / 4095)
+    truth = tomllib.loads(IDENTIFY.read_text())["plant"]
+    f = truth["friction"]
+    speeds = [abs(v) for v in summary["staircase"]["velocity"]]
+    tol = {
+        "m": 0.02,
+        "Fc": 2 * q["torque"] / f["Fc"],
+        "sigma2": 2 * q["torque"] / (f["sigma2"] * (max(speeds) - min(speeds))),
+    }
+    true = {"m": truth["inertia"], "Fc": f["Fc"], "sigma2": f["sigma2"]}
+    for k, t in tol.items():
+        assert abs(p[k]["value"] / true[k] - 1) < t, (k, p[k]["value"], t)
+    # the slowest resolvable speed (100 position quanta over the plateau window) is far above vs
+    for k in ("Fs", "vs", "delta"):
+        assert p[k]["identifiable"] is False and "value" not in p[k]
+        assert p[k]["quantum"] == pytest.approx(q["velocity"]) and "Stribeck velocity" in p[k]["reason"]
+    for k in ("sigma0", "sigma1"):  # F / sigma0 is micrometres, one position quantum 0.38 mm
+        assert p[k]["identifiable"] is False and p[k]["quantum"] == pytest.approx(q["position"])
+        assert "pre-sliding displacement" in p[k]["reason"]
+    assert "not identifiable: sigma0, sigma1" in res.stdout and "position quantum 0.000381" in res.stdout
+    ident = tomllib.loads((out / "identified.toml").read_text())["plant"]["friction"]
+    assert ident["sigma0"] == f["sigma0"] and ident["Fs"] == f["Fs"] and ident["Fc"] == p["Fc"]["value"]
+    text = (out / "identified.toml").read_text()
+    assert text.count("# not identified (input scenario's value)") == 5
+    hil("check", str(out / "identified.toml"))
+
+
+def test_a_travel_outside_the_mit_position_field_is_a_one_line_error(tmp_path: Path) -> None:
+    raw = tomllib.loads(_mit_programme(tmp_path).read_text())
+    raw["identify"]["travel"] = [-20.0, 20.0]
+    path = tmp_path / "wide.toml"
+    path.write_text(dumps(raw))
+    res = hil("identify", str(path), "--profile", "mit", "--dry-run", check=False)
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert "identify.travel: [-20.0, 20.0] leaves the position range [-12.5, 12.5]" in res.stderr
+
+
+def test_a_breakaway_threshold_below_the_velocity_quantum_is_a_one_line_error(tmp_path: Path) -> None:
+    """The standard scenario's 1 mm/s threshold is below MIT's 24 mm/s quantum (an axis at rest would count
+    as sliding): said before anything moves, naming the key."""
+    res = hil("identify", str(IDENTIFY), "--profile", "mit", "--mode", "offline", check=False)
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert "identify.breakaway_velocity: 0.001 is below two velocity quanta (0.0488) of profile mit" in res.stderr
