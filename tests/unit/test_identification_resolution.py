@@ -7,6 +7,10 @@ import math
 import cantools
 import numpy as np
 import pytest
+
+from controller.identification.fit_data import Series
+from controller.identification.fit_static import plateau_means
+from controller.identification.programme import Plateau, staircase
 from controller.identification.resolution import (
     Quanta,
     presliding_unresolved,
@@ -14,10 +18,6 @@ from controller.identification.resolution import (
     slope_is_finer,
     slowest_resolvable_speed,
 )
-
-from controller.identification.fit_data import Series
-from controller.identification.fit_static import plateau_means
-from controller.identification.programme import Plateau, staircase
 from controller.identification.settings import read_settings
 from hil.wire.profile import ProfileSettings, get_profile
 from hil.wire.profiles.mit import DBC as MIT_DBC
