@@ -25,7 +25,9 @@ from hil.wire.profiles.mit import DBC as MIT_DBC
 
 def test_mit_quanta_are_the_dbc_scaling_of_the_reply() -> None:
     """The MIT master's quanta (from its ranges) are the factors of the reply's signals in the DBC."""
-    reply = cantools.database.load_file(MIT_DBC).get_message_by_name("Reply")
+    db = cantools.database.load_file(MIT_DBC)
+    assert isinstance(db, cantools.database.can.Database)
+    reply = db.get_message_by_name("Reply")
     q = get_profile("mit").make_master(ProfileSettings()).feedback_quanta(1e7)
     assert q.position == pytest.approx(reply.get_signal_by_name("Position").scale)
     assert q.velocity == pytest.approx(reply.get_signal_by_name("Velocity").scale)
