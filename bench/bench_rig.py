@@ -229,26 +229,14 @@ def must_hold(floor: Row, users: Row, lock_off: Row | None, lock_rec: Row | None
 
 
 def other_benches(out: Callable[[str], None] = print) -> None:
-    """The figures of the other benches of issue 10 (start-up, offline), where they exist: their
-    ``figures()`` (a list of printable lines) if they have one, else their ``main()``."""
+    """The other benches of issue 10 (start-up: the demo's wall time per phase; offline: against the
+    bare loop), each run through its own ``main`` with its defaults, where they exist."""
     for name in ("bench.bench_startup", "bench.bench_offline"):
         if importlib.util.find_spec(name) is None:
             out(f"  {name}: n/a (not in this tree)")
             continue
-        mod = importlib.import_module(name)
         out(f"  -- {name} --")
-        if hasattr(mod, "figures"):
-            for line in mod.figures():
-                out(f"  {line}")
-        else:
-            import sys
-
-            saved = sys.argv
-            sys.argv = [name]
-            try:
-                mod.main()
-            finally:
-                sys.argv = saved
+        importlib.import_module(name).main([])
 
 
 def main(argv: list[str] | None = None) -> None:
