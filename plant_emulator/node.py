@@ -41,21 +41,10 @@ PLANT_COLUMNS = (
     "last_cmd_t",
     *INPUT_COLUMNS,
 )
+#: written later in a period, each by its own writer: the encoder sample, the period's mean friction
+_LATER_COLUMNS = ("x_meas", "v_meas", "friction")
 #: written when a period starts, in this order (then the friction state, then INPUT_ROW_COLUMNS)
-PERIOD_START_COLUMNS = (
-    "t",
-    "x",
-    "v",
-    "f_ext",
-    "anchor",
-    "command",
-    "applied",
-    "saturated",
-    "state",
-    "fault_watchdog",
-    "rejected",
-    "last_cmd_t",
-)
+PERIOD_START_COLUMNS = tuple(c for c in PLANT_COLUMNS if c not in _LATER_COLUMNS + INPUT_COLUMNS)
 
 
 def _overrun_rows(dt: float) -> int:
