@@ -275,6 +275,12 @@ def main(argv: list[str] | None = None) -> None:
     verdicts: list[tuple[str, bool | None]] = []
     with tempfile.TemporaryDirectory(prefix="canhil-bench-") as tmp:
         base = Path(tmp)
+
+        def rig(label: str, mode: str, seconds: float, folder: str, *, as_users: bool) -> Row:
+            """One rig run on a bus of its own: bare (no recording, no bus log) or as users run it (both)."""
+            bus = args.bus or private_bus()
+            return rig_run(label, mode, seconds, bus, base / folder, knobs, recording=as_users, bus_log=as_users)
+
         floors: list[Row] = []
         users_rows: list[Row] = []
         for rep in range(args.repeat):
@@ -285,25 +291,9 @@ def main(argv: list[str] | None = None) -> None:
             )
             bus = args.bus or private_bus()
             floor = echo_row(run_pair(args.seconds, scn.rate_hz, bus, pair_knobs(knobs)))
-            bare = rig_run(
-                "rig --rerun off --no-bus-log",
-                "realtime",
-                args.seconds,
-                args.bus or private_bus(),
-                base / f"rt-bare-{rep}",
-                knobs,
-                recording=False,
-                bus_log=False,
-            )
-            users = rig_run(
-                "rig as users run it (rrd + bus log)",
-                "realtime",
-                args.seconds,
-                args.bus or private_bus(),
-                base / f"rt-users-{rep}",
-                knobs,
-                recording=True,
-                bus_log=True,
+            bare = rig("rig --rerun off --no-bus-log", "realtime", args.seconds, f"rt-bare-{rep}", as_users=False)
+            users = rig(
+                "rig as users run it (rrd + bus log)", "realtime", args.seconds, f"rt-users-{rep}", as_users=True
             )
             print_table([floor, bare, users], floor)
             print(f"  (load after {load()})")
@@ -311,26 +301,8 @@ def main(argv: list[str] | None = None) -> None:
             users_rows.append(users)
 
         print(f"\nlockstep, {args.lockstep_seconds * scn.rate_hz:.0f} cycles (wall incl. process start-up and merge):")
-        lock_off = rig_run(
-            "lockstep --rerun off --no-bus-log",
-            "lockstep",
-            args.lockstep_seconds,
-            args.bus or private_bus(),
-            base / "ls-off",
-            knobs,
-            recording=False,
-            bus_log=False,
-        )
-        lock_rec = rig_run(
-            "lockstep as users run it",
-            "lockstep",
-            args.lockstep_seconds,
-            args.bus or private_bus(),
-            base / "ls-users",
-            knobs,
-            recording=True,
-            bus_log=True,
-        )
+        lock_off = rig("lockstep --rerun off --no-bus-log", "lockstep", args.lockstep_seconds, "ls-off", as_users=False)
+        lock_rec = rig("lockstep as users run it", "lockstep", args.lockstep_seconds, "ls-users", as_users=True)
         print_table([floors[-1], lock_off, lock_rec], floors[-1])
         print(f"  (load after {load()})")
 

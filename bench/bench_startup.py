@@ -38,6 +38,16 @@ IMPORTS = {
     "report (matplotlib)": "import hil.run.report, matplotlib.pyplot",
 }
 
+# a variant's phases, from the controller's marks: mark -> (the mark the phase runs from, its name)
+VARIANT_START = "variant start"
+VARIANT_PHASES = {
+    "building": (VARIANT_START, "per-variant: request -> building (scenario, options)"),
+    "running": ("building", "per-variant: recorder + bus + codec set-up"),
+    "drive found": ("running", "per-variant: start-up handshake (finding the drive)"),
+    "ran": ("drive found", "per-variant: cycles"),
+    "closed": ("ran", "per-variant: flush (trace, result, recording)"),
+}
+
 
 def load() -> str:
     return " ".join(f"{x:.2f}" for x in os.getloadavg())
@@ -111,26 +121,17 @@ def phases(rows: list[dict], wall: float) -> list[tuple[str, float]]:
             out.append((f"{role}: process start + imports ({len(spawns)} process(es), sum)", total))
     # per variant, from the controller's marks: start-up (recorder, bus, finding the drive), cycles, flush
     sums: dict[str, float] = defaultdict(float)
-    starts = {}
+    last: dict[str, float] = {}  # the latest time of each mark of VARIANT_PHASES seen so far
     for r in rows:
         if r["role"] != "controller":
             continue
-        if r["what"] == "variant start":
-            starts["v"] = r["t"]
-        elif r["what"] == "building" and "v" in starts:
-            sums["per-variant: request -> building (scenario, options)"] += r["t"] - starts["v"]
-            starts["b"] = r["t"]
-        elif r["what"] == "running" and "b" in starts:
-            sums["per-variant: recorder + bus + codec set-up"] += r["t"] - starts["b"]
-            starts["r"] = r["t"]
-        elif r["what"] == "drive found" and "r" in starts:
-            sums["per-variant: start-up handshake (finding the drive)"] += r["t"] - starts["r"]
-            starts["c"] = r["t"]
-        elif r["what"] == "ran" and "c" in starts:
-            sums["per-variant: cycles"] += r["t"] - starts["c"]
-            starts["x"] = r["t"]
-        elif r["what"] == "closed" and "x" in starts:
-            sums["per-variant: flush (trace, result, recording)"] += r["t"] - starts["x"]
+        if r["what"] == VARIANT_START:
+            last[VARIANT_START] = r["t"]
+        elif r["what"] in VARIANT_PHASES:
+            since, name = VARIANT_PHASES[r["what"]]
+            if since in last:
+                sums[name] += r["t"] - last[since]
+                last[r["what"]] = r["t"]
     out += sorted(sums.items())
     done = [r["t"] for r in rows if r["role"] == "run" and r["what"] == "variant done"]
     if done:
