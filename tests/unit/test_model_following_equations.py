@@ -11,17 +11,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller.laws.base import Measurement
 from controller.laws.batch.base import BatchMeasurement
 from controller.laws.batch.build import batch_law
 from controller.laws.cascade import Cascade
 from controller.laws.model_following import ModelFollowing
 from controller.laws.pid import PID
 from controller.laws.state_feedback import double_integrator
-
-
-def meas(y: float, v: float = 0.0) -> Measurement:
-    return Measurement(t=0.0, position=y, velocity=v, applied_torque=0.0, saturated=False)
+from tests.observer_reference import ObserverAndIntegral, meas
 
 
 @pytest.mark.parametrize(
@@ -38,20 +34,14 @@ def test_model_following_is_its_equations(antiwindup: str, Li: float, feedforwar
         h, Phi, Gamma, L, K, Lm, C, N=N, Li=Li, feedforward=feedforward, model_limit=mlim,
         antiwindup=antiwindup, Tt=Tt, source="model", u_min=-lim, u_max=lim, feedback=feedback,
     )  # fmt: skip
+    ref = ObserverAndIntegral(Phi, Gamma, K, C, Li, h, Tt, antiwindup)
     xhat, xm, q, pending = np.zeros(2), np.zeros(2), 0.0, None
     for k in range(150):
         r = 1.0 if k < 80 else -0.3
         y = 0.003 * k + rng.uniform(-0.01, 0.01)
         if pending is not None:
             yp, ymp, vp, up = pending
-            xhat = Phi @ xhat + Gamma * (vp if antiwindup == "none" else up) + K * (yp - C @ xhat)
-            if Li:
-                q_new = q + Li * h * (yp - ymp)
-                if antiwindup == "tracking":
-                    q_new += h / Tt * (vp - up)
-                elif antiwindup == "hold" and up != vp:
-                    q_new = q
-                q = q_new
+            xhat, q = ref.step(xhat, q, y=yp, e=yp - ymp, v=vp, u=up)
         um = min(max(float(Lm @ (N * r - xm)), -mlim), mlim)
         v = float(L @ (xm - xhat)) + (um if feedforward else 0.0) - q
         u = min(max(v, -lim), lim)

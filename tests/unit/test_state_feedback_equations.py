@@ -12,12 +12,8 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from controller.laws.base import Measurement
 from controller.laws.state_feedback import StateFeedbackObserver, double_integrator, gains_by_placement
-
-
-def meas(y: float, v: float = 0.0) -> Measurement:
-    return Measurement(t=0.0, position=y, velocity=v, applied_torque=0.0, saturated=False)
+from tests.observer_reference import ObserverAndIntegral, meas
 
 
 @pytest.mark.parametrize("antiwindup", ["none", "tracking", "hold"])
@@ -30,20 +26,14 @@ def test_state_feedback_is_its_equations(antiwindup: str, Li: float) -> None:
     law = StateFeedbackObserver(
         h, Phi, Gamma, L, K, C, Li=Li, Nx=Nx, antiwindup=antiwindup, Tt=Tt, source="model", u_min=-lim, u_max=lim
     )
+    ref = ObserverAndIntegral(Phi, Gamma, K, C, Li, h, Tt, antiwindup)
     xhat, q, pending = np.zeros(2), 0.0, None
     for k in range(200):
         r = 1.0 if k < 100 else -0.5
         y = 0.004 * k + rng.uniform(-0.01, 0.01)
         if pending is not None:
             yp, rp, vp, up = pending
-            xhat = Phi @ xhat + Gamma * (vp if antiwindup == "none" else up) + K * (yp - C @ xhat)
-            if Li:
-                q_new = q + Li * h * (yp - rp)
-                if antiwindup == "tracking":
-                    q_new += h / Tt * (vp - up)
-                elif antiwindup == "hold" and up != vp:
-                    q_new = q
-                q = q_new
+            xhat, q = ref.step(xhat, q, y=yp, e=yp - rp, v=vp, u=up)
         v = float(L @ (Nx * r - xhat)) - q
         u = min(max(v, -lim), lim)
         pending = (y, r, v, u)

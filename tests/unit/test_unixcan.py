@@ -4,12 +4,9 @@ from __future__ import annotations
 
 import os
 import select
-import shutil
 import socket
-import tempfile
 import threading
 import time
-from collections.abc import Iterator
 
 import can
 import pytest
@@ -17,23 +14,6 @@ from can.interfaces.socketcan.socketcan import build_can_frame, dissect_can_fram
 
 from hil.bus import unixcan
 from hil.bus.unixcan import UnixCanBus, UnixCanError
-
-
-@pytest.fixture
-def root(monkeypatch: pytest.MonkeyPatch) -> Iterator[str]:
-    # mkdtemp, not tmp_path: AF_UNIX paths must stay under 108 bytes
-    path = tempfile.mkdtemp(prefix="cu")
-    monkeypatch.setenv(unixcan.ENV_DIR, path)
-    yield path
-    shutil.rmtree(path, ignore_errors=True)
-
-
-@pytest.fixture
-def buses(root: str) -> Iterator[list[UnixCanBus]]:
-    opened: list[UnixCanBus] = []
-    yield opened
-    for bus in opened:
-        bus.shutdown()
 
 
 def make(buses: list[UnixCanBus], channel: str = "rig", **kw) -> UnixCanBus:

@@ -3,11 +3,8 @@
 from __future__ import annotations
 
 import os
-import shutil
-import tempfile
 import threading
 import time
-from collections.abc import Iterator
 
 import can
 import pytest
@@ -15,22 +12,6 @@ import pytest
 from hil.bus import arbiter, unixcan
 from hil.bus.arbiter import open_wire
 from hil.bus.unixcan import UnixCanBus
-
-
-@pytest.fixture
-def root(monkeypatch: pytest.MonkeyPatch) -> Iterator[str]:
-    path = tempfile.mkdtemp(prefix="ct")  # short: AF_UNIX paths must stay under 108 bytes
-    monkeypatch.setenv(unixcan.ENV_DIR, path)
-    yield path
-    shutil.rmtree(path, ignore_errors=True)
-
-
-@pytest.fixture
-def buses(root: str) -> Iterator[list[UnixCanBus]]:
-    opened: list[UnixCanBus] = []
-    yield opened
-    for bus in opened:
-        bus.shutdown()
 
 
 def make(buses: list[UnixCanBus], **kw) -> UnixCanBus:
