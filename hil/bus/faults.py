@@ -37,6 +37,7 @@ from typing import Any
 import can
 
 from hil.config import ConfigError
+from hil.keyvalue import key_value, number
 
 _UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6}
 
@@ -79,9 +80,9 @@ class FaultSpec:
         for item in (p.strip() for p in text.split(",")):
             if not item:
                 continue
-            key, sep, value = item.partition("=")
-            key, value = key.strip(), value.strip()
-            if not sep or not value:
+            key, given = key_value(item)
+            key, value = key.strip(), (given or "").strip()
+            if not value:
                 raise FaultSpecError(f"--faults: {item!r}: expected key=value (e.g. drop=0.01)")
             if key in seen:
                 raise FaultSpecError(f"--faults: {key} given twice")
@@ -103,10 +104,7 @@ class FaultSpec:
                     raise FaultSpecError(f"--faults: on={value}: expected tx, rx or both")
                 values["on"] = value
             elif key == "seed":
-                try:
-                    values["seed"] = int(value, 0)
-                except ValueError:
-                    raise FaultSpecError(f"--faults: seed={value}: expected an integer") from None
+                values["seed"] = number(value, _integer, FaultSpecError, f"--faults: seed={value}: expected an integer")
             else:
                 known = "drop, burst, duplicate, corrupt, flip, delay, jitter, busoff, on, seed"
                 raise FaultSpecError(f"--faults: unknown key {key!r} (known: {known})")
@@ -131,13 +129,12 @@ class FaultSpec:
 
 
 def _probability(key: str, value: str) -> float:
-    try:
-        p = float(value)
-    except ValueError:
-        raise FaultSpecError(f"--faults: {key}={value}: expected a probability between 0 and 1") from None
-    if not 0.0 <= p <= 1.0:
-        raise FaultSpecError(f"--faults: {key}={value}: expected a probability between 0 and 1")
-    return p
+    message = f"--faults: {key}={value}: expected a probability between 0 and 1"
+    return number(value, float, FaultSpecError, message, low=0.0, high=1.0)
+
+
+def _integer(text: str) -> int:
+    return int(text, 0)  # 0x1F and 0b101 too
 
 
 def _duration(key: str, value: str) -> float:

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 from typing import Literal
 from urllib.parse import urlsplit
 
+from hil.keyvalue import key_value, number
+
 DEFAULT_CONNECT_URL = "rerun+http://127.0.0.1:9876/proxy"
 DEFAULT_SERVE_PORT = 9876
 _URL_SCHEMES = ("rerun", "rerun+http", "rerun+https")
@@ -67,13 +69,15 @@ class LiveSpec:
 
 
 def _port(text: str, what: str) -> int:
-    try:
-        port = int(text)
-    except ValueError:
-        raise RerunModeError(f"--rerun {what}: port must be an integer, got {text!r}") from None
-    if not 1 <= port <= 65535:
-        raise RerunModeError(f"--rerun {what}: port must be in 1..65535, got {text!r}")
-    return port
+    return number(
+        text,
+        int,
+        RerunModeError,
+        f"--rerun {what}: port must be an integer, got {text!r}",
+        low=1,
+        high=65535,
+        out_of_range=f"--rerun {what}: port must be in 1..65535, got {text!r}",
+    )
 
 
 def _connect_url(value: str) -> str:
@@ -105,19 +109,19 @@ def _connect_url(value: str) -> str:
 def parse_rerun_mode(text: str) -> LiveSpec:
     """Parse ``save | off | connect[=URL] | serve[=PORT]``.  Usable as an argparse ``type=``."""
     raw = text.strip()
-    mode, sep, value = raw.partition("=")
+    mode, value = key_value(raw)
     if mode in ("save", "off"):
-        if sep:
+        if value is not None:
             raise RerunModeError(f"--rerun {raw!r}: mode {mode!r} takes no value")
         return LiveSpec(mode)  # type: ignore[arg-type]
     if mode == "connect":
-        if sep and not value:
+        if value == "":
             raise RerunModeError(f"--rerun {raw!r}: empty URL after 'connect='")
-        return LiveSpec("connect", url=_connect_url(value) if sep else DEFAULT_CONNECT_URL)
+        return LiveSpec("connect", url=DEFAULT_CONNECT_URL if value is None else _connect_url(value))
     if mode == "serve":
-        if sep and not value:
+        if value == "":
             raise RerunModeError(f"--rerun {raw!r}: empty port after 'serve='")
-        port = _port(value, raw) if sep else DEFAULT_SERVE_PORT
+        port = DEFAULT_SERVE_PORT if value is None else _port(value, raw)
         return LiveSpec("serve", url=f"rerun+http://127.0.0.1:{port}/proxy", port=port)
     raise RerunModeError(f"--rerun: unknown mode {raw!r} (expected save, off, connect[=URL] or serve[=PORT])")
 

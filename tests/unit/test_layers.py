@@ -33,6 +33,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
             "hil.metrics",
             "hil.batch_metrics",
             "hil.config",
+            "hil.keyvalue",
             "=hil",
         ),
     ),

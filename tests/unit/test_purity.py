@@ -30,6 +30,7 @@ PURE = (
     "controller.reference",
     "hil.metrics",
     "hil.config",
+    "hil.keyvalue",
 )
 # third-party bus/logging packages, and the rig's own bus, codec and clock modules
 FORBIDDEN = ("can", "cantools", "rerun", "hil.wire.profiles", "hil.wire.codec", "hil.bus.unixcan", "hil.clock")
