@@ -93,7 +93,7 @@ class FaultSpec:
                 values[key] = _duration(key, value)
             elif key == "burst":
                 n, p = _pair(key, value, "N@P, e.g. burst=5@0.0005")
-                if not n.isdigit() or int(n) < 1:
+                if not (n.isascii() and n.isdigit()) or int(n) < 1:  # '²'.isdigit() is true, int('²') fails
                     raise FaultSpecError(f"--faults: burst={value}: the length {n!r} must be an integer >= 1")
                 values["burst_len"], values["burst_p"] = int(n), _probability(key, p)
             elif key == "busoff":

@@ -34,6 +34,7 @@ def test_the_issue_example_parses() -> None:
         ("delay=fast ms", "not a duration"),
         ("burst=5", "burst=5: expected N@P"),
         ("burst=0@0.1", "length '0' must be an integer >= 1"),
+        ("burst=\u00b2@0.1", "length '\u00b2' must be an integer >= 1"),
         ("busoff=3s", "busoff=3s: expected D@T"),
         ("dorp=0.1", "unknown key 'dorp'"),
         ("drop", "'drop': expected key=value"),
