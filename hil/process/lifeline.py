@@ -1,8 +1,9 @@
 """A child of ``hil run`` dies with it: no node may keep driving after its supervisor is gone.
 
-``hil run`` starts the two node processes in their own session (so a terminal's Ctrl-C reaches only
-the runner, which then stops them in order). A ``kill -9`` of the runner gives it no chance to do so;
-without a lifeline the children would keep commanding torque to the end of the variant. Two layers:
+``hil run`` starts the two node processes in a process group of their own (so a terminal's Ctrl-C
+reaches only the runner, which then stops both at once, hil.run.node_pool). A ``kill -9`` of the
+runner gives it no chance to do so; without a lifeline the children would keep commanding torque to
+the end of the variant. Two layers:
 
 - Linux: ``prctl(PR_SET_PDEATHSIG, SIGTERM)``: the kernel sends SIGTERM when the parent dies; SIGTERM
   is the node's clean stop (zero torque, flush).

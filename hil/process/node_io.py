@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -20,8 +19,6 @@ from hil.process import timeline
 from hil.process.realtime import Knobs
 from hil.process.runtime import write_json
 from hil.wire.profile import BusBusy, ProfileSettings
-
-STOP_GRACE_S = 0.25  # see run_node: a peer's orderly stop and our own stop signal, a moment apart
 
 if TYPE_CHECKING:
     from hil.log.rerun_log import RigRecorder
@@ -225,18 +222,10 @@ def run_node(role: str, opts: NodeOptions, make_run, expected: tuple[type[BaseEx
         run.stop(f"interrupted ({exc or 'Ctrl-C'})")
         code = 130
     except expected as exc:
-        reason, code = f"error: {exc}", 4
-        try:
-            # hil run stops both nodes with back-to-back signals; on a loaded machine the peer can stop,
-            # and say so on the bus, before this node's own signal lands: a stop signal within this
-            # grace is the cause, so the result says interrupted rather than an error about the peer
-            time.sleep(STOP_GRACE_S)
-        except KeyboardInterrupt as stop:
-            reason, code = f"interrupted ({stop or 'Ctrl-C'})", 130
         shield_from_stop_signals()
-        run.stop(reason)
-        if code == 4:
-            print(f"hil {role}: error: {exc}", file=sys.stderr)
+        run.stop(f"error: {exc}")
+        print(f"hil {role}: error: {exc}", file=sys.stderr)
+        code = 4
     except Exception as exc:
         shield_from_stop_signals()
         run.stop(f"error: {type(exc).__name__}: {exc}")

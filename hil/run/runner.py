@@ -18,7 +18,7 @@ import socket
 import sys
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
@@ -451,16 +451,16 @@ def _run_bus_variant(
 
         progress = VariantProgress(folder / "controller.log", scn.cycles, scn.variant)
         try:
-            _wait_all(procs, budget, problems, stop, progress.update)
+            _wait_all(procs, budget, problems, stop, progress.update, pool.signal)
         finally:
             progress.close()
         if stop.requested:
             # Ctrl-C / SIGTERM: the children stop cleanly (zero torque, flush) and their results are
             # still collected; further signals are ignored meanwhile (see hil.run.interrupts)
             interrupted = True
-            _stop_all(procs, problems)
+            _stop_all(procs, problems, pool.signal)
     except BaseException:
-        _stop_all(procs, problems)  # anything else: nothing is left running
+        _stop_all(procs, problems, pool.signal)  # anything else: nothing is left running
         raise
     results = {}
     for role, proc in procs.items():
@@ -515,7 +515,9 @@ def _incomplete(scn: Scenario, results: dict, mode: str = "lockstep", emulator: 
     return problems
 
 
-def _wait_all(procs: Mapping[str, Process], budget: float, problems: list[str], stop: Interrupts, tick=None) -> None:
+def _wait_all(
+    procs: Mapping[str, Process], budget: float, problems: list[str], stop: Interrupts, tick=None, signal_all=None
+) -> None:
     end = time.monotonic() + budget
     while any(p.poll() is None for p in procs.values()):
         if stop.requested:
@@ -524,20 +526,29 @@ def _wait_all(procs: Mapping[str, Process], budget: float, problems: list[str], 
             tick(time.monotonic())
         if time.monotonic() > end:
             problems.append(f"timeout: still running after {budget:.0f} s, stopped")
-            _stop_all(procs, problems)
+            _stop_all(procs, problems, signal_all)
             return
         time.sleep(0.05)
 
 
-def _stop_all(procs: Mapping[str, Process], problems: list[str]) -> None:
-    """SIGINT first (they flush and zero the torque), then SIGTERM, then SIGKILL."""
+def _stop_all(
+    procs: Mapping[str, Process], problems: list[str], signal_all: Callable[[int], None] | None = None
+) -> None:
+    """SIGINT first (they flush and zero the torque), then SIGTERM, then SIGKILL.
+
+    ``signal_all(sig)`` delivers a stop signal to every node at the same instant (the pool's process
+    group, hil.run.node_pool): one after the other, the first to stop could tell the other on the bus
+    before that one's own signal landed. SIGKILL goes to each process still alive on its own."""
     for sig, grace in ((signal.SIGINT, 5.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 2.0)):
         alive = [p for p in procs.values() if p.poll() is None]
         if not alive:
             return
-        for p in alive:
-            with contextlib.suppress(ProcessLookupError):
-                p.send_signal(sig)
+        if signal_all is not None and sig != signal.SIGKILL:
+            signal_all(sig)
+        else:
+            for p in alive:
+                with contextlib.suppress(ProcessLookupError):
+                    p.send_signal(sig)
         end = time.monotonic() + grace
         while time.monotonic() < end and any(p.poll() is None for p in alive):
             time.sleep(0.05)

@@ -133,6 +133,77 @@ def test_ctrl_c_stops_both_and_keeps_everything(tmp_path: Path, private_bus: str
     assert len(t) > 0.9 * ctrl["cycles_done"]  # what was logged is in the merged recording
 
 
+def test_ctrl_c_typed_in_a_terminal_stops_the_run_in_order(tmp_path: Path, private_bus: str) -> None:
+    """A real terminal: hil run is the foreground job of a pseudo-terminal, ^C is typed on it; the line
+    discipline signals the foreground group (hil run only), which stops both nodes at once."""
+    import fcntl
+    import pty
+    import termios
+
+    master, slave = pty.openpty()
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    env.pop("CANHIL_PARENT_PID", None)
+    args = ["run", WINDUP, "--variant", "Tt=1", "--mode", "realtime", "--duration", "60"]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hil.cli", *args, "--bus", private_bus, "--out", str(tmp_path)],
+        cwd=ROOT,
+        env=env,
+        stdin=slave,
+        stdout=slave,
+        stderr=slave,
+        start_new_session=True,
+        # the pty becomes the session's controlling terminal, hil run's group its foreground group
+        preexec_fn=lambda: fcntl.ioctl(0, termios.TIOCSCTTY, 0),
+    )
+    os.close(slave)
+    seen = bytearray()
+
+    def drain() -> None:  # keep the terminal's buffer from filling (hil run would block writing to it)
+        import select
+
+        while select.select([master], [], [], 0)[0]:
+            try:
+                chunk = os.read(master, 65536)
+            except OSError:  # the slave side is closed: hil run is gone
+                return
+            if not chunk:
+                return
+            seen.extend(chunk)
+
+    try:
+        end = time.monotonic() + 60
+        from hil.process.talk import last_progress
+
+        while time.monotonic() < end and proc.poll() is None:
+            drain()
+            done = last_progress(tmp_path / "Tt=1" / "controller.log")
+            if done and done[0] >= 200:
+                break
+            time.sleep(0.1)
+        assert proc.poll() is None, seen.decode(errors="replace")
+        pids = {role: _pid_of(role, proc) for role in ("plant", "controller")}
+        os.write(master, b"\x03")  # ^C typed on the terminal
+        end = time.monotonic() + 60
+        while time.monotonic() < end and proc.poll() is None:
+            drain()
+            time.sleep(0.05)
+        drain()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait(10)
+        os.close(master)
+    text = seen.decode(errors="replace")
+    assert proc.returncode == 130, text
+    assert "interrupted (SIGINT)" in text
+    folder = tmp_path / "Tt=1"
+    for role in ("plant", "controller"):
+        assert "interrupted" in read_json(folder / f"{role}.json")["exit"], role
+        assert not _alive(pids[role]), f"{role} still running"
+    summary = read_json(tmp_path / "summary.json")
+    assert summary["interrupted"] is True and (tmp_path / "recording.rrd").exists()
+
+
 def test_killed_controller_watchdog_zeroes_torque(tmp_path: Path, private_bus: str) -> None:
     proc = _start_run(tmp_path, private_bus, "60")
     folder = tmp_path / "Tt=1"
@@ -165,6 +236,10 @@ def test_sigterm_to_the_runner_stops_both_processes_and_keeps_the_results(tmp_pa
     folder = tmp_path / "Tt=1"
     _wait_for_cycles(folder, proc)
     pids = {role: _pid_of(role, proc) for role in ("plant", "controller")}
+    # both nodes in one process group, not the runner's: one killpg stops both at the same instant, and
+    # a terminal's Ctrl-C (the foreground group) reaches only the runner
+    groups = {role: os.getpgid(pid) for role, pid in pids.items()}
+    assert groups["plant"] == groups["controller"] != os.getpgid(proc.pid), groups
     proc.terminate()  # SIGTERM to the runner alone (a service manager, a CI timeout)
     out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 130, out

@@ -99,3 +99,38 @@ def test_a_failed_variant_is_reported_and_the_next_one_runs_in_fresh_processes(
     alone = tmp_path / "alone"
     assert run(str(scenario), alone, private_bus, "Tt=1") == 0
     assert_same_traces(tmp_path / "run", alone, "Tt=1", "a run after a failed variant and a fresh one")
+
+
+def test_the_pool_keeps_its_nodes_in_one_group_and_stops_them_with_one_signal(tmp_path: Path) -> None:
+    """hil run stops its nodes with one killpg: both get the stop at the same instant, so neither can
+    hear the other stop (a Done heartbeat) before its own signal lands. A node started after every
+    member of the group left starts a new group."""
+    import signal
+    import time
+
+    from hil.process.lifeline import child_env
+    from hil.run.node_pool import NodePool, ServedNode
+
+    marks = tmp_path / "marks.jsonl"
+    env = child_env({**os.environ, "PYTHONUNBUFFERED": "1", timeline.ENV: str(marks)})
+    pool = NodePool(env)
+    try:
+        for role in ("plant", "controller"):
+            pool.nodes[role] = ServedNode(role, env, tmp_path / f"{role}.log", pool._live_group())
+            pool.group = pool.nodes[role].group
+        plant, ctrl = pool.nodes["plant"], pool.nodes["controller"]
+        assert os.getpgid(plant.pid) == os.getpgid(ctrl.pid) == pool.group != os.getpgrp()
+        end = time.monotonic() + 60
+        while time.monotonic() < end and not (
+            marks.exists() and len([r for r in timeline.read(marks) if r["what"] == "serving"]) == 2
+        ):
+            time.sleep(0.05)  # both waiting for a request (their stop handlers installed)
+        pool.signal(signal.SIGTERM)
+        assert plant.proc.wait(30) == 130 and ctrl.proc.wait(30) == 130  # both stopped the clean way
+        assert plant.signalled and ctrl.signalled  # a signalled node never serves another variant
+        assert pool._live_group() is None
+        again = ServedNode("plant", env, tmp_path / "again.log", plant.group)  # that group is gone
+        pool.nodes["plant"] = again
+        assert again.group == again.pid == os.getpgid(again.pid)
+    finally:
+        pool.close()
