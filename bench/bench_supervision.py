@@ -2,10 +2,11 @@
 
     python -m bench supervision [--trials 20] [--only runner-kill|interrupts|controller-kill]
 
-- runner-kill: SIGKILL of ``hil run`` while both nodes run; a trial passes when both children are gone
-  within 1 s.
+- runner-kill: SIGKILL of ``hil run`` while both served nodes run; a trial passes when both nodes are
+  gone within 1 s and no process of the run is left (their logging processes, which flush after their
+  node, and the report's helper included).
 - interrupts: 2 or 3 SIGINTs (alternating) at random moments while the run stops; a trial passes when
-  summary.json and recording.rrd are present and readable and no process is left.
+  summary.json and recording.rrd are present and readable and no process of the run is left.
 - controller-kill: SIGKILL of the controller; a trial passes when the drive's applied torque is zero
   from watchdog timeout + one period after the last command on (from the plant's trace).
 
@@ -35,26 +36,45 @@ sys.path.insert(0, str(ROOT))
 from hil.log.recording import read_scalars  # noqa: E402
 from hil.log.trace import load_trace  # noqa: E402
 from hil.process.runtime import read_json  # noqa: E402
-from tests.rig.test_supervision import alive, children_of, start_run, wait_until_running  # noqa: E402
+from tests.rig.test_supervision import (  # noqa: E402
+    alive,
+    children_of,
+    descendants_of,
+    role_of,
+    start_run,
+    wait_until_running,
+)
 
 
 def runner_kill(out: Path) -> tuple[bool, str]:
     proc = start_run(out, f"unixcan:b{uuid.uuid4().hex[:10]}")
-    kids: list[int] = []
+    tree: list[int] = []
     try:
         wait_until_running(out, proc)
-        kids = children_of(proc.pid)
+        # the served nodes (hil serve plant|controller), their logging processes, the report's helper
+        tree = descendants_of(proc.pid)
+        nodes = [k for k in tree if role_of(k)]
+        roles = sorted(str(role_of(k)) for k in nodes)
         proc.kill()
         proc.wait(10)
         t0 = time.monotonic()
-        while time.monotonic() - t0 < 10.0 and any(alive(k) for k in kids):
+        nodes_gone = all_gone = None
+        while time.monotonic() - t0 < 30.0:
+            if nodes_gone is None and not any(alive(k) for k in nodes):
+                nodes_gone = time.monotonic() - t0
+            if not any(alive(k) for k in tree):
+                all_gone = time.monotonic() - t0
+                break
             time.sleep(0.005)
-        gone_after = time.monotonic() - t0
-        left = [k for k in kids if alive(k)]
-        ok = not left and len(kids) == 2 and gone_after <= 1.0
-        return ok, f"{len(kids)} children, gone after {gone_after * 1000:.0f} ms"
+        left = [k for k in tree if alive(k)]
+        ok = roles == ["controller", "plant"] and not left and nodes_gone is not None and nodes_gone <= 1.0
+        ms = lambda x: "never" if x is None else f"{x * 1000:.0f} ms"  # noqa: E731
+        return ok, (
+            f"{len(tree)} processes ({', '.join(roles)} + {len(tree) - len(nodes)} helpers): nodes gone after "
+            f"{ms(nodes_gone)}, all after {ms(all_gone)}, {len(left)} left"
+        )
     finally:
-        for k in kids:
+        for k in tree:
             if alive(k):
                 os.kill(k, signal.SIGKILL)
 
@@ -76,7 +96,7 @@ def interrupts(out: Path, count: int, rng: random.Random) -> tuple[bool, str]:
         t, _ = read_scalars(out / "recording.rrd", "/Tt=1/ctrl/position", "cycle")
     except Exception as exc:
         return False, f"{type(exc).__name__}: {exc}"
-    left = children_of(proc.pid)
+    left = descendants_of(proc.pid)
     ok = proc.returncode == 130 and summary["interrupted"] and len(t) > 0 and not left
     return ok, f"{count} SIGINTs, exit {proc.returncode}, {len(t)} cycles in the recording, {len(left)} left"
 

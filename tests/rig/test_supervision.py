@@ -70,6 +70,17 @@ def children_of(pid: int) -> list[int]:
     return kids
 
 
+def descendants_of(pid: int) -> list[int]:
+    """Every process below ``pid``: the nodes, their logging processes, the report's helper."""
+    out: list[int] = []
+    todo = [pid]
+    while todo:
+        kids = children_of(todo.pop())
+        out += kids
+        todo += kids
+    return out
+
+
 def role_of(pid: int) -> str | None:
     """The node role a child of hil run serves (`hil serve ROLE`), or None for its other helpers."""
     try:
@@ -107,22 +118,30 @@ def wait_until_running(out: Path, proc: subprocess.Popen, timeout: float = 60.0)
 def test_sigkill_of_hil_run_takes_both_children_down_within_a_second(tmp_path: Path, private_bus: str) -> None:
     """Item 6: a kill -9 of the supervisor must not leave a drive or a controller running."""
     proc = start_run(tmp_path, private_bus)
+    tree: list[int] = []
     try:
         wait_until_running(tmp_path, proc)
-        kids = children_of(proc.pid)  # the two nodes, and the process that will draw the report
-        roles = sorted(r for r in map(role_of, kids) if r)
-        assert roles == ["controller", "plant"], kids
+        # the two nodes, their logging processes (realtime) and the process that will draw the report
+        tree = descendants_of(proc.pid)
+        nodes = [k for k in tree if role_of(k)]
+        assert sorted(map(role_of, nodes)) == ["controller", "plant"], tree
         proc.kill()
         proc.wait(10)
         deadline = time.monotonic() + 1.0
-        while time.monotonic() < deadline and any(alive(k) for k in kids):
+        while time.monotonic() < deadline and any(alive(k) for k in nodes):
             time.sleep(0.02)
-        left = [k for k in kids if alive(k)]
+        left = [k for k in nodes if alive(k)]
+        # a logging process outlives its node to flush the recording, then leaves too: nothing stays
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline and any(alive(k) for k in tree):
+            time.sleep(0.02)
+        stray = [k for k in tree if alive(k)]
     finally:
-        for k in children_of(proc.pid) + locals().get("kids", []):
+        for k in descendants_of(proc.pid) + tree:
             if alive(k):
                 os.kill(k, signal.SIGKILL)
-    assert not left, f"children still running 1 s after SIGKILL of hil run: {left}"
+    assert not left, f"nodes still running 1 s after SIGKILL of hil run: {left}"
+    assert not stray, f"processes of the run left behind: {stray}"
     # and they stopped the clean way (SIGTERM from the lifeline): their result files say so
     for role in ("plant", "controller"):
         assert "interrupted" in read_json(tmp_path / "Tt=1" / f"{role}.json")["exit"]
@@ -150,7 +169,7 @@ def test_two_or_three_interrupts_keep_summary_and_recording(
     assert "interrupted" in ctrl["exit"] and ctrl["cycles_done"] > 0
     t, _ = read_scalars(tmp_path / "recording.rrd", "/Tt=1/ctrl/position", "cycle")
     assert len(t) > 0
-    assert not children_of(proc.pid)
+    assert not descendants_of(proc.pid)
 
 
 def test_a_crash_of_the_runner_is_recorded_as_a_failure(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
