@@ -6,10 +6,15 @@ Rerun recording is for people. Appending is a few array stores, cheap enough for
 A trace of a long run (a shift of realtime at 500 Hz is ~10^7 rows) must not live in memory:
 :meth:`Trace.spill_to` keeps only a window of recent rows and appends finished rows to a raw file,
 which :meth:`Trace.save` turns into the same .npz as before without loading it whole.
+
+The spill file names its columns in a short text header (:data:`SPILL_MAGIC`), so the rows of a
+process that was killed before it could save are not lost: :func:`recover_spill` turns what reached
+the file into the .npz the process would have written (``hil run`` does so for its nodes).
 """
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
@@ -22,6 +27,13 @@ SPILL_WINDOW = 8192  # rows kept in memory once spilling: 16 s at 500 Hz, far mo
 # start-up, hundreds of MB before spilling begins; past it a trace grows by doubling
 PREALLOCATE_MAX = 1 << 16
 RowWriter = Callable[..., None]  # (row, value, value, ...) -> None
+SPILL_MAGIC = b"canhil-trace-rows 1 "  # then the columns as JSON, padded to 8 bytes, "\n", the rows
+
+
+def spill_header(columns: Sequence[str]) -> bytes:
+    """The spill file's header: magic, columns, padding to a whole float64 (the rows stay aligned)."""
+    text = SPILL_MAGIC + json.dumps(list(columns)).encode()
+    return text + b" " * (-(len(text) + 1) % 8) + b"\n"
 
 
 class Trace:
@@ -42,6 +54,7 @@ class Trace:
         self._base = 0
         self._fd: int | None = None
         self.spill_path: Path | None = None
+        self._head = 0  # bytes of the spill file's header
         self.late = 0  # writes refused because their row was already on disk
         self._saved = False
         self._view()
@@ -71,6 +84,9 @@ class Trace:
             raise ValueError(f"Trace.spill_to: window must be >= 2 rows, got {window!r}")
         self.spill_path = Path(path)
         self._fd = os.open(self.spill_path, os.O_RDWR | os.O_CREAT | os.O_TRUNC, 0o644)
+        header = spill_header(self.columns)
+        self._head = len(header)
+        self._write_bytes(header)
         old, base = self._data, self._base
         self._data = np.full((window, len(self.columns)), np.nan)
         keep_from = max(base, self.length - window // 2)
@@ -81,10 +97,12 @@ class Trace:
         self._view()
 
     def _write_rows(self, rows: np.ndarray) -> None:
+        if rows.size:
+            self._write_bytes(np.ascontiguousarray(rows, dtype=np.float64).tobytes())
+
+    def _write_bytes(self, data: bytes) -> None:
         assert self._fd is not None
-        if not rows.size:
-            return
-        view = memoryview(np.ascontiguousarray(rows, dtype=np.float64).tobytes())
+        view = memoryview(data)
         while view:
             view = view[os.write(self._fd, view) :]
 
@@ -181,7 +199,7 @@ class Trace:
             return float(self._data[i, self._index[column]])
         if 0 <= row < self._base and self._fd is not None:
             width = len(self.columns)
-            raw = os.pread(self._fd, 8, (row * width + self._index[column]) * 8)
+            raw = os.pread(self._fd, 8, self._head + (row * width + self._index[column]) * 8)
             return float(np.frombuffer(raw, dtype=np.float64)[0])
         return float("nan")
 
@@ -190,7 +208,9 @@ class Trace:
         if self._fd is None or self._base == 0:
             return np.empty((0, len(self.columns)))
         assert self.spill_path is not None
-        return np.memmap(self.spill_path, dtype=np.float64, mode="r", shape=(self._base, len(self.columns)))
+        return np.memmap(
+            self.spill_path, dtype=np.float64, mode="r", offset=self._head, shape=(self._base, len(self.columns))
+        )
 
     def column(self, name: str) -> np.ndarray:
         c = self._index[name]
@@ -244,6 +264,32 @@ class Trace:
             self._fd = None
             if self._saved and self.spill_path is not None:
                 self.spill_path.unlink(missing_ok=True)
+
+
+def recover_spill(rows: str | Path) -> tuple[Path | None, int]:
+    """What a killed process left in its spill file, kept: ``NAME.rows`` becomes ``NAME.npz`` with
+    every whole row that reached the file (a row cut short by the kill is dropped; the rows still in
+    the process's memory window are gone with it), then the spill file is removed. Returns the .npz
+    (None: the process had saved one itself, or nothing had reached the file) and the rows recovered.
+    A file without the header of a trace spill file is left alone (ValueError)."""
+    rows = Path(rows)
+    npz = rows.with_suffix(".npz")
+    with open(rows, "rb") as f:
+        line = f.readline(1 << 20)
+    if not line.startswith(SPILL_MAGIC) or not line.endswith(b"\n"):
+        raise ValueError(f"{rows}: not a trace spill file (no {SPILL_MAGIC.decode().strip()!r} header)")
+    columns = json.loads(line[len(SPILL_MAGIC) :])
+    n = (rows.stat().st_size - len(line)) // (8 * len(columns)) if columns else 0
+    if npz.exists() or n == 0:  # saved before the end (or nothing spilled yet): the file holds nothing more
+        rows.unlink()
+        return None, 0
+    table = np.memmap(rows, dtype=np.float64, mode="r", offset=len(line), shape=(n, len(columns)))
+    tmp = npz.with_suffix(".tmp.npz")
+    np.savez(tmp, **{c: table[:, i] for i, c in enumerate(columns)})  # type: ignore[arg-type]
+    del table
+    tmp.replace(npz)
+    rows.unlink()
+    return npz, n
 
 
 class LazyTrace(Mapping[str, np.ndarray]):

@@ -462,6 +462,7 @@ def _run_bus_variant(
     except BaseException:
         _stop_all(procs, problems, pool.signal)  # anything else: nothing is left running
         raise
+    problems += recover_spills(folder)
     results = {}
     for role, proc in procs.items():
         path = folder / f"{role}.json"
@@ -488,6 +489,27 @@ def _run_bus_variant(
     return VariantOutcome(
         scn.variant, folder, metrics, results.get("plant", {}), results.get("controller", {}), ok, problems, interrupted
     )
+
+
+def recover_spills(folder: Path) -> list[str]:
+    """A node killed before it saved its traces left their spill files (``NAME.rows``, see
+    hil.log.trace): what reached them becomes ``NAME.npz``, and no spill file stays behind. Returns a
+    line per trace recovered, for the variant's problems."""
+    from hil.log.trace import recover_spill
+
+    notes = []
+    for rows in sorted(folder.glob("*.rows")):
+        try:
+            npz, n = recover_spill(rows)
+        except (OSError, ValueError) as exc:  # not ours, or unreadable: left as it is, and said so
+            notes.append(f"{rows.name}: left as it is ({exc})")
+            continue
+        if npz is not None:
+            notes.append(
+                f"{npz.name}: recovered from {rows.name} ({n} rows that reached the disk; the rows its "
+                "process still held in memory when it was killed are lost)"
+            )
+    return notes
 
 
 def _incomplete(scn: Scenario, results: dict, mode: str = "lockstep", emulator: bool = True) -> list[str]:

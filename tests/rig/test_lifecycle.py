@@ -317,3 +317,48 @@ def test_default_blueprint_plots_entities_that_the_recording_has(tmp_path: Path)
     assert len(plotted) >= 18
     missing = sorted(set(plotted) - entities)
     assert not missing, f"blueprint plots entities the recording lacks: {missing}"
+
+
+def test_a_killed_node_leaves_no_spill_file_and_its_spilled_rows_are_kept(tmp_path: Path, private_bus: str) -> None:
+    """A node killed by SIGKILL cannot save its trace: the runner turns what reached the node's spill
+    file into the .npz (rows bit for bit those of the offline run: lockstep == offline) and leaves
+    no ``*.rows`` behind."""
+    from hil.log.trace import SPILL_WINDOW
+    from hil.process.talk import last_progress
+
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    env.pop("CANHIL_PARENT_PID", None)
+    common = ["--variant", "Tt=1", "--duration", "300", "--rerun", "off"]
+    out = tmp_path / "bus"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hil.cli", "run", WINDUP, *common, "--bus", private_bus, "--out", str(out)],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+    folder = out / "Tt=1"
+    end = time.monotonic() + 240
+    while time.monotonic() < end and proc.poll() is None:  # lockstep: well past one spill window
+        done = last_progress(folder / "controller.log")
+        if done and done[0] >= 2 * SPILL_WINDOW:
+            break
+        time.sleep(0.1)
+    assert proc.poll() is None, proc.stdout.read()
+    os.kill(_pid_of("controller", proc), signal.SIGKILL)
+    text, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 1, text
+    assert not list(out.rglob("*.rows")), "a spill file left in the run folder"
+    (variant,) = read_json(out / "summary.json")["variants"]
+    assert any("controller.npz: recovered from controller.rows" in p for p in variant["problems"])
+    hil("run", WINDUP, *common, "--mode", "offline", "--out", str(tmp_path / "off"))
+    got = load_trace(folder / "controller.npz")
+    want = load_trace(tmp_path / "off" / "Tt=1" / "controller.npz")
+    n = len(got["t"])
+    assert SPILL_WINDOW <= n < 3 * SPILL_WINDOW  # the rows on disk at the kill, not the window in memory
+    assert got.keys() == want.keys()
+    for col in got:
+        assert got[col].tobytes() == want[col][:n].tobytes(), col
+    assert (folder / "plant.npz").exists()  # the plant stopped on its own (controller silent) and saved

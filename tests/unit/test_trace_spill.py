@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 
 import numpy as np
+import pytest
 
-from hil.log.trace import LazyTrace, Trace, load_trace
+from hil.log.trace import LazyTrace, Trace, load_trace, recover_spill, spill_header
 
 COLUMNS = ("t", "x", "u")
 
@@ -85,7 +87,7 @@ def test_the_limit_still_refuses_rows_from_the_bus(tmp_path: Path) -> None:
     tr.spill_to(tmp_path / "x.rows", window=8)
     tr.put(0xFFFFFFFF, {"t": 1.0})  # SYNC 0xFFFFFFFF must not make a file of 2^32 rows either
     assert tr.beyond == 1 and tr.length == 0
-    assert (tmp_path / "x.rows").stat().st_size == 0
+    assert (tmp_path / "x.rows").stat().st_size == len(spill_header(COLUMNS))  # the header, no row
 
 
 def test_lazy_trace_loads_only_what_is_asked(tmp_path: Path) -> None:
@@ -120,3 +122,54 @@ def test_row_writers_on_a_spilled_window_save_what_they_save_in_memory(tmp_path:
     for c in COLUMNS:
         np.testing.assert_array_equal(a[c], b[c])
     np.testing.assert_array_equal(b["x"], values[:900, 0])
+
+
+def _killed(tr: Trace) -> None:
+    """What a SIGKILL leaves: the file as written so far, no save, no close."""
+    assert tr._fd is not None
+    os.close(tr._fd)
+    tr._fd = None
+
+
+def test_the_rows_of_a_killed_process_are_recovered_bit_for_bit(tmp_path: Path) -> None:
+    plain, spilled = Trace(COLUMNS), Trace(COLUMNS)
+    spill = tmp_path / "controller.rows"
+    spilled.spill_to(spill, window=64)
+    _fill(plain, range(1000), np.random.default_rng(5))
+    _fill(spilled, range(1000), np.random.default_rng(5))
+    on_disk = spilled._base  # what reached the file; the window in memory dies with the process
+    assert 0 < on_disk < 1000
+    _killed(spilled)
+    with open(spill, "ab") as f:
+        f.write(b"\x00" * 12)  # a row the kill cut short
+    npz, n = recover_spill(spill)
+    assert npz == tmp_path / "controller.npz" and n == on_disk and not spill.exists()
+    got = load_trace(npz)
+    assert tuple(got) == COLUMNS
+    for c in COLUMNS:
+        assert got[c].tobytes() == plain.column(c)[:on_disk].tobytes(), c
+
+
+def test_recovery_leaves_no_file_where_there_was_nothing_to_recover(tmp_path: Path) -> None:
+    short = Trace(COLUMNS)
+    short.spill_to(tmp_path / "a.rows", window=64)
+    _fill(short, range(10), np.random.default_rng(1))  # all still in the window
+    _killed(short)
+    assert recover_spill(tmp_path / "a.rows") == (None, 0)
+    assert not (tmp_path / "a.rows").exists() and not (tmp_path / "a.npz").exists()
+    saved = Trace(COLUMNS)
+    saved.spill_to(tmp_path / "b.rows", window=8)
+    _fill(saved, range(100), np.random.default_rng(1))
+    saved.save(tmp_path / "b.npz")  # saved, then killed before close: the .npz is the whole trace
+    before = (tmp_path / "b.npz").read_bytes()
+    _killed(saved)
+    assert recover_spill(tmp_path / "b.rows") == (None, 0)
+    assert not (tmp_path / "b.rows").exists() and (tmp_path / "b.npz").read_bytes() == before
+
+
+def test_a_file_that_is_not_a_spill_file_is_left_alone(tmp_path: Path) -> None:
+    other = tmp_path / "notes.rows"
+    other.write_bytes(b"something else\n")
+    with pytest.raises(ValueError, match="not a trace spill file"):
+        recover_spill(other)
+    assert other.read_bytes() == b"something else\n"
