@@ -278,17 +278,21 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_node(args: argparse.Namespace) -> int:
+    from hil.log.rust_log import quiet_footer_notice
     from hil.process.lifeline import bind_to_parent
 
+    quiet_footer_notice()  # node recordings have no footer, by choice: no WARN saying so
     supervised = bind_to_parent()  # started by hil run: die with it (SIGTERM: zero torque, flush)
     return _leave(node_main(args), supervised)
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
     """``hil serve ROLE``: one node process for every variant of a ``hil run`` (hil.process.serve)."""
+    from hil.log.rust_log import quiet_footer_notice
     from hil.process.lifeline import bind_to_parent
     from hil.process.serve import serve
 
+    quiet_footer_notice()  # before Rerun is imported (its filter is read once)
     supervised = bind_to_parent()
     if args.role == "controller":  # the imports of a variant, paid while hil run sets up
         import controller.process  # noqa: F401

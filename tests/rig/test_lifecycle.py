@@ -43,6 +43,9 @@ def test_recording_holds_both_processes_on_the_same_timeline(tmp_path: Path, pri
     logs = [text for text, _ in read_text_logs(rrd, "/**")]
     assert any("controller exits: completed" in t for t in logs)
     assert any("plant exits: controller finished" in t for t in logs)
+    for role in ("plant", "controller"):  # a clean run's node logs carry no warning (no footer notice)
+        text = (tmp_path / "Tt=1" / f"{role}.log").read_text()
+        assert "WARN" not in text and "write_footer" not in text, text
 
 
 def _start_run(tmp_path: Path, bus: str, duration: str) -> subprocess.Popen:
