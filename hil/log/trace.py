@@ -176,7 +176,9 @@ class Trace:
         )
         namespace: dict[str, Any] = {"trace": self, "__builtins__": {}}
         exec(compile(src, f"<trace writer {', '.join(columns)}>", "exec"), namespace)
-        return namespace["write"]
+        # popped, not read: left in its own globals the function would be a reference cycle that keeps
+        # this trace (a run's worth of rows) alive until the cyclic GC, long after its owner is gone
+        return namespace.pop("write")
 
     def set(self, row: int, column: str, value: float) -> None:
         i = self._slot(row)

@@ -45,3 +45,27 @@ def test_trace_pickles_and_its_writers_follow_growth() -> None:
     back = pickle.loads(pickle.dumps(tr))
     back.writer(("t",))(101, 3.0)
     assert back.get(0, "t") == 1.0 and back.get(101, "t") == 3.0
+
+
+def test_a_trace_with_writers_is_freed_with_its_owner_not_at_the_next_cyclic_gc() -> None:
+    """A writer is a compiled function; left in its own globals it made a reference cycle that kept its
+    trace (a run's rows) alive until the cyclic GC: a process serving variant after variant, or the
+    fuzz benchmark starting thousands of runs, held dozens of dead traces at a time."""
+    import gc
+    import weakref
+
+    from hil.log.trace import Trace
+
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        tr = Trace(("t", "x"), capacity=1000)
+        write = tr.writer(("t", "x"))
+        write(3, 1.0, 2.0)
+        assert tr.get(3, "x") == 2.0
+        alive = weakref.ref(tr)
+        del tr, write
+        assert alive() is None, "the trace outlived every reference to it"
+    finally:
+        if was:
+            gc.enable()
