@@ -14,7 +14,11 @@ on top (CiA 301 / CiA 402), which the library leaves to the application:
   physics), applies the held RPDOs, samples the encoder and sends the synchronous TPDOs (type n: every
   n-th SYNC). So the torque of an RPDO sent after SYNC k acts from SYNC k + 1 on, one period later than
   canhil's own protocol, as on a real CiA 402 drive;
-- PDO remapping by SDO (0x1400..0x1BFF) is honoured: the maps are reloaded after the write;
+- PDO remapping by SDO (0x1400..0x1BFF) is honoured: the maps are reloaded after the write; a
+  write the drive could not honour (a mapping past 64 bits or of an object that does not fit, a
+  reserved COB-ID) is refused with the SDO abort CiA 301 names (:mod:`.pdo_rules`);
+- SDO requests that are not 8 bytes, segments without a transfer and block transfers are refused
+  (counted as rejected frames) before canopen's server sees them;
 - faults: the power stage's command timeout (no RPDO carrying the target torque for the watchdog time
   while OPERATION ENABLED) latches FAULT, sends EMCY 0x8250 "RPDO timeout" with error register 0x11
   and sets 0x603F; a fault reset (controlword bit 7, rising edge) clears it and sends the EMCY
@@ -38,10 +42,18 @@ from pathlib import Path
 
 import canopen
 from canopen.sdo import SdoAbortedError
+from canopen.sdo.constants import (
+    ABORT_INVALID_COMMAND_SPECIFIER,
+    REQUEST_BLOCK_DOWNLOAD,
+    REQUEST_BLOCK_UPLOAD,
+    REQUEST_SEGMENT_DOWNLOAD,
+    REQUEST_SEGMENT_UPLOAD,
+)
 
 from hil.wire.profile import Clocking, DriveSample, DriveSide, Filters, Frame, PlantPort
 from hil.wire.profiles.cia402 import objects as od
 from hil.wire.profiles.cia402.network import FrameNetwork
+from hil.wire.profiles.cia402.pdo_rules import check_pdo_write
 from hil.wire.profiles.cia402.power import CW_HALT, PowerState, PowerStateMachine
 
 _ABORT_VALUE_RANGE = 0x06090030  # SDO abort: value range of parameter exceeded
@@ -106,7 +118,7 @@ class Cia402Drive(DriveSide):
         elif fid in self._rpdo_by_cob:
             self._on_rpdo(self._rpdo_by_cob[fid], frame, plant.time)
         else:
-            self.net.feed(frame, now)  # SDO server
+            self._sdo_request(frame, now)  # SDO server
         if self._reload:
             self._load_pdo_maps()
         return self._drain()
@@ -275,6 +287,8 @@ class Cia402Drive(DriveSide):
             self.target = struct.unpack("<h", bytes(data[:2]))[0]
             self._command_torque(self._stamp())
         elif 0x1400 <= index < 0x1C00:
+            # refused before the store if the drive could not honour it (CiA 301): the maps stay valid
+            check_pdo_write(self.node.object_dictionary, self._stored, index, subindex, int.from_bytes(data, "little"))
             self._reload = True  # after the store: the maps are read back from the dictionary
 
     def _on_controlword(self, cw: int) -> None:
@@ -367,6 +381,32 @@ class Cia402Drive(DriveSide):
         if not isinstance(var, canopen.objectdictionary.ODVariable):
             var = var[subindex]
         self.node.data_store.setdefault(index, {})[subindex] = var.encode_raw(value)
+
+    def _stored(self, index: int, subindex: int) -> int:
+        """An unsigned object's current value (what a PDO parameter holds now)."""
+        return int.from_bytes(self.node.get_data(index, subindex), "little")
+
+    def _sdo_request(self, frame: Frame, now: float) -> None:
+        """An SDO request to our server. CiA 301 SDO frames carry 8 bytes; canopen's server reads the
+        command byte before its own error handling (an empty frame raised), and answers a segment
+        without a transfer under way or a block transfer (it has none) with an exception it logs
+        whole: those are refused here, with the abort a device sends, and counted."""
+        data = frame.data
+        if len(data) != 8:
+            self._reject(f"SDO request of {len(data)} bytes (CiA 301: 8): ignored")
+            return
+        ccs = data[0] & 0xE0
+        server = self.node.sdo
+        idle = getattr(server, "_buffer", None) is None
+        if ccs in (REQUEST_BLOCK_UPLOAD, REQUEST_BLOCK_DOWNLOAD) or (
+            idle and ccs in (REQUEST_SEGMENT_UPLOAD, REQUEST_SEGMENT_DOWNLOAD)
+        ):
+            server.abort(ABORT_INVALID_COMMAND_SPECIFIER)
+            self._reject(
+                f"SDO command 0x{data[0]:02X}: no such transfer here (abort 0x{ABORT_INVALID_COMMAND_SPECIFIER:08X})"
+            )
+            return
+        self.net.feed(frame, now)
 
     def _reject(self, reason: str) -> None:
         if self._plant is not None:

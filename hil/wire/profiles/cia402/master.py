@@ -333,7 +333,14 @@ class Cia402Master(MasterSide):
 
     def _feedback(self, cycle: int) -> Feedback:
         t1, t2 = self.node.tpdo[1], self.node.tpdo[2]
-        sw = t1[od.STATUSWORD].raw
+        try:  # what the TPDOs carry, as mapped at start-up: anything else is a frame that does not decode
+            sw, torque_pm = t1[od.STATUSWORD].raw, t1[od.TORQUE_ACTUAL].raw
+            position, velocity = t2[od.POSITION_ACTUAL].raw, t2[od.VELOCITY_ACTUAL].raw
+        except (KeyError, ValueError, struct.error, canopen.objectdictionary.ObjectDictionaryError) as exc:
+            raise ValueError(
+                f"CiA 402 drive (node {self.node_id}): TPDO1 {bytes(t1.data).hex()} / TPDO2 {bytes(t2.data).hex()} "
+                f"do not decode as mapped ({type(exc).__name__}: {exc})"
+            ) from None
         state = decode_statusword(sw)
         if state in (PowerState.FAULT, PowerState.FAULT_REACTION_ACTIVE):
             self._fail(f"CiA 402 drive (node {self.node_id}) reports {state} (statusword 0x{sw:04X})")
@@ -342,12 +349,11 @@ class Cia402Master(MasterSide):
         if self._problem is not None:
             problem, self._problem = self._problem, None
             raise problem
-        torque_pm = t1[od.TORQUE_ACTUAL].raw
         cpu = self.counts_per_unit
         return Feedback(
             cycle=cycle,
-            position=t2[od.POSITION_ACTUAL].raw / cpu,
-            velocity=t2[od.VELOCITY_ACTUAL].raw / cpu,
+            position=position / cpu,
+            velocity=velocity / cpu,
             applied_torque=torque_pm / od.PER_MILLE * self.rated_torque,
             saturated=bool(sw & SW_INTERNAL_LIMIT),
             state=DriveState.ENABLED,
