@@ -16,7 +16,16 @@ from hypothesis import strategies as st
 
 from hil.wire.e2e import e2e_p01_crc
 from hil.wire.profile import Frame
-from tests.fuzzkit import FD_LENGTHS, HOSTILE_F32, HOSTILE_F64, HOSTILE_INT, DriveUnderFuzz, MasterUnderFuzz
+from tests.fuzzkit import (
+    FD_LENGTHS,
+    HOSTILE_F32,
+    HOSTILE_F64,
+    HOSTILE_INT,
+    DriveUnderFuzz,
+    MasterUnderFuzz,
+    ProfileDriveUnderFuzz,
+    RunOver,
+)
 
 pytestmark = pytest.mark.fuzz
 
@@ -98,3 +107,42 @@ def test_hostile_command_values_encoded_raw(torque: float, counter: int, enable:
     data = bytearray(raw.to_bytes(4, "little") + bytes([counter, int(enable) | (int(reset) << 1), 0, 0]))
     data[c.cmd_crc_byte] = e2e_p01_crc(c.cmd.frame_id, data, c.cmd_crc_byte)  # a valid E2E CRC: the range check's turn
     fz.deliver(Frame(c.cmd.frame_id, bytes(data)))
+
+
+PROFILES = ("canhil", "cia402", "odrive-0.5", "odrive-0.6", "mit")
+FUZZ_PROFILES = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow], database=None)
+
+
+@st.composite
+def profile_frames(draw, fz) -> Frame | str:
+    """Any frame (over the run's own ids often), or one of the master's shapes with hostile contents."""
+    if draw(st.booleans()):
+        template = draw(st.sampled_from(fz.templates))
+        n = len(template.data) if draw(st.booleans()) else draw(st.integers(0, 8))
+        return Frame(template.arbitration_id, draw(payloads(n)), template.is_extended_id, template.is_remote_frame)
+    frame = draw(frames())
+    if frame != "error" and not frame.is_extended_id and draw(st.booleans()):
+        frame.arbitration_id = draw(st.sampled_from(sorted(fz.ids)))
+    return frame
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+@pytest.mark.parametrize("profile", PROFILES)
+@FUZZ_PROFILES
+@given(data=st.data())
+def test_fuzzed_frames_never_reach_any_profiles_drive_unchecked(profile: str, mode: str, data) -> None:
+    """Every profile's drive, started and kept running by its own master, takes hostile frames between
+    the master's: nothing invalid applied, every frame counted once (tests.fuzzkit's invariants)."""
+    fz = ProfileDriveUnderFuzz(profile, mode)
+    for _ in range(data.draw(st.integers(1, 30))):
+        frame = data.draw(profile_frames(fz))
+        try:
+            if frame == "error":
+                fz.census.count(Frame(0x001), "error")
+            else:
+                fz.deliver(frame)
+            fz.next_period()
+        except RunOver:  # the frame rightly ended the run (another drive with our node id, the master's Done)
+            break
+    t = fz.tally
+    assert t.used + t.rejected + t.ignored == t.frames  # every frame counted exactly once
