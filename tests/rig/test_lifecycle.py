@@ -43,6 +43,9 @@ def test_recording_holds_both_processes_on_the_same_timeline(tmp_path: Path, pri
     logs = [text for text, _ in read_text_logs(rrd, "/**")]
     assert any("controller exits: completed" in t for t in logs)
     assert any("plant exits: controller finished" in t for t in logs)
+    for role in ("plant", "controller"):  # a clean run's node logs carry no warning (no footer notice)
+        text = (tmp_path / "Tt=1" / f"{role}.log").read_text()
+        assert "WARN" not in text and "write_footer" not in text, text
 
 
 def _start_run(tmp_path: Path, bus: str, duration: str) -> subprocess.Popen:
@@ -133,6 +136,77 @@ def test_ctrl_c_stops_both_and_keeps_everything(tmp_path: Path, private_bus: str
     assert len(t) > 0.9 * ctrl["cycles_done"]  # what was logged is in the merged recording
 
 
+def test_ctrl_c_typed_in_a_terminal_stops_the_run_in_order(tmp_path: Path, private_bus: str) -> None:
+    """A real terminal: hil run is the foreground job of a pseudo-terminal, ^C is typed on it; the line
+    discipline signals the foreground group (hil run only), which stops both nodes at once."""
+    import fcntl
+    import pty
+    import termios
+
+    master, slave = pty.openpty()
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    env.pop("CANHIL_PARENT_PID", None)
+    args = ["run", WINDUP, "--variant", "Tt=1", "--mode", "realtime", "--duration", "60"]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hil.cli", *args, "--bus", private_bus, "--out", str(tmp_path)],
+        cwd=ROOT,
+        env=env,
+        stdin=slave,
+        stdout=slave,
+        stderr=slave,
+        start_new_session=True,
+        # the pty becomes the session's controlling terminal, hil run's group its foreground group
+        preexec_fn=lambda: fcntl.ioctl(0, termios.TIOCSCTTY, 0),
+    )
+    os.close(slave)
+    seen = bytearray()
+
+    def drain() -> None:  # keep the terminal's buffer from filling (hil run would block writing to it)
+        import select
+
+        while select.select([master], [], [], 0)[0]:
+            try:
+                chunk = os.read(master, 65536)
+            except OSError:  # the slave side is closed: hil run is gone
+                return
+            if not chunk:
+                return
+            seen.extend(chunk)
+
+    try:
+        end = time.monotonic() + 60
+        from hil.process.talk import last_progress
+
+        while time.monotonic() < end and proc.poll() is None:
+            drain()
+            done = last_progress(tmp_path / "Tt=1" / "controller.log")
+            if done and done[0] >= 200:
+                break
+            time.sleep(0.1)
+        assert proc.poll() is None, seen.decode(errors="replace")
+        pids = {role: _pid_of(role, proc) for role in ("plant", "controller")}
+        os.write(master, b"\x03")  # ^C typed on the terminal
+        end = time.monotonic() + 60
+        while time.monotonic() < end and proc.poll() is None:
+            drain()
+            time.sleep(0.05)
+        drain()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait(10)
+        os.close(master)
+    text = seen.decode(errors="replace")
+    assert proc.returncode == 130, text
+    assert "interrupted (SIGINT)" in text
+    folder = tmp_path / "Tt=1"
+    for role in ("plant", "controller"):
+        assert "interrupted" in read_json(folder / f"{role}.json")["exit"], role
+        assert not _alive(pids[role]), f"{role} still running"
+    summary = read_json(tmp_path / "summary.json")
+    assert summary["interrupted"] is True and (tmp_path / "recording.rrd").exists()
+
+
 def test_killed_controller_watchdog_zeroes_torque(tmp_path: Path, private_bus: str) -> None:
     proc = _start_run(tmp_path, private_bus, "60")
     folder = tmp_path / "Tt=1"
@@ -165,6 +239,10 @@ def test_sigterm_to_the_runner_stops_both_processes_and_keeps_the_results(tmp_pa
     folder = tmp_path / "Tt=1"
     _wait_for_cycles(folder, proc)
     pids = {role: _pid_of(role, proc) for role in ("plant", "controller")}
+    # both nodes in one process group, not the runner's: one killpg stops both at the same instant, and
+    # a terminal's Ctrl-C (the foreground group) reaches only the runner
+    groups = {role: os.getpgid(pid) for role, pid in pids.items()}
+    assert groups["plant"] == groups["controller"] != os.getpgid(proc.pid), groups
     proc.terminate()  # SIGTERM to the runner alone (a service manager, a CI timeout)
     out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 130, out
@@ -242,3 +320,48 @@ def test_default_blueprint_plots_entities_that_the_recording_has(tmp_path: Path)
     assert len(plotted) >= 18
     missing = sorted(set(plotted) - entities)
     assert not missing, f"blueprint plots entities the recording lacks: {missing}"
+
+
+def test_a_killed_node_leaves_no_spill_file_and_its_spilled_rows_are_kept(tmp_path: Path, private_bus: str) -> None:
+    """A node killed by SIGKILL cannot save its trace: the runner turns what reached the node's spill
+    file into the .npz (rows bit for bit those of the offline run: lockstep == offline) and leaves
+    no ``*.rows`` behind."""
+    from hil.log.trace import SPILL_WINDOW
+    from hil.process.talk import last_progress
+
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    env.pop("CANHIL_PARENT_PID", None)
+    common = ["--variant", "Tt=1", "--duration", "300", "--rerun", "off"]
+    out = tmp_path / "bus"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hil.cli", "run", WINDUP, *common, "--bus", private_bus, "--out", str(out)],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+    folder = out / "Tt=1"
+    end = time.monotonic() + 240
+    while time.monotonic() < end and proc.poll() is None:  # lockstep: well past one spill window
+        done = last_progress(folder / "controller.log")
+        if done and done[0] >= 2 * SPILL_WINDOW:
+            break
+        time.sleep(0.1)
+    assert proc.poll() is None, proc.stdout.read()
+    os.kill(_pid_of("controller", proc), signal.SIGKILL)
+    text, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 1, text
+    assert not list(out.rglob("*.rows")), "a spill file left in the run folder"
+    (variant,) = read_json(out / "summary.json")["variants"]
+    assert any("controller.npz: recovered from controller.rows" in p for p in variant["problems"])
+    hil("run", WINDUP, *common, "--mode", "offline", "--out", str(tmp_path / "off"))
+    got = load_trace(folder / "controller.npz")
+    want = load_trace(tmp_path / "off" / "Tt=1" / "controller.npz")
+    n = len(got["t"])
+    assert SPILL_WINDOW <= n < 3 * SPILL_WINDOW  # the rows on disk at the kill, not the window in memory
+    assert got.keys() == want.keys()
+    for col in got:
+        assert got[col].tobytes() == want[col][:n].tobytes(), col
+    assert (folder / "plant.npz").exists()  # the plant stopped on its own (controller silent) and saved
