@@ -32,6 +32,10 @@ CONTROLLER_COLUMNS = (
 )
 
 
+_NAN = math.nan
+_isfinite = math.isfinite
+
+
 class ControlError(RuntimeError):
     """The control law produced something that must never reach a drive."""
 
@@ -53,7 +57,6 @@ class ControllerNode:
         self.clamped = 0
         # the cycle's row by position (the loop's path: no dict per cycle)
         self._write_row = self.trace.writer(CONTROLLER_COLUMNS + tuple(f"law_{n}" for n in self.signal_names))
-        self._nans = (math.nan,) * len(self.signal_names)  # the value of a signal a law did not report
 
     def measurement(self, cycle: int, fb: Feedback) -> Measurement:
         applied = math.nan if fb.applied_torque is None else fb.applied_torque
@@ -68,11 +71,16 @@ class ControllerNode:
     def compute(self, cycle: int, fb: Feedback) -> float:
         """The torque command for this cycle (within the wire's range); records the cycle's row."""
         t = cycle * self.dt
-        applied = math.nan if fb.applied_torque is None else fb.applied_torque
-        meas = Measurement(t, fb.position, fb.velocity, applied, bool(fb.saturated))  # as measurement()
+        applied = fb.applied_torque
+        if applied is None:
+            applied = math.nan
+        saturated = fb.saturated
+        position, velocity = fb.position, fb.velocity
+        meas = Measurement(t, position, velocity, applied, bool(saturated))  # as measurement()
         ref = self.reference(t)
-        u = self.law.update(ref, meas)
-        if not math.isfinite(u):
+        law = self.law
+        u = law.update(ref, meas)
+        if not _isfinite(u):
             raise ControlError(
                 f"controller.law {self.scn.controller.get('law')!r} returned {u!r} "
                 f"at cycle {cycle} (t = {meas.t:g} s); not sent to the drive"
@@ -82,22 +90,21 @@ class ControllerNode:
             u, self.clamped = self.torque_hi, self.clamped + 1
         elif u < self.torque_lo:
             u, self.clamped = self.torque_lo, self.clamped + 1
-        nan = math.nan
-        signals = self.law.signals()
+        rejected = fb.rejected_frames
         # a law may only report its signals from the first sample: the others stay NaN
         self._write_row(
             cycle,
             t,
             ref,
-            meas.position,
-            meas.velocity,
+            position,
+            velocity,
             u,
             applied,
-            nan if fb.saturated is None else float(fb.saturated),
+            _NAN if saturated is None else float(saturated),
             float(fb.state),
             float("watchdog" in fb.faults),
-            nan if fb.rejected_frames is None else float(fb.rejected_frames),
+            _NAN if rejected is None else float(rejected),
             float(self.clamped),
-            *map(signals.get, self.signal_names, self._nans),
+            *law.signal_values(self.signal_names),
         )
         return u

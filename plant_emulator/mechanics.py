@@ -9,6 +9,9 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import reduce as _reduce
+from itertools import repeat as _repeat
+from operator import add as _add
 
 from plant_emulator.friction.base import FrictionModel
 from plant_emulator.params import check_fields, param
@@ -64,9 +67,10 @@ class Axis:
         return self.k * (self.y0 + self.vy * self.t - self.x) if self.k else 0.0
 
     def external_force(self, torque: float) -> float:
+        spring = self.k * (self.y0 + self.vy * self.t - self.x) if self.k else 0.0  # spring_force()
         if self.disturbance is not None:
-            return torque + self.spring_force() + self.load + self.disturbance(self.t)
-        return torque + self.spring_force() + self.load
+            return torque + spring + self.load + self.disturbance(self.t)
+        return torque + spring + self.load
 
     def step(self, torque: float, h: float) -> None:
         # symplectic Euler: the friction model gives v(t+h), position follows with the new velocity
@@ -89,10 +93,14 @@ class Axis:
                 self.step(torque, h)
                 f_sum += self.friction_force
             return f_sum
-        f_ext = self.external_force(torque)
+        return self.advance_free(self.external_force(torque), h, n, f_sum)
+
+    def advance_free(self, f_ext: float, h: float, n: int, f_sum: float) -> float:
+        """:meth:`advance` of a body without a spring or a time-varying load, whose external force
+        ``f_ext`` (``external_force(torque)``) is then the same at every step."""
+        if n <= 0:
+            return f_sum
         self.x, self.v, self.friction_force, f_sum = self.friction.advance(self.x, self.v, f_ext, self.m, h, n, f_sum)
-        t = self.t
-        for _ in range(n):  # summed step by step, as ``step`` does: t is compared with event times
-            t += h
-        self.t = t
+        # summed step by step, as ``step`` does (t is compared with event times): t + h + h + ..., in C
+        self.t = _reduce(_add, _repeat(h, n), self.t)
         return f_sum

@@ -113,7 +113,11 @@ class PlantNode:
     # -- time --------------------------------------------------------------------------------------
     def advance_period(self) -> None:
         """One control period with the applied torque held (zero-order hold), in substeps."""
-        self.advance_substeps(self.substeps - self.substep % self.substeps)
+        steps = self.substeps
+        if not self.substep % steps and not self.inputs.needs_power:
+            self._whole_period()  # what advance_substeps(steps) does from a period start
+        else:
+            self.advance_substeps(steps - self.substep % steps)
 
     def advance_substeps(self, n: int) -> None:
         """n physics substeps. A period's row holds the truth at its start and what the drive
@@ -123,6 +127,9 @@ class PlantNode:
         within one call, so the torque is read once per run of substeps."""
         ax, d, steps, h = self.axis, self.drive, self.substeps, self.h
         inputs = self.inputs
+        if n == steps and not self.substep % steps and not inputs.needs_power:
+            self._whole_period()  # every offline and lockstep period: the loop below, straight through
+            return
         torque, saturated = d.applied()
         while n > 0:
             within = self.substep % steps
@@ -166,6 +173,50 @@ class PlantNode:
                 self.period += 1
                 if self.on_period_done is not None:
                     self.on_period_done(self.period - 1)
+
+    def _whole_period(self) -> None:
+        """One whole period from its start, without heat to integrate: what the loop of
+        :meth:`advance_substeps` does for it, the same writes and the same steps in the same order."""
+        ax, d, inputs = self.axis, self.drive, self.inputs
+        torque, saturated = d.applied()
+        period, t = self.period, ax.t
+        last_cmd = d.last_command_time
+        load, level = inputs.load, inputs.level
+        f_ext = ax.external_force(torque)
+        self._write_start(
+            period,
+            t,
+            ax.x,
+            ax.v,
+            f_ext,
+            ax.anchor(),
+            d.command,
+            torque,
+            float(saturated),
+            float(d.state),
+            float(d.fault == "watchdog"),
+            float(d.rejected_frames),
+            last_cmd if last_cmd is not None else math.nan,
+            *self.friction.state_values(),
+            load(t) if load is not None else 0.0,  # inputs.row_values(t)
+            level.level,
+            level.temperature,
+        )
+        self._started = (period, torque, saturated)
+        self._heat = 0.0
+        steps = self.substeps
+        if ax.k or ax.disturbance is not None:
+            f_sum = ax.advance(torque, self.h, steps, 0.0)
+        else:
+            f_sum = ax.advance_free(f_ext, self.h, steps, 0.0)  # ax.advance, f_ext computed once
+        self._friction_sum = f_sum
+        self.substep += steps
+        self._write_friction(period, f_sum / steps)
+        if inputs.drifts:
+            inputs.end_period(ax.t, self._heat, self.dt)
+        self.period = period + 1
+        if self.on_period_done is not None:
+            self.on_period_done(period)
 
     # -- outputs -----------------------------------------------------------------------------------
     def event(self, text: str, level: str = "INFO") -> None:
@@ -253,11 +304,11 @@ class LockstepPlant:
     def open_period(self, cycle: int) -> None:
         self.started = True
         node = self.node
-        drive, steps = node.drive, node.substeps
+        drive = node.drive
         while node.period < cycle:
             if drive.check_watchdog(node.period * node.dt):
                 node.event("watchdog: commands stopped, torque -> 0", "ERROR")
-            node.advance_substeps(steps - node.substep % steps)  # advance_period
+            node.advance_period()
 
     def sample(self, cycle: int) -> DriveSample:
         return self.node.sample(cycle)

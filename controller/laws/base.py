@@ -6,6 +6,7 @@ Pure math: no bus, no clock, no logging. Time advances by the fixed sample perio
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Annotated
@@ -59,3 +60,9 @@ class ControlLaw(ABC):
     def signals(self) -> dict[str, float]:
         """Internal signals to log this sample (integrator state, unsaturated output v, estimates)."""
         return {}
+
+    def signal_values(self, names: tuple[str, ...]) -> tuple[float, ...]:
+        """The values of these :meth:`signals` this sample, NaN for one not reported (the controller's
+        per-sample row: a law that keeps its signals in a tuple returns it without a dict)."""
+        signals = self.signals()
+        return tuple([signals.get(name, math.nan) for name in names])

@@ -25,10 +25,12 @@ from typing import Annotated
 
 from controller.laws.actuator import APPLIED, NO_LOWER, NO_UPPER, SOURCES, ActuatorOutput, Limit, Source
 from controller.laws.base import FEEDBACK, POSITION, ControlLaw, Feedback, Measurement
-from controller.laws.checks import deadzone, sign
+from controller.laws.checks import sign
 from controller.laws.params import checked, choice, number, validated
 
 ANTIWINDUP = ("none", "tracking", "clamping")
+SIGNALS = ("e", "P", "I", "D", "u_ff", "v", "u")  # signals(), in this order
+_isfinite = math.isfinite
 DERIVATIVE = ("filter", "velocity")
 __all__ = ["ANTIWINDUP", "DERIVATIVE", "FEEDBACK", "PID", "SOURCES", "default_Tt"]
 
@@ -158,8 +160,8 @@ class PID(ControlLaw):
         self._last: tuple[float, float] | None = None  # (r, y) of the previous sample
         # (integrator increment, v, sat model(v)) of the previous sample, finished at the next update
         self._pending: tuple[float, float, float] | None = None
-        # every key from the start: the logger takes the signal names before the first sample
-        self._sig = dict.fromkeys(("e", "P", "I", "D", "u_ff", "v", "u"), 0.0)
+        # every signal from the start: the logger takes the signal names before the first sample
+        self._values: tuple[float, ...] = (0.0,) * len(SIGNALS)
 
     def measured(self, meas: Measurement) -> float:
         return meas.position if self.feedback == "position" else meas.velocity
@@ -180,30 +182,49 @@ class PID(ControlLaw):
         hold    -- do not integrate the previous sample (conditional integration driven from outside)
         """
         r = reference
-        y = self.measured(meas)
-        if self._pending is not None:
-            increment, v_prev, u_model = self._pending
+        # measured(), actuator.output(), _integrate(), actuator.limit() and deadzone() written out: the
+        # same operations on the same values, without a call each per sample
+        y = meas.position if self.feedback == "position" else meas.velocity
+        pending = self._pending
+        if pending is not None:
+            increment, v_prev, u_model = pending
             if u_track is not None:
                 u_prev, limited = u_track, u_track != v_prev
+            elif self.actuator.source == "applied":
+                u_prev, limited = meas.applied_torque, meas.saturated
             else:
-                u_prev, limited = self.actuator.output(meas, v_prev, u_model)
-            if not hold:
-                self._integrate(increment, v_prev, u_prev, limited)
-        if self._last is None:
-            self._last = (r, y)  # no derivative kick on the first sample
-        r_old, y_old = self._last
-        P = self.K * (self.b * r - y)
+                u_prev, limited = u_model, u_model != v_prev
+            if not hold and _isfinite(self.Ti):  # has_integral
+                antiwindup = self.antiwindup
+                if antiwindup == "tracking":
+                    self.I = self.I + increment + self.ao * (u_prev - v_prev)
+                elif antiwindup == "clamping":
+                    # Integrate unless saturated and the increment would push further into the limit.
+                    if not limited or sign(increment) != sign(v_prev - u_prev):
+                        self.I = self.I + increment
+                else:
+                    self.I = self.I + increment
+        last = self._last
+        if last is None:
+            last = (r, y)  # no derivative kick on the first sample
+        r_old, y_old = last
+        K = self.K
+        P = K * (self.b * r - y)
         if self.derivative == "filter":
-            self.D = self.ad * self.D + self.bd * ((self.c * r - y) - (self.c * r_old - y_old))
+            c = self.c
+            self.D = D = self.ad * self.D + self.bd * ((c * r - y) - (c * r_old - y_old))
         else:
-            self.D = self.K * self.Td * (self.c * (r - r_old) / self.dt - meas.velocity)
+            self.D = D = K * self.Td * (self.c * (r - r_old) / self.dt - meas.velocity)
         ff = self.u_ff if u_ff is None else u_ff
-        v = P + self.I + self.D + ff
-        u = self.actuator.limit(v)
+        v = P + self.I + D + ff
+        act = self.actuator
+        lo, hi = act.u_min, act.u_max
+        u = hi if v > hi else lo if v < lo else v  # sat(v, lo, hi)
         e = r - y
-        self._pending = (self.bi * deadzone(e, self.eta), v, u)
+        eta = self.eta
+        self._pending = (self.bi * (e - eta if e > eta else e + eta if e < -eta else 0.0), v, u)
         self._last = (r, y)
-        self._sig = {"e": e, "P": P, "I": self.I, "D": self.D, "u_ff": ff, "v": v, "u": u}
+        self._values = (e, P, self.I, D, ff, v, u)
         return u
 
     def _integrate(self, increment: float, v: float, u: float, limited: bool) -> None:
@@ -221,7 +242,10 @@ class PID(ControlLaw):
     @property
     def saturated(self) -> bool:
         """The law's own output limit was active on the last sample."""
-        return self._sig["u"] != self._sig["v"]
+        return self._values[6] != self._values[5]
 
     def signals(self) -> dict[str, float]:
-        return dict(self._sig)
+        return dict(zip(SIGNALS, self._values, strict=True))
+
+    def signal_values(self, names: tuple[str, ...]) -> tuple[float, ...]:
+        return self._values if names == SIGNALS else super().signal_values(names)

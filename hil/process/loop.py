@@ -229,6 +229,7 @@ class MasterLoop:
         self.cycles_done = 0
         self.overruns = 0
         self.retries = 0  # lockstep: periods opened again because no answer came (a frame was lost)
+        self.fused_cycles = 0  # offline: periods the profile's fused step ran (MasterSide.fused_offline)
         self.drive_faults: list[str] = []
         self.owns_drive = False  # start-up succeeded; only then may we stop the drive
         self.heard = 0.0  # liveness time of the last frame from the drive
@@ -338,7 +339,11 @@ class MasterLoop:
         drive side's methods are called with the same frames in the same order as over
         :class:`MemoryLink` (answers queue in its inbox; a period whose answer is not there takes
         the general path, where virtual time passes and the drive's own clock runs); what is left out
-        is what a virtual clock makes constant: waits, budgets, timestamps, the timing row."""
+        is what a virtual clock makes constant: waits, budgets, timestamps, the timing row.
+
+        A profile may run its ordinary periods itself (:meth:`MasterSide.fused_offline`: both sides'
+        logic in one function, the same frames); the loop takes over for any period it leaves, and
+        hands back at the next."""
         m, drive, plant, clock = self.master, link.drive, link.plant, link.clock
         inbox = link.inbox
         pop, extend = inbox.popleft, inbox.extend
@@ -350,16 +355,26 @@ class MasterLoop:
             m.cyclic,
             m.command,
         )
-        compute, on_cycle, checks = self.compute, self.on_cycle, self._checks
-        for k in range(self.cycles):
-            for f in m_open(k):
-                if d_accepts(f):
-                    extend(d_on_frame(f, plant, clock.t))
-            due = m_cyclic(clock.t)  # a heartbeat every 100 ms; nothing to send in most periods
-            if due:
-                for f in due:
+        fused = m.fused_offline(drive)
+        compute, on_cycle, checks, cycles = self.compute, self.on_cycle, self._checks, self.cycles
+        k = 0
+        while k < cycles:
+            opened = False
+            if fused is not None:
+                start = k
+                k, opened = fused(self, plant, inbox, clock.t, k, cycles)
+                self.fused_cycles += k - start
+                if k >= cycles:
+                    break
+            if not opened:
+                for f in m_open(k):
                     if d_accepts(f):
                         extend(d_on_frame(f, plant, clock.t))
+                due = m_cyclic(clock.t)  # a heartbeat every 100 ms; nothing to send in most periods
+                if due:
+                    for f in due:
+                        if d_accepts(f):
+                            extend(d_on_frame(f, plant, clock.t))
             fb = None
             while inbox:  # what collect() reads before it has to wait
                 frame = pop()
@@ -387,8 +402,7 @@ class MasterLoop:
                 fb = answer[0]
             # step() without the timing row
             if fb.faults and not self.drive_faults:
-                self.drive_faults.append(f"drive reports {', '.join(fb.faults)} fault at cycle {k}")
-                self.event(self.drive_faults[-1], "ERROR", k)
+                self.report_fault(k, fb)
             u = compute(k, fb)
             for f in m_command(k, u):
                 if d_accepts(f):
@@ -396,6 +410,12 @@ class MasterLoop:
             self.cycles_done = k + 1
             if on_cycle is not None:
                 on_cycle(k)
+            k += 1
+
+    def report_fault(self, k: int, fb: Feedback) -> None:
+        """The first fault the drive reports: kept for the result, and an ERROR event."""
+        self.drive_faults.append(f"drive reports {', '.join(fb.faults)} fault at cycle {k}")
+        self.event(self.drive_faults[-1], "ERROR", k)
 
     def _collect_retrying(self, k: int) -> tuple[Feedback, int] | None:
         """Lockstep: a lost SYNC (or a lost answer) must not stall the run for good. No answer within
@@ -447,8 +467,7 @@ class MasterLoop:
     def step(self, k: int, fb: Feedback, t_open: int, t_rx: int, late_ns: int) -> None:
         """One period of the controller: the law on the feedback, the command out, the timing row."""
         if fb.faults and not self.drive_faults:
-            self.drive_faults.append(f"drive reports {', '.join(fb.faults)} fault at cycle {k}")
-            self.event(self.drive_faults[-1], "ERROR", k)
+            self.report_fault(k, fb)
         u = self.compute(k, fb)
         self.link.send(self.master.command(k, u))
         if self.timing is not None:  # offline has no timing: no bookkeeping for it either

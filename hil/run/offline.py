@@ -22,6 +22,7 @@ class OfflineResult:
     plant: PlantNode
     controller: ControllerNode
     events: list[tuple[str, str, int]] = field(default_factory=list)  # (text, level, cycle)
+    fused_cycles: int = 0  # periods the profile's fused offline step ran (the rest: the sides one by one)
 
 
 def run_offline(
@@ -58,4 +59,4 @@ def run_offline(
     finally:
         loop.stop()
     plant.trace.trim("t")  # the closing sample has no period of its own
-    return OfflineResult(plant, ctrl, events)
+    return OfflineResult(plant, ctrl, events, loop.fused_cycles)

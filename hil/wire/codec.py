@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import numbers
 import struct
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
@@ -112,6 +113,24 @@ class MessageCodec:
         else:
             self.encode, self.decode = self._cantools_encode, self._cantools_decode
 
+    def with_crc(self, signal: str, crc: tuple[str, Mapping[str, Any]]) -> tuple[Callable, Callable] | None:
+        """Compiled encode and decode of this message where ``signal`` is an end-to-end CRC byte:
+        ``crc`` is its expression over the frame's bytes ``data`` and the names it uses
+        (:func:`hil.wire.e2e.e2e_p01_source`). encode takes the other signals' values and fills the CRC
+        in; decode returns None for a frame whose CRC does not match. None: not a compiled message."""
+        if not self.compiled:
+            return None
+        i = self.signals.index(signal)
+        sig = self.message.signals[i]
+        if sig.length != 8 or sig.start % 8 or sig.is_signed or sig.is_float or sig.scale != 1 or sig.offset != 0:
+            raise DbcError(
+                f"{self.name}.{signal}: a CRC must be one whole unsigned byte, "
+                f"got start {sig.start}, length {sig.length}"
+            )
+        expression, names = crc
+        encode, decode = _compile(self.message, self.limits, (i, expression), names)
+        return encode, decode
+
     # -- dict conveniences (not for the hot loop) -------------------------------------------------
     def encode_dict(self, values: Mapping[str, Number]) -> bytes:
         missing = [s for s in self.signals if s not in values]
@@ -165,22 +184,37 @@ def _float_literal(value: Any, what: str) -> str:
     return repr(int(value)) if isinstance(value, int) else repr(float(value))
 
 
-def _compile(msg: Any, limits: Mapping[str, tuple[float, float]]) -> tuple[Callable, Callable]:
+def _compile(
+    msg: Any,
+    limits: Mapping[str, tuple[float, float]],
+    crc: tuple[int, str] | None = None,
+    crc_names: Mapping[str, Any] | None = None,
+) -> tuple[Callable, Callable]:
     """Generate encode(*values) -> bytes and decode(data) -> tuple for one message.
+
+    ``crc``: (index of a signal, expression): that signal is an end-to-end CRC byte (a whole unscaled
+    byte) computed by the expression from the frame's other bytes (``data``; :mod:`hil.wire.e2e` writes
+    it). encode then takes every other signal's value and fills the CRC in; decode returns None for a
+    frame whose CRC does not match (integrity first: its signals are not looked at).
 
     The generated source holds only identifiers of our own and numbers rendered by ``repr`` of an
     int or float. Names from the DBC (message, signal) reach the code as values in its namespace,
     never as source text: a hostile DBC or KCD file cannot inject code.
     """
     n = _int_literal(msg.length, f"message {msg.name!r} length")
-    enc_args = ", ".join(f"v{i}" for i in range(len(msg.signals)))
+    ci = -1 if crc is None else crc[0]
+    args = [i for i in range(len(msg.signals)) if i != ci]
+    enc_args = ", ".join(f"v{i}" for i in args)
     enc: list[str] = [f"def encode({enc_args}):"]
     dec: list[str] = [
         "def decode(data):",
         f"    if len(data) != {n}:",
         f"        raise FrameLengthError(MSG + ': frame of %d bytes, the DBC says {n}' % len(data))",
-        "    raw = _from_bytes(data, 'little')",
     ]
+    if crc is not None:
+        dec.append(f"    if data[{msg.signals[ci].start // 8}] != {crc[1]}:")
+        dec.append("        return None")
+    dec.append("    raw = _from_bytes(data, 'little')")
     parts: list[str] = []
     outs: list[str] = []
     consts: dict[str, Any] = {"MSG": str(msg.name)}
@@ -202,6 +236,12 @@ def _compile(msg: Any, limits: Mapping[str, tuple[float, float]]) -> tuple[Calla
         int_limits = identity and not sig.is_float and float(lo).is_integer() and float(hi).is_integer()
         lo_enc = repr(int(lo)) if int_limits else lo_src
         hi_enc = repr(int(hi)) if int_limits else hi_src
+        if i == ci:  # the CRC byte: decoded as it is, encoded last (below)
+            dec.append(f"    p{i} = (raw >> {start}) & {mask}")
+            if not _raw_within(sig, lo, hi):
+                dec.append(f"    if not ({lo_src} <= p{i} <= {hi_src}): _range(MSG, SIG{i}, p{i}, LO{i}, HI{i})")
+            outs.append(f"p{i}")
+            continue
         enc.append(f"    if not ({lo_enc} <= v{i} <= {hi_enc}): _range(MSG, SIG{i}, v{i}, LO{i}, HI{i})")
         if sig.is_float:
             fmt = "<f" if length == 32 else "<d"
@@ -240,8 +280,22 @@ def _compile(msg: Any, limits: Mapping[str, tuple[float, float]]) -> tuple[Calla
             # (an integer field whose every raw value is within the DBC range cannot fail the check)
             dec.append(f"    if not ({lo_src} <= p{i} <= {hi_src}): _range(MSG, SIG{i}, p{i}, LO{i}, HI{i})")
         outs.append(f"p{i}")
-    enc.append(f"    return ({' | '.join(parts) or '0'}).to_bytes({n}, 'little')")
+    if crc is None:
+        enc.append(f"    return ({' | '.join(parts) or '0'}).to_bytes({n}, 'little')")
+    else:  # the frame with a 0 in the CRC byte (which the CRC does not cover), then the CRC in it
+        enc.append(f"    raw = {' | '.join(parts) or '0'}")
+        enc.append(f"    data = raw.to_bytes({n}, 'little')")
+        crc_at = _int_literal(msg.signals[ci].start, "CRC start bit")
+        enc.append(f"    return (raw | ({crc[1]}) << {crc_at}).to_bytes({n}, 'little')")
     dec.append(f"    return ({', '.join(outs)}{',' if len(outs) == 1 else ''})")
+    # a value of no number type (a str, None, an array) or data that is not bytes fails in the
+    # arithmetic: the codec's own error, naming the signal and the value (a try costs nothing in 3.11)
+    enc = [enc[0], "    try:", *("    " + line for line in enc[1:])]
+    values = f"({enc_args}{',' if len(args) == 1 else ''})"
+    enc += ["    except (_TypeError, _StructError):", f"        _refuse_type(MSG, SIGS, {values})", "        raise"]
+    dec = [dec[0], "    try:", *("    " + line for line in dec[1:])]
+    dec += ["    except _TypeError:", "        _refuse_data(MSG, data)", "        raise"]
+    consts["SIGS"] = tuple(str(msg.signals[i].name) for i in args)
     src = "\n".join(enc) + "\n\n" + "\n".join(dec) + "\n"
     namespace: dict[str, Any] = {
         "__builtins__": {"round": round, "len": len, "int": int},
@@ -249,6 +303,11 @@ def _compile(msg: Any, limits: Mapping[str, tuple[float, float]]) -> tuple[Calla
         "_range": _raise_range,
         "_lin_int": _linear_int_raw,
         "FrameLengthError": FrameLengthError,
+        "_TypeError": TypeError,
+        "_StructError": struct.error,
+        "_refuse_type": _refuse_type,
+        "_refuse_data": _refuse_data,
+        **(crc_names or {}),
         **consts,
     }
     exec(compile(src, "<canhil codec>", "exec"), namespace)
@@ -268,6 +327,19 @@ def _raw_within(sig: Any, lo: float, hi: float) -> bool:
 def _raise_range(msg: str, sig: str, value: Any, lo: float, hi: float) -> None:
     _check_range(msg, sig, value, lo, hi)
     raise SignalRangeError(f"{msg}.{sig}: bad value {value!r}")  # e.g. a non-number that compared
+
+
+def _refuse_type(msg: str, signals: tuple[str, ...], values: tuple[Any, ...]) -> None:
+    """A compiled encode failed on a type: the first value that is no real number is what it was."""
+    for sig, value in zip(signals, values, strict=True):
+        if not isinstance(value, numbers.Real):  # bool, int, float, Fraction, numpy scalars are
+            raise SignalRangeError(f"{msg}.{sig}: expected a number, got {value!r:.80}") from None
+
+
+def _refuse_data(msg: str, data: Any) -> None:
+    """A compiled decode failed on a type: the frame's data was not bytes."""
+    if not isinstance(data, bytes | bytearray | memoryview):
+        raise FrameError(f"{msg}: expected the frame's data bytes, got {type(data).__name__} {data!r:.80}") from None
 
 
 def _linear_int_raw(value: Number, scale: int, offset: int) -> int:

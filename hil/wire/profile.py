@@ -70,6 +70,7 @@ Frames keep reaching ``on_frame`` as well. Offline ``attach(None, None)`` is cal
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -362,10 +363,36 @@ class MasterSide(ABC):
         """Raise :class:`DriveSilent` when the drive's heartbeat or feedback is overdue (profile timeouts)."""
         return None
 
+    def fused_offline(self, drive: DriveSide) -> FusedPeriods | None:
+        """Offline: this profile's ordinary periods of this master and ``drive`` in one function (the two
+        sides' per-period logic inlined, the same frames encoded and decoded), or None (the default):
+        the loop calls the sides one by one. See :data:`FusedPeriods`."""
+        return None
+
     def feedback_quanta(self, counts_per_unit: float) -> FeedbackQuanta:
         """The feedback's resolution on this wire. Default: one encoder count of position and one count
         per second of velocity (integer count fields); a profile with a coarser field overrides it."""
         return FeedbackQuanta(1.0 / counts_per_unit, 1.0 / counts_per_unit)
+
+
+class OfflineLoop(Protocol):
+    """The offline loop as a fused step (:meth:`MasterSide.fused_offline`) sees it: what it calls once a
+    period's feedback is in, and what it keeps up to date as the loop's own period would."""
+
+    compute: Callable[[int, Feedback], float]  # the control law of the period: the torque command
+    on_cycle: Callable[[int], None] | None
+    drive_faults: list[str]  # the first fault the drive reported (report_fault adds it)
+    cycles_done: int
+    heard: float  # liveness time of the last frame from the drive
+
+    def report_fault(self, cycle: int, fb: Feedback) -> None: ...  # fb.faults is not empty
+
+
+#: ``(loop, plant, inbox, now, k, cycles) -> (k_stop, opened)``: periods ``k .. k_stop - 1`` run whole, as
+#: the loop runs them over a MemoryLink (the same side state, frames and order; ``now`` is the virtual
+#: clock, which stands still meanwhile). It stops at the first period it cannot run alone: ``opened``
+#: says whether it opened that one, whose answers then wait in ``inbox`` for the loop to collect.
+FusedPeriods = Callable[[OfflineLoop, PlantPort, deque[Frame], float, int, int], tuple[int, bool]]
 
 
 @dataclass(frozen=True, slots=True)

@@ -43,6 +43,10 @@ class FrictionModel(ABC):
         """Internal state to log (e.g. {'z': ...}); empty for memoryless models."""
         return {}
 
+    def state_values(self) -> tuple[float, ...]:
+        """The values of :meth:`state`, in its order (the plant's per-period row: no dict)."""
+        return tuple(self.state().values())
+
     def advance(
         self, x: float, v: float, f_ext: float, mass: float, dt: float, n: int, f_sum: float
     ) -> tuple[float, float, float, float]:

@@ -107,6 +107,24 @@ class LuGre(FrictionModel):
         )
         exp, expm1 = math.exp, math.expm1
         z, zdot, F = self.z, self.zdot, math.nan
+        if d == 2.0 and not vd > 0.0:
+            # the usual parameters (Stribeck exponent 2, constant sigma1): the loop below with its two
+            # branches decided once; the same operations on the same values
+            for _ in range(n):
+                speed = v if v >= 0.0 else -v
+                r = speed / vs
+                g = Fc + dF * exp(-(r * r))
+                ah = s0 * speed / g * dt
+                zss = g / s0 if v >= 0.0 else -g / s0
+                z1 = z - (zss - z) * expm1(-ah) if ah > 0.0 else z + dt * v
+                zdot = (z1 - z) / dt
+                F = s0 * z1 + s1c * zdot + s2 * v
+                z = z1
+                v = v + dt * (f_ext - F) / mass
+                x += dt * v
+                f_sum += F
+            self.z, self.zdot = z, zdot
+            return x, v, F, f_sum
         for _ in range(n):
             speed = v if v >= 0.0 else -v
             r = speed / vs
@@ -129,6 +147,9 @@ class LuGre(FrictionModel):
 
     def state(self) -> dict[str, float]:
         return {"z": self.z, "zdot": self.zdot}
+
+    def state_values(self) -> tuple[float, ...]:
+        return (self.z, self.zdot)
 
 
 class BatchLuGre(BatchFrictionModel):

@@ -202,9 +202,8 @@ def test_both_range_edges_encode_and_just_outside_is_refused(ours: DbcCodec, nam
                 mc.encode_dict(dict(middle, **{s: beyond}))
         with pytest.raises(SignalRangeError, match="nan"):
             mc.encode_dict(dict(middle, **{s: math.nan}))
-        if not mc.compiled:  # (the compiled path lets Python's own TypeError through for a str)
-            with pytest.raises(SignalRangeError, match="expected a number"):
-                mc.encode_dict(dict(middle, **{s: "1"}))
+        with pytest.raises(SignalRangeError, match=f"{name}.{s}: expected a number, got '1'"):
+            mc.encode_dict(dict(middle, **{s: "1"}))  # compiled or through cantools: the same error
 
 
 def test_the_largest_floats_encode_and_beyond_them_is_a_range_error(ours: DbcCodec) -> None:

@@ -4,11 +4,14 @@ a decode range check is left out only where an integer field cannot hold a value
 from __future__ import annotations
 
 import os
+import re
+from decimal import Decimal
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from hil.wire.codec import SignalRangeError, shared_codec
+from hil.wire.codec import FrameError, SignalRangeError, shared_codec
 
 RIG_DBC = Path(__file__).resolve().parents[2] / "dbc" / "canhil.dbc"
 
@@ -47,3 +50,27 @@ def test_integers_and_floats_encode_as_before() -> None:
     assert fb.encode(5, -3, 7) == fb.encode(5.0, -3.0, 7.0) == fb.encode(4.6, -3.4, 7.2)
     assert fb.encode(True, 0, 0) == fb.encode(1, 0, 0)  # a bool is no int here: round() as before
     assert fb.decode(fb.encode(2.5, 0, 0))[0] == 2  # round half to even, as round() does
+
+
+@pytest.mark.parametrize("bad", ["1", None, 1j, [1.0], np.array([0.5]), Decimal("0.5")])
+def test_a_value_of_no_number_type_is_the_codecs_error_naming_signal_and_value(bad: object) -> None:
+    """Not Python's TypeError from inside the compiled function: a FrameError the loop and the nodes
+    handle, naming the message, the signal and the value, whichever position the bad value is in."""
+    for mc in shared_codec(RIG_DBC).messages.values():
+        assert mc.compiled
+        good = [0] * len(mc.signals)
+        mc.encode(*good)
+        for i, sig in enumerate(mc.signals):
+            if isinstance(bad, Decimal) and mc.message.signals[i].scale == 1:
+                continue  # an unscaled integer field rounds a Decimal like an int: nothing fails
+            values = list(good)
+            values[i] = bad
+            with pytest.raises(SignalRangeError, match=re.escape(f"{mc.name}.{sig}: expected a number, got {bad!r}")):
+                mc.encode(*values)
+
+
+@pytest.mark.parametrize("data", ["\x00" * 8, None, 12345678])
+def test_data_that_is_not_bytes_is_the_codecs_error(data: object) -> None:
+    fb = shared_codec(RIG_DBC).message("EncoderFb")
+    with pytest.raises(FrameError, match=f"EncoderFb: expected the frame's data bytes, got {type(data).__name__}"):
+        fb.decode(data)  # type: ignore[arg-type]

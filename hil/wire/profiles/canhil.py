@@ -26,7 +26,7 @@ from enum import IntEnum
 from pathlib import Path
 
 from hil.wire.codec import DbcError, FrameError, FrameIdError, MessageCodec, shared_codec
-from hil.wire.e2e import e2e_p01_crc
+from hil.wire.e2e import e2e_p01_crc_of, e2e_p01_source
 from hil.wire.frames import DriveState, Mode
 from hil.wire.profile import (
     NO_EXTRA,
@@ -39,12 +39,14 @@ from hil.wire.profile import (
     Feedback,
     Filters,
     Frame,
+    FusedPeriods,
     MasterSide,
     PlantPort,
     PowerStage,
     Profile,
     ProfileSettings,
 )
+from hil.wire.profiles.canhil_offline import fused_periods
 
 DBC = Path(__file__).resolve().parents[3] / "dbc" / "canhil.dbc"
 DEFAULT_NODE = 1
@@ -127,6 +129,9 @@ _LAYOUT: dict[str, tuple[str, ...]] = {
 _PER_NODE = ("TorqueCmd", "EncoderFb", "DriveStatus", "Drive_Heartbeat")  # ids move with the node id
 
 
+_BYTES = tuple(bytes((b,)) for b in range(256))  # a CRC value as its one-byte string
+
+
 class FrameCrcError(FrameError):
     """A frame whose end-to-end CRC does not match its data id and payload (corrupted on the way)."""
 
@@ -152,13 +157,13 @@ class _Port:
         self.frame_id = frame_id
         self.is_extended_id = codec.is_extended_id
         order = [codec.signals.index(f) for f in fields]
-        self._identity = order == list(range(len(codec.signals)))
+        self.identity = order == list(range(len(codec.signals)))  # the DBC lists them in the rig's order
         self._order = order
         self._n = len(codec.signals)
         self.limits = {f: codec.limits[f] for f in fields}
         # in the DBC's own order (the rig's DBC): the compiled functions themselves, no call in between
-        self.encode: Callable[..., bytes] = codec.encode if self._identity else self._encode_reordered
-        self.decode: Callable[[bytes | bytearray], tuple] = codec.decode if self._identity else self._decode_reordered
+        self.encode: Callable[..., bytes] = codec.encode if self.identity else self._encode_reordered
+        self.decode: Callable[[bytes | bytearray], tuple] = codec.decode if self.identity else self._decode_reordered
 
     def _encode_reordered(self, *values: float | int) -> bytes:
         full: list[float | int] = [0] * self._n
@@ -191,6 +196,13 @@ class CanhilCodec:
         self.counter_modulus = 256
         # E2E: the command's CRC covers its frame id (the data id) and every other byte of the frame
         self.cmd_crc_byte = _crc_byte(self.cmd.codec, "Cmd_Crc", self.dbc.path.name)
+        self._cmd_length = self.cmd.codec.length
+        # the CRC as a function of this node's command bytes alone (the data id folded in ahead)
+        self._cmd_crc = e2e_p01_crc_of(self.cmd.frame_id, self._cmd_length, self.cmd_crc_byte)
+        # ... and compiled into the command's own encode (the CRC filled in) and decode (None: the CRC does
+        # not match), where the DBC lists the command's signals in the rig's order (CRC last)
+        crc = e2e_p01_source(self.cmd.frame_id, self._cmd_length, self.cmd_crc_byte)
+        self.cmd_e2e = self.cmd.codec.with_crc("Cmd_Crc", crc) if self.cmd.identity else None
         ids = [p.frame_id for p in ports.values()]
         if len(set(ids)) != len(ids) or max(ids) >= 0x800:
             raise FrameError(
@@ -215,20 +227,22 @@ class CanhilCodec:
         return self.sync.encode(cycle % self.sync_modulus)
 
     def encode_cmd(self, torque: float, counter: int, enable: bool, fault_reset: bool = False) -> bytes:
-        data = bytearray(self.cmd.encode(torque, counter % self.counter_modulus, int(enable), int(fault_reset), 0))
-        data[self.cmd_crc_byte] = e2e_p01_crc(self.cmd.frame_id, data, self.cmd_crc_byte)
-        return bytes(data)
+        if self.cmd_e2e is not None:
+            return self.cmd_e2e[0](torque, counter % self.counter_modulus, int(enable), int(fault_reset))
+        data = self.cmd.encode(torque, counter % self.counter_modulus, int(enable), int(fault_reset), 0)
+        i = self.cmd_crc_byte  # the CRC skips its own byte: computed on the frame with a 0 there
+        return data[:i] + _BYTES[self._cmd_crc(data)] + data[i + 1 :]
 
     def cmd_crc_problem(self, data: bytes | bytearray) -> str | None:
         """Why a TorqueCmd payload fails the E2E check (None if it passes; a wrong length is the
         codec's to report)."""
-        i = self.cmd_crc_byte
-        if len(data) != self.cmd.codec.length:
+        if len(data) != self._cmd_length:
             return None
-        want = e2e_p01_crc(self.cmd.frame_id, data, i)
-        if data[i] == want:
+        want = self._cmd_crc(data)
+        got = data[self.cmd_crc_byte]
+        if got == want:
             return None
-        return f"TorqueCmd: E2E CRC 0x{data[i]:02X} does not match the payload (expected 0x{want:02X})"
+        return f"TorqueCmd: E2E CRC 0x{got:02X} does not match the payload (expected 0x{want:02X})"
 
     def encode_fb(self, position_cnt: int, velocity_cnt: int, sync: int) -> bytes:
         return self.fb.encode(position_cnt, velocity_cnt, sync & 0xFF)
@@ -367,7 +381,7 @@ class CanhilDrive(DriveSide):
         self.crc_errors = 0  # commands rejected for their E2E CRC (corrupted on the way)
         self.commands_lost = 0  # gaps in the counter of accepted commands
         self._counter_errors_in_row = 0
-        self._last_answer: Sequence[Frame] = ()
+        self._last_answer: tuple[bytes, bytes] | None = None  # (EncoderFb, DriveStatus) data of last_sync
         self.repeated_syncs = 0  # lockstep: SYNCs the master sent again (its answer was lost): re-answered
         # realtime: how far a SYNC may lead the drive's own clock (first SYNC late, jitter) and still be real
         self._sync_lead = max(50, math.ceil(0.25 / settings.period)) if settings.period else 50
@@ -507,7 +521,7 @@ class CanhilDrive(DriveSide):
             # the master sent SYNC k again: our answer to it was lost. Answer again, do not advance
             self.repeated_syncs += 1
             plant.event(f"SYNC {k} again (the answer was lost): answered again", "WARN")
-            return self._last_answer
+            return self._frames(self._last_answer) if self._last_answer is not None else ()
         if expected is None:
             # realtime: SYNCs only move forward (overruns skip some), and never far ahead of the drive's
             # own clock: SYNC 0xFFFFFFFF or 3,000,000 from a stray node is not a period of this run
@@ -533,10 +547,14 @@ class CanhilDrive(DriveSide):
             plant.event(f"SYNC 0: {self.mode_name} run started", "INFO")
         plant.open_period(k)
         self.last_sync = k
-        self._last_answer = self._answer(plant.sample(k), k, plant)
-        return self._last_answer
+        self._last_answer = answer = self._answer(plant.sample(k), k, plant)
+        return self._frames(answer)
 
-    def _answer(self, s: DriveSample, k: int, plant: PlantPort) -> Sequence[Frame]:
+    def _frames(self, answer: tuple[bytes, bytes]) -> tuple[Frame, Frame]:
+        return (Frame(self._fb_id, answer[0]), Frame(self._status_id, answer[1]))
+
+    def _answer(self, s: DriveSample, k: int, plant: PlantPort) -> tuple[bytes, bytes]:
+        """The data of period k's EncoderFb and DriveStatus (kept as data: a Frame is built only to send)."""
         # what encode_fb and encode_status do, on the values (no DriveStatus built per period)
         pos, vel = s.position_counts, s.velocity_counts
         lo, hi = self._pos_range
@@ -557,7 +575,7 @@ class CanhilDrive(DriveSide):
             low,
             s.rejected_frames if s.rejected_frames < 255 else 255,
         )
-        return (Frame(self._fb_id, self._encode_fb(counts, vel, low)), Frame(self._status_id, status))
+        return (self._encode_fb(counts, vel, low), status)
 
     def _on_heartbeat(self, hb: Heartbeat, fid: int, plant: PlantPort) -> None:
         if hb.sender == "drive":
@@ -797,6 +815,12 @@ class CanhilMaster(MasterSide):
 
     def command(self, cycle: int, torque: float) -> Sequence[Frame]:
         return (Frame(self._cmd_id, self._encode_cmd(torque, cycle, True)),)
+
+    def fused_offline(self, drive: DriveSide) -> FusedPeriods | None:
+        """Offline with a CanhilDrive: both sides' periods in one function (:mod:`.canhil_offline`)."""
+        if type(self) is not CanhilMaster or type(drive) is not CanhilDrive:
+            return None  # a subclass may change any step: the sides one by one
+        return fused_periods(self, drive)
 
     def stop(self, cycle: int) -> Sequence[Frame]:
         """Enable = 0 (zero torque), then Done three times (a heartbeat can be lost on a busy bus; Done
