@@ -11,6 +11,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from functools import reduce as _reduce
+from itertools import repeat as _repeat
+from operator import add as _add
 
 from hil.config import Section
 from hil.log.trace import Trace
@@ -22,6 +25,9 @@ from plant_emulator.drive import EmulatedDrive
 from plant_emulator.friction.registry import build_friction
 from plant_emulator.inputs import INPUT_COLUMNS, INPUT_ROW_COLUMNS, PlantInputs
 from plant_emulator.mechanics import Axis
+
+_ENABLED = DriveState.ENABLED
+_floor = math.floor
 
 PLANT_COLUMNS = (
     "t",
@@ -83,8 +89,13 @@ class PlantNode:
         self.substep = 0
         self._friction_sum = 0.0
         self.friction_state_names = tuple(self.friction.state())
+        fs_columns = tuple(f"fs_{n}" for n in self.friction_state_names)
+        # PLANT_COLUMNS in the order the per-period writers fill them: each period's values lie side by
+        # side in the row and go in with one store (Trace.writer)
+        order = PERIOD_START_COLUMNS + fs_columns + INPUT_ROW_COLUMNS + ("friction", "x_meas", "v_meas", "noise")
+        assert sorted(order) == sorted(PLANT_COLUMNS + fs_columns)
         self.trace = Trace(
-            PLANT_COLUMNS + tuple(f"fs_{n}" for n in self.friction_state_names),
+            order,
             capacity=scn.cycles + 2,
             limit=scn.cycles + 2 + _overrun_rows(scn.dt),
         )
@@ -93,6 +104,12 @@ class PlantNode:
             PERIOD_START_COLUMNS + tuple(f"fs_{n}" for n in self.friction_state_names) + INPUT_ROW_COLUMNS
         )
         self._write_friction = self.trace.writer(("friction",))
+        self._write_period = self.trace.writer(  # _write_start and _write_friction in one, for step()
+            PERIOD_START_COLUMNS
+            + tuple(f"fs_{n}" for n in self.friction_state_names)
+            + INPUT_ROW_COLUMNS
+            + ("friction",)
+        )
         self._write_sample = self.trace.writer(("x_meas", "v_meas", "noise"))
         self._write_encoder = self.trace.writer(("x_meas", "v_meas"))
         self._cpu = scn.drive.encoder_counts_per_unit
@@ -103,6 +120,15 @@ class PlantNode:
         self.samples = 0  # periods answered
         self.on_period_done: Callable[[int], None] | None = None
         self.on_event: Callable[[str, str, int], None] | None = None  # (text, level, period)
+        # step() runs a period in one piece for a free body (no spring, no time-varying load), no heat to
+        # integrate, no encoder noise, the true velocity quantised: every input fixed for the whole run
+        self._plain = (
+            not self.axis.k
+            and self.axis.disturbance is None
+            and not self.inputs.needs_power
+            and self.inputs.noise is None
+            and self.drive.p.velocity_estimate == "true"
+        )
 
     # -- inputs ------------------------------------------------------------------------------------
     def reject(self, reason: str) -> None:
@@ -255,6 +281,90 @@ class PlantNode:
         self.samples += 1
         return out
 
+    def step(self, cycle: int) -> DriveSample:
+        """Lockstep: :meth:`LockstepPlant.open_period` (cycle) then :meth:`sample` (cycle), the period
+        between them run in one piece where it is plain (see ``_plain``): the watchdog at the period's
+        start, its row, the substeps, its friction, then the encoder. The same arithmetic in the same
+        order as the general path, bit for bit (tests/scenarios/test_fused_offline.py)."""
+        if cycle != self.period + 1 or not self._plain or self.substep % self.substeps:
+            return self._step_general(cycle)
+        ax, d, inputs = self.axis, self.drive, self.inputs
+        period = self.period
+        if d.check_watchdog(period * self.dt):
+            self.event("watchdog: commands stopped, torque -> 0", "ERROR")
+        # -- _whole_period
+        if d.state != _ENABLED:  # d.applied()
+            torque, saturated = 0.0, False
+        else:
+            limit, command = d.p.torque_limit, d.command
+            if command > limit:
+                torque, saturated = limit, True
+            elif command < -limit:
+                torque, saturated = -limit, True
+            else:
+                torque, saturated = command, False
+        t, x, v = ax.t, ax.x, ax.v
+        f_ext = torque + 0.0 + ax.load  # ax.external_force(torque): no spring, no disturbance
+        anchor = ax.y0 + ax.vy * t  # ax.anchor()
+        last_cmd = d.last_command_time
+        fs = self.friction.state_values()
+        self._started = (period, torque, saturated)
+        self._heat = 0.0
+        steps, h = self.substeps, self.h
+        ax.x, ax.v, ax.friction_force, f_sum = self.friction.advance(x, v, f_ext, ax.m, h, steps, 0.0)
+        ax.t = _reduce(_add, _repeat(h, steps), t)  # ax.advance_free
+        self._friction_sum = f_sum
+        self.substep += steps
+        level = inputs.level
+        self._write_period(
+            period,
+            t,
+            x,
+            v,
+            f_ext,
+            anchor,
+            d.command,
+            torque,
+            float(saturated),
+            float(d.state),
+            float(d.fault == "watchdog"),
+            float(d.rejected_frames),
+            last_cmd if last_cmd is not None else math.nan,
+            *fs,
+            0.0,  # inputs.row_values(t): no load
+            level.level,
+            level.temperature,
+            f_sum / steps,
+        )
+        if inputs.drifts:
+            inputs.end_period(ax.t, self._heat, self.dt)
+        self.period = period + 1
+        if self.on_period_done is not None:
+            self.on_period_done(period)
+        # -- sample(cycle): the encoder (d.encoder, true velocity), the status of the period just run
+        x, v, t = ax.x, ax.v, ax.t
+        cpu = self._cpu
+        counts = _floor(x * d.p.encoder_counts_per_unit + 0.5)
+        vel = round(v * d.p.encoder_counts_per_unit)
+        d._last_counts, d._last_t, d._last_vel = counts, t, vel
+        self._write_sample(cycle, counts / cpu, vel / cpu, 0.0)
+        if period >= self._kept:  # the period's row is not kept: what sample() reads instead
+            torque, saturated = self._last_applied(), self._last_saturated()
+        out = DriveSample(
+            cycle, t, counts, vel, cpu, torque, saturated, d.state, d.fault, d.fault_bad_frame, d.rejected_frames
+        )
+        d.fault_bad_frame = False  # d.end_period()
+        self.samples += 1
+        return out
+
+    def _step_general(self, cycle: int) -> DriveSample:
+        drive = self.drive
+        while self.period < cycle:  # LockstepPlant.open_period
+            if drive.check_watchdog(self.period * self.dt):
+                self.event("watchdog: commands stopped, torque -> 0", "ERROR")
+            self.advance_period()
+        return self.sample(cycle)
+
     def record_encoder(self, cycle: int, counts: int, vel: int) -> None:
         """What the encoder reported for ``cycle`` (row of the period's cycle: in realtime the plant's
         own period may lag or lead it by one)."""
@@ -313,6 +423,11 @@ class LockstepPlant:
     def sample(self, cycle: int) -> DriveSample:
         return self.node.sample(cycle)
 
+    def open_and_sample(self, cycle: int) -> DriveSample:
+        """:meth:`open_period` (cycle), then :meth:`sample` (cycle): one call, one piece (PlantNode.step)."""
+        self.started = True
+        return self.node.step(cycle)
+
     def reported(self, cycle: int, position_counts: int, velocity_counts: int) -> None:
         self.node.record_encoder(cycle, position_counts, velocity_counts)
 
@@ -349,6 +464,10 @@ class RealtimePlant(LockstepPlant):
         if not self.started:
             self.started = True
             self.t_origin = self.wall
+
+    def open_and_sample(self, cycle: int) -> DriveSample:
+        self.open_period(cycle)  # the wall clock moves the physics, not the period
+        return self.node.sample(cycle)
 
     def catch_up(self, wall: float) -> None:
         """Advance the physics to the wall clock; the watchdog runs on the same time base. After a

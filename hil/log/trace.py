@@ -11,6 +11,7 @@ which :meth:`Trace.save` turns into the same .npz as before without loading it w
 from __future__ import annotations
 
 import os
+import struct
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -22,6 +23,7 @@ SPILL_WINDOW = 8192  # rows kept in memory once spilling: 16 s at 500 Hz, far mo
 # start-up, hundreds of MB before spilling begins; past it a trace grows by doubling
 PREALLOCATE_MAX = 1 << 16
 RowWriter = Callable[..., None]  # (row, value, value, ...) -> None
+_WRITER_CODE: dict[str, Any] = {}  # a row writer's source -> its compiled code
 
 
 class Trace:
@@ -141,7 +143,22 @@ class Trace:
         slots = [self._index[c] for c in columns]  # KeyError: a column this trace does not have
         args = ", ".join(f"v{i}" for i in range(len(slots)))
         width = len(self.columns)
-        body = "".join(f"    flat[base + {s}] = v{i}\n" for i, s in enumerate(slots))
+        # values for adjacent columns in one struct.pack_into (one C call, the same float64 bits as a
+        # store through the memoryview), a lone one through the memoryview
+        body = ""
+        runs: list[list[int]] = []
+        for i, slot in enumerate(slots):
+            if runs and slot == slots[runs[-1][-1]] + 1:
+                runs[-1].append(i)
+            else:
+                runs.append([i])
+        for run in runs:
+            first = slots[run[0]]
+            if len(run) < 3:
+                body += "".join(f"    flat[base + {slots[i]}] = v{i}\n" for i in run)
+            else:
+                values = ", ".join(f"v{i}" for i in run)
+                body += f"    _pack{len(run)}(flat, (base + {first}) * 8, {values})\n"
         src = (
             f"def write(row, {args}):\n"
             "    i = row - trace._base\n"
@@ -156,8 +173,12 @@ class Trace:
             f"    base = i * {width}\n"
             f"{body}"
         )
-        namespace: dict[str, Any] = {"trace": self, "__builtins__": {}}
-        exec(compile(src, f"<trace writer {', '.join(columns)}>", "exec"), namespace)
+        code = _WRITER_CODE.get(src)
+        if code is None:  # compiled once per process and layout; every trace binds its own ``trace``
+            code = _WRITER_CODE[src] = compile(src, f"<trace writer {', '.join(columns)}>", "exec")
+        packs = {f"_pack{n}": struct.Struct(f"={n}d").pack_into for n in range(3, len(slots) + 1)}
+        namespace: dict[str, Any] = {"trace": self, **packs, "__builtins__": {}}
+        exec(code, namespace)
         return namespace["write"]
 
     def set(self, row: int, column: str, value: float) -> None:

@@ -106,6 +106,7 @@ class MessageCodec:
         self.limits: dict[str, tuple[float, float]] = {s.name: _physical_limits(s) for s in msg.signals}
         self.units: dict[str, str] = {s.name: s.unit or "" for s in msg.signals}
         reason = _compilable(msg)
+        self._with_crc: dict[tuple[str, str], tuple[Callable, Callable]] = {}
         self.compiled = reason is None
         self.fallback_reason = reason
         if self.compiled:
@@ -128,8 +129,10 @@ class MessageCodec:
                 f"got start {sig.start}, length {sig.length}"
             )
         expression, names = crc
-        encode, decode = _compile(self.message, self.limits, (i, expression), names)
-        return encode, decode
+        key = (signal, expression)  # compiled once per codec (codecs are shared: shared_codec)
+        if key not in self._with_crc:
+            self._with_crc[key] = _compile(self.message, self.limits, (i, expression), names)
+        return self._with_crc[key]
 
     # -- dict conveniences (not for the hot loop) -------------------------------------------------
     def encode_dict(self, values: Mapping[str, Number]) -> bytes:

@@ -17,6 +17,7 @@ Pure: no bus, no DBC; :mod:`hil.wire.profiles.canhil` places the CRC where the D
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import Any
 
@@ -82,6 +83,7 @@ def e2e_p01_source(data_id: int, length: int, crc_byte: int) -> tuple[str, dict[
     return expr, {"_E2E_T": _TABLE}
 
 
+@functools.cache  # one function per layout and process (every node and run of it asks again)
 def e2e_p01_crc_of(data_id: int, length: int, crc_byte: int) -> Callable[[bytes | bytearray], int]:
     """:func:`e2e_p01_crc` for one frame layout, as a function of the data alone (no loop, nothing
     allocated). ``data`` must be ``length`` bytes long (the caller checks: a frame of another length is

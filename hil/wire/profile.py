@@ -69,6 +69,8 @@ Frames keep reaching ``on_frame`` as well. Offline ``attach(None, None)`` is cal
 
 from __future__ import annotations
 
+import os
+import sys
 from abc import ABC, abstractmethod
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
@@ -425,12 +427,31 @@ class ProfileError(ValueError):
     """An unknown profile name, or a profile entry point that does not load."""
 
 
+_REGISTERED: dict[tuple[tuple[str, int], ...], dict[str, str]] = {}  # by the import path and its folders' mtimes
+
+
 def registered_profiles() -> dict[str, str]:
-    """Every registered profile name with where it lives ("module:attribute"), built-in ones included."""
-    found = dict(BUILTIN)
-    for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
-        found[ep.name] = ep.value
-    return dict(sorted(found.items()))
+    """Every registered profile name with where it lives ("module:attribute"), built-in ones included.
+
+    Reading the entry points opens every installed distribution's metadata (milliseconds, and every run
+    asks twice): the answer is kept while the import path and the modification times of its folders
+    (which installing or removing a package changes) stay the same."""
+    key = tuple((entry, _mtime(entry)) for entry in sys.path)
+    found = _REGISTERED.get(key)
+    if found is None:
+        found = dict(BUILTIN)
+        for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
+            found[ep.name] = ep.value
+        _REGISTERED.clear()
+        found = _REGISTERED[key] = dict(sorted(found.items()))
+    return dict(found)
+
+
+def _mtime(path: str) -> int:
+    try:
+        return os.stat(path or ".").st_mtime_ns
+    except OSError:
+        return -1
 
 
 def _load(name: str, target: str) -> Profile:

@@ -93,6 +93,7 @@ def _run(
     span = hi - lo + 1
     # the plant and the loop
     expected_period, open_period, sample = plant.expected_period, plant.open_period, plant.sample
+    open_and_sample = getattr(plant, "open_and_sample", None)
     stage = plant.stage
     compute, on_cycle = loop.compute, loop.on_cycle
     while k < cycles:
@@ -116,9 +117,13 @@ def _run(
         if not drive.started:
             drive.started = True
             plant.event(f"SYNC 0: {drive.mode_name} run started", "INFO")
-        open_period(k)
-        drive.last_sync = k
-        s = sample(k)
+        if open_and_sample is None:
+            open_period(k)
+            drive.last_sync = k
+            s = sample(k)
+        else:  # a plant that runs the period and samples it in one call (LockstepPlant)
+            s = open_and_sample(k)
+            drive.last_sync = k  # (before the sample on the sides' path: nobody reads it in between)
         # -- CanhilDrive._answer: the encoder counter wraps, the velocity field clamps
         pos = s.position_counts
         vel = s.velocity_counts
