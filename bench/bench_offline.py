@@ -7,6 +7,8 @@ symplectic Euler mechanics, the same encoder quantisation, the same wire quantis
 offline trajectory: that is checked here first (bit for bit), which is also what makes the comparison
 fair. Then both run interleaved, several times, in the same process; CPU time (``time.process_time``),
 so other load on a shared machine weighs on both alike. Figures only: nothing here passes or fails.
+``fused`` is the share of periods the profile's fused offline step ran (hil/wire/profiles/canhil_offline.py;
+the rest went through the sides one by one), so a figure says which path it measured.
 
     python -m bench offline [--repeat N] [--duration S]
 """
@@ -229,6 +231,7 @@ def compare(label: str, scn: Scenario, repeat: int) -> dict[str, float]:
     kwargs = make_args(scn)
     xs = bare(**kwargs)
     rig = run_offline(scn)  # also the warm-up: imports, DBC load, codec compilation
+    fused = rig.fused_cycles / scn.cycles
     x_rig = rig.plant.trace.column("x")
     n_diff = sum(1 for a, b in zip(xs, x_rig, strict=True) if a != b)
     worst = max(abs(a - b) for a, b in zip(xs, x_rig, strict=True))
@@ -250,6 +253,7 @@ def compare(label: str, scn: Scenario, repeat: int) -> dict[str, float]:
         ratio_max=max(ratios),
         n_diff=n_diff,
         worst=worst,
+        fused=fused,
     )
 
 
@@ -271,7 +275,7 @@ def report(results: dict[str, dict[str, float]], repeat: int) -> None:
     print("  rig = run_offline as `hil run --mode offline` calls it; setup = its run of one period (DBC, traces)")
     print(
         f"  {'case':<13}{'cycles':>8}{'bare [s]':>10}{'rig [s]':>10}{'rig/bare':>10}{'(min..max)':>14}"
-        f"{'setup [s]':>11}{'rig cycles/s':>14}{'substeps/s':>12}  trajectory"
+        f"{'setup [s]':>11}{'rig cycles/s':>14}{'substeps/s':>12}{'fused':>7}  trajectory"
     )
     for label, r in results.items():
         same = "bit for bit" if r["n_diff"] == 0 else f"{r['n_diff']:.0f} periods differ, max |dx| {r['worst']:.3g}"
@@ -279,7 +283,7 @@ def report(results: dict[str, dict[str, float]], repeat: int) -> None:
         print(
             f"  {label:<13}{r['cycles']:>8.0f}{r['bare']:>10.3f}{r['rig']:>10.3f}{r['ratio']:>10.2f}"
             f"{spread:>14}{r['setup']:>11.3f}{r['cycles'] / r['rig']:>14.0f}"
-            f"{r['substeps'] / r['rig']:>12.0f}  {same}"
+            f"{r['substeps'] / r['rig']:>12.0f}{r['fused']:>7.0%}  {same}"
         )
 
 

@@ -7,6 +7,7 @@ applied, where before the drive applied whatever in-range torque the altered bit
 
 from __future__ import annotations
 
+import random
 from pathlib import Path
 
 import can
@@ -16,7 +17,7 @@ import pytest
 from hil.bus.faults import FaultInjector, FaultSpec
 from hil.scenario import load_scenarios
 from hil.wire.codec import DbcError, SignalRangeError
-from hil.wire.e2e import crc8_sae_j1850, e2e_p01_crc
+from hil.wire.e2e import crc8_sae_j1850, e2e_p01_crc, e2e_p01_crc_of
 from hil.wire.profile import Frame, ProfileSettings
 from hil.wire.profiles.canhil import DBC, CanhilCodec, CanhilDrive
 from plant_emulator.node import LockstepPlant, PlantNode
@@ -137,3 +138,47 @@ def test_a_crc_signal_that_is_not_a_whole_byte_is_a_clear_dbc_error(tmp_path: Pa
     bad.write_text(text)
     with pytest.raises(DbcError, match=r"TorqueCmd\.Cmd_Crc must be one whole unsigned byte.*start 52"):
         CanhilCodec(bad)
+
+
+def test_the_crc_in_place_and_compiled_is_the_published_formula_over_the_covered_bytes() -> None:
+    """e2e_p01_crc works on the data where it is (no copy), e2e_p01_crc_of and the command codec's own
+    compiled CRC read the bytes by position: all are CRC-8 SAE J1850 (start 0, XOR 0) over the data id's
+    low and high byte and every byte but the CRC's, for any data id, CRC position and payload."""
+    rng = random.Random(5)
+    for _ in range(300):
+        length = rng.randint(1, 8)
+        crc_byte = rng.randrange(length)
+        data_id = rng.randrange(0x10000)
+        data = bytes(rng.randrange(256) for _ in range(length))
+        covered = bytes((data_id & 0xFF, data_id >> 8)) + data[:crc_byte] + data[crc_byte + 1 :]
+        want = crc8_sae_j1850(covered, start=0x00, xor_out=0x00)
+        assert e2e_p01_crc(data_id, data, crc_byte) == want
+        assert e2e_p01_crc(data_id, bytearray(data), crc_byte) == want
+        assert e2e_p01_crc_of(data_id, length, crc_byte)(data) == want
+    with pytest.raises(ValueError, match=r"data id must be 0\.\.0xFFFF"):
+        e2e_p01_crc_of(0x10000, 8, 7)
+    with pytest.raises(ValueError, match="CRC byte 8 is outside a 8-byte frame"):
+        e2e_p01_crc_of(0x101, 8, 8)
+
+
+def test_the_command_codec_fills_in_and_checks_the_crc_itself() -> None:
+    """TorqueCmd's compiled encode with the CRC (what encode_cmd sends) gives the frame the codec and the
+    published formula give; its decode returns the values, or None once any bit is off."""
+    c = CanhilCodec(node=3)
+    assert c.cmd_e2e is not None
+    encode, decode = c.cmd_e2e
+    rng = random.Random(9)
+    for _ in range(200):
+        torque, counter = round(rng.uniform(-2000, 2000), 6), rng.randrange(256)
+        enable, reset = rng.randrange(2), rng.randrange(2)
+        data = encode(torque, counter, enable, reset)
+        plain = bytearray(c.cmd.codec.encode(torque, counter, enable, reset, 0))
+        plain[c.cmd_crc_byte] = e2e_p01_crc(c.cmd.frame_id, plain, c.cmd_crc_byte)
+        assert data == bytes(plain) == c.encode_cmd(torque, counter, bool(enable), bool(reset))
+        assert decode(data) == c.cmd.codec.decode(data) and c.cmd_crc_problem(data) is None
+        bit = rng.randrange(64)
+        bad = bytearray(data)
+        bad[bit // 8] ^= 1 << (bit % 8)
+        assert decode(bytes(bad)) is None and c.cmd_crc_problem(bad) is not None
+    with pytest.raises(SignalRangeError, match=r"TorqueCmd\.Cmd_Counter: expected a number, got None"):
+        encode(0.0, None, 1, 0)

@@ -87,3 +87,16 @@ def test_axis_advance_is_n_axis_steps(spring: float) -> None:
     assert (b.x, b.v, b.t, b.friction_force, f_sum_b) == (a.x, a.v, a.t, a.friction_force, f_sum_a)
     assert b.advance(1.0, H, 0, f_sum_b) == f_sum_b  # no steps: nothing moves
     assert (b.x, b.t) == (a.x, a.t)
+
+
+@pytest.mark.parametrize("name", FRICTION_MODELS)
+def test_state_values_are_the_state_in_its_order(name: str) -> None:
+    """The plant's per-period row takes the friction state as values (no dict): the same numbers in
+    the order of the state's names, before and after the model has moved."""
+    model = make_friction(name)
+    names = tuple(model.state())
+    for f_ext in (0.0, 2.0, -3.0):
+        model.advance(0.0, 0.0, f_ext, 1.0, H, STEPS, 0.0)
+        state = model.state()
+        assert tuple(state) == names
+        assert model.state_values() == tuple(state[n] for n in names)

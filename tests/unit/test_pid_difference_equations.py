@@ -175,3 +175,18 @@ def test_hold_skips_the_pending_increment() -> None:
     assert pytest.approx(K * h / Ti * 5.0 + h / 0.5 * (0.5 - v0)) == law.I
     law.reset()
     assert law.I == 0.0 and law.D == 0.0 and law.signals()["v"] == 0.0
+
+
+def test_signal_values_are_the_signals_of_the_sample() -> None:
+    """The controller's row takes a law's signals as values: PID hands its own tuple in the order of
+    signals(); a name it does not report is NaN (the base class's way, for every other law)."""
+    law = PID(0.01, 2.0, 0.5, 0.05, 10.0, antiwindup="clamping", source="model", u_min=-0.4, u_max=0.4)
+    names = tuple(law.signals())
+    assert law.signal_values(names) == (0.0,) * len(names)  # every signal from the start
+    for k in range(50):
+        law.update(1.0, meas(0.01 * k, 0.1))
+        sig = law.signals()
+        assert law.signal_values(names) == tuple(sig[n] for n in names)
+        other = law.signal_values(("u", "not_a_signal", "e"))
+        assert other[0] == sig["u"] and math.isnan(other[1]) and other[2] == sig["e"]
+    assert law.saturated == (sig["u"] != sig["v"])

@@ -3,6 +3,11 @@ stay, a node whose frames would collide is refused naming them; an unknown profi
 
 from __future__ import annotations
 
+import os
+import shutil
+import time
+from pathlib import Path
+
 import pytest
 
 from hil.wire.codec import FrameError
@@ -46,3 +51,30 @@ def test_canhil_is_registered_without_an_installed_entry_point() -> None:
     assert prof.name == "canhil" and prof.default_node == 1 and prof.dbc is not None and prof.dbc.is_file()
     with pytest.raises(ProfileError, match=r"no drive profile 'canhill' \(registered: .*canhil"):
         get_profile("canhill")
+
+
+def test_the_registry_is_read_again_when_a_package_comes_or_goes(tmp_path: Path, monkeypatch) -> None:
+    """registered_profiles keeps its answer (it opens every installed distribution's metadata) only
+    while the import path and its folders stay the same: a package installed into a folder on the path,
+    or a folder put on the path, is seen at the next call; one removed is gone."""
+    site = tmp_path / "site"
+    site.mkdir()
+    monkeypatch.syspath_prepend(str(site))
+    assert "mini" not in registered_profiles()
+    dist = site / "miniprof-0.1.dist-info"  # what installing a package does to the folder
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: miniprof\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text("[canhil.profiles]\nmini = miniprof:PROFILE\n")
+    os.utime(site, ns=(time.time_ns(), time.time_ns() + 1_000_000_000))  # (coarse file system clocks)
+    assert registered_profiles()["mini"] == "miniprof:PROFILE"
+    assert registered_profiles() is not registered_profiles()  # a copy each time: callers may change it
+    shutil.rmtree(dist)
+    os.utime(site, ns=(time.time_ns(), time.time_ns() + 2_000_000_000))
+    assert "mini" not in registered_profiles()
+    other = tmp_path / "other"
+    shutil.copytree(tmp_path / "site", other)
+    (other / "miniprof-0.1.dist-info").mkdir()
+    (other / "miniprof-0.1.dist-info" / "METADATA").write_text("Metadata-Version: 2.1\nName: miniprof\nVersion: 0.1\n")
+    (other / "miniprof-0.1.dist-info" / "entry_points.txt").write_text("[canhil.profiles]\nmini = miniprof:PROFILE\n")
+    monkeypatch.syspath_prepend(str(other))  # a new folder on the path
+    assert "mini" in registered_profiles()

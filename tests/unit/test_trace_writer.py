@@ -7,6 +7,7 @@ import pickle
 import numpy as np
 
 from hil.log.trace import Trace
+from hil.wire.frames import DriveState
 
 COLUMNS = ("t", "x", "v", "flag")
 
@@ -45,3 +46,21 @@ def test_trace_pickles_and_its_writers_follow_growth() -> None:
     back = pickle.loads(pickle.dumps(tr))
     back.writer(("t",))(101, 3.0)
     assert back.get(0, "t") == 1.0 and back.get(101, "t") == 3.0
+
+
+def test_adjacent_columns_stored_in_one_piece_keep_every_bit() -> None:
+    """A run of adjacent columns goes in with one struct.pack_into: the same float64 bits as put() stores
+    one by one (negative zero, a NaN payload, the largest and smallest numbers, ints, bools, an IntEnum),
+    around and between columns the writer leaves alone."""
+    columns = tuple(f"c{i}" for i in range(9))
+    a, b = Trace(columns, capacity=2), Trace(columns, capacity=2)
+    order = ("c1", "c2", "c3", "c4", "c6", "c0", "c7", "c8")  # runs c1..c4, c6, c0, c7..c8
+    write = b.writer(order)
+    payload_nan = np.frombuffer(bytes.fromhex("0100000000f8ff7f"), dtype=np.float64)[0]
+    values = (-0.0, float(payload_nan), 1.7976931348623157e308, 5e-324, 3, True, DriveState.FAULT, -1.5)
+    for row in range(5):
+        a.put(row, dict(zip(order, values, strict=True)))
+        write(row, *values)
+    for c in columns:
+        assert a.column(c).tobytes() == b.column(c).tobytes(), c
+    assert np.isnan(b.column("c5")).all()  # between the runs: never written
