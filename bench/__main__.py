@@ -10,6 +10,7 @@ python -m bench soak --minutes N          long realtime run: memory, losses, ove
 python -m bench fuzz --frames N           random frames into the drive: crashes, counts, memory (idem)
 python -m bench supervision --trials 20   kill -9 / repeated Ctrl-C trials (idem)
 python -m bench buslog --seconds 60       bus.log order and losses, realtime 1 kHz with logging on (idem)
+python -m bench lockstep [--duration S]   CPU time per lockstep cycle of every process and thread (idem)
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ EXTRA = {
     "fuzz": "bench.bench_fuzz",
     "supervision": "bench.bench_supervision",
     "buslog": "bench.bench_buslog",
+    "lockstep": "bench.bench_lockstep",
 }
 
 

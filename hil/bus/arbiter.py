@@ -18,8 +18,16 @@ One small file per channel, ``<channel>/wire``, shared by every member through `
   and what it missed because it fell more than ``SLOTS`` frames behind is known exactly (a gap in the
   sequence), never silent.
 
-Header (64 B): magic, version, slots, slot size, next sequence number, last timestamp. Slot: sequence
-number + 1 (0 = never written), datagram length, datagram (a unixcan datagram: frame + trailer).
+- **membership**: a counter every member bumps, under the lock, when it joins or leaves; a sender
+  reads it under the lock and lists the channel's members again only when it moved, so every frame
+  stamped after a join reaches the new member, at no system call per frame;
+- **history**: the record also tells a member what was on the bus just before it joined
+  (:meth:`Wire.before`): a controller that must have heard the bus for a while before it may start
+  (canhil: three heartbeat periods with no other controller) reads that instead of waiting for it.
+
+Header (64 B): magic, version, slots, slot size, next sequence number, last timestamp, membership
+counter. Slot: sequence number + 1 (0 = never written), datagram length, datagram (a unixcan datagram:
+frame + trailer, whose first 8 of 16 bytes are the timestamp).
 """
 
 from __future__ import annotations
@@ -35,15 +43,31 @@ from collections.abc import Callable, Iterator
 WIRE_NAME = "wire"
 SLOTS = 32768  # > 8 s of a 1 kHz rig's ~4 frames per period: a logger may stall that long losing nothing
 _MAX_DATAGRAM = 88  # CANFD_MTU + the unixcan trailer
-_HEADER = struct.Struct("=IIIIQd")  # magic, version, slots, slot size, next seq, last timestamp
+_HEADER = struct.Struct("=IIIIQdQ")  # magic, version, slots, slot size, next seq, last timestamp, members
 _HEADER_SIZE = 64
 _SLOT_HEAD = struct.Struct("=QI4x")  # seq + 1, datagram length
 _SLOT_SIZE = _SLOT_HEAD.size + _MAX_DATAGRAM
 _MAGIC = 0x57495245  # "WIRE"
-_VERSION = 1
+_VERSION = 2  # 2: the membership counter (a version-1 member would join without bumping it)
 _SEQ_OFFSET = 16  # offset of (next seq, last timestamp) in the header
 _SEQ_TS = struct.Struct("=Qd")
+_MEMBERS_OFFSET = 32  # offset of the membership counter
+_COUNTER = struct.Struct("=Q")
+_TRAILER_TS = struct.Struct("=d")  # a datagram's trailer (its last 16 bytes) starts with the timestamp
+_TRAILER_SIZE = 16
 READ_BATCH = 512  # slots copied per lock hold by a reader (52 kB): bounds how long it holds the bus
+
+# fork generation: a child of os.fork shares its parent's lock (flock is per open file), so a Wire
+# opened before the fork must be reopened; counting forks tells that without a getpid per frame
+_forks = 0
+
+
+def _after_fork_in_child() -> None:
+    global _forks
+    _forks += 1
+
+
+os.register_at_fork(after_in_child=_after_fork_in_child)
 
 
 def _slot(index: int) -> int:
@@ -65,7 +89,7 @@ class Wire:
     def __init__(self, path: str, fd: int) -> None:
         self.path = path
         self._fd = fd
-        self._pid = os.getpid()
+        self._fork = _forks
         self._map = mmap.mmap(fd, _HEADER_SIZE + SLOTS * _SLOT_SIZE)
         self._locked = True
         self.closed = False
@@ -89,9 +113,14 @@ class Wire:
             self.release()
 
     @property
+    def fd(self) -> int:
+        """The file whose flock is the bus (a sender's per-frame path locks it directly)."""
+        return self._fd
+
+    @property
     def forked(self) -> bool:
         """True in a forked child: it shares the parent's lock (flock is per open file), so must reopen."""
-        return os.getpid() != self._pid
+        return self._fork != _forks
 
     # ---- the bus clock and record (call with the lock held) ---------------------------------------
 
@@ -111,6 +140,39 @@ class Wire:
     def head(self) -> int:
         """The sequence number the next frame will get."""
         return int(_SEQ_TS.unpack_from(self._map, _SEQ_OFFSET)[0])
+
+    def members(self) -> int:
+        """The membership counter: it moves whenever a member joins or leaves (read under the lock)."""
+        return int(_COUNTER.unpack_from(self._map, _MEMBERS_OFFSET)[0])
+
+    def membership_changed(self) -> None:
+        """A member joined or leaves (call with the lock held): senders list the members again."""
+        _COUNTER.pack_into(self._map, _MEMBERS_OFFSET, (self.members() + 1) & 0xFFFFFFFFFFFFFFFF)
+
+    def before(self, end: int, since: float) -> list[bytes] | None:
+        """The datagrams of frames ``..end`` (sequence numbers below ``end``) stamped at or after
+        ``since`` (bus clock), oldest first; None when the record no longer reaches back to ``since``
+        (overwritten, or torn by a writer killed mid-record). Call with the lock held."""
+        out: list[bytes] = []
+        head = self.head()
+        seq = min(end, head) - 1
+        oldest = max(0, head - SLOTS)
+        while seq >= oldest:
+            off = _slot(seq % SLOTS)
+            tag, size = _SLOT_HEAD.unpack_from(self._map, off)
+            if tag != seq + 1 or not _TRAILER_SIZE <= size <= _MAX_DATAGRAM:
+                return None
+            start = off + _SLOT_HEAD.size
+            (ts,) = _TRAILER_TS.unpack_from(self._map, start + size - _TRAILER_SIZE)
+            if ts < since:
+                break  # stamps never fall along the sequence: everything older is older still
+            out.append(self._map[start : start + size])
+            seq -= 1
+        else:
+            if oldest > 0:
+                return None  # the slot that would tell is already overwritten
+        out.reverse()
+        return out
 
     def read(self, start: int, limit: int = READ_BATCH) -> tuple[list[bytes], int, int]:
         """Frames from sequence number ``start`` on: (datagrams, missed, next start).
@@ -198,11 +260,11 @@ def _initialise(fd: int, path: str, size: int) -> None:
     head = os.pread(fd, _HEADER.size, 0)
     if size == 0 or (size == total and not any(head)):  # new, or its creator died before the header
         os.ftruncate(fd, total)  # sparse: pages are only allocated as the record fills
-        os.pwrite(fd, _HEADER.pack(_MAGIC, _VERSION, SLOTS, _SLOT_SIZE, 0, 0.0), 0)
+        os.pwrite(fd, _HEADER.pack(_MAGIC, _VERSION, SLOTS, _SLOT_SIZE, 0, 0.0, 0), 0)
         return
     if len(head) < _HEADER.size:
         raise WireError(f"unixcan: {path!r} is truncated ({size} bytes); remove it")
-    magic, version, slots, slot_size, _, _ = _HEADER.unpack(head)
+    magic, version, slots, slot_size, _, _, _ = _HEADER.unpack(head)
     if (magic, version, slots, slot_size) != (_MAGIC, _VERSION, SLOTS, _SLOT_SIZE) or size != total:
         raise WireError(
             f"unixcan: {path!r} is not a wire file of this version (magic {magic:#x}, version {version}, "

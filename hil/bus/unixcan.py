@@ -49,13 +49,19 @@ frame of every sender, in bus order, in batches, with no socket queue to overflo
 waiting for it; if it falls more than ``SLOTS`` frames behind, the overwritten frames are counted in
 ``stats.rx_lost`` (never silent). Its socket file (``*.tap``) only marks it present.
 
-Member discovery: the member list is re-read when the directory's mtime changes (one ``stat`` per send)
-and on ENOENT/ECONNREFUSED. Because mtime has coarse (tick) granularity, a listing taken within 50 ms
-of the directory's mtime (2 s where mtimes are whole seconds) is treated as unsure and repeated on the
-next send (git's "racy index" trick), so a member that joins is reached by every frame sent after its
-bind() returned. A socket file whose process died answers ECONNREFUSED; it is unlinked (at join by a
-connect() probe, later on the first failed send). Sockets live in a per-user 0700 directory: members
-of one channel must run as the same user.
+Member discovery: a member binds its socket and bumps the wire's membership counter under the wire
+lock, and so does one that leaves; a sender reads the counter under the same lock and re-lists the
+directory only when it moved, so a member that joins is reached by every frame stamped after its
+bind() returned (and no frame costs a ``stat``). A socket file whose process died answers
+ECONNREFUSED; it is unlinked (at join by a connect() probe, later on the first failed send). Sockets
+live in a per-user 0700 directory: members of one channel must run as the same user.
+
+What was on the bus before a member joined: :meth:`UnixCanBus.heard_before_join` gives the frames of
+the last seconds before the join from members still on the channel, from the wire record, so a node
+that must have listened for a while before it acts (a canhil controller: three heartbeat periods with
+no other controller) need not wait for it. Nodes reach it through ``hil.process.loop.BusLink``, which
+also sends and receives through :meth:`UnixCanBus.send_data` / :meth:`UnixCanBus.recv_data`: the same
+frames as ``send``/``recv``, without a ``can.Message`` each way.
 """
 
 from __future__ import annotations
@@ -63,6 +69,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import logging
+import math
 import os
 import re
 import secrets
@@ -98,14 +105,17 @@ _HDR = struct.Struct("=IBBBB")  # can_id, len, flags (pad for classical), res0, 
 _TRAILER = struct.Struct("=dIHBB")  # timestamp, sender id, lost-before, magic, flags
 _MAGIC = 0xCA
 _F_ECHO = 0x01  # the frame is the sender's own echo (receive_own_messages)
+# a classical data frame in one pack: can_id, len, (flags, res0, len8_dlc = 0), data padded to 8 bytes
+_CLASSIC_BODY = struct.Struct("=IB3x8s")
+# a whole classical datagram in one unpack: can_id, len, flags, res0, len8_dlc, data, then the trailer
+_CLASSIC = struct.Struct("=IBBBB8sdIHBB")
+_DONTWAIT = socket.MSG_DONTWAIT
 _CLASSIC_SIZE = CAN_MTU + _TRAILER.size
 _FD_SIZE = CANFD_MTU + _TRAILER.size
 _FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
 # len -> smallest valid CAN FD payload length >= len (the kernel pads FD payloads to a DLC step)
 _FD_PAD = [next(n for n in _FD_LENGTHS if n >= i) for i in range(65)]
 
-_RACY_NS = 50_000_000  # > one scheduler tick at HZ=100 (coarse mtime granularity), with margin
-_RACY_COARSE_NS = 2_000_000_000  # file systems with whole-second mtimes (ext3, some network mounts)
 _SUN_PATH_MAX = 107  # sizeof(sun_path) - 1 for the NUL
 _CHANNEL_RE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,31}")
 _SOCK_SUFFIX = ".sock"
@@ -203,6 +213,19 @@ def _ensure_private_dir(path: str) -> None:
         )
 
 
+# what recv_data returns: arbitration_id, data, is_extended_id, is_remote_frame, dlc, is_fd, is_error_frame
+RawFrame = tuple[int, bytes, bool, bool, int, bool, bool]
+
+
+def _member_id(path: str) -> int | None:
+    """The sender id in a member's socket file name (``<pid>-<id:08x>.sock``); None if not one of ours."""
+    name = os.path.basename(path)
+    try:
+        return int(name.split("-", 1)[1].split(".", 1)[0], 16)
+    except (IndexError, ValueError):
+        return None
+
+
 BACKLOG = 256  # frames held per receiver whose queue is full (the kernel holds only max_dgram_qlen)
 
 
@@ -264,6 +287,9 @@ class UnixCanBus(can.BusABC):
         _ensure_private_dir(root)
         self._rx = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
         self._tx = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)  # unbound; blocking + SO_SNDTIMEO
+        self._joined_seq = 0  # the wire's sequence number at our join: frames from it on reach us
+        self._joined_wall = 0.0  # bus clock (time.time) at our join
+        self.joined_at = 0.0  # time.monotonic() at our join
         try:
             self._wire: Wire = self._bind()
         except BaseException:
@@ -271,19 +297,18 @@ class UnixCanBus(can.BusABC):
             self._tx.close()
             raise
         # a tap reads the wire record from the frame after its join on, in bus order
-        with self._wire.held():
-            self._tap_next = self._wire.head()
+        self._tap_next = self._joined_seq
         self._tap_pending: collections.deque[bytes] = collections.deque()
         self._tx_lock = threading.Lock()  # one sender at a time keeps per-peer order and counters sane
         self._tx_timeout = -1.0  # SO_SNDTIMEO currently set on self._tx
         self._peers: dict[str, _Peer] = {}
         self._backlogged = 0  # frames in all peers' backlogs
         self._flusher: threading.Thread | None = None
-        self._dir_mtime = -1
-        self._racy = True
+        self._members = -1  # the wire's membership counter when we last listed the members
         self._prune_stale()
         self._remove_dead_channels()
-        self._rescan()
+        with self._wire.held():
+            self._refresh()
         kwargs.update(receive_own_messages=receive_own_messages, fd=fd)
         super().__init__(channel=self.channel, can_filters=can_filters, **kwargs)
 
@@ -307,6 +332,12 @@ class UnixCanBus(can.BusABC):
                 wire = open_wire(self.directory)
             except FileNotFoundError:
                 continue
+            except WireError as exc:
+                # e.g. a wire file of another version left by members that were all killed: a dead
+                # channel is swept as any other join sweeps one; a live one of another version is refused
+                if self._sweep(self.directory):
+                    continue
+                raise UnixCanError(f"unixcan: channel {self.channel!r}: {exc}") from exc
             except OSError as exc:
                 raise UnixCanError(f"unixcan: channel {self.channel!r}: {exc}") from exc
             try:
@@ -318,6 +349,12 @@ class UnixCanBus(can.BusABC):
                 raise UnixCanError(
                     f"unixcan: cannot bind {self.path!r} for channel {self.channel!r}: {exc.strerror}"
                 ) from exc
+            # still under the lock: every frame stamped from here on reaches us (senders list the
+            # members again when the counter moved), and the record before it is what we missed
+            wire.membership_changed()
+            self._joined_seq = wire.head()
+            self._joined_wall = time.time()
+            self.joined_at = time.monotonic()
             wire.release()
             return wire
         raise UnixCanError(f"unixcan: channel directory {self.directory!r} keeps disappearing")
@@ -353,6 +390,14 @@ class UnixCanBus(can.BusABC):
             names = os.listdir(root)
         except OSError:
             return
+        for name in names:
+            directory = os.path.join(root, name)
+            if directory != self.directory and os.path.exists(os.path.join(directory, WIRE_NAME)):
+                self._sweep(directory)
+
+    @staticmethod
+    def _sweep(directory: str) -> bool:
+        """Remove the channel directory if all its members died; True if it was removed."""
         with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as probe:
 
             def alive(path: str) -> bool:
@@ -366,10 +411,7 @@ class UnixCanBus(can.BusABC):
                     return True
                 return True
 
-            for name in names:
-                directory = os.path.join(root, name)
-                if directory != self.directory and os.path.exists(os.path.join(directory, WIRE_NAME)):
-                    remove_dead_channel(directory, alive)
+            return remove_dead_channel(directory, alive)
 
     def _remove_stale(self, path: str) -> None:
         with contextlib.suppress(FileNotFoundError):
@@ -377,33 +419,50 @@ class UnixCanBus(can.BusABC):
             self.stats.stale_removed += 1
             log.debug("unixcan %s: removed stale member %s", self.channel, path)
 
-    def _rescan(self, mtime_ns: int | None = None) -> None:
-        if mtime_ns is None:
-            try:
-                mtime_ns = os.stat(self.directory).st_mtime_ns
-            except FileNotFoundError:
-                mtime_ns = -1
-        old = self._peers
-        self._peers = {p: old.get(p) or _Peer(p) for p in self._member_paths()}
-        self._dir_mtime = mtime_ns
-        # mtime ticks coarsely: a join in the same tick as this listing would leave it unchanged
-        window = _RACY_COARSE_NS if mtime_ns % 1_000_000_000 == 0 else _RACY_NS
-        self._racy = time.time_ns() - mtime_ns < window
-
     def _refresh(self) -> None:
-        try:
-            mtime_ns = os.stat(self.directory).st_mtime_ns
-        except FileNotFoundError:
-            mtime_ns = -1
-        if self._racy or mtime_ns != self._dir_mtime:
-            self._rescan(mtime_ns)
+        """List the members again if one joined or left since the last listing (wire lock held)."""
+        members = self._wire.members()
+        if members != self._members:
+            old = self._peers
+            self._peers = {p: old.get(p) or _Peer(p) for p in self._member_paths()}
+            self._members = members
 
     @property
     def peers(self) -> list[str]:
-        """Socket files of the other members now (re-listed if the directory changed)."""
+        """Socket files of the other members now (re-listed if one joined or left)."""
         with self._tx_lock:
-            self._refresh()
+            if self._wire.forked:
+                self._reopen_wire()
+            with self._wire.held():
+                self._refresh()
             return sorted(self._peers)
+
+    def heard_before_join(self, span: float) -> list[can.Message] | None:
+        """The frames on the channel in the last ``span`` seconds before this member joined, from
+        members still on it, in bus order (what this member would have received had it joined
+        ``span`` earlier; from its join on, its socket has every frame). None when the wire record
+        no longer reaches back that far: then only listening can tell."""
+        if span < 0 or not math.isfinite(span):
+            raise ValueError(f"unixcan heard_before_join: span must be a finite number >= 0, got {span!r}")
+        with self._tx_lock:
+            if self._wire.forked:
+                self._reopen_wire()
+            with self._wire.held():  # nobody joins or leaves meanwhile
+                record = self._wire.before(self._joined_seq, self._joined_wall - span)
+                present = {_member_id(p) for p in self._member_paths()}
+        if record is None:
+            return None
+        out = []
+        for data in record:
+            if len(data) < _TRAILER.size:
+                continue
+            sender = _TRAILER.unpack_from(data, len(data) - _TRAILER.size)[1]
+            if sender not in present:
+                continue  # it left: a node that listened now would not hear it either
+            msg = self._decode(data)
+            if msg is not None and not (msg.is_error_frame and self._ignore_err) and self._matches_filters(msg):
+                out.append(msg)
+        return out
 
     # ---- sending ----------------------------------------------------------------------------------
 
@@ -450,25 +509,61 @@ class UnixCanBus(can.BusABC):
 
         ``timeout`` bounds the total wait for full receive queues (default: ``peer_timeout``).
         """
+        self._check_can_send()
+        self._transmit(self._pack(msg), timeout)
+
+    def send_data(
+        self,
+        arbitration_id: int,
+        data: bytes,
+        is_extended_id: bool = False,
+        is_remote_frame: bool = False,
+        is_fd: bool = False,
+        dlc: int | None = None,
+    ) -> None:
+        """``send(can.Message(arbitration_id=..., data=..., ...))`` without building the Message: the
+        same datagram, the same delivery. A node's loop sends its frames this way."""
+        if is_extended_id or is_remote_frame or is_fd or dlc is not None or len(data) > 8:
+            msg = can.Message(
+                arbitration_id=arbitration_id,
+                data=data,
+                is_extended_id=is_extended_id,
+                is_remote_frame=is_remote_frame,
+                is_fd=is_fd,
+                dlc=dlc,
+            )
+            self.send(msg)
+            return
+        self._check_can_send()
+        # a classical data frame: what _pack makes of it (flags, res0 and len8_dlc 0, data padded to 8)
+        self._transmit(_CLASSIC_BODY.pack(arbitration_id & 0xFFFFFFFF, len(data), data), None)
+
+    def _check_can_send(self) -> None:
         if self._is_shutdown:
             raise can.CanOperationError(f"{self.channel_info}: bus is shut down")
         if self._tap:
             raise can.CanOperationError(f"{self.channel_info}: a tap is listen-only, it cannot send")
-        body = self._pack(msg)
+
+    def _transmit(self, body: bytes, timeout: float | None) -> None:
         wait = self._peer_timeout if timeout is None else max(0.0, float(timeout))
         with self._tx_lock:
             self.stats.sent += 1
-            self._refresh()
             if self._wire.forked:  # a forked child shares the parent's lock: it needs a wire of its own
                 self._reopen_wire()
+            wire = self._wire
             waiting: list[tuple[_Peer, bytes]] = []
             gone: list[str] = []
+            sendto = self._tx.sendto
+            delivered = 0
             # The frame is on the wire: one sender at a time on the whole channel, so every receiver
             # and the wire record see the same order, and the timestamps rise along it.
-            with self._wire.held():
-                seq, ts = self._wire.stamp()
+            wire.acquire()
+            try:
+                if wire.members() != self._members:
+                    self._refresh()
+                seq, ts = wire.stamp()
                 frame = body + _TRAILER.pack(ts, self._id, 0, _MAGIC, 0)
-                self._wire.record(seq, ts, frame)
+                wire.record(seq, ts, frame)
                 for peer in self._peers.values():
                     data = frame
                     if peer.lost:  # tell the receiver how many frames it missed
@@ -476,7 +571,7 @@ class UnixCanBus(can.BusABC):
                     try:
                         if peer.backlog and not self._flush_peer(peer):
                             raise BlockingIOError  # still full: behind the older frames, in order
-                        self._tx.sendto(data, socket.MSG_DONTWAIT, peer.path)
+                        sendto(data, _DONTWAIT, peer.path)
                     except BlockingIOError:
                         if peer.lossy or (wait > 0 and peer.congested):
                             self._drop(peer)
@@ -497,15 +592,19 @@ class UnixCanBus(can.BusABC):
                             log.warning("unixcan %s: cannot send to %s: %s", self.channel, peer.path, exc)
                         self._drop(peer)
                         continue
-                    peer.lost = 0
-                    peer.congested = False
-                    self.stats.delivered += 1
+                    if peer.lost or peer.congested:
+                        peer.lost = 0
+                        peer.congested = False
+                    delivered += 1
                 if self._receive_own:
                     echo = body + _TRAILER.pack(ts, self._id, 0, _MAGIC, _F_ECHO)
                     try:
-                        self._tx.sendto(echo, socket.MSG_DONTWAIT, self.path)
+                        sendto(echo, _DONTWAIT, self.path)
                     except BlockingIOError:
                         self.stats.dropped_full += 1  # we are our own reader: waiting would only stall
+            finally:
+                wire.release()
+            self.stats.delivered += delivered
             if waiting:  # peer_timeout > 0: wait for full receivers, the bus free for the others
                 deadline = time.monotonic() + wait
                 for peer, data in waiting:
@@ -516,8 +615,7 @@ class UnixCanBus(can.BusABC):
                     else:
                         self._drop(peer)
             for path in gone:
-                self._peers.pop(path, None)
-                self._racy = True  # a member left: re-list on the next send
+                self._peers.pop(path, None)  # it left (or died): the next join or leave lists them again
 
     def _reopen_wire(self) -> None:
         self._wire.detach()  # our copy only: the parent's lock stays the parent's
@@ -526,6 +624,7 @@ class UnixCanBus(can.BusABC):
         except (OSError, WireError) as exc:
             raise can.CanOperationError(f"{self.channel_info}: cannot reopen the wire: {exc}") from exc
         self._wire.release()
+        self._members = -1  # list the members again on the next send
 
     def _send_blocking(self, data: bytes, path: str, deadline: float) -> bool:
         """Wait in the kernel until ``path`` has room (woken when it reads), at most until deadline."""
@@ -619,28 +718,9 @@ class UnixCanBus(can.BusABC):
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         if self._tap:
             return self._recv_tap(timeout)
-        if self._backlogged and self._tx_lock.acquire(blocking=False):  # a receive is a chance too
-            try:
-                self._flush_backlogs()
-            finally:
-                self._tx_lock.release()
-        try:
-            data = self._rx.recv(_FD_SIZE + 1, socket.MSG_DONTWAIT)
-        except BlockingIOError:
-            if timeout is not None and timeout <= 0:
-                return None, False
-            try:
-                ready, _, _ = select.select([self._rx], [], [], timeout)
-            except (OSError, ValueError) as exc:
-                raise can.CanOperationError(f"{self.channel_info}: receive failed: {exc}") from exc
-            if not ready:
-                return None, False
-            try:
-                data = self._rx.recv(_FD_SIZE + 1, socket.MSG_DONTWAIT)
-            except BlockingIOError:
-                return None, False
-        except OSError as exc:
-            raise can.CanOperationError(f"{self.channel_info}: receive failed: {exc}", exc.errno) from exc
+        data = self._recv_datagram(timeout)
+        if data is None:
+            return None, False
         msg = self._unpack(data)
         if msg is None:
             return None, False
@@ -648,6 +728,83 @@ class UnixCanBus(can.BusABC):
             # SocketCAN delivers error frames by its error mask, not by the id filters
             return (None, False) if self._ignore_err else (msg, True)
         return msg, False
+
+    def _recv_datagram(self, timeout: float | None) -> bytes | None:
+        """The next datagram of our socket, waiting up to ``timeout`` (None: for ever)."""
+        if self._backlogged and self._tx_lock.acquire(blocking=False):  # a receive is a chance too
+            try:
+                self._flush_backlogs()
+            finally:
+                self._tx_lock.release()
+        try:
+            return self._rx.recv(_FD_SIZE + 1, _DONTWAIT)
+        except BlockingIOError:
+            if timeout is not None and timeout <= 0:
+                return None
+            try:
+                ready, _, _ = select.select([self._rx], [], [], timeout)
+            except (OSError, ValueError) as exc:
+                raise can.CanOperationError(f"{self.channel_info}: receive failed: {exc}") from exc
+            if not ready:
+                return None
+            try:
+                return self._rx.recv(_FD_SIZE + 1, _DONTWAIT)
+            except BlockingIOError:
+                return None
+        except OSError as exc:
+            raise can.CanOperationError(f"{self.channel_info}: receive failed: {exc}", exc.errno) from exc
+
+    def recv_data(self, timeout: float | None) -> RawFrame | None:
+        """``recv(timeout)`` as the fields of the frame instead of a ``can.Message``: (arbitration_id,
+        data, is_extended_id, is_remote_frame, dlc, is_fd, is_error_frame). The same frames, filters,
+        counters and waiting; a node's loop receives this way."""
+        if self._tap or self._filters is not None:  # the general path: the tap's record, id filters
+            msg = self.recv(timeout)
+            if msg is None:
+                return None
+            data = b"" if msg.is_remote_frame else bytes(msg.data)
+            ext, rtr = msg.is_extended_id, msg.is_remote_frame
+            return (msg.arbitration_id, data, ext, rtr, msg.dlc, msg.is_fd, msg.is_error_frame)
+        start = time.monotonic()
+        left = timeout
+        while True:
+            raw = self._recv_datagram(left)
+            if raw is not None:
+                if len(raw) == _CLASSIC_SIZE:
+                    can_id, n, _f, _r, len8, payload, _ts, _sender, lost, magic, _flags = _CLASSIC.unpack(raw)
+                    if magic == _MAGIC:
+                        self.stats.received += 1
+                        if lost:
+                            self.stats.rx_lost += lost
+                            log.warning("unixcan %s: %d frame(s) lost, our receive queue was full", self.channel, lost)
+                        err = bool(can_id & CAN_ERR_FLAG)
+                        if not (err and self._ignore_err):
+                            ext = bool(can_id & CAN_EFF_FLAG)
+                            rtr = bool(can_id & CAN_RTR_FLAG)
+                            n = min(n, 8)
+                            return (
+                                can_id & (CAN_EFF_MASK if ext else CAN_SFF_MASK),
+                                b"" if rtr else payload[:n],
+                                ext,
+                                rtr,
+                                len8 if n == 8 and 8 < len8 <= 15 else n,
+                                False,
+                                err,
+                            )
+                    else:
+                        self.stats.rx_ignored += 1
+                else:
+                    msg = self._unpack(raw)
+                    if msg is not None and not (msg.is_error_frame and self._ignore_err):
+                        data = b"" if msg.is_remote_frame else bytes(msg.data)
+                        ext, rtr = msg.is_extended_id, msg.is_remote_frame
+                        return (msg.arbitration_id, data, ext, rtr, msg.dlc, msg.is_fd, msg.is_error_frame)
+            # as BusABC.recv: a datagram nobody takes costs time; try again while some is left
+            if timeout is None:
+                continue
+            left = timeout - (time.monotonic() - start)
+            if left <= 0:
+                return None
 
     def _recv_tap(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         """The next frame of the wire record, in bus order; what was overwritten is counted."""
@@ -674,24 +831,29 @@ class UnixCanBus(can.BusABC):
         msg.is_rx = True  # the tap sent none of them
         return msg, False
 
-    def _unpack(self, data: bytes) -> can.Message | None:
+    def _decode(self, data: bytes) -> can.Message | None:
+        """A datagram as the Message it carries, counting nothing (frames of the wire record)."""
+        return self._unpack(data, count=False)
+
+    def _unpack(self, data: bytes, count: bool = True) -> can.Message | None:
         size = len(data)
+        stats = self.stats if count else UnixCanStats()
         if size == _CLASSIC_SIZE:
             is_fd = False
         elif size == _FD_SIZE:
             is_fd = True
             if not self._fd:
-                self.stats.rx_ignored += 1  # like a SocketCAN raw socket without CAN_RAW_FD_FRAMES
+                stats.rx_ignored += 1  # like a SocketCAN raw socket without CAN_RAW_FD_FRAMES
                 return None
         else:
-            self.stats.rx_ignored += 1
+            stats.rx_ignored += 1
             return None
         ts, _sender, lost, magic, flags = _TRAILER.unpack_from(data, size - _TRAILER.size)
         if magic != _MAGIC:
-            self.stats.rx_ignored += 1
+            stats.rx_ignored += 1
             return None
-        self.stats.received += 1
-        if lost:
+        stats.received += 1
+        if lost and count:
             self.stats.rx_lost += lost
             log.warning("unixcan %s: %d frame(s) lost, our receive queue was full", self.channel, lost)
         can_id, n, fdflags, _res0, len8 = _HDR.unpack_from(data)
@@ -743,6 +905,7 @@ class UnixCanBus(can.BusABC):
             self._wire.acquire()
             with contextlib.suppress(OSError):
                 os.unlink(self.path)
+            self._wire.membership_changed()  # senders stop sending to us
             self._wire.close(unlink=not self._member_paths(taps=True))
         elif not self._wire.closed:
             self._wire.detach()

@@ -120,7 +120,10 @@ class WallClock:
 # -- transports --------------------------------------------------------------------------------------
 class BusLink:
     """Frames over a python-can bus. With ``notifier`` the bus is read by one ``can.Notifier`` that a
-    profile may add listeners to (the canopen library's Network); the loop reads a buffer on it."""
+    profile may add listeners to (the canopen library's Network); the loop reads a buffer on it.
+
+    A bus that offers ``send_data``/``recv_data`` (unixcan) carries the frames without a
+    ``can.Message`` each way: the same frames, two of them every period on each side."""
 
     stop_spacing = 0.01
 
@@ -132,9 +135,16 @@ class BusLink:
         if notifier:
             self._reader = can.BufferedReader()
             self.notifier = can.Notifier(bus, [self._reader], timeout=0.05)
+        self._send_data = getattr(bus, "send_data", None)
+        self._recv_data = None if notifier else getattr(bus, "recv_data", None)
 
     def send(self, frames: Sequence[Frame]) -> None:
+        send_data = self._send_data
         for f in frames:
+            dlc = f.dlc if f.is_remote_frame and f.dlc is not None else None
+            if send_data is not None:
+                send_data(f.arbitration_id, f.data, f.is_extended_id, f.is_remote_frame, f.is_fd, dlc)
+                continue
             self.bus.send(
                 can.Message(
                     arbitration_id=f.arbitration_id,
@@ -142,11 +152,13 @@ class BusLink:
                     is_extended_id=f.is_extended_id,
                     is_remote_frame=f.is_remote_frame,
                     is_fd=f.is_fd,
-                    dlc=f.dlc if f.is_remote_frame and f.dlc is not None else None,
+                    dlc=dlc,
                 )
             )
 
     def recv(self, timeout: float) -> Frame | None:
+        if self._recv_data is not None:
+            return self._recv_fields(timeout)
         end = time.monotonic() + timeout
         while True:
             remaining = max(0.0, end - time.monotonic())
@@ -166,6 +178,49 @@ class BusLink:
                 )
             if remaining <= 0:
                 return None
+
+    def _recv_fields(self, timeout: float) -> Frame | None:
+        """recv() through the bus's ``recv_data``: the frame's fields, no can.Message."""
+        assert self._recv_data is not None
+        got = self._recv_data(timeout)
+        end = None
+        while got is not None:
+            arbitration_id, data, ext, rtr, dlc, fd, err = got
+            if not err:
+                return Frame(arbitration_id, data, ext, rtr, dlc if rtr else None, fd)
+            self.census.count(Frame(arbitration_id, b"", ext, rtr, None, fd), "error")
+            if end is None:  # error frames cost time too: the rest of the timeout for the next frame
+                end = time.monotonic() + timeout
+            remaining = end - time.monotonic()
+            if remaining <= 0:
+                return None
+            got = self._recv_data(remaining)
+        return None
+
+    def heard_before_join(self, span: float) -> tuple[list[Frame], float] | None:
+        """The frames of the ``span`` seconds before this node joined the bus, from nodes still on it,
+        and how long ago (s) it joined; None where the bus keeps no such record (only listening
+        tells) — see ``hil.bus.unixcan.UnixCanBus.heard_before_join``."""
+        history = getattr(self.bus, "heard_before_join", None)
+        joined = getattr(self.bus, "joined_at", None)
+        if history is None or joined is None:
+            return None
+        msgs = history(span)
+        if msgs is None:
+            return None
+        frames = [
+            Frame(
+                m.arbitration_id,
+                bytes(m.data) if not m.is_remote_frame else b"",
+                m.is_extended_id,
+                m.is_remote_frame,
+                m.dlc if m.is_remote_frame else None,
+                m.is_fd,
+            )
+            for m in msgs
+            if not m.is_error_frame
+        ]
+        return frames, time.monotonic() - joined
 
     def close(self) -> None:
         if self.notifier is not None:
@@ -247,6 +302,7 @@ class MasterLoop:
         now = clock.now()
         self.link.send(m.startup(now))
         deadline = now + self.startup_timeout
+        look_back = m.listen_s > 0
         while not m.ready(clock.now()):
             now = clock.now()
             if now >= deadline:
@@ -255,6 +311,10 @@ class MasterLoop:
                     "is the drive (hil plant) running on this bus?"
                 )
             self.link.send(m.cyclic(now))
+            if look_back:  # after our first heartbeat: see _heard_before
+                look_back = False
+                if self._heard_before(m.listen_s):
+                    continue
             frame = self.link.recv(STARTUP_POLL)
             if frame is not None and m.accepts(frame):
                 self._deliver(frame, 0)
@@ -263,6 +323,28 @@ class MasterLoop:
         clock.begin()
         if self.on_ready is not None:
             self.on_ready()
+
+    def _heard_before(self, span: float) -> bool:
+        """Start-up must have heard the bus for ``span`` s (no other master, the drive not busy): where
+        the bus keeps a record of its traffic, what was on it in the ``span`` s before this node joined
+        counts as heard, so start-up need not wait for it. The frames go through the master as if
+        received; so does everything received since the join, which includes every frame sent before
+        our first heartbeat (sent just before this): of two masters starting together, the later one
+        to look hears the other's heartbeat. False where the bus cannot tell: listen the whole span."""
+        history = getattr(self.link, "heard_before_join", None)
+        got = history(span) if history is not None else None
+        if got is None:
+            return False
+        frames, ago = got
+        m = self.master
+        for frame in frames:
+            if m.accepts(frame):
+                self._deliver(frame, 0)
+        while (frame := self.link.recv(0.0)) is not None:
+            if m.accepts(frame):
+                self._deliver(frame, 0)
+        m.heard_since(self.clock.now() - ago - span)
+        return True
 
     # -- periods -----------------------------------------------------------------------------------
     def periods(self) -> None:

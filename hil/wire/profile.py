@@ -333,6 +333,18 @@ class MasterSide(ABC):
         """What start-up waits for, for the timeout message (e.g. "no drive heartbeat (frame 0x701)")."""
         return "no answer from the drive"
 
+    @property
+    def listen_s(self) -> float:
+        """How long start-up must have heard the bus before :meth:`ready` (canhil: three heartbeat
+        periods with no other master); 0: no such wait."""
+        return 0.0
+
+    def heard_since(self, t: float) -> None:
+        """Start-up has been given everything on the bus since liveness time ``t`` (earlier than
+        :meth:`startup`: a bus that records its traffic replayed what was on it before this node
+        joined); a wait of :attr:`listen_s` counts from then."""
+        return None
+
     def cyclic(self, now: float) -> Sequence[Frame]:
         """Frames due at ``now`` on the master's own clock (heartbeats); called on every pass of the loop."""
         return ()

@@ -3,6 +3,8 @@ timeout, the stop sequence only for a drive start-up made ours, and the final pe
 
 from __future__ import annotations
 
+import shutil
+import tempfile
 import uuid
 
 import can
@@ -21,11 +23,18 @@ _SCENARIO = {
 }
 
 
-@pytest.mark.parametrize("notifier", [False, True])
-def test_bus_link_carries_frames_and_skips_error_frames(notifier: bool) -> None:
+@pytest.mark.parametrize(("interface", "notifier"), [("virtual", False), ("virtual", True), ("unixcan", False)])
+def test_bus_link_carries_frames_and_skips_error_frames(
+    interface: str, notifier: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Also over unixcan, whose send_data/recv_data the link uses instead of can.Message."""
     channel = f"loop-{uuid.uuid4().hex[:8]}"
-    peer = can.Bus(interface="virtual", channel=channel)
-    link = BusLink(can.Bus(interface="virtual", channel=channel), notifier=notifier)
+    root = tempfile.mkdtemp(prefix="lp")  # short: AF_UNIX paths must stay under 108 bytes
+    monkeypatch.setenv("CANHIL_UNIXCAN_DIR", root)
+    peer = can.Bus(interface=interface, channel=channel)
+    link = BusLink(can.Bus(interface=interface, channel=channel), notifier=notifier)
+    if interface == "unixcan":
+        assert link._recv_data is not None and link._send_data is not None
     seen: list[can.Message] = []
     if notifier:  # what a profile with its own library (canopen's Network) does: join the one reader
         assert link.notifier is not None
@@ -45,10 +54,12 @@ def test_bus_link_carries_frames_and_skips_error_frames(notifier: bool) -> None:
         ]
         if notifier:
             assert [m.arbitration_id for m in seen] == [0x123, 0x181, 0x601]
+        assert link.census.counts["error"] == 1
     finally:
         link.close()
         link.bus.shutdown()
         peer.shutdown()
+        shutil.rmtree(root, ignore_errors=True)
 
 
 class _Deaf(CanhilDrive):

@@ -16,6 +16,7 @@ import pytest
 from can.interfaces.socketcan.socketcan import build_can_frame, dissect_can_frame
 
 from hil.bus import unixcan
+from hil.bus.arbiter import open_wire
 from hil.bus.unixcan import UnixCanBus, UnixCanError
 
 
@@ -129,6 +130,47 @@ def test_frames_round_trip_exactly(buses: list[UnixCanBus], msg: can.Message) ->
     assert before <= rx.timestamp <= time.time()
 
 
+@pytest.mark.parametrize("msg", [m for m in FRAMES if not m.is_error_frame], ids=lambda m: str(m)[40:80].strip())
+def test_send_data_and_recv_data_carry_what_send_and_recv_carry(buses: list[UnixCanBus], msg: can.Message) -> None:
+    """The loop's path without can.Message: the same datagram on the wire (the record keeps it with
+    its stamp), the same fields out, for every kind of frame."""
+    a, b = make(buses, fd=True), make(buses, fd=True)
+    data = b"" if msg.is_remote_frame else bytes(msg.data)
+    dlc = msg.dlc if msg.is_remote_frame or msg.dlc != len(data) else None
+    a.send(msg)
+    a.send_data(msg.arbitration_id, data, msg.is_extended_id, msg.is_remote_frame, msg.is_fd, dlc)
+    with a._wire.held():
+        first, second = a._wire.before(a._wire.head(), 0.0)[-2:]  # type: ignore[index]
+    assert first[:-16] == second[:-16] or msg.bitrate_switch or msg.error_state_indicator  # flags: Message only
+    via_recv, via_data = b.recv(1.0), b.recv_data(1.0)
+    assert via_recv is not None and via_data is not None
+    assert via_data == (
+        via_recv.arbitration_id,
+        b"" if via_recv.is_remote_frame else bytes(via_recv.data),
+        via_recv.is_extended_id,
+        via_recv.is_remote_frame,
+        via_recv.dlc,
+        via_recv.is_fd,
+        via_recv.is_error_frame,
+    )
+    assert b.stats.received == 2
+
+
+def test_recv_data_skips_what_recv_skips_and_counts_it(buses: list[UnixCanBus]) -> None:
+    a, b = make(buses, fd=True), make(buses, ignore_rx_error_frames=True)
+    a.send(can.Message(arbitration_id=1, is_fd=True, data=b"12345678"))  # a classical bus ignores FD
+    a.send(can.Message(arbitration_id=0x004, is_error_frame=True, data=bytes(4)))  # ignored error frame
+    a.send_data(2, b"\x01")
+    assert b.recv_data(1.0) == (2, b"\x01", False, False, 1, False, False)
+    assert b.recv_data(0.0) is None
+    assert b.stats.rx_ignored == 1
+    c = make(buses)
+    c.set_filters([{"can_id": 3, "can_mask": 0x7FF, "extended": False}])
+    a.send_data(2, b"")
+    a.send_data(3, b"\x03")
+    assert c.recv_data(1.0) == (3, b"\x03", False, False, 1, False, False)  # id filters apply too
+
+
 def test_fd_payload_is_padded_to_a_valid_length_like_socketcan(buses: list[UnixCanBus]) -> None:
     a, b = make(buses, fd=True), make(buses, fd=True)
     a.send(can.Message(arbitration_id=1, is_extended_id=False, is_fd=True, data=bytes([9] * 13)))
@@ -137,10 +179,16 @@ def test_fd_payload_is_padded_to_a_valid_length_like_socketcan(buses: list[UnixC
 
 
 def _raw_member(directory: str) -> socket.socket:
-    """A plain AF_UNIX socket posing as a member, to see the datagrams as any C program would."""
-    os.makedirs(directory, exist_ok=True)
-    raw = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-    raw.bind(os.path.join(directory, "raw-member.sock"))
+    """A plain AF_UNIX socket posing as a member, to see the datagrams as any C program would. It joins
+    as members do: bound under the wire lock, then the membership counter moved (senders list again)."""
+    os.makedirs(directory, mode=0o700, exist_ok=True)
+    wire = open_wire(directory)
+    try:
+        raw = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        raw.bind(os.path.join(directory, "raw-member.sock"))
+        wire.membership_changed()
+    finally:
+        wire.close()
     return raw
 
 
@@ -337,9 +385,10 @@ def test_a_member_that_never_reads_holds_up_nobody(buses: list[UnixCanBus], monk
         assert m is not None, f"frame {i} did not arrive"
         got.append(int.from_bytes(m.data, "little"))
     assert got == list(range(n))  # the reading member lost nothing
-    held = len(a._peers[silent.path].backlog)
-    assert held == unixcan.BACKLOG
-    queued = [int.from_bytes(m.data, "little") for m in iter(lambda: silent.recv(0), None)]
+    with a._tx_lock:  # a's backlog flusher would hand held frames over as the drain below makes room
+        held = len(a._peers[silent.path].backlog)
+        assert held == unixcan.BACKLOG
+        queued = [int.from_bytes(m.data, "little") for m in iter(lambda: silent.recv(0), None)]
     assert a.stats.dropped_full == n - len(queued) - held > 0  # the rest: dropped for it alone, counted
     assert queued == list(range(len(queued)))
     monkeypatch.undo()  # shutdown may wait (bounded) for the held frames

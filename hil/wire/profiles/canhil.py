@@ -673,6 +673,14 @@ class CanhilMaster(MasterSide):
     def waiting_for(self) -> str:
         return f"no drive heartbeat (frame 0x{self.hb_id:X})"
 
+    @property
+    def listen_s(self) -> float:
+        return LISTEN_PERIODS * self.hb.period
+
+    def heard_since(self, t: float) -> None:
+        if self._started_at is None or t < self._started_at:
+            self._started_at = t
+
     def cyclic(self, now: float) -> Sequence[Frame]:
         if not self.hb.due(now):
             return ()
