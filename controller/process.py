@@ -17,12 +17,13 @@ import can
 
 from controller.node import ControlError, ControllerNode
 from hil.clock import percentiles
-from hil.log.layout import blueprint_groups, controller_layout, labels, prefixed, row_values
+from hil.log.layout import blueprint_groups, controller_layout, labels, prefixed, row_reader
 from hil.log.trace import Trace
 from hil.process import timeline
 from hil.process.loop import TIMING_COLUMNS, BusLink, LockstepClock, MasterLoop, WallClock, attach
 from hil.process.node_io import (
     NodeOptions,
+    NoRecorder,
     bus_counters,
     fault_groups,
     knobs,
@@ -71,6 +72,7 @@ class _ControllerRun:
             raise
         self.link = BusLink(self.bus, notifier=self.master.needs_notifier)
         self.timing = Trace(TIMING_COLUMNS, capacity=scn.cycles + 1)
+        self.row = row_reader(self.layout, self.node.trace, self.timing)  # a cycle's recorded values
         # a long run's traces on disk, not in memory
         self.node.trace.spill_to(opts.out_dir / "controller.rows")
         self.timing.spill_to(opts.out_dir / "timing.rows")
@@ -93,16 +95,17 @@ class _ControllerRun:
             liveness_timeout=opts.liveness_timeout,
             bus_name=opts.bus,
             event=self.rec.event,
-            on_cycle=self.log_cycle,
+            on_cycle=None if isinstance(self.rec, NoRecorder) else self.log_cycle,  # --rerun off: no rows
             on_ready=self.started,
             timing=self.timing,
         )
 
     def log_cycle(self, k: int) -> None:
-        values = row_values(self.layout, self.node.trace, k, self.timing)
         if self.with_faults:
-            values.append(self.bus.totals())  # type: ignore[attr-defined]  # a FaultyBus (hil.bus.faults)
-        self.rec.append(k, dict(zip(self.g, values, strict=True)))
+            totals = self.bus.totals()  # type: ignore[attr-defined]  # a FaultyBus (hil.bus.faults)
+            self.rec.append_row(k, self.row(k) + tuple(totals))
+        else:
+            self.rec.append_row(k, self.row(k))
 
     def started(self) -> None:
         timeline.mark("controller", "drive found")

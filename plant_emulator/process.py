@@ -14,10 +14,13 @@ torque goes to zero and the trace, the recording and the result file are written
 
 from __future__ import annotations
 
-from hil.log.layout import labels, plant_layout, prefixed, row_values
+from collections import deque
+
+from hil.log.layout import labels, plant_layout, prefixed, row_reader
 from hil.process.loop import BusLink, DriveLoop, attach
 from hil.process.node_io import (
     NodeOptions,
+    NoRecorder,
     bus_counters,
     fault_groups,
     knobs,
@@ -54,8 +57,13 @@ class _PlantRun:
             raise
         self.link = BusLink(self.bus, notifier=self.drive.needs_notifier)
         self.node.trace.spill_to(opts.out_dir / "plant.rows")  # a long run's trace on disk, not in memory
-        self.g = list(self.groups)
-        self.node.on_period_done = self.log_period
+        self.row = row_reader(self.layout, self.node.trace)  # a period's recorded values
+        # lockstep: a period's row is recorded once the SYNC that ended it is answered (the master
+        # waits for the answer, not for the row); realtime: at once, as the wall clock ends it
+        self._done: deque[tuple[int, tuple[float, ...]]] = deque()
+        lockstep = opts.mode != "realtime"
+        recording = not isinstance(self.rec, NoRecorder)  # --rerun off: no rows to build
+        self.node.on_period_done = (self._period_done if lockstep else self.log_period) if recording else None
         self.node.on_event = self.rec.event
         self.knobs = ""  # what the realtime knobs obtained (hil.process.realtime)
         self.loop = DriveLoop(
@@ -65,14 +73,26 @@ class _PlantRun:
             startup_timeout=opts.startup_timeout,
             liveness_timeout=opts.liveness_timeout,
             safe_stop=self.safe_stop,
+            after_answer=self.log_done if lockstep and recording else None,
         )
 
-    def log_period(self, row: int) -> None:
+    def log_period(self, row: int, faults: tuple[float, ...] = ()) -> None:
         """A completed period goes to Rerun (truth at its start, what the drive applied over it)."""
-        values = row_values(self.layout, self.node.trace, row)
         if self.with_faults:
-            values.append(self.bus.totals())  # type: ignore[attr-defined]  # a FaultyBus (hil.bus.faults)
-        self.rec.append(row, dict(zip(self.g, values, strict=True)))
+            totals = faults or self.bus.totals()  # type: ignore[attr-defined]  # a FaultyBus (hil.bus.faults)
+            self.rec.append_row(row, self.row(row) + tuple(totals))
+        else:
+            self.rec.append_row(row, self.row(row))
+
+    def _period_done(self, row: int) -> None:
+        # the faults injected so far are taken now, as an immediate row would take them
+        self._done.append((row, self.bus.totals() if self.with_faults else ()))  # type: ignore[attr-defined]
+
+    def log_done(self) -> None:
+        """The rows of the periods that ended, in order (and on every exit path: close())."""
+        done = self._done
+        while done:
+            self.log_period(*done.popleft())
 
     def run(self) -> None:
         with loop_section(knobs(self.opts), "plant") as got:
@@ -123,6 +143,7 @@ class _PlantRun:
         """Every step on its own: one that fails must not cost the others (trace, result, recording)."""
         steps = (
             lambda: self.link.send(self.drive.shutdown(self.plant, 0.0)),
+            self.log_done,
             lambda: self.node.trace.trim("t"),  # the closing sample has no period of its own
             lambda: self.node.trace.save(self.opts.out_dir / "plant.npz"),
             self.node.trace.close,

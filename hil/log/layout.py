@@ -11,7 +11,7 @@ friction) line up on the same ``cycle`` and ``sim_time`` timelines.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 # Groups whose series the layout fixes (whatever the law or friction model) share one entity per
@@ -109,6 +109,36 @@ def row_values(layout: Layout, trace, r: int, timing=None) -> list[tuple[float, 
         return trace.get(r, source)
 
     return [tuple(value(src) for _, src in series) for series in layout.values()]
+
+
+def row_reader(layout: Layout, trace, timing=None) -> Callable[[int], tuple[float, ...]]:
+    """``read(r)``: :func:`row_values` of row r with the groups side by side in one tuple (what
+    ``RigRecorder.append_row`` takes), read through the traces' row readers: the loop's path."""
+    sources = [src for series in layout.values() for _, src in series]
+    own = [s for s in sources if s is not None and not s.startswith("timing:")]
+    timed = [s[7:] for s in sources if s is not None and s.startswith("timing:")]
+    parts, i, j = [], 0, 0
+    for s in sources:
+        if s is None:
+            parts.append("0.0")
+        elif not s.startswith("timing:"):
+            parts.append(f"t[{i}]")
+            i += 1
+        else:
+            parts.append(f"g[{j}]" if timing is not None else "nan")
+            j += 1
+    src = "def read(r):\n    t = read_own(r)\n"
+    if timing is not None and timed:
+        src += "    g = read_timing(r)\n"
+    src += f"    return ({', '.join(parts)},)\n"
+    namespace: dict = {
+        "read_own": trace.reader(own),
+        "read_timing": timing.reader(timed) if timing is not None and timed else None,
+        "nan": math.nan,
+        "__builtins__": {},
+    }
+    exec(compile(src, "<layout row reader>", "exec"), namespace)
+    return namespace["read"]
 
 
 def plant_row(tr, r: int, friction_state: Sequence[str]) -> list[tuple[float, ...]]:

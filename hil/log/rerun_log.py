@@ -93,13 +93,19 @@ _POOL_BLOCKS = 3  # spare blocks ready for the loop
 
 
 class _Block:
-    """One preallocated block: cycles plus a (block, width) float64 array per group."""
+    """One preallocated block: cycles plus a (block, width) float64 array per group, the groups side by
+    side in one array (``data``), so one row of every group is one store (:meth:`RigRecorder.append_row`)."""
 
-    __slots__ = ("cycles", "values")
+    __slots__ = ("cycles", "data", "values")
 
     def __init__(self, size: int, widths: Mapping[str, int]) -> None:
         self.cycles = np.zeros(size, dtype=np.int64)
-        self.values = {key: np.zeros((size, w), dtype=np.float64) for key, w in widths.items()}
+        self.data = np.zeros((size, sum(widths.values())), dtype=np.float64)
+        self.values: dict[str, np.ndarray] = {}
+        start = 0
+        for key, w in widths.items():
+            self.values[key] = self.data[:, start : start + w]
+            start += w
 
 
 def _entities(groups: Mapping[str, Sequence[str]]) -> dict[str, tuple[list[str], list[str]]]:
@@ -175,6 +181,7 @@ class RigRecorder:
                 raise ValueError(f"RigRecorder: group {key!r} has no signal names")
         self._widths = widths
         self._ngroups = len(widths)
+        self._width = sum(widths.values())
         if not max_latency_s > 0:
             raise ValueError(f"RigRecorder: max_latency_s must be > 0, got {max_latency_s!r}")
         # The block bounds memory only; what a SIGKILL can lose is bounded by the wall-clock age of
@@ -202,6 +209,7 @@ class RigRecorder:
             # sinks buffers everything in memory.  append() becomes a no-op.
             self.stream: rr.RecordingStream | None = None
             self.append = self._append_off  # type: ignore[method-assign]
+            self.append_row = self._append_off  # type: ignore[method-assign,assignment]
             self.event = self._event_off  # type: ignore[method-assign]
             self._closed = True
             return
@@ -290,6 +298,7 @@ class RigRecorder:
         self._room_until = rows  # rows may be written up to here before looking at what was shipped
         self._ring_lost = False
         self.append = self._append_ring  # type: ignore[method-assign]
+        self.append_row = self._append_ring_row  # type: ignore[method-assign]
         self.event = self._event_pipe  # type: ignore[method-assign]
         atexit.register(self.close)
 
@@ -356,6 +365,23 @@ class RigRecorder:
         if n == self.block or time.perf_counter_ns() > self._deadline_ns:
             self._handover()
 
+    def append_row(self, cycle: int, row: Sequence[float]) -> None:
+        """:meth:`append` with every group's values side by side, in the order of ``groups`` (the
+        loop's path: one tuple, no dict per cycle)."""
+        if len(row) != self._width:
+            self._bad_row(row)
+        n = self._n
+        buf = self._buf
+        buf.data[n] = row
+        buf.cycles[n] = cycle
+        n += 1
+        self._n = n  # last, so an interrupted append leaves no half-written row
+        if n == self.block or time.perf_counter_ns() > self._deadline_ns:
+            self._handover()
+
+    def _bad_row(self, row: Sequence[float]) -> None:
+        raise ValueError(f"RigRecorder.append_row: a row of {self._width} values (the groups' widths), got {len(row)}")
+
     def _handover(self) -> None:
         full = self._buf
         self._q.put((_BLOCK, full, self._n))
@@ -385,6 +411,15 @@ class RigRecorder:
         self._written = w + 1
         ring.header[0] = w + 1  # last: the logging process never sees half a row
         self._last_cycle = cycle
+
+    def _append_ring_row(self, cycle: int, row: Sequence[float]) -> None:
+        if len(row) != self._width:
+            self._bad_row(row)
+        values, start = {}, 0
+        for key, w in self._widths.items():
+            values[key] = row[start : start + w]
+            start += w
+        self._append_ring(cycle, values)
 
     def _wait_for_room(self, w: int) -> None:
         assert self._proc is not None
@@ -426,6 +461,7 @@ class RigRecorder:
         self._ring.close()
         self._closed = True
         self.append = self._append_closed  # type: ignore[method-assign]
+        self.append_row = self._append_closed  # type: ignore[method-assign,assignment]
         atexit.unregister(self.close)
 
     def _bad_groups(self, values: Mapping[str, Sequence[float]]) -> None:
@@ -433,10 +469,10 @@ class RigRecorder:
         unknown = sorted(set(values) - set(self._widths))
         raise KeyError(f"RigRecorder.append: missing groups {missing}, unknown groups {unknown}")
 
-    def _append_closed(self, cycle: int, values: Mapping[str, Sequence[float]]) -> None:
+    def _append_closed(self, cycle: int, values: Any) -> None:
         raise RuntimeError(f"RigRecorder({self.role!r}).append after close()")
 
-    def _append_off(self, cycle: int, values: Mapping[str, Sequence[float]]) -> None:
+    def _append_off(self, cycle: int, values: Any) -> None:
         pass
 
     def _event_off(self, text: str, level: str = "INFO", cycle: int | None = None, prefix: str | None = None) -> None:
@@ -534,6 +570,7 @@ class RigRecorder:
         self.stream.disconnect()  # writes the .rrd footer
         self._closed = True
         self.append = self._append_closed  # type: ignore[method-assign]
+        self.append_row = self._append_closed  # type: ignore[method-assign,assignment]
         atexit.unregister(self.close)
 
     def __enter__(self) -> RigRecorder:

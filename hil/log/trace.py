@@ -160,6 +160,28 @@ class Trace:
         exec(compile(src, f"<trace writer {', '.join(columns)}>", "exec"), namespace)
         return namespace["write"]
 
+    def reader(self, columns: Sequence[str]) -> Callable[[int], tuple[float, ...]]:
+        """A function ``read(row)`` returning the values of these columns in one row, as ``get`` reads
+        them (NaN where never written): the loop's per-period path reads memory rows through the flat
+        view, the rest (rows on disk, beyond the window) through ``get``."""
+        slots = [self._index[c] for c in columns]  # KeyError: a column this trace does not have
+        width = len(self.columns)
+        cols = tuple(columns)
+        values = ", ".join(f"flat[base + {s}]" for s in slots)
+        src = (
+            "def read(row):\n"
+            "    i = row - trace._base\n"
+            "    flat = trace._flat\n"
+            f"    if 0 <= i and (i + 1) * {width} <= len(flat):\n"
+            f"        base = i * {width}\n"
+            f"        return ({values}{',' if len(slots) == 1 else ''})\n"
+            "    return tuple([get(row, c) for c in cols])\n"
+        )
+        namespace: dict[str, Any] = {"trace": self, "get": self.get, "cols": cols, "tuple": tuple, "len": len}
+        namespace["__builtins__"] = {}
+        exec(compile(src, f"<trace reader {', '.join(columns)}>", "exec"), namespace)
+        return namespace["read"]
+
     def set(self, row: int, column: str, value: float) -> None:
         i = self._slot(row)
         if i is not None:

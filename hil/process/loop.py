@@ -291,6 +291,7 @@ class MasterLoop:
         self._last_echo: int | None = None
         # a profile without liveness checks of its own: no call per frame for them
         self._checks = type(master).check is not MasterSide.check
+        self._write_timing = timing.writer(TIMING_COLUMNS) if timing is not None else None
 
     def run(self) -> None:
         self.start()
@@ -355,6 +356,9 @@ class MasterLoop:
                 cast(MemoryLink, self.link)
             )  # offline: the same calls without the bus path's machinery
             k = self.cycles
+        elif isinstance(clock, LockstepClock):
+            self._lockstep_periods()
+            return
         while k < self.cycles:
             late = clock.wait(k)
             if clock.realtime and late >= (period := clock.period_ns):  # type: ignore[attr-defined]
@@ -402,6 +406,42 @@ class MasterLoop:
             self.link.send(m.open_period(self.cycles))
             budget = clock.budget(self.cycles)
             self.collect(self.cycles, self.liveness_timeout if budget is None else budget)
+
+    def _lockstep_periods(self) -> None:
+        """Lockstep over a bus: the periods of :meth:`periods`, with each period's bookkeeping (its
+        timing row and what ``on_cycle`` records) done once the next period is opened, while the drive
+        answers it rather than before: the same frames in the same order, the same rows."""
+        m, clock, send = self.master, self.clock, self.link.send
+        book: tuple[int, Feedback, int, int] | None = None  # the last period's, not yet done
+        try:
+            for k in range(self.cycles):
+                t_open = time.monotonic_ns()
+                send(m.open_period(k))
+                due = m.cyclic(clock.now())  # a heartbeat every 100 ms; nothing to send in most periods
+                if due:
+                    send(due)
+                if book is not None:
+                    done, book = book, None
+                    self._book(*done, 0)
+                got = self._collect_retrying(k)  # the opening frame or its answer may be lost
+                if got is None:
+                    raise DriveSilent(
+                        f"the drive did not answer period {k} within {self.liveness_timeout:g} s "
+                        f"({self.retries} period(s) opened again so far)"
+                    )
+                fb, t_rx = got
+                self._command(k, fb)
+                book = (k, fb, t_open, t_rx)
+            # the final period: the drive applies the last command over a whole period too, as offline
+            send(m.open_period(self.cycles))
+            if book is not None:
+                done, book = book, None
+                self._book(*done, 0)
+            self.collect(self.cycles, self.liveness_timeout)
+        finally:
+            if book is not None:  # an exit between a command and the next opening: its rows too
+                done, book = book, None
+                self._book(*done, 0)
 
     def _in_memory(self) -> bool:
         """Offline as run_offline builds it: MemoryLink's own send/recv (no subclass or instance that
@@ -528,6 +568,11 @@ class MasterLoop:
 
     def step(self, k: int, fb: Feedback, t_open: int, t_rx: int, late_ns: int) -> None:
         """One period of the controller: the law on the feedback, the command out, the timing row."""
+        self._command(k, fb)
+        self._book(k, fb, t_open, t_rx, late_ns)
+
+    def _command(self, k: int, fb: Feedback) -> None:
+        """The law on period k's feedback and the command out."""
         if fb.faults and not self.drive_faults:
             self.drive_faults.append(f"drive reports {', '.join(fb.faults)} fault at cycle {k}")
             self.event(self.drive_faults[-1], "ERROR", k)
@@ -535,25 +580,23 @@ class MasterLoop:
         self.link.send(self.master.command(k, u))
         if self.timing is not None:  # offline has no timing: no bookkeeping for it either
             self._sent_at[k] = time.monotonic_ns()
-            self._sent_at.pop(k - 1024, None)  # an echo that old is never waited for
-            if len(self._sent_at) > 2048:  # overruns skip cycles, so some k - 1024 never come by: prune
-                for old in [c for c in self._sent_at if c < k - 1024]:
-                    del self._sent_at[old]
+        self.cycles_done = k + 1
+
+    def _book(self, k: int, fb: Feedback, t_open: int, t_rx: int, late_ns: int) -> None:
+        """Period k's timing row (after its command went out), then ``on_cycle(k)``."""
+        if self._write_timing is not None:
+            sent_at = self._sent_at
+            sent_at.pop(k - 1024, None)  # an echo that old is never waited for
+            if len(sent_at) > 2048:  # overruns skip cycles, so some k - 1024 never come by: prune
+                for old in [c for c in sent_at if c < k - 1024]:
+                    del sent_at[old]
             cmd_lat = math.nan
             echo = fb.command_echo
-            if echo is not None and echo != self._last_echo and echo in self._sent_at:
-                cmd_lat = (t_rx - self._sent_at[echo]) / 1e3
+            if echo is not None and echo != self._last_echo and echo in sent_at:
+                cmd_lat = (t_rx - sent_at[echo]) / 1e3
                 self._last_echo = echo
-            self.timing.put(
-                k,
-                {
-                    "wake_late_us": late_ns / 1e3,
-                    "rtt_us": (t_rx - t_open) / 1e3,
-                    "cmd_to_fb_us": cmd_lat,
-                    "overrun": 0.0,
-                },
-            )
-        self.cycles_done = k + 1
+            # wake_late_us, rtt_us, cmd_to_fb_us, overrun (TIMING_COLUMNS)
+            self._write_timing(k, late_ns / 1e3, (t_rx - t_open) / 1e3, cmd_lat, 0.0)
         if self.on_cycle is not None:
             self.on_cycle(k)
 
@@ -592,24 +635,33 @@ class DriveLoop:
         startup_timeout: float = 20.0,
         liveness_timeout: float = 2.0,
         safe_stop: Callable[[str], None] | None = None,
+        after_answer: Callable[[], None] | None = None,
     ) -> None:
         self.drive, self.plant, self.link = drive, plant, link
         self.startup_timeout, self.liveness_timeout = startup_timeout, liveness_timeout
         self.safe_stop = safe_stop or (lambda why: None)
+        # called once the answer to a frame is out: what may wait until then (lockstep: the period's
+        # recording row) costs the master no time
+        self.after_answer = after_answer
         self.exit_reason = "running"
 
     def run(self) -> None:
-        drive, plant = self.drive, self.plant
+        drive, plant, link = self.drive, self.plant, self.link
+        send, recv, after = link.send, link.recv, self.after_answer
         t_start = last_rx = time.monotonic()
         while not drive.done:
             now = time.monotonic()
-            self.link.send(drive.cyclic(plant, now))
+            out = drive.cyclic(plant, now)
+            if out:
+                send(out)
             plant.catch_up(now)
-            wake = [now + 0.1]
-            for t in (drive.next_due(now), plant.next_tick() if plant.started else None):
-                if t is not None:
-                    wake.append(t)
-            frame = self.link.recv(max(0.0, min(wake) - now))
+            wake = now + 0.1
+            due = drive.next_due(now)
+            if due is not None and due < wake:
+                wake = due
+            if plant.started and (tick := plant.next_tick()) is not None and tick < wake:
+                wake = tick
+            frame = recv(wake - now if wake > now else 0.0)
             now = time.monotonic()
             if frame is None:
                 if self._peer_gone(now, t_start, last_rx):
@@ -618,9 +670,13 @@ class DriveLoop:
             last_rx = now
             plant.catch_up(now)
             if drive.accepts(frame):
-                self.link.send(drive.on_frame(frame, plant, now))
+                out = drive.on_frame(frame, plant, now)
+                if out:
+                    send(out)
+                if after is not None:
+                    after()
             else:
-                _ignored(self.link, frame)
+                _ignored(link, frame)
         self.exit_reason = drive.exit_reason or "the master finished"
 
     def _peer_gone(self, now: float, t_start: float, last_rx: float) -> bool:

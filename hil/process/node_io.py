@@ -130,6 +130,9 @@ class NoRecorder:
     def append(self, cycle: int, values: Any) -> None:
         pass
 
+    def append_row(self, cycle: int, row: Any) -> None:
+        pass
+
     def event(self, text: str, level: str = "INFO", cycle: int | None = None, prefix: str | None = None) -> None:
         pass
 

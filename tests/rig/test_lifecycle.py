@@ -37,6 +37,15 @@ def test_recording_holds_both_processes_on_the_same_timeline(tmp_path: Path, pri
     assert set(t_c) <= set(t_p)
     np.testing.assert_array_equal(p_pos[: len(t_p), 0], plant["x"][t_p])
     np.testing.assert_allclose(p_pos[t_c, 1], c_pos[:, 1])  # the encoder value is what the bus carried
+    # every period of both, the last ones included (lockstep records a row once the next period opened)
+    np.testing.assert_array_equal(t_p, np.arange(len(plant["t"])))
+    t_f, friction = read_scalars(rrd, "/Tt=1/plant/friction", "cycle")
+    np.testing.assert_array_equal(t_f, t_p)
+    np.testing.assert_array_equal(friction[:, 0], plant["friction"])
+    timing = load_trace(tmp_path / "Tt=1" / "timing.npz")
+    t_t, rtt = read_scalars(rrd, "/Tt=1/timing/controller", "cycle")
+    np.testing.assert_array_equal(t_t, t_c)
+    np.testing.assert_array_equal(rtt[:, 0], timing["rtt_us"][:n])
     # and both are on the simulated-time timeline too
     t_sim, _ = read_scalars(rrd, "/Tt=1/ctrl/torque", "sim_time")
     np.testing.assert_allclose(np.asarray(t_sim, dtype=float) / 1e9, ctrl["t"], atol=1e-9)

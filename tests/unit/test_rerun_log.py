@@ -100,6 +100,28 @@ def test_values_read_back_exactly_on_both_timelines(tmp_path: Path) -> None:
         rec.append(0, _values(0))
 
 
+@pytest.mark.parametrize("isolate", [False, True])
+def test_a_row_appended_side_by_side_reads_back_as_appended_by_group(tmp_path: Path, isolate: bool) -> None:
+    """append_row (the loop's path: one tuple of every group's values) records what append records."""
+    by_group, side_by_side = tmp_path / "g.rrd", tmp_path / "r.rrd"
+    n = 3 * 64 + 5
+    _record(by_group, n, isolate=isolate).close()
+    rec = RigRecorder("plant", "rid-unit", side_by_side, None, GROUPS, PERIOD, block=64, isolate=isolate)
+    for k in range(n):
+        rec.append_row(k, tuple(x for group in GROUPS for x in _values(k)[group]))
+    with pytest.raises(ValueError, match="a row of 6 values"):
+        rec.append_row(n, (1.0,))  # one value would fill every column of the row
+    rec.close()
+    for group in GROUPS:
+        t, v = read_scalars(side_by_side, group)
+        t0, v0 = read_scalars(by_group, group)
+        np.testing.assert_array_equal(t, t0)
+        np.testing.assert_array_equal(v, v0)
+        np.testing.assert_array_equal(v, _expected(np.arange(n), group))
+    with pytest.raises(RuntimeError, match="after close"):
+        rec.append_row(0, (0.0,) * 6)
+
+
 def test_entity_spellings_agree(tmp_path: Path) -> None:
     canon = entity_path("windup", "Tt=1.5 fast", "plant", "state")
     assert canon == "/windup/Tt\\=1.5\\ fast/plant/state"

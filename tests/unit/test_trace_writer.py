@@ -45,3 +45,46 @@ def test_trace_pickles_and_its_writers_follow_growth() -> None:
     back = pickle.loads(pickle.dumps(tr))
     back.writer(("t",))(101, 3.0)
     assert back.get(0, "t") == 1.0 and back.get(101, "t") == 3.0
+
+
+def _same(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
+    """Equal bit for bit (NaN where both are NaN)."""
+    return np.array(a, dtype=np.float64).tobytes() == np.array(b, dtype=np.float64).tobytes()
+
+
+def test_reader_reads_what_get_reads_in_memory_on_disk_and_beyond(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    tr = Trace(COLUMNS, capacity=4)
+    tr.spill_to(tmp_path / "t.rows", window=8)
+    write = tr.writer(COLUMNS)
+    for row in range(40):  # most rows go to disk
+        if row % 5:
+            write(row, row * 0.25, -row / 3, row / 7, float(row % 2))
+    read = tr.reader(("v", "t"))
+    for row in range(-2, 60):
+        assert _same(read(row), (tr.get(row, "v"), tr.get(row, "t"))), row
+    assert tr.reader(("flag",))(39) == (1.0,)
+    assert tr.reader(())(3) == ()
+
+
+def test_layout_row_reader_is_row_values_side_by_side() -> None:
+    from hil.log.layout import controller_layout, plant_layout, row_reader, row_values
+    from plant_emulator.node import PLANT_COLUMNS
+
+    timing = Trace(("wake_late_us", "rtt_us", "cmd_to_fb_us", "overrun"), capacity=8)
+    ctrl = Trace(("reference", "position", "velocity", "command", "applied", "law_p", "law_i"), capacity=8)
+    plant = Trace(PLANT_COLUMNS, capacity=8)
+    rng = np.random.default_rng(3)
+    for tr in (timing, ctrl, plant):
+        for row in range(6):
+            tr.put(row, {c: float(rng.normal()) for c in tr.columns if rng.random() < 0.8})
+    cases = [
+        (controller_layout(("p", "i")), ctrl, timing),
+        (controller_layout(("p", "i"), realtime=True), ctrl, timing),
+        (controller_layout((), realtime=True), ctrl, None),  # no timing trace: NaN; no law signal: 0
+        (plant_layout(), plant, None),
+    ]
+    for layout, tr, tm in cases:
+        read = row_reader(layout, tr, tm)
+        for row in range(8):
+            flat = tuple(x for group in row_values(layout, tr, row, tm) for x in group)
+            assert _same(read(row), flat), (layout, row)
