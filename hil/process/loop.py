@@ -137,6 +137,10 @@ class BusLink:
             self.notifier = can.Notifier(bus, [self._reader], timeout=0.05)
         self._send_data = getattr(bus, "send_data", None)
         self._recv_data = None if notifier else getattr(bus, "recv_data", None)
+        if self._send_data is not None:
+            # unixcan neither refuses a frame (no transmit queue to fill) nor drops one for a receiver
+            # that reads (it holds it): the stop sequence needs no spacing there
+            self.stop_spacing = 0.0
 
     def send(self, frames: Sequence[Frame]) -> None:
         send_data = self._send_data
@@ -608,10 +612,11 @@ class MasterLoop:
         """Zero torque and disable, on every exit path, if start-up made the drive ours."""
         if not self.owns_drive:
             return  # e.g. another controller was on the bus: its drive is none of our business
-        for frame in self.master.stop(self.cycles_done):
-            self.link.send((frame,))
-            if self.link.stop_spacing:
+        frames = self.master.stop(self.cycles_done)
+        for i, frame in enumerate(frames):
+            if i and self.link.stop_spacing:  # between frames: after the last one nothing follows
                 time.sleep(self.link.stop_spacing)
+            self.link.send((frame,))
 
 
 # -- the drive's loop ----------------------------------------------------------------------------------

@@ -49,6 +49,10 @@ class ServedNode:
     def pid(self) -> int:
         return self.proc.pid
 
+    def reply_fileno(self) -> int:
+        """The reply pipe: readable when the node answers (or leaves), for a runner that waits on it."""
+        return self._replies
+
     def start(self, argv: list[str], log: Path, variant: str) -> None:
         """Run one variant: ``argv`` as for ``hil plant|controller`` (without the program), output to ``log``."""
         assert self.proc.stdin is not None

@@ -13,6 +13,7 @@ import contextlib
 import logging
 import math
 import os
+import select
 import signal
 import socket
 import sys
@@ -526,7 +527,23 @@ def _wait_all(procs: Mapping[str, Process], budget: float, problems: list[str], 
             problems.append(f"timeout: still running after {budget:.0f} s, stopped")
             _stop_all(procs, problems)
             return
-        time.sleep(0.05)
+        _nap(procs, 0.05)
+
+
+def _nap(procs: Mapping[str, Process], timeout: float) -> None:
+    """Wait ``timeout`` s, or less: a served node's answer (hil.run.node_pool) ends the wait at once, so
+    the next variant does not start up to a poll period late."""
+    fds = []
+    for p in procs.values():
+        if p.poll() is not None:
+            continue
+        fileno = getattr(p, "reply_fileno", None)
+        if fileno is None:
+            time.sleep(timeout)
+            return
+        fds.append(fileno())
+    if fds:
+        select.select(fds, [], [], timeout)
 
 
 def _stop_all(procs: Mapping[str, Process], problems: list[str]) -> None:
