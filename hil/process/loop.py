@@ -120,7 +120,10 @@ class WallClock:
 # -- transports --------------------------------------------------------------------------------------
 class BusLink:
     """Frames over a python-can bus. With ``notifier`` the bus is read by one ``can.Notifier`` that a
-    profile may add listeners to (the canopen library's Network); the loop reads a buffer on it."""
+    profile may add listeners to (the canopen library's Network); the loop reads a buffer on it.
+
+    A bus that offers ``send_data``/``recv_data`` (unixcan) carries the frames without a
+    ``can.Message`` each way: the same frames, two of them every period on each side."""
 
     stop_spacing = 0.01
 
@@ -132,9 +135,20 @@ class BusLink:
         if notifier:
             self._reader = can.BufferedReader()
             self.notifier = can.Notifier(bus, [self._reader], timeout=0.05)
+        self._send_data = getattr(bus, "send_data", None)
+        self._recv_data = None if notifier else getattr(bus, "recv_data", None)
+        if self._send_data is not None:
+            # unixcan neither refuses a frame (no transmit queue to fill) nor drops one for a receiver
+            # that reads (it holds it): the stop sequence needs no spacing there
+            self.stop_spacing = 0.0
 
     def send(self, frames: Sequence[Frame]) -> None:
+        send_data = self._send_data
         for f in frames:
+            dlc = f.dlc if f.is_remote_frame and f.dlc is not None else None
+            if send_data is not None:
+                send_data(f.arbitration_id, f.data, f.is_extended_id, f.is_remote_frame, f.is_fd, dlc)
+                continue
             self.bus.send(
                 can.Message(
                     arbitration_id=f.arbitration_id,
@@ -142,11 +156,13 @@ class BusLink:
                     is_extended_id=f.is_extended_id,
                     is_remote_frame=f.is_remote_frame,
                     is_fd=f.is_fd,
-                    dlc=f.dlc if f.is_remote_frame and f.dlc is not None else None,
+                    dlc=dlc,
                 )
             )
 
     def recv(self, timeout: float) -> Frame | None:
+        if self._recv_data is not None:
+            return self._recv_fields(timeout)
         end = time.monotonic() + timeout
         while True:
             remaining = max(0.0, end - time.monotonic())
@@ -166,6 +182,49 @@ class BusLink:
                 )
             if remaining <= 0:
                 return None
+
+    def _recv_fields(self, timeout: float) -> Frame | None:
+        """recv() through the bus's ``recv_data``: the frame's fields, no can.Message."""
+        assert self._recv_data is not None
+        got = self._recv_data(timeout)
+        end = None
+        while got is not None:
+            arbitration_id, data, ext, rtr, dlc, fd, err = got
+            if not err:
+                return Frame(arbitration_id, data, ext, rtr, dlc if rtr else None, fd)
+            self.census.count(Frame(arbitration_id, b"", ext, rtr, None, fd), "error")
+            if end is None:  # error frames cost time too: the rest of the timeout for the next frame
+                end = time.monotonic() + timeout
+            remaining = end - time.monotonic()
+            if remaining <= 0:
+                return None
+            got = self._recv_data(remaining)
+        return None
+
+    def heard_before_join(self, span: float) -> tuple[list[Frame], float] | None:
+        """The frames of the ``span`` seconds before this node joined the bus, from nodes still on it,
+        and how long ago (s) it joined; None where the bus keeps no such record (only listening
+        tells) — see ``hil.bus.unixcan.UnixCanBus.heard_before_join``."""
+        history = getattr(self.bus, "heard_before_join", None)
+        joined = getattr(self.bus, "joined_at", None)
+        if history is None or joined is None:
+            return None
+        msgs = history(span)
+        if msgs is None:
+            return None
+        frames = [
+            Frame(
+                m.arbitration_id,
+                bytes(m.data) if not m.is_remote_frame else b"",
+                m.is_extended_id,
+                m.is_remote_frame,
+                m.dlc if m.is_remote_frame else None,
+                m.is_fd,
+            )
+            for m in msgs
+            if not m.is_error_frame
+        ]
+        return frames, time.monotonic() - joined
 
     def close(self) -> None:
         if self.notifier is not None:
@@ -237,6 +296,7 @@ class MasterLoop:
         self._last_echo: int | None = None
         # a profile without liveness checks of its own: no call per frame for them
         self._checks = type(master).check is not MasterSide.check
+        self._write_timing = timing.writer(TIMING_COLUMNS) if timing is not None else None
 
     def run(self) -> None:
         self.start()
@@ -248,6 +308,7 @@ class MasterLoop:
         now = clock.now()
         self.link.send(m.startup(now))
         deadline = now + self.startup_timeout
+        look_back = m.listen_s > 0
         while not m.ready(clock.now()):
             now = clock.now()
             if now >= deadline:
@@ -256,6 +317,10 @@ class MasterLoop:
                     "is the drive (hil plant) running on this bus?"
                 )
             self.link.send(m.cyclic(now))
+            if look_back:  # after our first heartbeat: see _heard_before
+                look_back = False
+                if self._heard_before(m.listen_s):
+                    continue
             frame = self.link.recv(STARTUP_POLL)
             if frame is not None and m.accepts(frame):
                 self._deliver(frame, 0)
@@ -264,6 +329,28 @@ class MasterLoop:
         clock.begin()
         if self.on_ready is not None:
             self.on_ready()
+
+    def _heard_before(self, span: float) -> bool:
+        """Start-up must have heard the bus for ``span`` s (no other master, the drive not busy): where
+        the bus keeps a record of its traffic, what was on it in the ``span`` s before this node joined
+        counts as heard, so start-up need not wait for it. The frames go through the master as if
+        received; so does everything received since the join, which includes every frame sent before
+        our first heartbeat (sent just before this): of two masters starting together, the later one
+        to look hears the other's heartbeat. False where the bus cannot tell: listen the whole span."""
+        history = getattr(self.link, "heard_before_join", None)
+        got = history(span) if history is not None else None
+        if got is None:
+            return False
+        frames, ago = got
+        m = self.master
+        for frame in frames:
+            if m.accepts(frame):
+                self._deliver(frame, 0)
+        while (frame := self.link.recv(0.0)) is not None:
+            if m.accepts(frame):
+                self._deliver(frame, 0)
+        m.heard_since(self.clock.now() - ago - span)
+        return True
 
     # -- periods -----------------------------------------------------------------------------------
     def periods(self) -> None:
@@ -274,6 +361,9 @@ class MasterLoop:
                 cast(MemoryLink, self.link)
             )  # offline: the same calls without the bus path's machinery
             k = self.cycles
+        elif isinstance(clock, LockstepClock):
+            self._lockstep_periods()
+            return
         while k < self.cycles:
             late = clock.wait(k)
             if clock.realtime and late >= (period := clock.period_ns):  # type: ignore[attr-defined]
@@ -321,6 +411,42 @@ class MasterLoop:
             self.link.send(m.open_period(self.cycles))
             budget = clock.budget(self.cycles)
             self.collect(self.cycles, self.liveness_timeout if budget is None else budget)
+
+    def _lockstep_periods(self) -> None:
+        """Lockstep over a bus: the periods of :meth:`periods`, with each period's bookkeeping (its
+        timing row and what ``on_cycle`` records) done once the next period is opened, while the drive
+        answers it rather than before: the same frames in the same order, the same rows."""
+        m, clock, send = self.master, self.clock, self.link.send
+        book: tuple[int, Feedback, int, int] | None = None  # the last period's, not yet done
+        try:
+            for k in range(self.cycles):
+                t_open = time.monotonic_ns()
+                send(m.open_period(k))
+                due = m.cyclic(clock.now())  # a heartbeat every 100 ms; nothing to send in most periods
+                if due:
+                    send(due)
+                if book is not None:
+                    done, book = book, None
+                    self._book(*done, 0)
+                got = self._collect_retrying(k)  # the opening frame or its answer may be lost
+                if got is None:
+                    raise DriveSilent(
+                        f"the drive did not answer period {k} within {self.liveness_timeout:g} s "
+                        f"({self.retries} period(s) opened again so far)"
+                    )
+                fb, t_rx = got
+                self._command(k, fb)
+                book = (k, fb, t_open, t_rx)
+            # the final period: the drive applies the last command over a whole period too, as offline
+            send(m.open_period(self.cycles))
+            if book is not None:
+                done, book = book, None
+                self._book(*done, 0)
+            self.collect(self.cycles, self.liveness_timeout)
+        finally:
+            if book is not None:  # an exit between a command and the next opening: its rows too
+                done, book = book, None
+                self._book(*done, 0)
 
     def _in_memory(self) -> bool:
         """Offline as run_offline builds it: MemoryLink's own send/recv (no subclass or instance that
@@ -466,31 +592,34 @@ class MasterLoop:
 
     def step(self, k: int, fb: Feedback, t_open: int, t_rx: int, late_ns: int) -> None:
         """One period of the controller: the law on the feedback, the command out, the timing row."""
+        self._command(k, fb)
+        self._book(k, fb, t_open, t_rx, late_ns)
+
+    def _command(self, k: int, fb: Feedback) -> None:
+        """The law on period k's feedback and the command out."""
         if fb.faults and not self.drive_faults:
             self.report_fault(k, fb)
         u = self.compute(k, fb)
         self.link.send(self.master.command(k, u))
         if self.timing is not None:  # offline has no timing: no bookkeeping for it either
             self._sent_at[k] = time.monotonic_ns()
-            self._sent_at.pop(k - 1024, None)  # an echo that old is never waited for
-            if len(self._sent_at) > 2048:  # overruns skip cycles, so some k - 1024 never come by: prune
-                for old in [c for c in self._sent_at if c < k - 1024]:
-                    del self._sent_at[old]
+        self.cycles_done = k + 1
+
+    def _book(self, k: int, fb: Feedback, t_open: int, t_rx: int, late_ns: int) -> None:
+        """Period k's timing row (after its command went out), then ``on_cycle(k)``."""
+        if self._write_timing is not None:
+            sent_at = self._sent_at
+            sent_at.pop(k - 1024, None)  # an echo that old is never waited for
+            if len(sent_at) > 2048:  # overruns skip cycles, so some k - 1024 never come by: prune
+                for old in [c for c in sent_at if c < k - 1024]:
+                    del sent_at[old]
             cmd_lat = math.nan
             echo = fb.command_echo
-            if echo is not None and echo != self._last_echo and echo in self._sent_at:
-                cmd_lat = (t_rx - self._sent_at[echo]) / 1e3
+            if echo is not None and echo != self._last_echo and echo in sent_at:
+                cmd_lat = (t_rx - sent_at[echo]) / 1e3
                 self._last_echo = echo
-            self.timing.put(
-                k,
-                {
-                    "wake_late_us": late_ns / 1e3,
-                    "rtt_us": (t_rx - t_open) / 1e3,
-                    "cmd_to_fb_us": cmd_lat,
-                    "overrun": 0.0,
-                },
-            )
-        self.cycles_done = k + 1
+            # wake_late_us, rtt_us, cmd_to_fb_us, overrun (TIMING_COLUMNS)
+            self._write_timing(k, late_ns / 1e3, (t_rx - t_open) / 1e3, cmd_lat, 0.0)
         if self.on_cycle is not None:
             self.on_cycle(k)
 
@@ -502,10 +631,11 @@ class MasterLoop:
         """Zero torque and disable, on every exit path, if start-up made the drive ours."""
         if not self.owns_drive:
             return  # e.g. another controller was on the bus: its drive is none of our business
-        for frame in self.master.stop(self.cycles_done):
-            self.link.send((frame,))
-            if self.link.stop_spacing:
+        frames = self.master.stop(self.cycles_done)
+        for i, frame in enumerate(frames):
+            if i and self.link.stop_spacing:  # between frames: after the last one nothing follows
                 time.sleep(self.link.stop_spacing)
+            self.link.send((frame,))
 
 
 # -- the drive's loop ----------------------------------------------------------------------------------
@@ -529,24 +659,33 @@ class DriveLoop:
         startup_timeout: float = 20.0,
         liveness_timeout: float = 2.0,
         safe_stop: Callable[[str], None] | None = None,
+        after_answer: Callable[[], None] | None = None,
     ) -> None:
         self.drive, self.plant, self.link = drive, plant, link
         self.startup_timeout, self.liveness_timeout = startup_timeout, liveness_timeout
         self.safe_stop = safe_stop or (lambda why: None)
+        # called once the answer to a frame is out: what may wait until then (lockstep: the period's
+        # recording row) costs the master no time
+        self.after_answer = after_answer
         self.exit_reason = "running"
 
     def run(self) -> None:
-        drive, plant = self.drive, self.plant
+        drive, plant, link = self.drive, self.plant, self.link
+        send, recv, after = link.send, link.recv, self.after_answer
         t_start = last_rx = time.monotonic()
         while not drive.done:
             now = time.monotonic()
-            self.link.send(drive.cyclic(plant, now))
+            out = drive.cyclic(plant, now)
+            if out:
+                send(out)
             plant.catch_up(now)
-            wake = [now + 0.1]
-            for t in (drive.next_due(now), plant.next_tick() if plant.started else None):
-                if t is not None:
-                    wake.append(t)
-            frame = self.link.recv(max(0.0, min(wake) - now))
+            wake = now + 0.1
+            due = drive.next_due(now)
+            if due is not None and due < wake:
+                wake = due
+            if plant.started and (tick := plant.next_tick()) is not None and tick < wake:
+                wake = tick
+            frame = recv(wake - now if wake > now else 0.0)
             now = time.monotonic()
             if frame is None:
                 if self._peer_gone(now, t_start, last_rx):
@@ -555,9 +694,13 @@ class DriveLoop:
             last_rx = now
             plant.catch_up(now)
             if drive.accepts(frame):
-                self.link.send(drive.on_frame(frame, plant, now))
+                out = drive.on_frame(frame, plant, now)
+                if out:
+                    send(out)
+                if after is not None:
+                    after()
             else:
-                _ignored(self.link, frame)
+                _ignored(link, frame)
         self.exit_reason = drive.exit_reason or "the master finished"
 
     def _peer_gone(self, now: float, t_start: float, last_rx: float) -> bool:
