@@ -6,37 +6,62 @@ A run-step is one control period of one point. Rows, all in this run:
 - batched, one batch: ``run_batch`` of prebuilt scenarios on one core (stepping and metrics only);
 - sweep tasks in process: the engine's task (build every point's scenario, step the batch, score)
   batch after batch on one core -- **the one-core baseline** of the engine rows (``x 1 core``);
-- local pool and Dask LocalCluster (loopback) with 1 and 2 workers.
+- machine floor: that same task loop in N plain processes at once (forked, no engine, the tasks split
+  evenly): what this machine gives any N processes of this work, so ``x floor`` = an engine's
+  throughput over the floor's is the engine's own loss;
+- local pool and Dask LocalCluster (loopback) with 1 and N workers.
 
 Engines are started and warmed (imports done) before their clock runs: their start is its own
 column (``start s``), and the throughput is measured on running workers, best of ``--repeat``.
-Wall-clock ratios are only as good as the machine is quiet, so every engine row also says where
-its CPU went: ``cpu ms/pt`` is the CPU of every process involved (this one -- client and, for a
-LocalCluster, the scheduler -- plus the workers and nannies) per point; ``task ms/pt`` the part spent
-inside the tasks; ``idle s/w`` the mean time a worker had no task while the sweep ran (waiting for
-the first one, between two, after its last). ``cpu-bound x`` = workers x (one core's CPU per point) /
-(the engine's CPU per point): the ratio a quiet machine gives when the workers never wait.
+``--heap default`` runs every row with malloc at its defaults (and Dask's worker environment as Dask
+sets it) instead of keeping freed memory (hil/run/sweep/heap.py); ``--heap both`` prints both sets.
+
+Wall-clock ratios are only as good as the machine is quiet (``load`` is the 1-minute load average at
+the row's end), so a second table says where each row's time went, per point:
+
+- ``cpu ms``: CPU of every process involved (this one -- client and, for a LocalCluster, the
+  scheduler and nannies -- plus the workers);
+- ``task ms``: CPU of the threads that ran the tasks; ``sys ms`` its kernel part (page faults);
+  ``faults``: their minor page faults;
+- ``delay ms``: the task threads' run-queue delay (runnable, no core free: neighbours, the engine's own
+  processes); ``asleep ms``: task wall - CPU - delay (the GIL held elsewhere, I/O);
+- ``idle s/w``: mean time a worker had no task while the sweep ran; ``tail s``: from the first worker
+  running out of tasks to the end;
+- ``cpu-bound x`` = workers x (one core's CPU per point) / (the row's CPU per point): the ratio a quiet
+  machine gives when the workers never wait.
 
     python -m bench sweep [--points 12288] [--batch 1024] [--duration 20] [--workers 2] [--repeat 1]
+                          [--heap kept|default|both]
 """
 
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import os
 import resource
+import tempfile
 import time
 import tomllib
-from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import dataclass
+from multiprocessing.connection import Connection
 from pathlib import Path
 
 from hil.run.batch import run_batch
 from hil.run.offline import run_offline
-from hil.run.sweep.engine import BatchOutcome, Engine, EngineError, open_engine
+from hil.run.sweep.engine import (
+    BatchOutcome,
+    BatchTiming,
+    Engine,
+    EngineError,
+    open_engine,
+    timed_run_task,
+    warm_worker,
+)
+from hil.run.sweep.heap import release_freed_memory
 from hil.run.sweep.spec import SweepSpec, parse_grid
-from hil.run.sweep.task import Task, point_scenario
+from hil.run.sweep.task import Task, point_scenario, run_task
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "scenarios" / "windup.toml"
@@ -68,12 +93,40 @@ def _cpu_children() -> float:
 class Measured:
     wall: float
     cpu: float  # every process involved
-    task_cpu: float  # inside the tasks
+    timings: list[BatchTiming]
     idle_per_worker: float
-    workers_seen: int
+    tail: float  # from the first worker out of tasks to the end
+
+    def per_point(self, points: int) -> dict[str, float]:
+        t = self.timings
+        cpu = sum(x.cpu_s for x in t)
+        delay = sum(x.run_delay_s for x in t)
+        asleep = sum(x.finished - x.started for x in t) - cpu - delay
+        ms = 1e3 / points
+        return {
+            "cpu": self.cpu * ms,
+            "task": cpu * ms,
+            "sys": sum(x.sys_s for x in t) * ms,
+            "faults": sum(x.minflt for x in t) / points,
+            "delay": delay * ms,
+            "asleep": max(asleep, 0.0) * ms,
+        }
 
 
-def measure(engine: Engine, tasks: Sequence[Task]) -> Measured:
+def _account(wall: float, cpu: float, timings: list[BatchTiming], t_submit: float, t_end: float, n: int) -> Measured:
+    busy: dict[str, float] = {}
+    last: dict[str, float] = {}
+    for t in timings:
+        busy[t.worker] = busy.get(t.worker, 0.0) + t.finished - t.started
+        last[t.worker] = max(last.get(t.worker, t_submit), t.finished)
+    workers = max(n, len(busy))
+    never = workers - len(busy)  # workers that got no task were idle throughout
+    idle = (sum(t_end - t_submit - b for b in busy.values()) + never * (t_end - t_submit)) / workers
+    first_out = t_submit if never else min(last.values())
+    return Measured(wall, cpu, timings, idle, max(t_end - first_out, 0.0))
+
+
+def measure(engine: Engine, tasks: Sequence[Task], workers: int) -> Measured:
     cpu0 = _cpu_self() + _cpu_children()
     t_submit, w0 = time.time(), time.perf_counter()
     outcomes: list[BatchOutcome] = list(engine.run(tasks, retries=0))
@@ -82,14 +135,60 @@ def measure(engine: Engine, tasks: Sequence[Task]) -> Measured:
     bad = [o for o in outcomes if o.rows is None or o.timing is None]
     if bad:
         raise RuntimeError(f"batch at point {bad[0].task.start} failed: {bad[0].error}")
-    busy: dict[str, float] = defaultdict(float)
-    for o in outcomes:
-        assert o.timing is not None
-        busy[o.timing.worker] += o.timing.finished - o.timing.started
-    n = max(engine.workers, len(busy))
-    idle = sum(t_end - t_submit - busy.get(w, 0.0) for w in list(busy) + [""] * (n - len(busy))) / n
-    task_cpu = sum(o.timing.cpu_s for o in outcomes if o.timing)
-    return Measured(wall, cpu, task_cpu, idle, len(busy))
+    timings = [o.timing for o in outcomes if o.timing is not None]
+    return _account(wall, cpu, timings, t_submit, t_end, workers)
+
+
+def _floor_child(conn: Connection, tasks: Sequence[Task], keep_heap: bool) -> None:
+    warm_worker(keep_heap)
+    conn.send("ready")
+    conn.recv()
+    cpu0 = _cpu_self()
+    timings = [timed_run_task(t)[1] for t in tasks]
+    conn.send((timings, _cpu_self() - cpu0))
+
+
+def machine_floor(tasks: Sequence[Task], n: int, keep_heap: bool) -> Measured:
+    """The in-process task loop in n forked processes at once, tasks dealt out evenly, no engine."""
+    release_freed_memory()  # as LocalPool does before it forks
+    ctx = multiprocessing.get_context("fork")
+    pipes, procs = [], []
+    for i in range(n):
+        mine, theirs = ctx.Pipe()
+        proc = ctx.Process(target=_floor_child, args=(theirs, tasks[i::n], keep_heap), daemon=True)
+        proc.start()
+        pipes.append(mine)
+        procs.append(proc)
+    try:
+        for p in pipes:
+            p.recv()
+        cpu0 = _cpu_self()
+        t_submit, w0 = time.time(), time.perf_counter()
+        for p in pipes:
+            p.send("go")
+        results = [p.recv() for p in pipes]
+        wall, t_end = time.perf_counter() - w0, time.time()
+    finally:
+        for proc in procs:
+            proc.join(timeout=30)
+    timings = [t for ts, _ in results for t in ts]
+    cpu = _cpu_self() - cpu0 + sum(c for _, c in results)
+    return _account(wall, cpu, timings, t_submit, t_end, n)
+
+
+def client_write_ms(task: Task) -> float:
+    """What the client of ``hil sweep`` spends writing one finished batch (its part file)."""
+    from hil.run.sweep.store import SweepStore
+
+    rows = run_task(task)
+    with tempfile.TemporaryDirectory() as tmp:
+        store = SweepStore(Path(tmp))
+        store.open({"bench": True})
+        store.write_part(0, rows)  # warm: pyarrow's first use
+        t0 = time.process_time()
+        for k in range(1, 6):
+            store.write_part(k, rows)
+        return (time.process_time() - t0) / 5 * 1e3
 
 
 def main() -> None:
@@ -99,6 +198,9 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--batch", type=int, default=1024)
     ap.add_argument("--repeat", type=int, default=1, help="runs per engine row on the same workers; the best counts")
+    ap.add_argument(
+        "--heap", choices=("kept", "default", "both"), default="kept", help="workers keep freed memory (heap.py)"
+    )
     args = ap.parse_args()
     raw = tomllib.loads(SCENARIO.read_text())
     spec = SweepSpec(
@@ -111,24 +213,29 @@ def main() -> None:
         Task(raw, str(SCENARIO), VARIANT, a, tuple(points[a : a + args.batch]))
         for a in range(0, len(points), args.batch)
     ]
+    n_workers = args.workers
     print(
         f"windup/{VARIANT}, {cycles} periods per point, {len(points)} points in {len(tasks)} batches of "
-        f"{args.batch}; load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores"
+        f"{args.batch}; {n_workers} workers; load average {'/'.join(f'{x:.2f}' for x in os.getloadavg())} "
+        f"on {os.cpu_count()} cores"
     )
-    head = ("path", "points", "start s", "wall s", "run-steps/s", "x scalar", "x 1 core")
-    head2 = ("cpu ms/pt", "task ms/pt", "idle s/w", "cpu-bound x")
-    print(f"{head[0]:<30}{head[1]:>7}{head[2]:>8}{head[3]:>8}{head[4]:>12}{head[5]:>9}{head[6]:>9}", end="")
-    print("".join(f"{h:>12}" for h in head2))
+    head = ("path", "points", "start s", "wall s", "run-steps/s", "x scalar", "x 1 core", "x floor", "load")
+    print(f"{head[0]:<46}{head[1]:>7}{head[2]:>8}{head[3]:>8}{head[4]:>12}" + "".join(f"{h:>9}" for h in head[5:]))
+    scalar = 0.0
+    baseline: dict[str, float] = {}  # heap mode -> one core's rate
+    floor: dict[str, float] = {}  # heap mode -> the floor's rate
+    accounts: list[tuple[str, Measured, int, str]] = []
 
-    def line(name: str, n: int, wall: float, start: float | None = None, extra: str = "") -> float:
+    def line(name: str, n: int, wall: float, start: float | None = None, mode: str = "", workers: int = 0) -> float:
         rate = n * cycles / wall
         x_scalar = f"{rate / scalar:>9.1f}" if scalar else f"{'':>9}"
-        x_core = f"{rate / one_core:>9.2f}" if one_core else f"{'':>9}"
+        x_core = f"{rate / baseline[mode]:>9.2f}" if mode in baseline else f"{'':>9}"
+        x_floor = f"{rate / floor[mode]:>9.2f}" if mode in floor and workers == n_workers else f"{'':>9}"
         started = f"{start:>8.2f}" if start is not None else f"{'':>8}"
-        print(f"{name:<30}{n:>7}{started}{wall:>8.2f}{rate:>12.3g}{x_scalar}{x_core}{extra}", flush=True)
+        load = f"{os.getloadavg()[0]:>9.2f}"
+        print(f"{name:<46}{n:>7}{started}{wall:>8.2f}{rate:>12.3g}{x_scalar}{x_core}{x_floor}{load}", flush=True)
         return rate
 
-    scalar = one_core = 0.0
     run_offline(scenarios[0])  # warm-up: imports, codec compilation, first allocations
     run_batch(scenarios[:8]).metrics()
     t0 = time.perf_counter()
@@ -138,33 +245,60 @@ def main() -> None:
     t0 = time.perf_counter()
     run_batch(scenarios).metrics()
     line("batched, one batch (1 core)", len(scenarios), time.perf_counter() - t0)
-    core_cpu_per_point = 0.0
-    for label, engine_name, workers in (
-        ("sweep tasks in process", "local", 1),
-        ("local pool", "local", args.workers),
-        ("dask LocalCluster", "dask", 1),
-        ("dask LocalCluster", "dask", args.workers),
-    ):
-        name = label if workers == 1 and engine_name == "local" else f"{label}, {workers} worker(s)"
+
+    # glibc's defaults first: this process's malloc settings cannot be put back once changed, and the
+    # forked rows inherit them. Dask's rows last: its client threads stay, and forking after them is unsafe.
+    modes = {"kept": ("kept",), "default": ("default",), "both": ("default", "kept")}[args.heap]
+    suffix = {m: (f" [heap {m}]" if args.heap == "both" else "") for m in modes}
+    rows: list[tuple[str, str, int]] = []
+    for m in modes:
+        rows += [(m, "local", 1), (m, "floor", n_workers), (m, "local", n_workers)]
+    for m in modes:
+        rows += [(m, "dask", 1), (m, "dask", n_workers)]
+    for mode, kind, workers in rows:
+        keep = mode == "kept"
+        if kind == "floor":
+            name = f"machine floor, {workers} processes{suffix[mode]}"
+            best = min((machine_floor(tasks, workers, keep) for _ in range(max(args.repeat, 1))), key=lambda m: m.wall)
+            floor[mode] = line(name, len(points), best.wall, 0.0, mode, workers)
+            accounts.append((name, best, workers, mode))
+            continue
+        if kind == "local":
+            label = "sweep tasks in process" if workers == 1 else f"local pool, {workers} worker(s)"
+        else:
+            label = f"dask LocalCluster, {workers} worker(s)"
+        name = label + suffix[mode]
         try:
-            engine = open_engine(engine_name, workers)
+            engine = open_engine(kind, workers, keep_heap=keep)
         except EngineError as exc:  # Dask not installed: say so, keep the other figures
             print(f"{name}: not run ({exc})")
             continue
         with engine:
-            best = min((measure(engine, tasks) for _ in range(max(args.repeat, 1))), key=lambda m: m.wall)
-        per_point = best.cpu / len(points)
-        if not core_cpu_per_point:
-            core_cpu_per_point = per_point
-        bound = engine.workers * core_cpu_per_point / per_point
-        extra = (
-            f"{per_point * 1e3:>12.3f}{best.task_cpu / len(points) * 1e3:>12.3f}"
-            f"{best.idle_per_worker:>12.2f}{bound:>12.2f}"
-        )
-        rate = line(name, len(points), best.wall, engine.startup_s, extra)
-        if not one_core:
-            one_core = rate
-            print(f"{'':<30}{'(the one-core baseline of x 1 core)':>}")
+            runs = [measure(engine, tasks, engine.workers) for _ in range(max(args.repeat, 1))]
+            best = min(runs, key=lambda m: m.wall)
+            startup = engine.startup_s
+        rate = line(name, len(points), best.wall, startup, mode, workers)
+        if kind == "local" and workers == 1:
+            baseline[mode] = rate
+        accounts.append((name, best, workers, mode))
+
+    print("\nwhere the time went, per point (ms, faults) and per worker (s):")
+    cols = ("cpu ms", "task ms", "sys ms", "faults", "delay ms", "asleep ms", "idle s/w", "tail s", "cpu-bound x")
+    print(f"{'path':<46}" + "".join(f"{c:>11}" for c in cols))
+    core_cpu: dict[str, float] = {}
+    for name, m, workers, mode in accounts:
+        pp = m.per_point(len(points))
+        core_cpu.setdefault(mode, pp["cpu"])  # the in-process row of its mode comes first
+        bound = workers * core_cpu[mode] / pp["cpu"]
+        vals = (pp["cpu"], pp["task"], pp["sys"], pp["faults"], pp["delay"], pp["asleep"], m.idle_per_worker, m.tail)
+        print(f"{name:<46}" + "".join(f"{v:>11.3f}" if i != 3 else f"{v:>11.1f}" for i, v in enumerate(vals)), end="")
+        print(f"{bound:>11.2f}")
+    write = client_write_ms(tasks[0])
+    print(
+        f"\nclient (hil sweep) writing a batch's part file: {write:.1f} ms CPU per batch, "
+        f"{write / args.batch:.4f} ms a point (not in the rows above: the benchmark keeps rows in memory)"
+    )
+    print(f"load average at the end {'/'.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 
 if __name__ == "__main__":

@@ -59,6 +59,33 @@ def test_local_pool_and_private_dask_cluster_give_the_in_process_rows() -> None:
     assert dask_seen == 2 and len(dask_workers) >= 1
 
 
+@pytest.mark.parametrize("engine, workers", [("local", 1), ("local", 2), ("dask", 2)])
+def test_every_engines_workers_reuse_a_batchs_memory_for_the_next(engine: str, workers: int) -> None:
+    """After its first batch a worker writes the next batch's traces into memory it already has:
+    with the allocator's defaults (Dask's even more) each batch faulted them in again (heap.py)."""
+    if engine == "dask":
+        pytest.importorskip("dask.distributed")
+    raw = tomllib.loads(WINDUP.read_text())
+    n, cycles = 128, 500  # columns of 0.5 MB: glibc would map and unmap them per batch
+    points = SweepSpec(
+        grid=(parse_grid(f"controller.Tt=0.05:5:{6 * n}:log"), parse_grid("scenario.duration=5"))
+    ).points()
+    tasks = [Task(raw, str(WINDUP), "Tt=1", a, tuple(points[a : a + n])) for a in range(0, len(points), n)]
+    with open_engine(engine, workers) as opened:
+        outcomes = list(opened.run(tasks, retries=0))
+    firsts: dict[str, float] = {}
+    later = []
+    for o in sorted(outcomes, key=lambda o: o.timing.started if o.timing else 0.0):
+        assert o.rows is not None and o.timing is not None and len(o.rows) == n
+        t = o.timing
+        assert 0 <= t.sys_s <= t.cpu_s and t.run_delay_s >= 0
+        if firsts.setdefault(t.worker, t.started) != t.started:
+            later.append(t.minflt)
+    trace_pages = 14 * cycles * n * 8 / os.sysconf("SC_PAGE_SIZE")  # the batch's trace columns
+    assert later, "every batch ran on a fresh worker"
+    assert sum(later) / len(later) < trace_pages / 5
+
+
 def test_unknown_engine_is_named() -> None:
     with pytest.raises(EngineError, match="'ray'"):
         open_engine("ray")

@@ -8,8 +8,10 @@ Results stream back as batches finish; each finished batch is written at once (s
 An engine is opened (workers started and warmed: imports done, codec compiled), then runs tasks,
 then closes; ``Engine.startup_s`` is the opening's wall time, so a benchmark can report the
 cluster's start apart from the sweep's throughput. Every outcome carries the batch's timing inside
-its worker (worker id, wall start/end, CPU seconds of the task), from which idle gaps per worker
-and the engine's own CPU (everything that is not a task) follow.
+its worker (worker id, wall start/end, the task thread's CPU, system CPU, page faults and run-queue
+delay), from which idle gaps per worker and the engine's own CPU (everything that is not a task)
+follow. Every engine's workers keep the memory a batch frees for the next one (heap.py: otherwise
+each batch faults its ~300 MB of traces in again).
 """
 
 from __future__ import annotations
@@ -23,7 +25,9 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from dataclasses import dataclass
 from typing import Any
 
+from hil.run.sweep.heap import HEAP_ENV, keep_freed_memory, release_freed_memory, spawn_environ
 from hil.run.sweep.task import Task, run_task
+from hil.run.sweep.threadstat import thread_stat
 
 ENGINES = ("local", "dask")  # hil/run/sweep/command.py lists them too, without importing this
 
@@ -40,6 +44,9 @@ class BatchTiming:
     started: float  # time.time() when the task began in the worker
     finished: float
     cpu_s: float  # CPU seconds of the thread that ran the task
+    sys_s: float = 0.0  # the part of cpu_s in the kernel (page faults show here)
+    minflt: int = 0  # minor page faults of that thread
+    run_delay_s: float = 0.0  # runnable but waiting for a core (other processes on it)
 
 
 @dataclass
@@ -53,17 +60,21 @@ class BatchOutcome:
 
 def timed_run_task(task: Task) -> tuple[list[dict[str, Any]], BatchTiming]:
     """``run_task`` with its timing; top-level so worker processes can unpickle it."""
-    started, cpu0 = time.time(), time.thread_time()
+    started, s0 = time.time(), thread_stat()
     rows = run_task(task)
-    timing = BatchTiming(f"{os.uname().nodename}:{os.getpid()}", started, time.time(), time.thread_time() - cpu0)
-    return rows, timing
+    finished, d = time.time(), thread_stat() - s0
+    worker = f"{os.uname().nodename}:{os.getpid()}"
+    return rows, BatchTiming(worker, started, finished, d.cpu_s, d.sys_s, d.minflt, d.run_delay_s)
 
 
-def warm_worker() -> int:
-    """What the first task would pay otherwise: the batch loop's imports and the codec's compilation."""
+def warm_worker(keep_heap: bool = True) -> int:
+    """What the first task would pay otherwise: the batch loop's imports and the codec's compilation;
+    and (``keep_heap``) the malloc settings that keep a batch's freed memory for the next (heap.py)."""
     from hil.run.batch import run_batch  # noqa: F401  (the import is the point)
     from hil.wire.profiles.canhil import CanhilCodec
 
+    if keep_heap:
+        keep_freed_memory()
     CanhilCodec()
     return os.getpid()
 
@@ -88,15 +99,18 @@ class Engine:
         self.close()
 
 
-def open_engine(engine: str = "local", workers: int | None = None, address: str | None = None) -> Engine:
-    """Start (and warm) the engine's workers; the caller closes it (``with open_engine(...) as e``)."""
+def open_engine(
+    engine: str = "local", workers: int | None = None, address: str | None = None, *, keep_heap: bool = True
+) -> Engine:
+    """Start (and warm) the engine's workers; the caller closes it (``with open_engine(...) as e``).
+    ``keep_heap=False`` leaves malloc (and Dask's worker environment) at their defaults: for comparison."""
     t0 = time.perf_counter()
     opened: Engine
     if engine == "local":
         n = workers or os.cpu_count() or 1
-        opened = InProcess() if n <= 1 else LocalPool(n)
+        opened = InProcess(keep_heap) if n <= 1 else LocalPool(n, keep_heap)
     elif engine == "dask":
-        opened = DaskEngine(workers, address)
+        opened = DaskEngine(workers, address, keep_heap)
     else:
         raise EngineError(f"--engine: expected one of {', '.join(ENGINES)}, got {engine!r}")
     opened.startup_s = time.perf_counter() - t0
@@ -122,6 +136,12 @@ def _error(exc: BaseException) -> str:
 class InProcess(Engine):
     name = "in process"
 
+    def __init__(self, keep_heap: bool = True) -> None:
+        warm_worker(keep_heap)  # this process keeps its freed memory from now on (mallopt lasts)
+
+    def close(self) -> None:
+        release_freed_memory()  # what the batches kept goes back once the sweep is done
+
     def run(self, tasks: Sequence[Task], retries: int = 2) -> Iterator[BatchOutcome]:
         for task in tasks:
             error = ""
@@ -142,11 +162,12 @@ class LocalPool(Engine):
 
     name = "local pool"
 
-    def __init__(self, workers: int) -> None:
+    def __init__(self, workers: int, keep_heap: bool = True) -> None:
         self.workers = workers
-        self.pool = ProcessPoolExecutor(max_workers=workers)
-        # the pool forks a worker per submission until it has them all: one warm-up each
-        for fut in [self.pool.submit(warm_worker) for _ in range(workers)]:
+        release_freed_memory()  # the workers fork from here: no kept heap for them to copy on write
+        # the initializer runs once in every worker, however the warm-up submissions below are spread
+        self.pool = ProcessPoolExecutor(max_workers=workers, initializer=warm_worker, initargs=(keep_heap,))
+        for fut in [self.pool.submit(os.getpid) for _ in range(workers)]:
             fut.result()
 
     def run(self, tasks: Sequence[Task], retries: int = 2) -> Iterator[BatchOutcome]:
@@ -176,7 +197,7 @@ class DaskEngine(Engine):
 
     name = "dask"
 
-    def __init__(self, workers: int | None, address: str | None) -> None:
+    def __init__(self, workers: int | None, address: str | None, keep_heap: bool = True) -> None:
         try:
             import dask
             from dask.distributed import Client, LocalCluster
@@ -189,8 +210,12 @@ class DaskEngine(Engine):
                 self.client = Client(address, timeout=10)
             else:
                 # the worker's statistical profiler samples the task thread's stack every 10 ms under the GIL:
-                # CPU taken from the sweep for a dashboard nobody looks at here
-                with dask.config.set({"distributed.worker.profile.enabled": False}):
+                # CPU taken from the sweep for a dashboard nobody looks at here. The nanny's environment
+                # for the worker it spawns: Dask's own sets MALLOC_TRIM_THRESHOLD_=65536 (heap.py)
+                settings: dict[str, Any] = {"distributed.worker.profile.enabled": False}
+                if keep_heap:
+                    settings.update({f"distributed.nanny.pre-spawn-environ.{k}": v for k, v in HEAP_ENV.items()})
+                with dask.config.set(settings), spawn_environ(keep_heap):
                     self.cluster = LocalCluster(
                         n_workers=workers or os.cpu_count() or 1,
                         threads_per_worker=1,
@@ -205,7 +230,9 @@ class DaskEngine(Engine):
         try:
             if self.cluster is not None:
                 self.client.wait_for_workers(len(self.cluster.workers), timeout=120)
-            self.workers = len(self.client.run(warm_worker))  # every worker imports before the clock of a sweep
+            # every worker imports before the clock of a sweep; a cluster at --address was started without
+            # HEAP_ENV: its workers get the thresholds now, their task thread's arena stays as it is
+            self.workers = len(self.client.run(warm_worker, keep_heap))
         except Exception:
             self.close()
             raise
