@@ -30,6 +30,11 @@ the row's end), so a second table says where each row's time went, per point:
 - ``cpu-bound x`` = workers x (one core's CPU per point) / (the row's CPU per point): the ratio a quiet
   machine gives when the workers never wait.
 
+A third table closes the books of each row on the whole machine (/proc/stat), in cores: ``ours`` (this
+row's processes), ``others`` (other processes: the neighbours), ``kernel`` (the kernel's own threads:
+reclaim, compaction, workqueues), ``idle`` and ``steal`` (the hypervisor ran something else). On a
+quiet machine an N-worker row shows ours ~N; where it does not, the other columns say where it went.
+
     python -m bench sweep [--points 12288] [--batch 1024] [--duration 20] [--workers 2] [--repeat 1]
                           [--heap kept|default|both]
 """
@@ -89,6 +94,31 @@ def _cpu_children() -> float:
     return total
 
 
+def _kernel_threads() -> float:
+    """CPU seconds so far of the kernel's own threads (children of kthreadd: reclaim, compaction, workers)."""
+    total = 0
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if fields[1] == "2":  # ppid: kthreadd
+            total += int(fields[11]) + int(fields[12])  # utime, stime
+    return total / os.sysconf("SC_CLK_TCK")
+
+
+def _machine() -> tuple[float, float, float, float]:
+    """(busy, idle, steal, kernel threads) CPU seconds of the whole machine so far, all cores (/proc/stat);
+    zeros elsewhere."""
+    try:
+        with open("/proc/stat") as f:
+            user, nice, system, idle, iowait, irq, softirq, steal = (int(x) for x in f.readline().split()[1:9])
+    except (OSError, ValueError):
+        return 0.0, 0.0, 0.0, 0.0
+    tick = os.sysconf("SC_CLK_TCK")
+    return (user + nice + system + irq + softirq) / tick, (idle + iowait) / tick, steal / tick, _kernel_threads()
+
+
 @dataclass
 class Measured:
     wall: float
@@ -96,6 +126,15 @@ class Measured:
     timings: list[BatchTiming]
     idle_per_worker: float
     tail: float  # from the first worker out of tasks to the end
+    machine: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)  # busy, idle, steal, kernel threads: all cores meanwhile
+
+    def cores(self) -> dict[str, float]:
+        """The machine during the row, in cores: this row's processes, other processes, the kernel's
+        threads, idle, stolen."""
+        busy, idle, steal, kernel = (x / self.wall for x in self.machine)
+        ours = self.cpu / self.wall
+        others = max(busy - ours - kernel, 0.0)
+        return {"ours": ours, "others": others, "kernel": kernel, "idle": idle, "steal": steal}
 
     def per_point(self, points: int) -> dict[str, float]:
         t = self.timings
@@ -127,16 +166,18 @@ def _account(wall: float, cpu: float, timings: list[BatchTiming], t_submit: floa
 
 
 def measure(engine: Engine, tasks: Sequence[Task], workers: int) -> Measured:
-    cpu0 = _cpu_self() + _cpu_children()
+    cpu0, m0 = _cpu_self() + _cpu_children(), _machine()
     t_submit, w0 = time.time(), time.perf_counter()
     outcomes: list[BatchOutcome] = list(engine.run(tasks, retries=0))
     wall, t_end = time.perf_counter() - w0, time.time()
-    cpu = _cpu_self() + _cpu_children() - cpu0
+    cpu, m1 = _cpu_self() + _cpu_children() - cpu0, _machine()
     bad = [o for o in outcomes if o.rows is None or o.timing is None]
     if bad:
         raise RuntimeError(f"batch at point {bad[0].task.start} failed: {bad[0].error}")
     timings = [o.timing for o in outcomes if o.timing is not None]
-    return _account(wall, cpu, timings, t_submit, t_end, workers)
+    out = _account(wall, cpu, timings, t_submit, t_end, workers)
+    out.machine = tuple(b - a for a, b in zip(m0, m1, strict=True))  # type: ignore[assignment]
+    return out
 
 
 def _floor_child(conn: Connection, tasks: Sequence[Task], keep_heap: bool) -> None:
@@ -162,18 +203,20 @@ def machine_floor(tasks: Sequence[Task], n: int, keep_heap: bool) -> Measured:
     try:
         for p in pipes:
             p.recv()
-        cpu0 = _cpu_self()
+        cpu0, m0 = _cpu_self(), _machine()
         t_submit, w0 = time.time(), time.perf_counter()
         for p in pipes:
             p.send("go")
         results = [p.recv() for p in pipes]
-        wall, t_end = time.perf_counter() - w0, time.time()
+        wall, t_end, m1 = time.perf_counter() - w0, time.time(), _machine()
     finally:
         for proc in procs:
             proc.join(timeout=30)
     timings = [t for ts, _ in results for t in ts]
     cpu = _cpu_self() - cpu0 + sum(c for _, c in results)
-    return _account(wall, cpu, timings, t_submit, t_end, n)
+    out = _account(wall, cpu, timings, t_submit, t_end, n)
+    out.machine = tuple(b - a for a, b in zip(m0, m1, strict=True))  # type: ignore[assignment]
+    return out
 
 
 def client_write_ms(task: Task) -> float:
@@ -293,6 +336,13 @@ def main() -> None:
         vals = (pp["cpu"], pp["task"], pp["sys"], pp["faults"], pp["delay"], pp["asleep"], m.idle_per_worker, m.tail)
         print(f"{name:<46}" + "".join(f"{v:>11.3f}" if i != 3 else f"{v:>11.1f}" for i, v in enumerate(vals)), end="")
         print(f"{bound:>11.2f}")
+    print(
+        f"\nthe machine during each row, in cores of {os.cpu_count()} (this row's processes, other processes, "
+        f"the kernel's threads, idle, stolen):"
+    )
+    print(f"{'path':<46}" + "".join(f"{c:>11}" for c in ("ours", "others", "kernel", "idle", "steal")))
+    for name, m, _, _ in accounts:
+        print(f"{name:<46}" + "".join(f"{v:>11.2f}" for v in m.cores().values()))
     write = client_write_ms(tasks[0])
     print(
         f"\nclient (hil sweep) writing a batch's part file: {write:.1f} ms CPU per batch, "
