@@ -13,8 +13,10 @@ A run-step is one control period of one point. Rows, all in this run:
 
 Engines are started and warmed (imports done) before their clock runs: their start is its own
 column (``start s``), and the throughput is measured on running workers, best of ``--repeat``.
-``--heap default`` runs every row with malloc at its defaults (and Dask's worker environment as Dask
-sets it) instead of keeping freed memory (hil/run/sweep/heap.py); ``--heap both`` prints both sets.
+``--setup`` says how the workers are set up before their first task, one set of rows each (comma list):
+``tuned`` (what the engines do: freed memory kept, hil/run/sweep/heap.py; BLAS on the task's thread
+alone, blas.py), ``defaults`` (the libraries' own, Dask's worker environment included), ``heap`` or
+``blas`` (one of the two). ``--setup defaults,tuned`` shows what the setup is worth, in one run.
 
 Wall-clock ratios are only as good as the machine is quiet (``load`` is the 1-minute load average at
 the row's end), so a second table says where each row's time went, per point:
@@ -36,7 +38,7 @@ reclaim, compaction, workqueues), ``idle`` and ``steal`` (the hypervisor ran som
 quiet machine an N-worker row shows ours ~N; where it does not, the other columns say where it went.
 
     python -m bench sweep [--points 12288] [--batch 1024] [--duration 20] [--workers 2] [--repeat 1]
-                          [--heap kept|default|both]
+                          [--setup tuned|defaults|heap|blas[,...]]
 """
 
 from __future__ import annotations
@@ -60,6 +62,7 @@ from hil.run.sweep.engine import (
     BatchTiming,
     Engine,
     EngineError,
+    WorkerSetup,
     open_engine,
     timed_run_task,
     warm_worker,
@@ -71,6 +74,13 @@ from hil.run.sweep.task import Task, point_scenario, run_task
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "scenarios" / "windup.toml"
 VARIANT = "Tt=1"
+# the order the rows run in: each keeps what the one before could not put back (the heap setting)
+SETUPS = {
+    "defaults": WorkerSetup(keep_heap=False, one_blas_thread=False),
+    "blas": WorkerSetup(keep_heap=False, one_blas_thread=True),
+    "heap": WorkerSetup(keep_heap=True, one_blas_thread=False),
+    "tuned": WorkerSetup(),
+}
 
 
 def _cpu_self() -> float:
@@ -180,8 +190,8 @@ def measure(engine: Engine, tasks: Sequence[Task], workers: int) -> Measured:
     return out
 
 
-def _floor_child(conn: Connection, tasks: Sequence[Task], keep_heap: bool) -> None:
-    warm_worker(keep_heap)
+def _floor_child(conn: Connection, tasks: Sequence[Task], setup: WorkerSetup) -> None:
+    warm_worker(setup)
     conn.send("ready")
     conn.recv()
     cpu0 = _cpu_self()
@@ -189,14 +199,14 @@ def _floor_child(conn: Connection, tasks: Sequence[Task], keep_heap: bool) -> No
     conn.send((timings, _cpu_self() - cpu0))
 
 
-def machine_floor(tasks: Sequence[Task], n: int, keep_heap: bool) -> Measured:
+def machine_floor(tasks: Sequence[Task], n: int, setup: WorkerSetup) -> Measured:
     """The in-process task loop in n forked processes at once, tasks dealt out evenly, no engine."""
     release_freed_memory()  # as LocalPool does before it forks
     ctx = multiprocessing.get_context("fork")
     pipes, procs = [], []
     for i in range(n):
         mine, theirs = ctx.Pipe()
-        proc = ctx.Process(target=_floor_child, args=(theirs, tasks[i::n], keep_heap), daemon=True)
+        proc = ctx.Process(target=_floor_child, args=(theirs, tasks[i::n], setup), daemon=True)
         proc.start()
         pipes.append(mine)
         procs.append(proc)
@@ -241,10 +251,12 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--batch", type=int, default=1024)
     ap.add_argument("--repeat", type=int, default=1, help="runs per engine row on the same workers; the best counts")
-    ap.add_argument(
-        "--heap", choices=("kept", "default", "both"), default="kept", help="workers keep freed memory (heap.py)"
-    )
+    ap.add_argument("--setup", default="tuned", help="worker setups, comma list of " + ", ".join(SETUPS))
     args = ap.parse_args()
+    wanted = [x.strip() for x in args.setup.split(",") if x.strip()]
+    bad = [x for x in wanted if x not in SETUPS]
+    if bad or not wanted:
+        ap.error(f"--setup: expected a comma list of {', '.join(SETUPS)}, got {args.setup!r}")
     raw = tomllib.loads(SCENARIO.read_text())
     spec = SweepSpec(
         grid=(parse_grid(f"controller.Tt=0.05:5:{args.points}:log"), parse_grid(f"scenario.duration={args.duration}"))
@@ -265,8 +277,8 @@ def main() -> None:
     head = ("path", "points", "start s", "wall s", "run-steps/s", "x scalar", "x 1 core", "x floor", "load")
     print(f"{head[0]:<46}{head[1]:>7}{head[2]:>8}{head[3]:>8}{head[4]:>12}" + "".join(f"{h:>9}" for h in head[5:]))
     scalar = 0.0
-    baseline: dict[str, float] = {}  # heap mode -> one core's rate
-    floor: dict[str, float] = {}  # heap mode -> the floor's rate
+    baseline: dict[str, float] = {}  # setup -> one core's rate
+    floor: dict[str, float] = {}  # setup -> the floor's rate
     accounts: list[tuple[str, Measured, int, str]] = []
 
     def line(name: str, n: int, wall: float, start: float | None = None, mode: str = "", workers: int = 0) -> float:
@@ -289,20 +301,20 @@ def main() -> None:
     run_batch(scenarios).metrics()
     line("batched, one batch (1 core)", len(scenarios), time.perf_counter() - t0)
 
-    # glibc's defaults first: this process's malloc settings cannot be put back once changed, and the
-    # forked rows inherit them. Dask's rows last: its client threads stay, and forking after them is unsafe.
-    modes = {"kept": ("kept",), "default": ("default",), "both": ("default", "kept")}[args.heap]
-    suffix = {m: (f" [heap {m}]" if args.heap == "both" else "") for m in modes}
+    # in SETUPS' order: this process's malloc settings cannot be put back once changed, and the forked rows
+    # inherit them. Dask's rows last: its client threads stay, and forking after them is unsafe.
+    modes = [m for m in SETUPS if m in wanted]
+    suffix = {m: (f" [{m}]" if len(modes) > 1 else "") for m in modes}
     rows: list[tuple[str, str, int]] = []
     for m in modes:
         rows += [(m, "local", 1), (m, "floor", n_workers), (m, "local", n_workers)]
     for m in modes:
         rows += [(m, "dask", 1), (m, "dask", n_workers)]
     for mode, kind, workers in rows:
-        keep = mode == "kept"
+        setup = SETUPS[mode]
         if kind == "floor":
             name = f"machine floor, {workers} processes{suffix[mode]}"
-            best = min((machine_floor(tasks, workers, keep) for _ in range(max(args.repeat, 1))), key=lambda m: m.wall)
+            best = min((machine_floor(tasks, workers, setup) for _ in range(max(args.repeat, 1))), key=lambda m: m.wall)
             floor[mode] = line(name, len(points), best.wall, 0.0, mode, workers)
             accounts.append((name, best, workers, mode))
             continue
@@ -312,7 +324,7 @@ def main() -> None:
             label = f"dask LocalCluster, {workers} worker(s)"
         name = label + suffix[mode]
         try:
-            engine = open_engine(kind, workers, keep_heap=keep)
+            engine = open_engine(kind, workers, setup=setup)
         except EngineError as exc:  # Dask not installed: say so, keep the other figures
             print(f"{name}: not run ({exc})")
             continue

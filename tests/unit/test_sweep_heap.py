@@ -1,5 +1,6 @@
-"""Sweep workers keep the memory a batch frees (hil/run/sweep/heap.py), and the per-thread counters the
-sweep benchmark reads (hil/run/sweep/threadstat.py) count what they say: CPU, faults, run-queue delay.
+"""Sweep workers keep the memory a batch frees (hil/run/sweep/heap.py) and run BLAS on the task's thread
+alone (blas.py), and the per-thread counters the sweep benchmark reads (threadstat.py) count what they
+say: CPU, faults, run-queue delay.
 
 Fault counts are the kernel's, not a stopwatch: the same allocation pattern gives the same counts on a
 busy machine. Each heap check runs in a fresh interpreter, since malloc settings last a process's life."""
@@ -12,10 +13,13 @@ import os
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from hil.run.sweep.blas import one_blas_thread, set_blas_threads
 from hil.run.sweep.heap import HEAP_ENV, spawn_environ
 from hil.run.sweep.threadstat import thread_stat
 
@@ -129,3 +133,25 @@ def test_thread_stat_is_the_calling_threads_own() -> None:
     t.join()
     mine = (thread_stat() - s0).cpu_s
     assert seen["cpu"] < mine
+
+
+def test_one_blas_thread_runs_a_batchs_least_squares_fit_on_the_calling_thread_alone() -> None:
+    tw = np.arange(1500, 2000) * 0.01  # the last quarter of 2000 periods, 1024 points: limit_cycle's detrend
+    xw = np.random.default_rng(1).normal(size=(500, 1024))
+    np.polynomial.polynomial.polyfit(tw, xw, 1)  # the helper threads exist now, if the library has any
+    before = one_blas_thread()
+    if not before:
+        pytest.skip("no OpenBLAS loaded (numpy built on another BLAS)")
+    try:
+        assert set(set_blas_threads({}).values()) == {1}
+        threading.Event().wait(0.5)  # a helper still spinning after the warm-up call goes to sleep
+        p0, t0 = time.process_time(), time.thread_time()
+        for _ in range(3):
+            fit = np.polynomial.polynomial.polyfit(tw, xw, 1)
+            threading.Event().wait(0.05)  # where a helper thread would spin
+        elsewhere = (time.process_time() - p0) - (time.thread_time() - t0)
+        assert fit.shape == (2, 1024)
+        assert elsewhere < 0.02  # no other thread of this process computed (or spun)
+    finally:
+        set_blas_threads(before)
+    assert set_blas_threads({}) == before  # put back as it was

@@ -10,8 +10,10 @@ then closes; ``Engine.startup_s`` is the opening's wall time, so a benchmark can
 cluster's start apart from the sweep's throughput. Every outcome carries the batch's timing inside
 its worker (worker id, wall start/end, the task thread's CPU, system CPU, page faults and run-queue
 delay), from which idle gaps per worker and the engine's own CPU (everything that is not a task)
-follow. Every engine's workers keep the memory a batch frees for the next one (heap.py: otherwise
-each batch faults its ~300 MB of traces in again).
+follow. Every engine's workers are set up alike before their first task (``WorkerSetup``): they keep
+the memory a batch frees for the next one (heap.py: otherwise each batch faults its ~300 MB of traces
+in again), and run BLAS on the task's thread alone (blas.py: otherwise a helper thread spins on the
+core the other worker needs).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from dataclasses import dataclass
 from typing import Any
 
+from hil.run.sweep.blas import one_blas_thread, set_blas_threads
 from hil.run.sweep.heap import HEAP_ENV, keep_freed_memory, release_freed_memory, spawn_environ
 from hil.run.sweep.task import Task, run_task
 from hil.run.sweep.threadstat import thread_stat
@@ -49,6 +52,18 @@ class BatchTiming:
     run_delay_s: float = 0.0  # runnable but waiting for a core (other processes on it)
 
 
+@dataclass(frozen=True)
+class WorkerSetup:
+    """What a worker sets before its first task; ``WorkerSetup(False, False)`` leaves the libraries'
+    defaults (Dask's own included), to measure what the setup is worth."""
+
+    keep_heap: bool = True  # heap.py
+    one_blas_thread: bool = True  # blas.py
+
+
+TUNED = WorkerSetup()
+
+
 @dataclass
 class BatchOutcome:
     task: Task
@@ -67,14 +82,16 @@ def timed_run_task(task: Task) -> tuple[list[dict[str, Any]], BatchTiming]:
     return rows, BatchTiming(worker, started, finished, d.cpu_s, d.sys_s, d.minflt, d.run_delay_s)
 
 
-def warm_worker(keep_heap: bool = True) -> int:
+def warm_worker(setup: WorkerSetup = TUNED) -> int:
     """What the first task would pay otherwise: the batch loop's imports and the codec's compilation;
-    and (``keep_heap``) the malloc settings that keep a batch's freed memory for the next (heap.py)."""
-    from hil.run.batch import run_batch  # noqa: F401  (the import is the point)
+    and the worker's ``setup``."""
+    from hil.run.batch import run_batch  # noqa: F401  (the import is the point: numpy's BLAS is loaded)
     from hil.wire.profiles.canhil import CanhilCodec
 
-    if keep_heap:
+    if setup.keep_heap:
         keep_freed_memory()
+    if setup.one_blas_thread:
+        one_blas_thread()
     CanhilCodec()
     return os.getpid()
 
@@ -100,17 +117,16 @@ class Engine:
 
 
 def open_engine(
-    engine: str = "local", workers: int | None = None, address: str | None = None, *, keep_heap: bool = True
+    engine: str = "local", workers: int | None = None, address: str | None = None, *, setup: WorkerSetup = TUNED
 ) -> Engine:
-    """Start (and warm) the engine's workers; the caller closes it (``with open_engine(...) as e``).
-    ``keep_heap=False`` leaves malloc (and Dask's worker environment) at their defaults: for comparison."""
+    """Start (and warm) the engine's workers; the caller closes it (``with open_engine(...) as e``)."""
     t0 = time.perf_counter()
     opened: Engine
     if engine == "local":
         n = workers or os.cpu_count() or 1
-        opened = InProcess(keep_heap) if n <= 1 else LocalPool(n, keep_heap)
+        opened = InProcess(setup) if n <= 1 else LocalPool(n, setup)
     elif engine == "dask":
-        opened = DaskEngine(workers, address, keep_heap)
+        opened = DaskEngine(workers, address, setup)
     else:
         raise EngineError(f"--engine: expected one of {', '.join(ENGINES)}, got {engine!r}")
     opened.startup_s = time.perf_counter() - t0
@@ -136,10 +152,12 @@ def _error(exc: BaseException) -> str:
 class InProcess(Engine):
     name = "in process"
 
-    def __init__(self, keep_heap: bool = True) -> None:
-        warm_worker(keep_heap)  # this process keeps its freed memory from now on (mallopt lasts)
+    def __init__(self, setup: WorkerSetup = TUNED) -> None:
+        self._blas = set_blas_threads({})  # this process's own counts, put back at close
+        warm_worker(setup)  # the heap setting lasts the process's life (mallopt cannot be undone)
 
     def close(self) -> None:
+        set_blas_threads(self._blas)
         release_freed_memory()  # what the batches kept goes back once the sweep is done
 
     def run(self, tasks: Sequence[Task], retries: int = 2) -> Iterator[BatchOutcome]:
@@ -162,11 +180,11 @@ class LocalPool(Engine):
 
     name = "local pool"
 
-    def __init__(self, workers: int, keep_heap: bool = True) -> None:
+    def __init__(self, workers: int, setup: WorkerSetup = TUNED) -> None:
         self.workers = workers
         release_freed_memory()  # the workers fork from here: no kept heap for them to copy on write
         # the initializer runs once in every worker, however the warm-up submissions below are spread
-        self.pool = ProcessPoolExecutor(max_workers=workers, initializer=warm_worker, initargs=(keep_heap,))
+        self.pool = ProcessPoolExecutor(max_workers=workers, initializer=warm_worker, initargs=(setup,))
         for fut in [self.pool.submit(os.getpid) for _ in range(workers)]:
             fut.result()
 
@@ -197,7 +215,7 @@ class DaskEngine(Engine):
 
     name = "dask"
 
-    def __init__(self, workers: int | None, address: str | None, keep_heap: bool = True) -> None:
+    def __init__(self, workers: int | None, address: str | None, setup: WorkerSetup = TUNED) -> None:
         try:
             import dask
             from dask.distributed import Client, LocalCluster
@@ -213,9 +231,9 @@ class DaskEngine(Engine):
                 # CPU taken from the sweep for a dashboard nobody looks at here. The nanny's environment
                 # for the worker it spawns: Dask's own sets MALLOC_TRIM_THRESHOLD_=65536 (heap.py)
                 settings: dict[str, Any] = {"distributed.worker.profile.enabled": False}
-                if keep_heap:
+                if setup.keep_heap:
                     settings.update({f"distributed.nanny.pre-spawn-environ.{k}": v for k, v in HEAP_ENV.items()})
-                with dask.config.set(settings), spawn_environ(keep_heap):
+                with dask.config.set(settings), spawn_environ(setup.keep_heap):
                     self.cluster = LocalCluster(
                         n_workers=workers or os.cpu_count() or 1,
                         threads_per_worker=1,
@@ -232,7 +250,7 @@ class DaskEngine(Engine):
                 self.client.wait_for_workers(len(self.cluster.workers), timeout=120)
             # every worker imports before the clock of a sweep; a cluster at --address was started without
             # HEAP_ENV: its workers get the thresholds now, their task thread's arena stays as it is
-            self.workers = len(self.client.run(warm_worker, keep_heap))
+            self.workers = len(self.client.run(warm_worker, setup))
         except Exception:
             self.close()
             raise
