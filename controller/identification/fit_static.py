@@ -12,6 +12,8 @@ assumed; the free exponent lets the exponential form follow either closely over 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from controller.identification.fit_data import Series
@@ -26,14 +28,41 @@ def stribeck(v: np.ndarray, Fc: float, Fs: float, vs: float, delta: float, sigma
     return np.sign(v) * (Fc + (Fs - Fc) * np.exp(-(np.abs(v / vs) ** delta))) + sigma2 * v
 
 
-def plateau_means(
-    data: Series, plateaus, window: float = 0.4, quanta: Quanta | None = None
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(mean velocity, mean applied force, standard deviation of the force) over the last ``window`` of
-    each plateau (the loop and the contact have settled by then). With ``quanta`` whose position slope
-    over the window is finer than the reported velocity (a coarse velocity field, MIT's 12 bits), the
-    velocity is the least-squares slope of the positions over the window instead of the mean."""
-    vs, fs, sd = [], [], []
+@dataclass
+class PlateauPoints:
+    """One point per plateau with samples: mean velocity, friction force, the force's spread, the target
+    speed and the spread of the reported velocity."""
+
+    v: np.ndarray
+    F: np.ndarray
+    sd: np.ndarray
+    target: np.ndarray
+    v_sd: np.ndarray
+
+    def held(self, share: float = 0.5) -> np.ndarray:
+        """Plateaus the velocity loop held: mean speed within ``share`` of the target and its spread below
+        ``share`` of it. One that was not (the axis stuck, or slipped in a stick-slip cycle: a loop gain
+        below the falling slope of the Stribeck curve there) is no point of the steady-state map."""
+        scale = share * np.abs(self.target)
+        return (np.abs(self.v - self.target) <= scale) & (self.v_sd <= scale)
+
+
+def plateau_points(
+    data: Series, plateaus, window: float = 0.4, quanta: Quanta | None = None, mass: float | None = None
+) -> PlateauPoints:
+    """(mean velocity, friction force, standard deviation of the force, target speed) over the last
+    ``window`` of each plateau (the loop and the contact have settled by then). With ``quanta`` whose
+    position slope over the window is finer than the reported velocity (a coarse velocity field, MIT's 12
+    bits), the velocity is the least-squares slope of the positions over the window instead of the mean.
+
+    With ``mass``, the force is corrected for what the axis still accelerates over the window: the mean
+    friction is mean(u) - m a (momentum balance over the window), a the least-squares slope of the
+    reported velocities (a line through many samples: robust to a coarse velocity quantum, and unlike the
+    positions unmoved by realtime's jitter of when a sample was taken, about v dt). A settled plateau
+    has a = 0; one the loop has not quite settled (in realtime, where a delay-tolerant loop trails the
+    reference into the plateau) would otherwise report m a as friction: 2 to 4 % at the fastest plateau
+    at 100 Hz."""
+    vs, fs, sd, target, v_sd = [], [], [], [], []
     for p in plateaus:
         a = data.index(p.end - window * (p.end - p.start))
         b = data.index(p.end)
@@ -48,9 +77,23 @@ def plateau_means(
             vs.append(slope(data.x[a : b + 1], data.dt))
         else:
             vs.append(float(np.nanmean(data.v[a:b])))
-        fs.append(float(np.mean(data.u[a:b])))
+        force = float(np.mean(data.u[a:b]))
+        if mass is not None:
+            force -= mass * slope(data.v[a : b + 1], data.dt)
+        fs.append(force)
         sd.append(float(np.std(data.u[a:b])))
-    return np.array(vs), np.array(fs), np.array(sd)
+        target.append(p.speed)
+        v_sd.append(float(np.nanstd(data.v[a:b])))
+    return PlateauPoints(*(np.array(c) for c in (vs, fs, sd, target, v_sd)))
+
+
+def plateau_means(
+    data: Series, plateaus, window: float = 0.4, quanta: Quanta | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(mean velocity, mean applied force, standard deviation of the force) of each plateau with samples
+    (see :func:`plateau_points`, without the acceleration correction)."""
+    pts = plateau_points(data, plateaus, window, quanta)
+    return pts.v, pts.F, pts.sd
 
 
 def _initial(v: np.ndarray, F: np.ndarray) -> list[np.ndarray]:

@@ -9,7 +9,8 @@ on top.
 
     ident_relay      torque ±U reversed whenever |v| passes ``speed`` (several U, then brake to rest)
     ident_ramps      torque ramps u = rate (t - start) until |v| > breakaway_velocity or |u| > ramp_limit
-    ident_staircase  PI velocity loop (feedback = measured velocity) on a piecewise-linear speed reference
+    ident_staircase  PI velocity loop (feedback = measured velocity) on a piecewise-linear speed reference,
+                     with a Coulomb feed-forward
     ident_steps      piecewise-constant torque (pre-sliding steps)
     ident_sequence   several of these back to back (one stage of the programme in one run)
 """
@@ -147,15 +148,24 @@ class Ramps(ProgrammeLaw):
 
 
 class Staircase(ProgrammeLaw):
-    """PI velocity loop on a piecewise-linear speed reference (times, speeds); zero after the last time."""
+    """PI velocity loop on a piecewise-linear speed reference (times, speeds); zero after the last time.
+
+    ``friction``: a Coulomb feed-forward, friction * sgn(target). Without it the integrator alone has to
+    wind from one direction's friction through to the other's break-away force when the reference
+    reverses; a loop slowed for a delay (realtime: Ti of 0.2 to 0.3 s at 100 Hz) or a coarse velocity
+    quantum needed seconds for that and left the second direction stuck. The plateaus' mean force is the
+    friction whatever the feed-forward (the mean acceleration is zero there)."""
 
     name = "ident_staircase"
 
-    def __init__(self, dt: float, times: list[float], speeds: list[float], K: float, Ti: float, **safety) -> None:
+    def __init__(
+        self, dt: float, times: list[float], speeds: list[float], K: float, Ti: float, friction: float = 0.0, **safety
+    ) -> None:
         super().__init__(dt, **safety)
         self.reference = piecewise(times, speeds)
         self.end = times[-1]
         self.pi = PID(dt, K, Ti, feedback="velocity")
+        self.friction = friction
         self.reset()
 
     def reset(self) -> None:
@@ -167,7 +177,7 @@ class Staircase(ProgrammeLaw):
         if meas.t > self.end:
             return 0.0
         self.target = self.reference(meas.t)
-        return self.pi.update(self.target, meas)
+        return self.pi.update(self.target, meas) + self.friction * ((self.target > 0) - (self.target < 0))
 
     def signals(self) -> dict[str, float]:
         return {**super().signals(), "target": self.target}
@@ -248,6 +258,7 @@ def staircase_from_section(s: Section, dt: float) -> ControlLaw:
         speeds=s.numbers("speeds", length=len(times)),
         K=s.number("K", min=0, min_exclusive=True),
         Ti=s.number("Ti", min=0, min_exclusive=True),
+        friction=s.number("friction", 0.0, min=0),
         **_safety(s),
     )
     return _build(s, lambda: Staircase(dt, **kw))

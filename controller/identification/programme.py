@@ -164,7 +164,12 @@ def loop_gain(delay: int) -> float:
 
 
 def staircase(
-    st: IdentifySettings, dt: float, inertia: float | None, delay: int = 0, quanta: Quanta | None = None
+    st: IdentifySettings,
+    dt: float,
+    inertia: float | None,
+    delay: int = 0,
+    quanta: Quanta | None = None,
+    friction: float | None = None,
 ) -> Experiment:
     speeds = staircase_speeds(st)
     times, values, plateaus = [0.0], [0.0], []
@@ -199,8 +204,11 @@ def staircase(
             K, Ti = gain_limit, 4.0 * inertia / gain_limit
             coarse = f" (limited by the velocity quantum {quanta.velocity:.3g})"
     law = {"law": "ident_staircase", "times": times, "speeds": values, "K": K, "Ti": Ti, **st.safety}
+    if friction is not None:
+        law["friction"] = friction
     gain = f"K = {K:.4g}" if K is not None else f"K = {'' if delay == 0 else f'{g:.3g} '}inertia / dt (from stage 1)"
-    notes = [f"PI velocity loop, {gain}{coarse}, Ti = {Ti:.4g} s; accel {st.accel:g}"] + [
+    ff = f"{friction:.4g}" if friction is not None else "Coulomb friction (from stage 1)"
+    notes = [f"PI velocity loop, {gain}{coarse}, Ti = {Ti:.4g} s, feed-forward {ff} sgn v; accel {st.accel:g}"] + [
         f"plateau {p.speed:+.3g} for {p.end - p.start:.2f} s" for p in plateaus
     ]
     return Experiment(
@@ -212,6 +220,15 @@ def staircase(
         plateaus=tuple(plateaus),
         notes=notes,
     )
+
+
+def feed_forward(coulomb: float, breakaway_force: float) -> float:
+    """The staircase's Coulomb feed-forward from stage 1: the relay's Coulomb force, kept within
+    [0, smallest break-away force] (a feed-forward above break-away would move a standing axis by itself;
+    a poor relay estimate must not push it there)."""
+    if not (math.isfinite(coulomb) and math.isfinite(breakaway_force)):
+        return 0.0
+    return min(max(coulomb, 0.0), breakaway_force)
 
 
 def presliding_levels(st: IdentifySettings, breakaway_force: float | None) -> list[float] | None:
@@ -254,15 +271,17 @@ def plan(
     breakaway_force: float | None = None,
     delay: int = 0,
     quanta: Quanta | None = None,
+    friction: float | None = None,
 ) -> list[Experiment]:
     """Every experiment in programme order. Stage-2 laws need ``inertia`` and ``breakaway_force``
     (their tables hold None until stage 1 is fitted; timings do not depend on them); ``delay``: periods
     of transport delay the drive protocol adds to the loop (1 for CiA 402's synchronous RPDO); ``quanta``:
-    the feedback's resolution on the profile's wire (the velocity loop's gain respects it)."""
+    the feedback's resolution on the profile's wire (the velocity loop's gain respects it); ``friction``:
+    the staircase's Coulomb feed-forward (stage 1's Coulomb force, see :func:`feed_forward`)."""
     return [
         relay(st, dt),
         breakaway(st, dt),
-        staircase(st, dt, inertia, delay, quanta),
+        staircase(st, dt, inertia, delay, quanta, friction),
         presliding(st, dt, breakaway_force),
     ]
 

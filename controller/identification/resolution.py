@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 SPAN = 100.0  #: resolution steps a plateau's velocity must span to count as resolved (1 %)
 PRESLIDING_QUANTA = 3.0  #: position quanta the pre-sliding displacement must span for sigma0
+STRIBECK_CI = 0.5  #: a Stribeck velocity whose 95 % half-width exceeds this share of it is not pinned down
 
 
 @dataclass(frozen=True)
@@ -96,16 +97,35 @@ def presliding_unresolved(q: Quanta, span: float, unit: str) -> NotIdentifiable 
     )
 
 
-def stribeck_unresolved(slowest: float, rise: float, noise: float, unit: str, force_unit: str, q: Quanta):
+def stribeck_unresolved(
+    slowest: float, rise: float, noise: float, unit: str, force_unit: str, q: Quanta, not_held: int = 0
+):
     """The Stribeck part (Fs, vs, delta) needs a resolved plateau where friction rises above the
     Coulomb-viscous line: ``rise`` is that excess at the slowest resolved plateau (``slowest``), ``noise``
-    the force resolution there."""
+    the force resolution there; ``not_held``: slower plateaus the velocity loop did not hold."""
     if rise > max(3 * noise, 1e-12):
         return None
+    loop = f" ({not_held} slower plateau(s) not held by the velocity loop)" if not_held else ""
     return NotIdentifiable(
-        f"the slowest resolvable staircase speed {slowest:.3g} {unit} is above the Stribeck velocity "
+        f"the slowest resolvable staircase speed {slowest:.3g} {unit}{loop} is above the Stribeck velocity "
         f"(friction there is Fc + sigma2 v within {max(3 * noise, 0.0):.3g} {force_unit}); velocity resolution "
         f"{q.velocity:.3g} {unit} reported, position quantum {q.position:.3g}",
+        q.velocity,
+        "velocity",
+        unit,
+    )
+
+
+def stribeck_unpinned(vs: float, ci95: float, slowest: float, unit: str, q: Quanta) -> NotIdentifiable | None:
+    """The Stribeck fit ran but its plateaus do not pin vs down (95 % half-width ``ci95`` above
+    STRIBECK_CI of ``vs``, or none): the rise of friction at the slowest plateau (``slowest``) is of the
+    order of the plateaus' scatter (realtime: the loop held none of the slower plateaus, and jitter moves
+    each plateau's force by about 0.1 %), so Fs, vs and delta trade off against Fc and sigma2."""
+    if math.isfinite(ci95) and ci95 <= STRIBECK_CI * abs(vs):
+        return None
+    return NotIdentifiable(
+        f"the staircase's plateaus do not pin the Stribeck part down (vs = {vs:.3g} ± {ci95:.3g} {unit}, 95 %): "
+        f"at the slowest resolved and held plateau, {slowest:.3g} {unit}, friction hardly rises above Fc + sigma2 v",
         q.velocity,
         "velocity",
         unit,

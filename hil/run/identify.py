@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from controller.identification.fit_data import Series
-from controller.identification.programme import Experiment, Stage, describe, periods, plan, stages
+from controller.identification.programme import Experiment, Stage, describe, feed_forward, periods, plan, stages
 from controller.identification.resolution import Quanta
 from controller.identification.settings import IdentifySettings, read_settings
 from hil.config import ConfigError, Section
@@ -323,6 +323,7 @@ def identify(req: IdentifyRequest, echo=print) -> IdentifyOutcome:
         breakaway_force=one.breakaway_min,
         delay=delay,
         quanta=quanta,
+        friction=feed_forward(float(one.inertia.values[2]), one.breakaway_min),
     )
     if req.from_log is None:
         data.update(_run_stage(req, raw, stages(experiments, scn.dt)[1], out / "stage2", st.max_missing, echo))

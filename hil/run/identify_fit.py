@@ -17,7 +17,7 @@ from controller.identification.fit_breakaway import measured_breakaway, predicte
 from controller.identification.fit_data import Series
 from controller.identification.fit_inertia import fit_inertia
 from controller.identification.fit_presliding import fit_presliding
-from controller.identification.fit_static import fit_coulomb_viscous, fit_static_map, plateau_means, stribeck
+from controller.identification.fit_static import fit_coulomb_viscous, fit_static_map, plateau_points, stribeck
 from controller.identification.fit_stats import Estimate, FitResult
 from controller.identification.lugre_sim import LuGreModel
 from controller.identification.programme import Experiment
@@ -26,6 +26,7 @@ from controller.identification.resolution import (
     Quanta,
     presliding_unresolved,
     slowest_resolvable_speed,
+    stribeck_unpinned,
     stribeck_unresolved,
 )
 from controller.identification.settings import IdentifySettings
@@ -92,6 +93,20 @@ class Identified:
         if "Fs" in friction:
             friction["Fs"] = max(float(friction["Fs"]), float(friction["Fc"]))  # a map without a Stribeck peak: Fs = Fc
         return {"inertia": float(p["m"]), "friction": friction}
+
+
+#: share of Fc below which the Stribeck term counts as died out (the relay's inertia windows start there)
+STRIBECK_DEAD = 1e-3
+
+
+def stribeck_dead_speed(sv: dict[str, float]) -> float:
+    """The speed above which the fitted Stribeck term (Fs - Fc) exp(-|v/vs|^delta) stays below STRIBECK_DEAD
+    of Fc: vs ln((Fs - Fc) / (STRIBECK_DEAD Fc))^(1/delta), 2.5 vs for the standard set's delta = 2, 6 vs
+    for delta = 1 (0 when nothing is known of it: not identifiable, no input value)."""
+    Fc, Fs, vs, d = (sv.get(k, math.nan) for k in ("Fc", "Fs", "vs", "delta"))
+    if not all(math.isfinite(x) for x in (Fc, Fs, vs, d)) or d <= 0 or Fs - Fc <= STRIBECK_DEAD * abs(Fc):
+        return 0.0
+    return vs * math.log((Fs - Fc) / (STRIBECK_DEAD * abs(Fc))) ** (1.0 / d)
 
 
 def _by_name(experiments: list[Experiment]) -> dict[str, Experiment]:
@@ -166,24 +181,50 @@ def fit_programme(
     unidentified: dict[str, NotIdentifiable] = {}
     # static map
     stair = plan["staircase"]
-    v_pl, F_pl, sd_pl = plateau_means(data["staircase"], stair.plateaus, quanta=quanta)
+    relay = data["relay"]
+    try:  # stage 1's inertia: the plateaus' forces are corrected for what the axis still accelerates
+        m0 = float(fit_inertia(relay, st.step_speed / 4, _inertia_window(relay, st.step_speed / 4, quanta)).values[0])
+    except ValueError as exc:
+        raise IdentifyError(str(exc)) from exc
+    pts = plateau_points(data["staircase"], stair.plateaus, quanta=quanta, mass=m0)
     window = 0.4 * min(pl.end - pl.start for pl in stair.plateaus)
     v_res = slowest_resolvable_speed(q, window)
-    keep = np.abs(v_pl) >= v_res
-    if quanta is not None and not keep.all():
+    keep = np.abs(pts.v) >= v_res if quanta is not None else np.full(len(pts.v), True)
+    if not keep.all():
         notes.append(
             f"staircase: {int((~keep).sum())} plateau(s) slower than the slowest resolvable speed {v_res:.3g} {v} "
             f"(velocity resolution {min(q.velocity, q.position / window):.3g} {v} over {window:.3g} s) left out"
         )
-        v_pl, F_pl, sd_pl = v_pl[keep], F_pl[keep], sd_pl[keep]
+    held = pts.held()
+    not_held = keep & ~held
+    if not_held.any():
+        slowest_held = float(np.min(np.abs(pts.target[keep & held]))) if (keep & held).any() else math.nan
+        notes.append(
+            f"staircase: {int(not_held.sum())} plateau(s) not held by the velocity loop (measured speed or its "
+            f"spread off the target by more than half: the axis stuck or slipped in a stick-slip cycle, the loop's "
+            f"gain below the Stribeck curve's falling slope there) left out; the slowest held is {slowest_held:.3g} {v}"
+        )
+    use = keep & held
+    if use.sum() < 3:
+        raise IdentifyError(
+            f"staircase: only {int(use.sum())} plateau(s) resolved and held by the velocity loop; the static map "
+            "needs three or more (raise identify.speeds, or plateau_time)"
+        )
+    v_pl, F_pl, sd_pl = pts.v[use], pts.F[use], pts.sd[use]
+    slower_not_held = int(np.sum(not_held & (np.abs(pts.target) < np.min(np.abs(pts.target[use])))))
     line = fit_coulomb_viscous(v_pl, F_pl)
     slowest = int(np.argmin(np.abs(v_pl)))
     rise = abs(F_pl[slowest] - float(line.values[0]) * np.sign(v_pl[slowest]) - float(line.values[1]) * v_pl[slowest])
     # the force resolution at a plateau: the torque quantum, or the spread of the force over its window
     noise = max(q.torque or 0.0, float(np.median(sd_pl)) / math.sqrt(max(1.0, window / data["staircase"].dt)))
-    stribeck_gap = stribeck_unresolved(float(abs(v_pl[slowest])), rise, noise, v, f, q) if quanta else None
+    stribeck_gap = (
+        stribeck_unresolved(float(abs(v_pl[slowest])), rise, noise, v, f, q, slower_not_held) if quanta else None
+    )
     if stribeck_gap is None:
         static = fit_static_map(v_pl, F_pl)
+        e_vs = static.estimate("vs")
+        stribeck_gap = stribeck_unpinned(e_vs.value, e_vs.ci95, float(abs(v_pl[slowest])), v, q)
+    if stribeck_gap is None:
         sv = dict(zip(static.names, (float(x) for x in static.values), strict=True))
     else:
         static = line
@@ -192,15 +233,16 @@ def fit_programme(
         sv = {"Fc": float(line.values[0]), "sigma2": float(line.values[1])}
         sv.update({k: float((assumed or {}).get(k, math.nan)) for k in ("Fs", "vs", "delta")})
     # inertia at speeds where the Stribeck term has died out
-    min_speed = max(st.step_speed / 4, 20 * sv["vs"]) if math.isfinite(sv["vs"]) else st.step_speed / 4
+    dead = stribeck_dead_speed(sv)
+    min_speed = max(st.step_speed / 4, dead)
     if min_speed > st.step_speed / 2:
         notes.append(
-            f"inertia: the relay's speed {st.step_speed:g} is not far above the fitted Stribeck velocity "
-            f"{sv['vs']:.3g} (20 vs); raise identify.step_speed for an inertia free of Stribeck friction"
+            f"inertia: the relay's speed {st.step_speed:g} is not far above {dead:.3g} {v}, where the fitted "
+            f"Stribeck term falls below {STRIBECK_DEAD:g} of Fc; raise identify.step_speed for an inertia free "
+            "of Stribeck friction"
         )
         min_speed = st.step_speed / 2
     try:
-        relay = data["relay"]
         inertia = fit_inertia(relay, min_speed=min_speed, window=_inertia_window(relay, min_speed, quanta))
     except ValueError as exc:
         raise IdentifyError(str(exc)) from exc

@@ -23,6 +23,7 @@ from tests.rigutil import SCENARIOS, hil
 
 TOLERANCE = {"m": 0.02, "Fc": 0.02, "Fs": 0.02, "sigma2": 0.02, "vs": 0.05, "sigma0": 0.10, "sigma1": 0.25}
 IDENTIFY = SCENARIOS / "identify.toml"
+MIT = SCENARIOS / "identify_mit.toml"  # the same truth, the programme planned for MIT mode's quanta
 
 
 def _errors(parameters: dict, truth: dict) -> dict[str, float]:
@@ -63,6 +64,17 @@ def test_lockstep_identification_of_the_standard_set(lockstep_run: Path) -> None
     ident = tomllib.loads((lockstep_run / "identified.toml").read_text())
     assert ident["plant"]["friction"]["sigma0"] == s["parameters"]["sigma0"]["value"]
     hil("check", str(lockstep_run / "identified.toml"))
+
+
+@pytest.mark.bus
+def test_lockstep_identification_equals_offline(lockstep_run: Path, tmp_path: Path) -> None:
+    """Both stages exchange the same frames offline and over the bus, so every identified parameter and
+    interval is the same to the bit: the offline tests of other axes below stand for lockstep."""
+    identify(IdentifyRequest(scenario=IDENTIFY, mode="offline", out_dir=tmp_path / "o"), echo=lambda *a: None)
+    assert (
+        read_json(tmp_path / "o" / "summary.json")["parameters"]
+        == read_json(lockstep_run / "summary.json")["parameters"]
+    )
 
 
 @pytest.mark.bus
@@ -213,92 +225,89 @@ def test_a_truth_the_fit_does_not_assume_is_reproduced_in_steady_state(name: str
 
 
 # -- realtime, safety, dry run, bad input ----------------------------------------------------------
-def _short_programme(tmp_path: Path, **identify: object) -> Path:
-    """The same programme, shortened and at 100 Hz (the shared host cannot hold 1 kHz), for realtime."""
-    raw = tomllib.loads(IDENTIFY.read_text())
+def _realtime_programme(tmp_path: Path, profile: str) -> Path:
+    """The programme at 100 Hz (the shared host cannot hold 1 kHz) and shortened: one relay level, one
+    ramp rate, one pre-sliding level, a staircase over the speeds the profile resolves (MIT: the
+    speeds of scenarios/identify_mit.toml's fields, with a larger relay torque so its inertia windows of
+    25 velocity quanta fit into 2.5 s)."""
+    raw = tomllib.loads((MIT if profile == "mit" else IDENTIFY).read_text())
     raw["scenario"].update(rate_hz=100, substeps=50)
-    raw["drive"]["watchdog_timeout"] = 0.5
-    raw["identify"].update(
-        speeds=[2e-3, 0.05],
-        speeds_per_decade=6,
-        step_torques=[3.0],
-        step_speed=0.5,
-        step_duration=1.5,
-        ramp_rates=[8.0],
-        presliding_fractions=[0.5],
-        plateau_time=0.2,
-        max_missing=0.6,  # a loaded host misses periods; they are left out of the fits
-    )
-    raw["identify"].update(identify)
-    path = tmp_path / "short.toml"
+    raw["drive"]["watchdog_timeout"] = 2.0  # a loaded host may hold a command back (CiA 402: EMCY 0x8250)
+    short = dict(ramp_rates=[8.0], presliding_fractions=[0.5], max_missing=0.6)  # missed periods are left out
+    if profile == "mit":
+        short.update(speeds=[0.2, 2.0], plateau_time=1.0, step_torques=[5.0], step_duration=2.5)
+    else:
+        # plateaus of 40 periods: the delay-tolerant loop settles in about 15
+        short.update(speeds=[2e-3, 0.05], speeds_per_decade=6, plateau_time=0.4, step_torques=[3.0])
+        short.update(step_speed=0.5, step_duration=1.5)
+    raw["identify"].update(short)
+    path = tmp_path / "realtime.toml"
     path.write_text(dumps(raw))
     return path
 
 
-@pytest.mark.bus
-def test_short_programme_in_realtime_over_a_bus(tmp_path: Path, private_bus: str) -> None:
-    """The same programme, shortened and at 100 Hz (the shared host cannot hold 1 kHz), in realtime."""
-    path = _short_programme(tmp_path)
-    hil("identify", str(path), "--mode", "realtime", "--bus", private_bus, "--out", str(tmp_path / "rt"), timeout=300)
-    p = read_json(tmp_path / "rt" / "summary.json")["parameters"]
-    # function over the bus, not precision: the loaded host misses periods (they are left out of the fits)
-    # and 100 Hz barely samples the pre-sliding ringing; the steady states of the staircase hold anyway
-    assert all(math.isfinite(v["value"]) for v in p.values())
-    assert p["Fc"]["value"] == pytest.approx(1.0, rel=0.1)
-    assert p["m"]["value"] == pytest.approx(1.0, rel=0.3)
-    assert (tmp_path / "rt" / "identified.toml").exists()
+def _true_map(t: dict, v: float) -> float:
+    sgn = math.copysign(1.0, v)
+    return sgn * (t["Fc"] + (t["Fs"] - t["Fc"]) * math.exp(-(abs(v / t["vs"]) ** t["delta"]))) + t["sigma2"] * v
 
 
 @pytest.mark.bus
-@pytest.mark.slow
-@pytest.mark.parametrize("profile", ["odrive-0.5", "odrive-0.6", "cia402"])
-def test_short_programme_in_realtime_through_each_drive_profile(profile: str, tmp_path: Path, private_bus: str) -> None:
-    """Realtime through the other drive protocols: the programme runs to its end (no abort: the
-    staircase's loop is designed for the realtime delay of a protocol without a SYNC echo) and what
-    it identifies is the axis, roughly. Behaviour, not precision: the accuracy through these profiles
-    is tested offline/lockstep; here the host's load decides how many periods are late."""
-    # the plateaus twice as long: the delay-tolerant loop settles in ~15 periods, not 1
-    path = _short_programme(tmp_path, plateau_time=0.4)
-    raw = tomllib.loads(path.read_text())
-    raw["drive"]["watchdog_timeout"] = 2.0  # CiA 402 stops on a late RPDO (EMCY 0x8250) on a loaded host
-    path.write_text(dumps(raw))
+@pytest.mark.parametrize(
+    "profile",
+    ["canhil", *(pytest.param(p, marks=pytest.mark.slow) for p in ("cia402", "odrive-0.5", "odrive-0.6", "mit"))],
+)
+def test_the_programme_in_realtime_through_each_drive_profile(profile: str, tmp_path: Path, private_bus: str) -> None:
+    """Realtime over a bus (two processes, as `hil identify` starts them) through each drive protocol: the
+    programme runs to its end and identifies what survives the wall clock. The host's load decides how
+    late each command lands in the drive's period (up to a period, jittered, and some periods are
+    missed), so the assertions are on the physics that does not depend on when within its period a
+    torque acted, at tolerances a few times the scatter measured on the shared 2-core host (load 2 to 8):
+
+    - m from the relay's momentum balance over windows of constant torque (those near a reversal are
+      left out): the sample instants still jitter, about 5 % per 20 ms window, averaged over ~50
+      windows -> within 5 % (measured: 0.05 to 1 %);
+    - Fc and each held plateau of the staircase against the true steady-state map: a plateau's mean
+      force is the friction whatever the timing (zero mean acceleration, corrected for what is left) ->
+      Fc within 2 %, each plateau within 2 % (measured: 0.2 % and 0.5 %). Through MIT the loop dithers
+      between velocity quanta, so the velocity is known to a quantum at either end of a plateau's window
+      T, the mean acceleration to q_v / T and the force to dF = m q_v / T + q_u (the torque quantum),
+      0.07 N: each plateau within 2 dF, Fc within dF, sigma2 within 2 dF over its 1.8 m/s span
+      (measured: 0.075 N, 3.5 %, 3.5 %; sigma2 v is 0.8 N at 2 m/s; elsewhere the staircase stays below
+      0.05 m/s, 2 % of the force, and sigma2 is not asserted);
+    - Fs, vs and delta are reported not identifiable: at 100 Hz the delay-tolerant loop's gain (15 to
+      25 N s/m) is far below the Stribeck curve's steepest falling slope, 0.86 (Fs - Fc) / vs = 430 N s/m,
+      so no plateau below about 2.5 vs is held (stick-slip or stuck: left out), and above it friction
+      rises by 1 mN, less than the plateaus' scatter (through MIT no plateau near vs is resolvable);
+    - sigma0 and sigma1 are not asserted: 100 Hz samples the 50 Hz bristle ringing at two points."""
+    path = _realtime_programme(tmp_path, profile)
     out = tmp_path / "rt"
-    res = hil(
-        "identify",
-        str(path),
-        "--mode",
-        "realtime",
-        "--profile",
-        profile,
-        "--bus",
-        private_bus,
-        "--out",
-        str(out),
-        timeout=400,
-        check=False,
-    )
+    args = ["identify", str(path), "--mode", "realtime", "--profile", profile, "--bus", private_bus, "--out", str(out)]
+    res = hil(*args, timeout=400, check=False)
     assert res.returncode == 0, f"{profile}: {res.stderr[-2000:]}"
     assert "aborted" not in res.stderr and "Traceback" not in res.stderr
     for stage in ("stage1", "stage2"):  # each run went through the profile's own frames
         (run,) = read_json(out / stage / "summary.json")["variants"]
         assert run["plant"]["profile"] == run["controller"]["profile"] == profile
     summary = read_json(out / "summary.json")
-    s = summary["parameters"]
-    assert all(math.isfinite(v["value"]) for v in s.values())
-    assert s["m"]["value"] == pytest.approx(1.0, rel=0.3)
-    # the staircase held speeds through the profile: where it moved well above vs, the friction it measured
-    # is the true static map's (median over the plateaus; the fit's five parameters trade off on a loaded
-    # host, the measured steady states do not)
-    t = {k: v["true"] for k, v in s.items()}
-
-    def true_map(v: float) -> float:
-        sgn = math.copysign(1.0, v)
-        return sgn * (t["Fc"] + (t["Fs"] - t["Fc"]) * math.exp(-(abs(v / t["vs"]) ** t["delta"]))) + t["sigma2"] * v
-
+    p = summary["parameters"]
+    t = {k: v["true"] for k, v in p.items()}
     stair = summary["staircase"]
-    moved = [(v, f) for v, f in zip(stair["velocity"], stair["force"], strict=True) if abs(v) > 2 * t["vs"]]
-    assert len(moved) >= 3, stair
-    assert float(np.median([abs(f / true_map(v) - 1) for v, f in moved])) < 0.05, moved
+    speeds = [abs(v) for v in stair["velocity"]]
+    assert len(speeds) >= 6 and min(stair["velocity"]) < 0 < max(stair["velocity"]), stair  # both directions
+    assert p["m"]["value"] == pytest.approx(t["m"], rel=0.05)
+    if profile == "mit":
+        q, window = summary["quanta"], 0.4 * tomllib.loads(path.read_text())["identify"]["plateau_time"]
+        dF = t["m"] * q["velocity"] / window + q["torque"]
+        assert p["Fc"]["value"] == pytest.approx(t["Fc"], abs=dF)
+        assert p["sigma2"]["value"] == pytest.approx(t["sigma2"], abs=2 * dF / (max(speeds) - min(speeds)))
+        plateau = {"abs": 2 * dF}
+    else:
+        assert p["Fc"]["value"] == pytest.approx(t["Fc"], rel=0.02)
+        plateau = {"rel": 0.02}
+    for v, f in zip(stair["velocity"], stair["force"], strict=True):
+        assert f == pytest.approx(_true_map(t, v), **plateau), (v, f)
+    for k in ("Fs", "vs", "delta"):
+        assert p[k]["identifiable"] is False and "value" not in p[k], (k, p[k])
     assert (out / "identified.toml").exists()
 
 
@@ -432,27 +441,6 @@ def test_the_programme_through_each_drive_profile(profile: str, tmp_path: Path) 
 
 
 # -- a coarse drive: MIT mode --------------------------------------------------------------------
-def _mit_programme(tmp_path: Path) -> Path:
-    """scenarios/identify.toml planned for MIT mode's AK80-9 fields (position 16 bits over ±12.5, velocity
-    12 bits over ±50): a travel inside the position field, relay and staircase speeds the 24 mm/s velocity
-    quantum resolves, and a break-away threshold above it (an axis at rest reads -q/2: the firmware
-    truncates)."""
-    raw = tomllib.loads(IDENTIFY.read_text())
-    raw["identify"].update(
-        travel=[-10.0, 10.0],
-        step_speed=2.0,
-        step_duration=3.0,
-        speeds=[0.05, 2.0],
-        speeds_per_decade=2,
-        plateau_time=1.5,
-        accel=2.0,
-        breakaway_velocity=0.05,
-    )
-    path = tmp_path / "mit.toml"
-    path.write_text(dumps(raw))
-    return path
-
-
 @pytest.mark.bus
 def test_mit_mode_identifies_what_its_resolution_supports(tmp_path: Path, private_bus: str) -> None:
     """Through MIT mode in lockstep the programme runs to its end. m, Fc and sigma2 come out within
@@ -461,16 +449,15 @@ def test_mit_mode_identifies_what_its_resolution_supports(tmp_path: Path, privat
     within 2 q_u / (sigma2 * speed span); the inertia window spans 25 velocity quanta (4 % per window,
     averaged over the windows: 2 %). The Stribeck part and sigma0, sigma1 are reported not identifiable,
     with the quantum that decides it, and identified.toml keeps the input values there, marked."""
-    path = _mit_programme(tmp_path)
     out = tmp_path / "mit"
     res = hil(
-        "identify", str(path), "--mode", "lockstep", "--profile", "mit", "--bus", private_bus, "--out", str(out),
+        "identify", str(MIT), "--mode", "lockstep", "--profile", "mit", "--bus", private_bus, "--out", str(out),
         timeout=900,
     )  # fmt: skip
     summary = read_json(out / "summary.json")
     p, q = summary["parameters"], summary["quanta"]
     assert q["position"] == pytest.approx(25 / 65535) and q["velocity"] == pytest.approx(100 / 4095)
-    truth = tomllib.loads(IDENTIFY.read_text())["plant"]
+    truth = tomllib.loads(MIT.read_text())["plant"]
     f = truth["friction"]
     speeds = [abs(v) for v in summary["staircase"]["velocity"]]
     tol = {
@@ -497,7 +484,7 @@ def test_mit_mode_identifies_what_its_resolution_supports(tmp_path: Path, privat
 
 
 def test_a_travel_outside_the_mit_position_field_is_a_one_line_error(tmp_path: Path) -> None:
-    raw = tomllib.loads(_mit_programme(tmp_path).read_text())
+    raw = tomllib.loads(MIT.read_text())
     raw["identify"]["travel"] = [-20.0, 20.0]
     path = tmp_path / "wide.toml"
     path.write_text(dumps(raw))
@@ -512,3 +499,32 @@ def test_a_breakaway_threshold_below_the_velocity_quantum_is_a_one_line_error(tm
     res = hil("identify", str(IDENTIFY), "--profile", "mit", "--mode", "offline", check=False)
     assert res.returncode == 2 and "Traceback" not in res.stderr
     assert "identify.breakaway_velocity: 0.001 is below two velocity quanta (0.0488) of profile mit" in res.stderr
+
+
+@pytest.mark.slow
+def test_a_stribeck_velocity_the_mit_quanta_resolve_is_identified(tmp_path: Path) -> None:
+    """Through the same quanta as above, a truth whose Stribeck region lies where they resolve: vs = 0.2 m/s
+    (8 velocity quanta) and a staircase from 0.1 m/s (above the slowest resolvable speed, 0.064 m/s over a
+    0.6 s window) to 2 m/s, three plateaus a decade. Fs, vs and delta are then identified, to the issue's
+    tolerances (Fs 2 %, vs 5 %); what stays under a quantum (sigma0, sigma1) stays not identifiable.
+    Offline: the same frames as lockstep (equal bit for bit, tested above), without the two processes."""
+    raw = tomllib.loads(MIT.read_text())
+    raw["plant"]["friction"]["vs"] = 0.2
+    # ramp_limit 3: with vs = 0.2 friction falls slowly past Fs, the axis reaches breakaway_velocity late
+    raw["identify"].update(speeds=[0.1, 2.0], speeds_per_decade=3, ramp_limit=3.0)
+    path = tmp_path / "mit_vs.toml"
+    path.write_text(dumps(raw))
+    outcome = identify(
+        IdentifyRequest(scenario=path, mode="offline", profile="mit", out_dir=tmp_path / "o"), echo=lambda *a: None
+    )
+    summary = read_json(tmp_path / "o" / "summary.json")
+    p, q = summary["parameters"], summary["quanta"]
+    assert q["velocity"] == pytest.approx(100 / 4095)  # the AK80-9 fields, as in the lockstep test above
+    print(f"\n{format_parameters(outcome.identified, outcome.truth)}")
+    truth = {"m": 1.0, **{k: v for k, v in raw["plant"]["friction"].items() if k != "model"}}
+    for k in ("m", "Fc", "Fs", "vs", "sigma2"):
+        assert p[k].get("identifiable", True) and "value" in p[k], k
+        assert p[k]["value"] == pytest.approx(truth[k], rel=TOLERANCE[k]), (k, p[k]["value"])
+    assert p["delta"]["value"] == pytest.approx(2.0, rel=0.05)
+    for k in ("sigma0", "sigma1"):
+        assert p[k]["identifiable"] is False and p[k]["quantum"] == pytest.approx(q["position"])

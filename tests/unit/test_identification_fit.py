@@ -64,21 +64,28 @@ def test_static_map_fit_recovers_the_stribeck_parameters_and_its_intervals_cover
     np.testing.assert_allclose(exact.values, list(truth.values()), rtol=1e-6)
 
 
-def _coulomb_viscous_relay(m: float, Fc: float, sigma2: float, dt: float = 1e-3, substeps: int = 20):
-    """A mass with Coulomb + viscous friction (exact sign logic) under a velocity relay of ±U."""
+def _coulomb_viscous_relay(
+    m: float, Fc: float, sigma2: float, dt: float = 1e-3, substeps: int = 20, late: int = 0, periods: int = 3000
+):
+    """A mass with Coulomb + viscous friction (exact sign logic) under a velocity relay of ±U. ``late``:
+    substeps into its period a command takes effect (the previous one acts until then), as in realtime,
+    where the command lands after the sample that reports it."""
     h = dt / substeps
     x = v = 0.0
     xs, vs, us = [0.0], [0.0], []
     u = 3.0
-    for _ in range(3000):
+    for _ in range(periods):
+        acting = us[-1] if us else u
         if u > 0 and v > 0.2:
             u = -3.0
         elif u < 0 and v < -0.2:
             u = 3.0
         us.append(u)
-        for _ in range(substeps):
-            F = Fc * np.sign(v) + sigma2 * v if v != 0 else max(min(u, Fc), -Fc)
-            v += h * (u - F) / m
+        for i in range(substeps):
+            if i == late:
+                acting = u
+            F = Fc * np.sign(v) + sigma2 * v if v != 0 else max(min(acting, Fc), -Fc)
+            v += h * (acting - F) / m
             x += h * v
         xs.append(x)
         vs.append(v)
@@ -89,6 +96,16 @@ def test_inertia_fit_on_a_coulomb_viscous_axis() -> None:
     data = _coulomb_viscous_relay(m=2.5, Fc=0.7, sigma2=0.9)
     res = fit_inertia(data, min_speed=0.05)
     np.testing.assert_allclose(res.values, [2.5, 0.9, 0.7], rtol=2e-3)
+
+
+def test_inertia_fit_is_unmoved_by_a_late_relay_reversal() -> None:
+    """Realtime: each command acts 0.8 of a period after the sample that reports it. Over a window where
+    the relay reverses, the reported impulse is then off by 2 U 0.8 dt, as much as that window's whole
+    momentum change at 100 Hz (m 9 % high, sigma2 negative, had they been kept); at constant torque the
+    lateness changes nothing, so the fit stays exact."""
+    data = _coulomb_viscous_relay(m=1.0, Fc=1.0, sigma2=0.4, dt=1e-2, substeps=10, late=8, periods=600)
+    res = fit_inertia(data, min_speed=0.05, window=2)
+    np.testing.assert_allclose(res.values, [1.0, 0.4, 1.0], rtol=2e-3)
 
 
 def test_inertia_fit_without_fast_motion_is_a_clear_error() -> None:
@@ -174,3 +191,47 @@ def test_a_plateau_whose_every_sample_came_late_is_left_out() -> None:
     plateaus = [Plateau(0.0, 1.0, 0.1), Plateau(1.0, 2.0, 0.2), Plateau(2.0, 2.98, 0.3)]
     speeds, forces, _ = plateau_means(data, plateaus)
     assert speeds.tolist() == pytest.approx([0.1, 0.3]) and forces.tolist() == pytest.approx([1.1, 1.3])
+
+
+def test_a_plateau_not_yet_settled_gives_the_friction_at_its_mean_speed() -> None:
+    """Momentum over the window: mean(u) = F + m a. With the mass, the force of a plateau the loop is still
+    decelerating into (realtime: the delay-tolerant loop trails the reference) is the friction, not F + m a."""
+    from controller.identification.fit_static import plateau_points
+    from controller.identification.programme import Plateau
+
+    dt, m, a, F = 0.01, 2.0, -0.05, 1.2
+    t = np.arange(101) * dt
+    v = 0.06 + a * t
+    x = 0.06 * t + a * t**2 / 2
+    data = Series(dt, x, v, np.full(100, F + m * a))
+    (plateau,) = [Plateau(0.0, 1.0, 0.05)]
+    assert plateau_points(data, [plateau], mass=m).F[0] == pytest.approx(F, rel=1e-9)
+    assert plateau_points(data, [plateau]).F[0] == pytest.approx(F + m * a)  # 8 % low without
+
+
+def test_a_plateau_the_loop_did_not_hold_is_no_point_of_the_map() -> None:
+    """A stuck axis (v = 0 at a target of 2 mm/s) or a stick-slip cycle (the right mean speed, but it
+    swings by more than the speed) gives no steady sliding point; a plateau within 4 % of its target is held."""
+    from controller.identification.fit_static import plateau_points
+    from controller.identification.programme import Plateau
+
+    dt, n = 0.01, 100
+    plateaus = [Plateau(i * 1.0, (i + 1) * 1.0, 0.002) for i in range(3)]
+    stuck = np.zeros(n)
+    slip = np.where(np.arange(n) % 10 < 5, 0.0, 0.004)  # mean 0.002, swinging between stuck and 2x
+    held = np.full(n, 0.00208)
+    v = np.concatenate([stuck, slip, held, [0.00208]])
+    data = Series(dt, np.cumsum(v) * dt, v, np.ones(3 * n))
+    assert plateau_points(data, plateaus).held().tolist() == [False, False, True]
+
+
+def test_the_relay_windows_start_where_the_fitted_stribeck_term_has_died_out() -> None:
+    """(Fs - Fc) exp(-|v/vs|^delta) = 1e-3 Fc at the speed returned: 2.5 vs for the standard set."""
+    from hil.run.identify_fit import STRIBECK_DEAD, stribeck_dead_speed
+
+    sv = {"Fc": 1.0, "Fs": 1.5, "vs": 1e-3, "delta": 2.0}
+    v = stribeck_dead_speed(sv)
+    assert 0.5 * math.exp(-((v / 1e-3) ** 2)) == pytest.approx(STRIBECK_DEAD * 1.0)
+    assert v == pytest.approx(2.49e-3, rel=0.01)
+    assert stribeck_dead_speed({**sv, "delta": 1.0}) == pytest.approx(1e-3 * math.log(500))
+    assert stribeck_dead_speed({**sv, "vs": math.nan}) == 0.0  # not identifiable, nothing assumed

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from controller.identification.laws import ABORT_TORQUE, ABORT_TRAVEL, Ramps, Relay, Sequence, Steps
-from controller.identification.programme import plan, stages
+from controller.identification.laws import ABORT_TORQUE, ABORT_TRAVEL, Ramps, Relay, Sequence, Staircase, Steps
+from controller.identification.programme import feed_forward, plan, stages
 from controller.identification.settings import read_settings
 from controller.laws.base import Measurement
 from controller.laws.registry import build_law
@@ -80,6 +80,22 @@ def test_the_stage_laws_build_from_their_tables_and_survive_toml() -> None:
         # every experiment starts on a whole period, in order, inside the stage
         assert stage.offsets[0] == 0 and all(b > a for a, b in itertools.pairwise(stage.offsets))
         assert stage.periods * 1e-3 >= sum(e.duration for e in stage.experiments) - 1e-9
+
+
+def test_the_staircase_adds_stage_ones_coulomb_force_in_the_reference_direction() -> None:
+    """u = PI(target - v) + friction sgn(target): at a reversal the feed-forward jumps by 2 friction at
+    once, the integrator need not wind through it (a slow realtime loop left a direction stuck)."""
+    with_ff = Staircase(1e-3, [0.0, 1.0, 2.0], [0.1, 0.1, -0.1], K=10.0, Ti=1.0, friction=0.8, **SAFE)
+    without = Staircase(1e-3, [0.0, 1.0, 2.0], [0.1, 0.1, -0.1], K=10.0, Ti=1.0, **SAFE)
+    for t, sign in ((0.0, 1.0), (1.9, -1.0)):  # 1.9 s: past the reversal at 1.5 s
+        m = Measurement(t, 0.0, 0.05)
+        assert with_ff.update(0, m) - without.update(0, m) == pytest.approx(0.8 * sign)
+    _, st = _settings()
+    (stair,) = [e for e in plan(st, 1e-3, inertia=1.0, friction=0.9) if e.name == "staircase"]
+    assert stair.law["friction"] == 0.9 and "feed-forward 0.9 sgn v" in stair.notes[0]
+    # the relay's Coulomb force, kept between zero and the smallest break-away force
+    assert (feed_forward(1.0, 1.4), feed_forward(2.0, 1.4), feed_forward(-0.3, 1.4)) == (1.0, 1.4, 0.0)
+    assert feed_forward(math.nan, 1.4) == 0.0
 
 
 def test_timing_does_not_depend_on_what_stage_one_measured() -> None:

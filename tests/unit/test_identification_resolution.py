@@ -17,6 +17,7 @@ from controller.identification.resolution import (
     slope,
     slope_is_finer,
     slowest_resolvable_speed,
+    stribeck_unpinned,
 )
 from controller.identification.settings import read_settings
 from hil.wire.profile import ProfileSettings, get_profile
@@ -83,3 +84,13 @@ def test_the_velocity_loop_gain_respects_a_coarse_velocity_quantum() -> None:
     assert fine["K"] == pytest.approx(1000.0)  # dead-beat m / dt
     assert coarse["K"] * 0.0244 == pytest.approx(0.1 * 6.0)  # a quantum moves the command by a tenth
     assert coarse["Ti"] == pytest.approx(4 * 1.0 / coarse["K"])  # critically damped
+
+
+def test_a_stribeck_velocity_the_plateaus_do_not_pin_down_is_not_identifiable() -> None:
+    """A Stribeck fit whose vs interval is wider than half of vs (realtime: plateaus only far above vs,
+    where friction rises by less than their scatter) is reported not identifiable instead of as a number."""
+    q = Quanta(1e-7, 1e-7)
+    assert stribeck_unpinned(1e-3, 1e-5, 2e-4, "m/s", q) is None
+    gap = stribeck_unpinned(0.044, 0.48, 2.8e-3, "m/s", q)
+    assert gap is not None and "do not pin the Stribeck part down" in gap.reason and gap.quantum_name == "velocity"
+    assert stribeck_unpinned(1e-3, math.nan, 2e-4, "m/s", q) is not None  # no interval: nothing pinned
