@@ -261,18 +261,19 @@ def test_the_programme_in_realtime_through_each_drive_profile(profile: str, tmp_
     programme runs to its end and identifies what survives the wall clock. The host's load decides how
     late each command lands in the drive's period (up to a period, jittered, and some periods are
     missed), so the assertions are on the physics that does not depend on when within its period a
-    torque acted, at tolerances a few times the scatter measured on the shared 2-core host (load 2 to 8):
+    torque acted, at tolerances a few times the worst of four runs per profile on the shared 2-core host
+    (load average 2 to 8):
 
     - m from the relay's momentum balance over windows of constant torque (those near a reversal are
       left out): the sample instants still jitter, about 5 % per 20 ms window, averaged over ~50
-      windows -> within 5 % (measured: 0.05 to 1 %);
+      windows -> within 5 % (measured: up to 2.4 %);
     - Fc and each held plateau of the staircase against the true steady-state map: a plateau's mean
       force is the friction whatever the timing (zero mean acceleration, corrected for what is left) ->
-      Fc within 2 %, each plateau within 2 % (measured: 0.2 % and 0.5 %). Through MIT the loop dithers
+      Fc within 2 %, each plateau within 2 % (measured: up to 0.22 % and 0.8 %). Through MIT the loop dithers
       between velocity quanta, so the velocity is known to a quantum at either end of a plateau's window
       T, the mean acceleration to q_v / T and the force to dF = m q_v / T + q_u (the torque quantum),
       0.07 N: each plateau within 2 dF, Fc within dF, sigma2 within 2 dF over its 1.8 m/s span
-      (measured: 0.075 N, 3.5 %, 3.5 %; sigma2 v is 0.8 N at 2 m/s; elsewhere the staircase stays below
+      (measured: up to 0.075 N, 3.4 %, 3.6 %; sigma2 v is 0.8 N at 2 m/s; elsewhere the staircase stays below
       0.05 m/s, 2 % of the force, and sigma2 is not asserted);
     - Fs, vs and delta are reported not identifiable: at 100 Hz the delay-tolerant loop's gain (15 to
       25 N s/m) is far below the Stribeck curve's steepest falling slope, 0.86 (Fs - Fc) / vs = 430 N s/m,
