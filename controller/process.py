@@ -151,6 +151,7 @@ class _ControllerRun:
             "overruns": loop.overruns,
             "periods_reopened": loop.retries,
             "stale_frames": self.master.stale_frames,
+            "lost_answers": self.master.lost_answers,
             "clamped": self.node.clamped,
             "drive_faults": loop.drive_faults,
             "priority": self.priority,

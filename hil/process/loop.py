@@ -296,6 +296,9 @@ class MasterLoop:
         self._last_echo: int | None = None
         # a profile without liveness checks of its own: no call per frame for them
         self._checks = type(master).check is not MasterSide.check
+        # realtime, answers matched by order (MIT): what arrived before a period opens goes to the
+        # master first (see _close_period)
+        self._in_order = clock.realtime and type(master).answers_in_order
         self._write_timing = timing.writer(TIMING_COLUMNS) if timing is not None else None
 
     def run(self) -> None:
@@ -378,6 +381,8 @@ class MasterLoop:
                 late -= missed * period
                 if k >= self.cycles:
                     break
+            if self._in_order:
+                self._close_period(k)
             t_open = time.monotonic_ns()
             self.link.send(m.open_period(k))
             due = m.cyclic(clock.now())  # a heartbeat every 100 ms; nothing to send in most periods
@@ -408,6 +413,8 @@ class MasterLoop:
         # the final period: the drive applies the last command over a whole period too, as offline
         if self.cycles_done == self.cycles:
             clock.wait(self.cycles)
+            if self._in_order:
+                self._close_period(self.cycles)
             self.link.send(m.open_period(self.cycles))
             budget = clock.budget(self.cycles)
             self.collect(self.cycles, self.liveness_timeout if budget is None else budget)
@@ -447,6 +454,23 @@ class MasterLoop:
             if book is not None:  # an exit between a command and the next opening: its rows too
                 done, book = book, None
                 self._book(*done, 0)
+
+    def _close_period(self, k: int) -> None:
+        """Realtime, answers without a period number (:attr:`MasterSide.answers_in_order`): before period
+        k opens, the master closes the last one and is handed every frame already received. By
+        causality none of them answers period k's request, not yet sent; matched by order, each must be
+        counted against the request it does answer (a late reply against its own period's, a duplicate
+        against none), or every later reply would be taken for the request after its own."""
+        m, link, clock = self.master, self.link, self.clock
+        m.close_period()
+        while (frame := link.recv(0.0)) is not None:
+            if not m.accepts(frame):
+                _ignored(link, frame)
+                continue
+            now = clock.now()
+            self._deliver(frame, k, now)  # feedback of a closed period: none (the master counts it stale)
+            if self._checks:
+                m.check(now)
 
     def _in_memory(self) -> bool:
         """Offline as run_offline builds it: MemoryLink's own send/recv (no subclass or instance that

@@ -311,6 +311,10 @@ class MasterSide(ABC):
     needs_notifier: ClassVar[bool] = False  # see "Owning bus I/O" above
     torque_range: tuple[float, float]  # what the wire carries; the controller clamps to it and counts
     stale_frames: int = 0  # answers to an earlier period, dropped (reported in the result)
+    lost_answers: int = 0  # requests a master gave up waiting for (answers matched by order only)
+    # the drive's answers carry no period number and are matched to the requests by order (MIT: one
+    # reply to every frame): see close_period
+    answers_in_order: ClassVar[bool] = False
 
     def attach(self, bus: Any, notifier: Any = None) -> None:
         """Bus modes: the python-can bus (and notifier), once before :meth:`startup`; offline: None."""
@@ -375,6 +379,14 @@ class MasterSide(ABC):
 
     def check(self, now: float) -> None:
         """Raise :class:`DriveSilent` when the drive's heartbeat or feedback is overdue (profile timeouts)."""
+        return None
+
+    def close_period(self) -> None:
+        """Realtime, a master with :attr:`answers_in_order`: the loop is done with the open period (its
+        feedback came, or its deadline passed) and, before it opens the next one, hands
+        :meth:`on_frame` every frame that has arrived meanwhile. None of them can answer the next
+        period, and an answer to the closed one is stale from now on: the master counts them against
+        the requests they answer, so a late answer is never taken for a later period's."""
         return None
 
     def fused_offline(self, drive: DriveSide) -> FusedPeriods | None:

@@ -9,7 +9,21 @@ reply carries no state: an answering motor counts as enabled.
 Per period (reply-clocked): :meth:`open_period` sends "enter motor mode" again — the firmware ignores
 it in motor mode but answers it like every frame, so its reply is the state at the start of the period
 (the emulated motor opens the period on it). Replies are matched to requests by order (each frame gets
-exactly one reply); replies to commands are not feedback. Each command is clamped to
+exactly one reply, and a reply says nothing of which frame it answers); replies to commands are not
+feedback.
+
+In realtime a period's reply may come after its deadline. The count of requests still unanswered is
+kept across periods, so a late reply is matched to its own request and dropped as stale
+(``stale_frames``), never taken for a later period's (:meth:`close_period`: the loop hands over what
+arrived before each period opens; a reply with no request left to answer, a duplicate, is stale too).
+A reply that never comes (a lost frame) leaves one request too many counted: every later reply would
+look one request old and no period would be answered. No reply says which request it answers, so
+only timing tells a lost reply from a late one: a count held up at every period start for
+``RESYNC_S`` (at least ``RESYNC_MIN_PERIODS`` starts in a row) while the motor answered in each of
+those periods means a lost reply, and the oldest requests are given up (``lost_answers``); late replies
+drain the count within a few periods instead. A round trip that stays longer than a period looks the
+same: each reply comes during the next period, and once the count is given up that period takes it
+(a sample less than a period old; on a bus that loses nothing, ``lost_answers`` says so). Each command is clamped to
 ``torque_ceiling`` (the controller's own limit) and ±t_max, and quantised to 12 bits as the wire carries
 it. The reply's torque is what the drive applied (12-bit); ``saturated`` is derived against the
 quantised command.
@@ -48,13 +62,20 @@ from hil.wire.profiles.mit_wire import (
     unpack_reply,
 )
 
-_STARTUP, _COMMAND, _PROBE = -1, -2, -3  # reply tags that are not a period's feedback
+_STARTUP, _COMMAND, _PROBE, _NONE = -1, -2, -3, -4  # reply tags that are not a period's feedback
+# realtime: requests of earlier periods unanswered at every period start for RESYNC_S (and at least
+# RESYNC_MIN_PERIODS starts) while the motor answers were lost. A motor that is merely late drains the
+# count within a few periods: on a loaded 2-core host at 1 kHz, 1 in 10^4 period starts began a run of 5
+# such starts (none longer); at 100 Hz none ran to 2.
+RESYNC_S = 0.005
+RESYNC_MIN_PERIODS = 3
 PROBE_PERIOD = 0.1  # s between start-up probes
 SETTLE = 0.1  # s after the first answer before entering motor mode (late answers to probes arrive)
 
 
 class MitMaster(MasterSide):
     clocking = Clocking.REPLY
+    answers_in_order = True
 
     def __init__(self, profile: ProfileSettings) -> None:
         self.s = mit_settings(profile)
@@ -62,7 +83,10 @@ class MitMaster(MasterSide):
         limit = min(self.s.torque_ceiling, self.r.t_max)
         self.torque_range = (-limit, limit)
         self.realtime = profile.mode == "realtime"
+        per_resync = RESYNC_S / profile.period if profile.period > 0 else 0.0  # the scenario checks the rate
+        self.resync_periods = max(RESYNC_MIN_PERIODS, math.ceil(per_resync - 1e-9))
         self.stale_frames = 0
+        self.lost_answers = 0
         self.phase = "probing"  # -> "settling" -> "entering" -> "running" -> "stopped"
         self.next_probe = 0.0
         self.settle_until = 0.0
@@ -70,6 +94,9 @@ class MitMaster(MasterSide):
         self.pending: deque[int] = deque()  # what each reply still to come answers (a cycle or a tag)
         self.last_reply: float | None = None
         self.open_cycle: int | None = None
+        self.replies_in_period = 0  # replies since the open period opened
+        self.carry_run = 0  # period starts in a row with earlier requests unanswered, the motor answering
+        self.carry_least = 0  # ... and the fewest such requests at any of them
         self.last_command = 0.0  # as quantised on the wire
         self.clamped = 0
 
@@ -115,7 +142,7 @@ class MitMaster(MasterSide):
     def on_frame(self, frame: Frame, now: float) -> Feedback | None:
         reply = unpack_reply(bytes(frame.data), self.r)  # ValueError: the loop logs and ignores it
         self.last_reply = now
-        tag = self.pending.popleft() if self.pending else _COMMAND
+        tag = self.pending.popleft() if self.pending else _NONE
         if reply.error:
             self.phase = "stopped"
             raise DriveFault(
@@ -130,8 +157,9 @@ class MitMaster(MasterSide):
             if tag == _STARTUP:
                 self.phase = "running"
             return None
-        if tag < 0 or tag != self.open_cycle:
-            if tag >= 0:
+        self.replies_in_period += 1
+        if tag != self.open_cycle or tag < 0:
+            if tag >= 0 or tag == _NONE:  # an earlier period's reply, or one more than was asked for
                 self.stale_frames += 1
             return None
         self.open_cycle = None
@@ -170,13 +198,32 @@ class MitMaster(MasterSide):
         return "Reply", out
 
     # -- per period ----------------------------------------------------------------------------------
+    def close_period(self) -> None:
+        self.open_cycle = None  # a reply to it from now on is stale
+
     def open_period(self, cycle: int) -> Sequence[Frame]:
-        if self.realtime and self.open_cycle is not None:
-            # the previous period got no reply (lost: the firmware does not retransmit): start counting
-            # afresh, or every later reply would be matched to the wrong request
-            self.pending.clear()
+        if self.realtime:
+            self._give_up_lost()
         self.open_cycle = cycle
+        self.replies_in_period = 0
         return (self._send(ENTER_MOTOR_MODE, cycle),)
+
+    def _give_up_lost(self) -> None:
+        """Requests of earlier periods still unanswered as a period opens are late or lost: no reply says
+        which. Late ones drain the count when their replies come; a lost one holds it up while the
+        motor answers later requests. After ``resync_periods`` such period starts in a row the fewest
+        requests held are given up (the oldest: the motor answers in order)."""
+        carried = len(self.pending)
+        if not (carried and self.replies_in_period):
+            self.carry_run = 0
+            return
+        self.carry_least = carried if self.carry_run == 0 else min(self.carry_least, carried)
+        self.carry_run += 1
+        if self.carry_run >= self.resync_periods:
+            for _ in range(self.carry_least):
+                self.pending.popleft()
+            self.lost_answers += self.carry_least
+            self.carry_run = 0
 
     def command(self, cycle: int, torque: float) -> Sequence[Frame]:
         if not math.isfinite(torque):
