@@ -467,7 +467,8 @@ class MasterLoop:
     def step(self, k: int, fb: Feedback, t_open: int, t_rx: int, late_ns: int) -> None:
         """One period of the controller: the law on the feedback, the command out, the timing row."""
         if fb.faults and not self.drive_faults:
-            self.report_fault(k, fb)
+            self.drive_faults.append(f"drive reports {', '.join(fb.faults)} fault at cycle {k}")
+            self.event(self.drive_faults[-1], "ERROR", k)
         u = self.compute(k, fb)
         self.link.send(self.master.command(k, u))
         if self.timing is not None:  # offline has no timing: no bookkeeping for it either
