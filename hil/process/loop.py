@@ -598,8 +598,7 @@ class MasterLoop:
     def _command(self, k: int, fb: Feedback) -> None:
         """The law on period k's feedback and the command out."""
         if fb.faults and not self.drive_faults:
-            self.drive_faults.append(f"drive reports {', '.join(fb.faults)} fault at cycle {k}")
-            self.event(self.drive_faults[-1], "ERROR", k)
+            self.report_fault(k, fb)
         u = self.compute(k, fb)
         self.link.send(self.master.command(k, u))
         if self.timing is not None:  # offline has no timing: no bookkeeping for it either
