@@ -80,6 +80,10 @@ def g(x: float) -> str:
 
 
 def pct(x: float) -> str:
+    # below 0.01 % an overshoot is round-off of the design's arithmetic, which moves with the numpy
+    # and scipy releases (0 % with one, 0.001 % with the next): the document must not
+    if abs(x) < 0.01:
+        return "< 0.01 %"
     return f"{x:.2g} %" if abs(x) < 10 else f"{x:.3g} %"
 
 
