@@ -60,8 +60,9 @@ What was on the bus before a member joined: :meth:`UnixCanBus.heard_before_join`
 the last seconds before the join from members still on the channel, from the wire record, so a node
 that must have listened for a while before it acts (a canhil controller: three heartbeat periods with
 no other controller) need not wait for it. Nodes reach it through ``hil.process.loop.BusLink``, which
-also sends and receives through :meth:`UnixCanBus.send_data` / :meth:`UnixCanBus.recv_data`: the same
-frames as ``send``/``recv``, without a ``can.Message`` each way.
+also sends and receives through :meth:`UnixCanBus.send_frames` / :meth:`UnixCanBus.recv_data`: the
+same frames as ``send``/``recv``, without a ``can.Message`` each way, and a period's frames of one
+node in one hold of the wire.
 """
 
 from __future__ import annotations
@@ -80,6 +81,7 @@ import struct
 import tempfile
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -510,33 +512,33 @@ class UnixCanBus(can.BusABC):
         ``timeout`` bounds the total wait for full receive queues (default: ``peer_timeout``).
         """
         self._check_can_send()
-        self._transmit(self._pack(msg), timeout)
+        self._transmit((self._pack(msg),), timeout)
 
-    def send_data(
-        self,
-        arbitration_id: int,
-        data: bytes,
-        is_extended_id: bool = False,
-        is_remote_frame: bool = False,
-        is_fd: bool = False,
-        dlc: int | None = None,
-    ) -> None:
-        """``send(can.Message(arbitration_id=..., data=..., ...))`` without building the Message: the
-        same datagram, the same delivery. A node's loop sends its frames this way."""
-        if is_extended_id or is_remote_frame or is_fd or dlc is not None or len(data) > 8:
-            msg = can.Message(
-                arbitration_id=arbitration_id,
-                data=data,
-                is_extended_id=is_extended_id,
-                is_remote_frame=is_remote_frame,
-                is_fd=is_fd,
-                dlc=dlc,
-            )
-            self.send(msg)
-            return
+    def send_frames(self, frames: Sequence[Any]) -> None:
+        """Send ``frames`` back to back, in one hold of the wire (no other member's frame between them),
+        each as ``send`` of a ``can.Message`` with its fields would, without building the Message. A
+        frame has python-can's field names (arbitration_id, data, is_extended_id, is_remote_frame,
+        is_fd, and dlc, which only a remote frame's request length uses): ``hil.wire.profile.Frame``.
+        A node's loop sends this way."""
         self._check_can_send()
-        # a classical data frame: what _pack makes of it (flags, res0 and len8_dlc 0, data padded to 8)
-        self._transmit(_CLASSIC_BODY.pack(arbitration_id & 0xFFFFFFFF, len(data), data), None)
+        bodies = []
+        for f in frames:
+            data = f.data
+            if f.is_extended_id or f.is_remote_frame or f.is_fd or len(data) > 8:
+                msg = can.Message(
+                    arbitration_id=f.arbitration_id,
+                    data=data,
+                    is_extended_id=f.is_extended_id,
+                    is_remote_frame=f.is_remote_frame,
+                    is_fd=f.is_fd,
+                    dlc=f.dlc if f.is_remote_frame and f.dlc is not None else None,
+                )
+                bodies.append(self._pack(msg))
+            else:
+                # a classical data frame: what _pack makes of it (flags, res0, len8_dlc 0, data padded)
+                bodies.append(_CLASSIC_BODY.pack(f.arbitration_id & 0xFFFFFFFF, len(data), data))
+        if bodies:
+            self._transmit(bodies, None)
 
     def _check_can_send(self) -> None:
         if self._is_shutdown:
@@ -544,78 +546,84 @@ class UnixCanBus(can.BusABC):
         if self._tap:
             raise can.CanOperationError(f"{self.channel_info}: a tap is listen-only, it cannot send")
 
-    def _transmit(self, body: bytes, timeout: float | None) -> None:
+    def _transmit(self, bodies: Sequence[bytes], timeout: float | None) -> None:
         wait = self._peer_timeout if timeout is None else max(0.0, float(timeout))
         with self._tx_lock:
-            self.stats.sent += 1
+            self.stats.sent += len(bodies)
             if self._wire.forked:  # a forked child shares the parent's lock: it needs a wire of its own
                 self._reopen_wire()
             wire = self._wire
             waiting: list[tuple[_Peer, bytes]] = []
-            gone: list[str] = []
             sendto = self._tx.sendto
             delivered = 0
-            # The frame is on the wire: one sender at a time on the whole channel, so every receiver
+            # The frames are on the wire: one sender at a time on the whole channel, so every receiver
             # and the wire record see the same order, and the timestamps rise along it.
             wire.acquire()
             try:
                 if wire.members() != self._members:
                     self._refresh()
-                seq, ts = wire.stamp()
-                frame = body + _TRAILER.pack(ts, self._id, 0, _MAGIC, 0)
-                wire.record(seq, ts, frame)
-                for peer in self._peers.values():
-                    data = frame
-                    if peer.lost:  # tell the receiver how many frames it missed
-                        data = body + _TRAILER.pack(ts, self._id, min(peer.lost, 0xFFFF), _MAGIC, 0)
-                    try:
-                        if peer.backlog and not self._flush_peer(peer):
-                            raise BlockingIOError  # still full: behind the older frames, in order
-                        sendto(data, _DONTWAIT, peer.path)
-                    except BlockingIOError:
-                        if peer.lossy or (wait > 0 and peer.congested):
+                for body in bodies:
+                    seq, ts = wire.stamp()
+                    frame = body + _TRAILER.pack(ts, self._id, 0, _MAGIC, 0)
+                    wire.record(seq, ts, frame)
+                    gone: list[str] = []
+                    for peer in self._peers.values():
+                        data = frame
+                        if peer.lost:  # tell the receiver how many frames it missed
+                            data = body + _TRAILER.pack(ts, self._id, min(peer.lost, 0xFFFF), _MAGIC, 0)
+                        if waiting and any(p is peer for p, _ in waiting):
+                            waiting.append((peer, data))  # behind its earlier frame of this batch, in order
+                            continue
+                        try:
+                            if peer.backlog and not self._flush_peer(peer):
+                                raise BlockingIOError  # still full: behind the older frames, in order
+                            sendto(data, _DONTWAIT, peer.path)
+                        except BlockingIOError:
+                            if peer.lossy or (wait > 0 and peer.congested):
+                                self._drop(peer)
+                                continue
+                            if wait <= 0 or peer.backlog:
+                                self._hold(peer, data)  # never wait: a slow reader must not stall the sender
+                                continue
+                            waiting.append((peer, data))  # waited for below, off the wire: nobody else waits
+                            continue
+                        except (ConnectionRefusedError, FileNotFoundError) as exc:
+                            if isinstance(exc, ConnectionRefusedError):
+                                self._remove_stale(peer.path)
+                            gone.append(peer.path)
+                            continue
+                        except OSError as exc:
+                            # e.g. EACCES on another user's socket: skip that member, keep the bus usable
+                            if not peer.congested:
+                                log.warning("unixcan %s: cannot send to %s: %s", self.channel, peer.path, exc)
                             self._drop(peer)
                             continue
-                        if wait <= 0 or peer.backlog:
-                            self._hold(peer, data)  # never wait: a slow reader must not stall the sender
-                            continue
-                        waiting.append((peer, data))  # waited for below, off the wire: nobody else waits
-                        continue
-                    except (ConnectionRefusedError, FileNotFoundError) as exc:
-                        if isinstance(exc, ConnectionRefusedError):
-                            self._remove_stale(peer.path)
-                        gone.append(peer.path)
-                        continue
-                    except OSError as exc:
-                        # e.g. EACCES on another user's socket: skip that member, keep the bus usable
-                        if not peer.congested:
-                            log.warning("unixcan %s: cannot send to %s: %s", self.channel, peer.path, exc)
-                        self._drop(peer)
-                        continue
-                    if peer.lost or peer.congested:
-                        peer.lost = 0
-                        peer.congested = False
-                    delivered += 1
-                if self._receive_own:
-                    echo = body + _TRAILER.pack(ts, self._id, 0, _MAGIC, _F_ECHO)
-                    try:
-                        sendto(echo, _DONTWAIT, self.path)
-                    except BlockingIOError:
-                        self.stats.dropped_full += 1  # we are our own reader: waiting would only stall
+                        if peer.lost or peer.congested:
+                            peer.lost = 0
+                            peer.congested = False
+                        delivered += 1
+                    for path in gone:
+                        self._peers.pop(path, None)  # it left (or died): the next join or leave lists again
+                    if self._receive_own:
+                        echo = body + _TRAILER.pack(ts, self._id, 0, _MAGIC, _F_ECHO)
+                        try:
+                            sendto(echo, _DONTWAIT, self.path)
+                        except BlockingIOError:
+                            self.stats.dropped_full += 1  # we are our own reader: waiting would only stall
             finally:
                 wire.release()
             self.stats.delivered += delivered
             if waiting:  # peer_timeout > 0: wait for full receivers, the bus free for the others
                 deadline = time.monotonic() + wait
                 for peer, data in waiting:
-                    if self._send_blocking(data, peer.path, deadline):
+                    if peer.congested:  # an earlier frame of this batch timed out: drop, do not wait again
+                        self._drop(peer)
+                    elif self._send_blocking(data, peer.path, deadline):
                         peer.lost = 0
                         peer.congested = False
                         self.stats.delivered += 1
                     else:
                         self._drop(peer)
-            for path in gone:
-                self._peers.pop(path, None)  # it left (or died): the next join or leave lists them again
 
     def _reopen_wire(self) -> None:
         self._wire.detach()  # our copy only: the parent's lock stays the parent's

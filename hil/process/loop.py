@@ -122,8 +122,9 @@ class BusLink:
     """Frames over a python-can bus. With ``notifier`` the bus is read by one ``can.Notifier`` that a
     profile may add listeners to (the canopen library's Network); the loop reads a buffer on it.
 
-    A bus that offers ``send_data``/``recv_data`` (unixcan) carries the frames without a
-    ``can.Message`` each way: the same frames, two of them every period on each side."""
+    A bus that offers ``send_frames``/``recv_data`` (unixcan) carries the frames without a
+    ``can.Message`` each way (the same frames, two of them every period on each side), and the frames
+    of one ``send`` back to back."""
 
     stop_spacing = 0.01
 
@@ -135,20 +136,20 @@ class BusLink:
         if notifier:
             self._reader = can.BufferedReader()
             self.notifier = can.Notifier(bus, [self._reader], timeout=0.05)
-        self._send_data = getattr(bus, "send_data", None)
+        self._send_frames = getattr(bus, "send_frames", None)
         self._recv_data = None if notifier else getattr(bus, "recv_data", None)
-        if self._send_data is not None:
+        if self._send_frames is not None:
             # unixcan neither refuses a frame (no transmit queue to fill) nor drops one for a receiver
             # that reads (it holds it): the stop sequence needs no spacing there
             self.stop_spacing = 0.0
 
     def send(self, frames: Sequence[Frame]) -> None:
-        send_data = self._send_data
+        if self._send_frames is not None:
+            if frames:
+                self._send_frames(frames)
+            return
         for f in frames:
             dlc = f.dlc if f.is_remote_frame and f.dlc is not None else None
-            if send_data is not None:
-                send_data(f.arbitration_id, f.data, f.is_extended_id, f.is_remote_frame, f.is_fd, dlc)
-                continue
             self.bus.send(
                 can.Message(
                     arbitration_id=f.arbitration_id,
@@ -412,21 +413,33 @@ class MasterLoop:
             self.collect(self.cycles, self.liveness_timeout if budget is None else budget)
 
     def _lockstep_periods(self) -> None:
-        """Lockstep over a bus: the periods of :meth:`periods`, with each period's bookkeeping (its
-        timing row and what ``on_cycle`` records) done once the next period is opened, while the drive
-        answers it rather than before: the same frames in the same order, the same rows."""
+        """Lockstep over a bus: the periods of :meth:`periods`, with a period's command sent together
+        with the next period's opening (one hand-over to the bus: the drive wakes once for both, and
+        its answer cannot come between them anyway), and the period's bookkeeping (its timing row,
+        what ``on_cycle`` records) done after that, while the drive answers. The same frames in the
+        same order, the same rows; both timing figures include the other frame's hand-over."""
         m, clock, send = self.master, self.clock, self.link.send
+        timing = self._write_timing is not None
+        command: Sequence[Frame] = ()  # the last period's command, not yet sent
         book: tuple[int, Feedback, int, int] | None = None  # the last period's, not yet done
         try:
-            for k in range(self.cycles):
+            for k in range(self.cycles + 1):  # k == cycles: the final period (see periods())
                 t_open = time.monotonic_ns()
-                send(m.open_period(k))
-                due = m.cyclic(clock.now())  # a heartbeat every 100 ms; nothing to send in most periods
-                if due:
-                    send(due)
+                frames = [*command, *m.open_period(k)]
+                if k < self.cycles:
+                    frames += m.cyclic(clock.now())  # a heartbeat every 100 ms; nothing in most periods
+                send(frames)
+                if command:
+                    if timing:
+                        self._sent_at[k - 1] = time.monotonic_ns()
+                    self.cycles_done = k
+                    command = ()
                 if book is not None:
                     done, book = book, None
                     self._book(*done, 0)
+                if k == self.cycles:
+                    self.collect(k, self.liveness_timeout)  # the drive applies the last command a whole period
+                    return
                 got = self._collect_retrying(k)  # the opening frame or its answer may be lost
                 if got is None:
                     raise DriveSilent(
@@ -434,16 +447,10 @@ class MasterLoop:
                         f"({self.retries} period(s) opened again so far)"
                     )
                 fb, t_rx = got
-                self._command(k, fb)
+                command = self._law(k, fb)
                 book = (k, fb, t_open, t_rx)
-            # the final period: the drive applies the last command over a whole period too, as offline
-            send(m.open_period(self.cycles))
-            if book is not None:
-                done, book = book, None
-                self._book(*done, 0)
-            self.collect(self.cycles, self.liveness_timeout)
         finally:
-            if book is not None:  # an exit between a command and the next opening: its rows too
+            if book is not None:  # an exit before the next opening went out: its rows too
                 done, book = book, None
                 self._book(*done, 0)
 
@@ -577,14 +584,17 @@ class MasterLoop:
 
     def _command(self, k: int, fb: Feedback) -> None:
         """The law on period k's feedback and the command out."""
-        if fb.faults and not self.drive_faults:
-            self.drive_faults.append(f"drive reports {', '.join(fb.faults)} fault at cycle {k}")
-            self.event(self.drive_faults[-1], "ERROR", k)
-        u = self.compute(k, fb)
-        self.link.send(self.master.command(k, u))
+        self.link.send(self._law(k, fb))
         if self.timing is not None:  # offline has no timing: no bookkeeping for it either
             self._sent_at[k] = time.monotonic_ns()
         self.cycles_done = k + 1
+
+    def _law(self, k: int, fb: Feedback) -> Sequence[Frame]:
+        """The frames of period k's command: the law on its feedback."""
+        if fb.faults and not self.drive_faults:
+            self.drive_faults.append(f"drive reports {', '.join(fb.faults)} fault at cycle {k}")
+            self.event(self.drive_faults[-1], "ERROR", k)
+        return self.master.command(k, self.compute(k, fb))
 
     def _book(self, k: int, fb: Feedback, t_open: int, t_rx: int, late_ns: int) -> None:
         """Period k's timing row (after its command went out), then ``on_cycle(k)``."""

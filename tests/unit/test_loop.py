@@ -27,14 +27,14 @@ _SCENARIO = {
 def test_bus_link_carries_frames_and_skips_error_frames(
     interface: str, notifier: bool, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """Also over unixcan, whose send_data/recv_data the link uses instead of can.Message."""
+    """Also over unixcan, whose send_frames/recv_data the link uses instead of can.Message."""
     channel = f"loop-{uuid.uuid4().hex[:8]}"
     root = tempfile.mkdtemp(prefix="lp")  # short: AF_UNIX paths must stay under 108 bytes
     monkeypatch.setenv("CANHIL_UNIXCAN_DIR", root)
     peer = can.Bus(interface=interface, channel=channel)
     link = BusLink(can.Bus(interface=interface, channel=channel), notifier=notifier)
     if interface == "unixcan":
-        assert link._recv_data is not None and link._send_data is not None
+        assert link._recv_data is not None and link._send_frames is not None
     seen: list[can.Message] = []
     if notifier:  # what a profile with its own library (canopen's Network) does: join the one reader
         assert link.notifier is not None

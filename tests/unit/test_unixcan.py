@@ -18,6 +18,7 @@ from can.interfaces.socketcan.socketcan import build_can_frame, dissect_can_fram
 from hil.bus import unixcan
 from hil.bus.arbiter import open_wire
 from hil.bus.unixcan import UnixCanBus, UnixCanError
+from hil.wire.profile import Frame
 
 
 @pytest.fixture
@@ -130,18 +131,35 @@ def test_frames_round_trip_exactly(buses: list[UnixCanBus], msg: can.Message) ->
     assert before <= rx.timestamp <= time.time()
 
 
-@pytest.mark.parametrize("msg", [m for m in FRAMES if not m.is_error_frame], ids=lambda m: str(m)[40:80].strip())
-def test_send_data_and_recv_data_carry_what_send_and_recv_carry(buses: list[UnixCanBus], msg: can.Message) -> None:
+def _frame(msg: can.Message) -> Frame:
+    return Frame(
+        msg.arbitration_id,
+        b"" if msg.is_remote_frame else bytes(msg.data),
+        msg.is_extended_id,
+        msg.is_remote_frame,
+        msg.dlc if msg.is_remote_frame else None,
+        msg.is_fd,
+    )
+
+
+# what a node's Frame can say: no error frames, no FD flags, no len8_dlc
+LOOP_FRAMES = [
+    m
+    for m in FRAMES
+    if not (m.is_error_frame or m.bitrate_switch or m.error_state_indicator) and (m.is_remote_frame or m.dlc <= 8)
+]
+
+
+@pytest.mark.parametrize("msg", LOOP_FRAMES, ids=lambda m: str(m)[40:80].strip())
+def test_send_frames_and_recv_data_carry_what_send_and_recv_carry(buses: list[UnixCanBus], msg: can.Message) -> None:
     """The loop's path without can.Message: the same datagram on the wire (the record keeps it with
-    its stamp), the same fields out, for every kind of frame."""
+    its stamp), the same fields out, for every kind of frame a node sends."""
     a, b = make(buses, fd=True), make(buses, fd=True)
-    data = b"" if msg.is_remote_frame else bytes(msg.data)
-    dlc = msg.dlc if msg.is_remote_frame or msg.dlc != len(data) else None
     a.send(msg)
-    a.send_data(msg.arbitration_id, data, msg.is_extended_id, msg.is_remote_frame, msg.is_fd, dlc)
+    a.send_frames([_frame(msg)])
     with a._wire.held():
         first, second = a._wire.before(a._wire.head(), 0.0)[-2:]  # type: ignore[index]
-    assert first[:-16] == second[:-16] or msg.bitrate_switch or msg.error_state_indicator  # flags: Message only
+    assert first[:-16] == second[:-16]  # the trailers differ in the stamp only
     via_recv, via_data = b.recv(1.0), b.recv_data(1.0)
     assert via_recv is not None and via_data is not None
     assert via_data == (
@@ -156,18 +174,28 @@ def test_send_data_and_recv_data_carry_what_send_and_recv_carry(buses: list[Unix
     assert b.stats.received == 2
 
 
+def test_frames_sent_together_are_one_after_the_other_on_the_wire(buses: list[UnixCanBus]) -> None:
+    a, b, c = make(buses), make(buses), make(buses)
+    tap = make(buses, tap=True)
+    a.send_frames([Frame(0x10, b"\x01"), Frame(0x11, b"\x02"), Frame(0x12, b"\x03", is_remote_frame=False)])
+    c.send_frames([Frame(0x20, b"\x04")])
+    want = [0x10, 0x11, 0x12, 0x20]
+    assert [m.arbitration_id for m in iter(lambda: tap.recv(0), None)] == want
+    assert [m.arbitration_id for m in iter(lambda: b.recv(0), None)] == want
+    assert a.stats.sent == 3 and a.stats.delivered == 6  # to b and c, the tap reads the record
+
+
 def test_recv_data_skips_what_recv_skips_and_counts_it(buses: list[UnixCanBus]) -> None:
     a, b = make(buses, fd=True), make(buses, ignore_rx_error_frames=True)
     a.send(can.Message(arbitration_id=1, is_fd=True, data=b"12345678"))  # a classical bus ignores FD
     a.send(can.Message(arbitration_id=0x004, is_error_frame=True, data=bytes(4)))  # ignored error frame
-    a.send_data(2, b"\x01")
+    a.send_frames([Frame(2, b"\x01")])
     assert b.recv_data(1.0) == (2, b"\x01", False, False, 1, False, False)
     assert b.recv_data(0.0) is None
     assert b.stats.rx_ignored == 1
     c = make(buses)
     c.set_filters([{"can_id": 3, "can_mask": 0x7FF, "extended": False}])
-    a.send_data(2, b"")
-    a.send_data(3, b"\x03")
+    a.send_frames([Frame(2, b""), Frame(3, b"\x03")])
     assert c.recv_data(1.0) == (3, b"\x03", False, False, 1, False, False)  # id filters apply too
 
 
@@ -237,6 +265,28 @@ def test_ordering_and_no_loss_over_10k_frames(buses: list[UnixCanBus]) -> None:
     t.start()
     for i in range(n):
         a.send(can.Message(arbitration_id=0x10, data=i.to_bytes(4, "little")))
+    t.join(10)
+    assert got == list(range(n))
+    assert a.stats.dropped_full == 0 and b.stats.rx_lost == 0
+
+
+def test_frames_sent_together_to_a_sender_that_waits_keep_their_order(buses: list[UnixCanBus]) -> None:
+    """peer_timeout: a batch whose first frame must wait for a full receiver does not overtake it."""
+    a, b = make(buses, peer_timeout=0.5), make(buses)
+    n = 3000
+    got: list[int] = []
+
+    def reader() -> None:
+        while len(got) < n:
+            m = b.recv(2.0)
+            if m is None:
+                return
+            got.append(int.from_bytes(m.data[:4], "little"))
+
+    t = threading.Thread(target=reader)
+    t.start()
+    for i in range(0, n, 3):
+        a.send_frames([Frame(0x10, j.to_bytes(4, "little")) for j in range(i, i + 3)])
     t.join(10)
     assert got == list(range(n))
     assert a.stats.dropped_full == 0 and b.stats.rx_lost == 0
