@@ -7,6 +7,7 @@ import pickle
 import numpy as np
 
 from hil.log.trace import Trace
+from hil.wire.frames import DriveState
 
 COLUMNS = ("t", "x", "v", "flag")
 
@@ -45,6 +46,48 @@ def test_trace_pickles_and_its_writers_follow_growth() -> None:
     back = pickle.loads(pickle.dumps(tr))
     back.writer(("t",))(101, 3.0)
     assert back.get(0, "t") == 1.0 and back.get(101, "t") == 3.0
+
+
+def test_a_trace_with_writers_is_freed_with_its_owner_not_at_the_next_cyclic_gc() -> None:
+    """A writer is a compiled function; left in its own globals it made a reference cycle that kept its
+    trace (a run's rows) alive until the cyclic GC: a process serving variant after variant, or the
+    fuzz benchmark starting thousands of runs, held dozens of dead traces at a time."""
+    import gc
+    import weakref
+
+    from hil.log.trace import Trace
+
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        tr = Trace(("t", "x"), capacity=1000)
+        write = tr.writer(("t", "x"))
+        write(3, 1.0, 2.0)
+        assert tr.get(3, "x") == 2.0
+        alive = weakref.ref(tr)
+        del tr, write
+        assert alive() is None, "the trace outlived every reference to it"
+    finally:
+        if was:
+            gc.enable()
+
+
+def test_adjacent_columns_stored_in_one_piece_keep_every_bit() -> None:
+    """A run of adjacent columns goes in with one struct.pack_into: the same float64 bits as put() stores
+    one by one (negative zero, a NaN payload, the largest and smallest numbers, ints, bools, an IntEnum),
+    around and between columns the writer leaves alone."""
+    columns = tuple(f"c{i}" for i in range(9))
+    a, b = Trace(columns, capacity=2), Trace(columns, capacity=2)
+    order = ("c1", "c2", "c3", "c4", "c6", "c0", "c7", "c8")  # runs c1..c4, c6, c0, c7..c8
+    write = b.writer(order)
+    payload_nan = np.frombuffer(bytes.fromhex("0100000000f8ff7f"), dtype=np.float64)[0]
+    values = (-0.0, float(payload_nan), 1.7976931348623157e308, 5e-324, 3, True, DriveState.FAULT, -1.5)
+    for row in range(5):
+        a.put(row, dict(zip(order, values, strict=True)))
+        write(row, *values)
+    for c in columns:
+        assert a.column(c).tobytes() == b.column(c).tobytes(), c
+    assert np.isnan(b.column("c5")).all()  # between the runs: never written
 
 
 def _same(a: tuple[float, ...], b: tuple[float, ...]) -> bool:

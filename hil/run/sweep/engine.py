@@ -8,8 +8,12 @@ Results stream back as batches finish; each finished batch is written at once (s
 An engine is opened (workers started and warmed: imports done, codec compiled), then runs tasks,
 then closes; ``Engine.startup_s`` is the opening's wall time, so a benchmark can report the
 cluster's start apart from the sweep's throughput. Every outcome carries the batch's timing inside
-its worker (worker id, wall start/end, CPU seconds of the task), from which idle gaps per worker
-and the engine's own CPU (everything that is not a task) follow.
+its worker (worker id, wall start/end, the task thread's CPU, system CPU, page faults and run-queue
+delay), from which idle gaps per worker and the engine's own CPU (everything that is not a task)
+follow. Every engine's workers are set up alike before their first task (``WorkerSetup``): they keep
+the memory a batch frees for the next one (heap.py: otherwise each batch faults its ~300 MB of traces
+in again), and run BLAS on the task's thread alone (blas.py: otherwise a helper thread spins on the
+core the other worker needs).
 """
 
 from __future__ import annotations
@@ -23,7 +27,10 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from dataclasses import dataclass
 from typing import Any
 
+from hil.run.sweep.blas import one_blas_thread, set_blas_threads
+from hil.run.sweep.heap import HEAP_ENV, keep_freed_memory, release_freed_memory, spawn_environ
 from hil.run.sweep.task import Task, run_task
+from hil.run.sweep.threadstat import thread_stat
 
 ENGINES = ("local", "dask")  # hil/run/sweep/command.py lists them too, without importing this
 
@@ -40,6 +47,21 @@ class BatchTiming:
     started: float  # time.time() when the task began in the worker
     finished: float
     cpu_s: float  # CPU seconds of the thread that ran the task
+    sys_s: float = 0.0  # the part of cpu_s in the kernel (page faults show here)
+    minflt: int = 0  # minor page faults of that thread
+    run_delay_s: float = 0.0  # runnable but waiting for a core (other processes on it)
+
+
+@dataclass(frozen=True)
+class WorkerSetup:
+    """What a worker sets before its first task; ``WorkerSetup(False, False)`` leaves the libraries'
+    defaults (Dask's own included), to measure what the setup is worth."""
+
+    keep_heap: bool = True  # heap.py
+    one_blas_thread: bool = True  # blas.py
+
+
+TUNED = WorkerSetup()
 
 
 @dataclass
@@ -53,17 +75,23 @@ class BatchOutcome:
 
 def timed_run_task(task: Task) -> tuple[list[dict[str, Any]], BatchTiming]:
     """``run_task`` with its timing; top-level so worker processes can unpickle it."""
-    started, cpu0 = time.time(), time.thread_time()
+    started, s0 = time.time(), thread_stat()
     rows = run_task(task)
-    timing = BatchTiming(f"{os.uname().nodename}:{os.getpid()}", started, time.time(), time.thread_time() - cpu0)
-    return rows, timing
+    finished, d = time.time(), thread_stat() - s0
+    worker = f"{os.uname().nodename}:{os.getpid()}"
+    return rows, BatchTiming(worker, started, finished, d.cpu_s, d.sys_s, d.minflt, d.run_delay_s)
 
 
-def warm_worker() -> int:
-    """What the first task would pay otherwise: the batch loop's imports and the codec's compilation."""
-    from hil.run.batch import run_batch  # noqa: F401  (the import is the point)
+def warm_worker(setup: WorkerSetup = TUNED) -> int:
+    """What the first task would pay otherwise: the batch loop's imports and the codec's compilation;
+    and the worker's ``setup``."""
+    from hil.run.batch import run_batch  # noqa: F401  (the import is the point: numpy's BLAS is loaded)
     from hil.wire.profiles.canhil import CanhilCodec
 
+    if setup.keep_heap:
+        keep_freed_memory()
+    if setup.one_blas_thread:
+        one_blas_thread()
     CanhilCodec()
     return os.getpid()
 
@@ -88,15 +116,17 @@ class Engine:
         self.close()
 
 
-def open_engine(engine: str = "local", workers: int | None = None, address: str | None = None) -> Engine:
+def open_engine(
+    engine: str = "local", workers: int | None = None, address: str | None = None, *, setup: WorkerSetup = TUNED
+) -> Engine:
     """Start (and warm) the engine's workers; the caller closes it (``with open_engine(...) as e``)."""
     t0 = time.perf_counter()
     opened: Engine
     if engine == "local":
         n = workers or os.cpu_count() or 1
-        opened = InProcess() if n <= 1 else LocalPool(n)
+        opened = InProcess(setup) if n <= 1 else LocalPool(n, setup)
     elif engine == "dask":
-        opened = DaskEngine(workers, address)
+        opened = DaskEngine(workers, address, setup)
     else:
         raise EngineError(f"--engine: expected one of {', '.join(ENGINES)}, got {engine!r}")
     opened.startup_s = time.perf_counter() - t0
@@ -122,6 +152,14 @@ def _error(exc: BaseException) -> str:
 class InProcess(Engine):
     name = "in process"
 
+    def __init__(self, setup: WorkerSetup = TUNED) -> None:
+        self._blas = set_blas_threads({})  # this process's own counts, put back at close
+        warm_worker(setup)  # the heap setting lasts the process's life (mallopt cannot be undone)
+
+    def close(self) -> None:
+        set_blas_threads(self._blas)
+        release_freed_memory()  # what the batches kept goes back once the sweep is done
+
     def run(self, tasks: Sequence[Task], retries: int = 2) -> Iterator[BatchOutcome]:
         for task in tasks:
             error = ""
@@ -142,11 +180,12 @@ class LocalPool(Engine):
 
     name = "local pool"
 
-    def __init__(self, workers: int) -> None:
+    def __init__(self, workers: int, setup: WorkerSetup = TUNED) -> None:
         self.workers = workers
-        self.pool = ProcessPoolExecutor(max_workers=workers)
-        # the pool forks a worker per submission until it has them all: one warm-up each
-        for fut in [self.pool.submit(warm_worker) for _ in range(workers)]:
+        release_freed_memory()  # the workers fork from here: no kept heap for them to copy on write
+        # the initializer runs once in every worker, however the warm-up submissions below are spread
+        self.pool = ProcessPoolExecutor(max_workers=workers, initializer=warm_worker, initargs=(setup,))
+        for fut in [self.pool.submit(os.getpid) for _ in range(workers)]:
             fut.result()
 
     def run(self, tasks: Sequence[Task], retries: int = 2) -> Iterator[BatchOutcome]:
@@ -176,7 +215,7 @@ class DaskEngine(Engine):
 
     name = "dask"
 
-    def __init__(self, workers: int | None, address: str | None) -> None:
+    def __init__(self, workers: int | None, address: str | None, setup: WorkerSetup = TUNED) -> None:
         try:
             import dask
             from dask.distributed import Client, LocalCluster
@@ -189,8 +228,12 @@ class DaskEngine(Engine):
                 self.client = Client(address, timeout=10)
             else:
                 # the worker's statistical profiler samples the task thread's stack every 10 ms under the GIL:
-                # CPU taken from the sweep for a dashboard nobody looks at here
-                with dask.config.set({"distributed.worker.profile.enabled": False}):
+                # CPU taken from the sweep for a dashboard nobody looks at here. The nanny's environment
+                # for the worker it spawns: Dask's own sets MALLOC_TRIM_THRESHOLD_=65536 (heap.py)
+                settings: dict[str, Any] = {"distributed.worker.profile.enabled": False}
+                if setup.keep_heap:
+                    settings.update({f"distributed.nanny.pre-spawn-environ.{k}": v for k, v in HEAP_ENV.items()})
+                with dask.config.set(settings), spawn_environ(setup.keep_heap):
                     self.cluster = LocalCluster(
                         n_workers=workers or os.cpu_count() or 1,
                         threads_per_worker=1,
@@ -205,7 +248,9 @@ class DaskEngine(Engine):
         try:
             if self.cluster is not None:
                 self.client.wait_for_workers(len(self.cluster.workers), timeout=120)
-            self.workers = len(self.client.run(warm_worker))  # every worker imports before the clock of a sweep
+            # every worker imports before the clock of a sweep; a cluster at --address was started without
+            # HEAP_ENV: its workers get the thresholds now, their task thread's arena stays as it is
+            self.workers = len(self.client.run(warm_worker, setup))
         except Exception:
             self.close()
             raise
