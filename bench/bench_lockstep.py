@@ -8,7 +8,7 @@ few milliseconds, and reports, over the cycle windows only (controller marks ``d
 wall time per cycle and the start-up handshake per variant. Figures only: nothing passes or fails.
 
 python -m bench lockstep [--scenario FILE] [--duration S] [--variant NAME ...] [--rerun MODE]
-                         [--no-bus-log] [--repeat N]
+                         [--no-bus-log] [--repeat N] [--cpu ROLE=CPUS,...]
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from hil.process import timeline
 ROOT = Path(__file__).resolve().parent.parent
 DEMO = ROOT / "scenarios" / "windup.toml"
 TICK = os.sysconf("SC_CLK_TCK")
-SAMPLE_S = 0.005
+SAMPLE_S = 0.01
 
 
 def load() -> str:
@@ -48,8 +48,9 @@ def _children(pid: int) -> list[int]:
     return out
 
 
-def _thread_cpu(pid: int) -> dict[tuple[int, int, str], tuple[float, float]]:
-    """(pid, tid, thread name) -> CPU seconds (user, system) of every thread of ``pid``."""
+def _thread_cpu(pid: int) -> dict[tuple[int, int, str], tuple[float, float, float, float]]:
+    """(pid, tid, thread name) -> (user s, system s, voluntary and involuntary context switches) of
+    every thread of ``pid``."""
     out = {}
     try:
         tids = os.listdir(f"/proc/{pid}/task")
@@ -63,7 +64,17 @@ def _thread_cpu(pid: int) -> dict[tuple[int, int, str], tuple[float, float]]:
             continue
         name = raw[raw.index("(") + 1 : raw.rindex(")")]
         fields = raw[raw.rindex(")") + 2 :].split()
-        out[(pid, int(tid), name)] = (int(fields[11]) / TICK, int(fields[12]) / TICK)
+        switches = [0.0, 0.0]
+        try:
+            with open(f"/proc/{pid}/task/{tid}/status") as f:
+                for line in f:
+                    if line.startswith("voluntary_ctxt_switches"):
+                        switches[0] = float(line.split()[1])
+                    elif line.startswith("nonvoluntary_ctxt_switches"):
+                        switches[1] = float(line.split()[1])
+        except OSError:
+            continue
+        out[(pid, int(tid), name)] = (int(fields[11]) / TICK, int(fields[12]) / TICK, *switches)
     return out
 
 
@@ -75,8 +86,8 @@ class Samples:
     cpu: dict[tuple[int, int, str, int], list[tuple[float, float]]] = field(default_factory=lambda: defaultdict(list))
 
     def at(self, key: tuple[int, int, str, int], t: float) -> float:
-        """CPU seconds (kind 0: user, 1: system) of thread ``key`` at wall time ``t`` (linear between
-        samples)."""
+        """Kind 0: user s, 1: system s, 2: voluntary, 3: involuntary context switches of thread ``key``
+        at wall time ``t`` (linear between samples)."""
         series = self.cpu[key]
         if not series:
             return 0.0
@@ -99,7 +110,7 @@ def _sample(root: int, samples: Samples, stop: threading.Event) -> None:
             todo += _children(p)
         for p in pids:
             for key, cpu in _thread_cpu(p).items():
-                for kind in (0, 1):
+                for kind in (0, 1, 2, 3):
                     samples.cpu[(*key, kind)].append((now, cpu[kind]))
         time.sleep(SAMPLE_S)
 
@@ -163,8 +174,8 @@ def report(rows: list[dict], samples: Samples, root: int, cycles: int, wall: flo
     wins = windows(rows)
     cyc_wall = sum(b - a for a, b in wins)
     who = roles(rows, root)
-    per_thread: dict[tuple[str, str], list[float]] = defaultdict(lambda: [0.0, 0.0])
-    per_role: dict[str, list[float]] = defaultdict(lambda: [0.0, 0.0])
+    per_thread: dict[tuple[str, str], list[float]] = defaultdict(lambda: [0.0, 0.0, 0.0, 0.0])
+    per_role: dict[str, list[float]] = defaultdict(lambda: [0.0, 0.0, 0.0, 0.0])
     others: dict[int, list[int]] = defaultdict(list)  # pid -> its other threads, in order of tid
     for pid, tid, _name, _kind in samples.cpu:
         if tid != pid and tid not in others[pid]:
@@ -185,15 +196,18 @@ def report(rows: list[dict], samples: Samples, root: int, cycles: int, wall: flo
     def us(x: float) -> str:
         return f"{x / cycles * 1e6:7.1f}"
 
-    total = sum(sum(v) for v in per_role.values())
-    print(f"  CPU per cycle (µs), all processes: {us(total)}      user  system")
+    def per(x: float) -> str:
+        return f"{x / cycles:6.2f}"
+
+    total = sum(v[0] + v[1] for v in per_role.values())
+    print(f"  CPU per cycle (µs), all processes: {us(total)}      user  system   switches per cycle (vol/invol)")
     for role in ("controller", "plant", "runner", "other"):
-        if role in per_role and sum(per_role[role]):
-            u, s = per_role[role]
-            print(f"    {role:<26} {us(u + s)}  {us(u)} {us(s)}")
-            for (r, name), (u, s) in sorted(per_thread.items(), key=lambda kv: -sum(kv[1])):
+        if role in per_role and per_role[role][0] + per_role[role][1]:
+            u, s, vol, inv = per_role[role]
+            print(f"    {role:<26} {us(u + s)}  {us(u)} {us(s)}   {per(vol)} {per(inv)}")
+            for (r, name), (u, s, vol, inv) in sorted(per_thread.items(), key=lambda kv: -kv[1][0] - kv[1][1]):
                 if r == role and (u + s) / cycles * 1e6 >= 0.5:
-                    print(f"        {name:<22} {us(u + s)}  {us(u)} {us(s)}")
+                    print(f"        {name:<22} {us(u + s)}  {us(u)} {us(s)}   {per(vol)} {per(inv)}")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -204,6 +218,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--rerun", default="save", help="save (default) | off")
     ap.add_argument("--no-bus-log", action="store_true")
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--cpu", default="", help="hil run's --cpu (pin the loop threads)")
     args = ap.parse_args(argv if argv is not None else sys.argv[1:])
     from hil.scenario import load_scenarios
 
@@ -217,6 +232,8 @@ def main(argv: list[str] | None = None) -> None:
         extra += ["--variant", v]
     if args.no_bus_log:
         extra.append("--no-bus-log")
+    if args.cpu:
+        extra += ["--cpu", args.cpu]
     print(f"lockstep: hil run {args.scenario.name} {' '.join(extra)}; {os.cpu_count()} CPUs, load {load()}")
     for i in range(args.repeat):
         rows, samples, wall, _ = run_once(args.scenario, extra)

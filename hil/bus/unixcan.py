@@ -307,6 +307,7 @@ class UnixCanBus(can.BusABC):
         self._backlogged = 0  # frames in all peers' backlogs
         self._flusher: threading.Thread | None = None
         self._members = -1  # the wire's membership counter when we last listed the members
+        self._sent = False  # sent since the last receive
         self._prune_stale()
         self._remove_dead_channels()
         with self._wire.held():
@@ -548,6 +549,7 @@ class UnixCanBus(can.BusABC):
 
     def _transmit(self, bodies: Sequence[bytes], timeout: float | None) -> None:
         wait = self._peer_timeout if timeout is None else max(0.0, float(timeout))
+        self._sent = True
         with self._tx_lock:
             self.stats.sent += len(bodies)
             if self._wire.forked:  # a forked child shares the parent's lock: it needs a wire of its own
@@ -744,19 +746,25 @@ class UnixCanBus(can.BusABC):
                 self._flush_backlogs()
             finally:
                 self._tx_lock.release()
+        rx = self._rx
+        sent, self._sent = self._sent, False
         try:
-            return self._rx.recv(_FD_SIZE + 1, _DONTWAIT)
-        except BlockingIOError:
-            if timeout is not None and timeout <= 0:
-                return None
+            # just after a send (a SYNC, an answer) what we wait for is not there yet: wait at once rather
+            # than first fail to read, a system call and an exception every period
+            if not sent or timeout == 0:
+                try:
+                    return rx.recv(_FD_SIZE + 1, _DONTWAIT)
+                except BlockingIOError:
+                    if timeout is not None and timeout <= 0:
+                        return None
             try:
-                ready, _, _ = select.select([self._rx], [], [], timeout)
+                ready, _, _ = select.select([rx], [], [], timeout)
             except (OSError, ValueError) as exc:
                 raise can.CanOperationError(f"{self.channel_info}: receive failed: {exc}") from exc
             if not ready:
                 return None
             try:
-                return self._rx.recv(_FD_SIZE + 1, _DONTWAIT)
+                return rx.recv(_FD_SIZE + 1, _DONTWAIT)
             except BlockingIOError:
                 return None
         except OSError as exc:
