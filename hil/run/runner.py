@@ -10,6 +10,7 @@ torque and flush), and everything up to that point is kept.
 from __future__ import annotations
 
 import contextlib
+import importlib
 import logging
 import math
 import os
@@ -217,7 +218,22 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
     error: str | None = None
     # one plant and one controller process for every variant (a new one only after a failed variant);
     # they die with this process (hil.process.lifeline)
-    ahead = ReportAhead(out) if req.report else NoReport()  # matplotlib imported while the variants run
+    # What the end of the run needs is imported while variants run: matplotlib (the report's helper
+    # process) and Rerun (for the merge; ~0.4 s). Over a bus the first second belongs to the nodes'
+    # own start-up (two processes importing on a machine of perhaps two cores), so with more variants
+    # to come both start once the first variant is done.
+    ahead: ReportAhead = NoReport()
+
+    def prepare_the_end() -> None:
+        nonlocal ahead
+        if req.report:
+            ahead = ReportAhead(out)
+        if req.rerun.writes_file:
+            import_in_background("rerun.chunk")
+
+    early = req.mode == "offline" or len(scenarios) == 1
+    if early:
+        prepare_the_end()
     pool = NodePool(child_env({**os.environ, "PYTHONUNBUFFERED": "1"}), reuse=os.environ.get(FRESH_NODES) != "1")
     with Interrupts() as stop:
         try:
@@ -238,6 +254,8 @@ def run(req: RunRequest, echo=print) -> RunOutcome:
                     outcome = _run_bus_variant(scn, folder, recording_id, req, bus, names, i == 0, stop, pool)
                 outcomes.append(outcome)
                 timeline.mark("run", "variant done", variant=scn.variant)
+                if i == 0 and not early:
+                    prepare_the_end()
                 if outcome.interrupted:
                     break
                 if not outcome.ok:
@@ -552,6 +570,17 @@ def _wait_all(
             _stop_all(procs, problems, signal_all)
             return
         _nap(procs, 0.05)
+
+
+def import_in_background(module: str) -> None:
+    """Import ``module`` in a thread of its own (what a later step needs, while this one waits on
+    others); a failure is left to that step, which imports it again and reports."""
+
+    def load() -> None:
+        with contextlib.suppress(Exception):
+            importlib.import_module(module)
+
+    threading.Thread(target=load, name=f"import {module}", daemon=True).start()
 
 
 def _nap(procs: Mapping[str, Process], timeout: float) -> None:
