@@ -210,8 +210,9 @@ class LocalPool(Engine):
 
 class DaskEngine(Engine):
     """A Dask cluster: the one at ``address``, or a private LocalCluster on loopback with one
-    single-threaded worker process per core (numpy here makes no BLAS calls, and Dask's nanny sets
-    OMP/MKL/OPENBLAS_NUM_THREADS=1 in its workers anyway, so two workers never oversubscribe two cores)."""
+    single-threaded worker process per core (Dask's nanny sets OMP/MKL/OPENBLAS_NUM_THREADS=1 in its
+    workers, and warm_worker sets the loaded OpenBLAS to one thread: two workers never oversubscribe two
+    cores with the metrics' one BLAS call a batch)."""
 
     name = "dask"
 
