@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from hil.run.sweep.engine import EngineError, open_engine
+from hil.run.sweep.engine import TUNED, EngineError, WorkerSetup, open_engine
 from hil.run.sweep.spec import SweepSpec, parse_grid
 from hil.run.sweep.task import Task
 
@@ -28,9 +28,9 @@ def _norm(rows: list[dict]) -> list[dict]:
     return [{k: ("nan" if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()} for r in rows]
 
 
-def _run(engine: str, workers: int) -> tuple[list[dict], set[str], int]:
+def _run(engine: str, workers: int, setup: WorkerSetup = TUNED) -> tuple[list[dict], set[str], int]:
     tasks = _tasks()
-    with open_engine(engine, workers) as opened:
+    with open_engine(engine, workers, setup=setup) as opened:
         outcomes = list(opened.run(tasks, retries=0))
         seen = opened.workers
     assert len(outcomes) == len(tasks) and all(o.rows is not None for o in outcomes)
@@ -57,6 +57,13 @@ def test_local_pool_and_private_dask_cluster_give_the_in_process_rows() -> None:
     # the work ran in the workers, not in this process, and both workers of each engine were up
     assert me not in pool_workers and me not in dask_workers
     assert dask_seen == 2 and len(dask_workers) >= 1
+
+
+def test_the_worker_setup_changes_no_figure() -> None:
+    """Kept heap and one BLAS thread are about where the time goes, never about the results."""
+    tuned, _, _ = _run("local", 2)
+    defaults, _, _ = _run("local", 2, WorkerSetup(keep_heap=False, one_blas_thread=False))
+    assert tuned == defaults
 
 
 @pytest.mark.parametrize("engine, workers", [("local", 1), ("local", 2), ("dask", 2)])
