@@ -2,7 +2,7 @@
 
 A batch's figures make one BLAS call (the straight-line detrend of ``limit_cycle``: a least-squares fit
 of the last quarter of every point's run). numpy's OpenBLAS starts a helper thread per core and, after
-a call, keeps it spinning for its thread timeout (~0.1 s here) before it sleeps: ~110 ms of CPU a
+a call, keeps it spinning for its thread timeout (~0.1 s here) before it sleeps: 50-120 ms of CPU a
 batch for 7 ms of work. Alone on a machine, the helper spins on an idle core and costs the one-core
 baseline nothing; in two workers, each helper spins on the core the other worker needs. Dask's nanny
 sets OPENBLAS_NUM_THREADS=1 before its workers start; a forked pool worker and this process load

@@ -3,15 +3,16 @@
 A batch of 1024 points x 2000 periods writes 14 trace columns of 16 MB and its metrics make as many
 temporaries of that size. With glibc's defaults such blocks go back to the kernel when freed (a block
 above the mmap threshold is unmapped, the heap's top is trimmed), so every batch faults ~300 MB in
-again and the kernel zeroes it: 7-75 page faults and 0.15-0.35 ms of system CPU a point, a quarter of
-the task's CPU, more when two workers fault at once. Dask's nanny even sets MALLOC_TRIM_THRESHOLD_=65536
-in its workers, and its tasks run in a thread whose own malloc arena unmaps its heaps as they empty.
+again and the kernel zeroes it: 9-28 page faults and 0.09-0.30 ms of system CPU a point, a sixth to a
+third of the task's CPU, each fault up to twice as dear when two workers fault at once. Dask's nanny
+even sets MALLOC_TRIM_THRESHOLD_=65536 in its workers, and its tasks run in a thread whose own malloc
+arena unmaps its heaps as they empty.
 
 Kept, a worker's memory stays at what its largest batch needed (~330 MB at 1024 points of 2000
 periods) and later batches take no page faults: the batch loop's footprint is bounded by the batch,
 so nothing grows. ``HEAP_ENV`` is for processes started fresh (Dask's nanny passes it to the worker
 it spawns); ``keep_freed_memory`` does the same in a running process (forked pool workers, this
-process), except the arena count, which a process fixes at its second thread's first allocation.
+process), except the arena count, which a process fixes when a second thread first needs an arena.
 Off glibc (macOS, musl) both are no-ops.
 """
 
