@@ -340,7 +340,9 @@ def test_a_killed_node_leaves_no_spill_file_and_its_spilled_rows_are_kept(tmp_pa
 
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     env.pop("CANHIL_PARENT_PID", None)
-    common = ["--variant", "Tt=1", "--duration", "300", "--rerun", "off"]
+    # long enough that the kill comes mid-run however fast the lockstep loop is (a progress line every
+    # 2 s: the first one past two spill windows may be many thousand cycles past them)
+    common = ["--variant", "Tt=1", "--duration", "3000", "--rerun", "off"]
     out = tmp_path / "bus"
     proc = subprocess.Popen(
         [sys.executable, "-m", "hil.cli", "run", WINDUP, *common, "--bus", private_bus, "--out", str(out)],
@@ -369,7 +371,10 @@ def test_a_killed_node_leaves_no_spill_file_and_its_spilled_rows_are_kept(tmp_pa
     got = load_trace(folder / "controller.npz")
     want = load_trace(tmp_path / "off" / "Tt=1" / "controller.npz")
     n = len(got["t"])
-    assert SPILL_WINDOW <= n < 3 * SPILL_WINDOW  # the rows on disk at the kill, not the window in memory
+    # the rows on disk at the kill, not the window in memory (half a window to a whole one, after a
+    # spill), as far as the drive got (it stopped on its own: controller silent)
+    periods = read_json(folder / "plant.json")["periods"]
+    assert SPILL_WINDOW <= n and periods - SPILL_WINDOW - 2 <= n <= periods - SPILL_WINDOW // 2 + 2, (n, periods)
     assert got.keys() == want.keys()
     for col in got:
         assert got[col].tobytes() == want[col][:n].tobytes(), col
