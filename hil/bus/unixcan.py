@@ -219,6 +219,27 @@ def _ensure_private_dir(path: str) -> None:
 RawFrame = tuple[int, bytes, bool, bool, int, bool, bool]
 
 
+# what recv_record returns per frame: timestamp, arbitration_id, data, is_extended_id, is_remote_frame,
+# is_error_frame, is_fd, bitrate_switch, error_state_indicator
+LoggedFrame = tuple[float, int, bytes, bool, bool, bool, bool, bool, bool]
+
+
+def _logged(msg: can.Message) -> LoggedFrame:
+    data = b"" if msg.is_remote_frame else bytes(msg.data)
+    ext, rtr, err = msg.is_extended_id, msg.is_remote_frame, msg.is_error_frame
+    return (
+        msg.timestamp,
+        msg.arbitration_id,
+        data,
+        ext,
+        rtr,
+        err,
+        msg.is_fd,
+        msg.bitrate_switch,
+        msg.error_state_indicator,
+    )
+
+
 def _member_id(path: str) -> int | None:
     """The sender id in a member's socket file name (``<pid>-<id:08x>.sock``); None if not one of ours."""
     name = os.path.basename(path)
@@ -822,8 +843,9 @@ class UnixCanBus(can.BusABC):
             if left <= 0:
                 return None
 
-    def _recv_tap(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        """The next frame of the wire record, in bus order; what was overwritten is counted."""
+    def _fill_tap(self, timeout: float | None) -> bool:
+        """Frames of the wire record into the tap's queue, waiting up to ``timeout`` for one; what was
+        overwritten before the tap read it is counted. False if none came."""
         deadline = None if timeout is None else time.monotonic() + timeout
         while not self._tap_pending:
             if self._wire.forked:
@@ -837,8 +859,44 @@ class UnixCanBus(can.BusABC):
                 break
             left = TAP_POLL_S if deadline is None else min(TAP_POLL_S, deadline - time.monotonic())
             if left <= 0:
-                return None, False
+                return False
             time.sleep(left)
+        return True
+
+    def recv_record(self, timeout: float | None) -> list[LoggedFrame]:
+        """A tap's next frames of the wire record, in bus order, as many as are there (none if the
+        timeout ran out first): what ``recv`` would return one by one, as fields (timestamp,
+        arbitration_id, data, is_extended_id, is_remote_frame, is_error_frame, is_fd, bitrate_switch,
+        error_state_indicator), counted alike. A bus logger reads this way."""
+        if not self._tap:
+            raise can.CanOperationError(f"{self.channel_info}: recv_record is a tap's (tap=True)")
+        if self._filters is not None:  # id filters: the general path, one frame
+            msg = self.recv(timeout)
+            return [] if msg is None else [_logged(msg)]
+        if not self._fill_tap(timeout):
+            return []
+        out = []
+        pending = self._tap_pending
+        while pending:
+            fields = self._parse(pending.popleft(), True)
+            if fields is None:
+                continue
+            ts, can_id, data, fd, fdflags, _dlc, _echo = fields
+            err = bool(can_id & CAN_ERR_FLAG)
+            if err and self._ignore_err:
+                continue
+            ext = bool(can_id & CAN_EFF_FLAG)
+            rtr = bool(can_id & CAN_RTR_FLAG)
+            aid = can_id & (CAN_EFF_MASK if ext else CAN_SFF_MASK)
+            out.append(
+                (ts, aid, b"" if rtr else data, ext, rtr, err, fd, bool(fdflags & CANFD_BRS), bool(fdflags & CANFD_ESI))
+            )
+        return out
+
+    def _recv_tap(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        """The next frame of the wire record, in bus order; what was overwritten is counted."""
+        if not self._fill_tap(timeout):
+            return None, False
         msg = self._unpack(self._tap_pending.popleft())
         if msg is None:
             return None, False
@@ -851,7 +909,9 @@ class UnixCanBus(can.BusABC):
         """A datagram as the Message it carries, counting nothing (frames of the wire record)."""
         return self._unpack(data, count=False)
 
-    def _unpack(self, data: bytes, count: bool = True) -> can.Message | None:
+    def _parse(self, data: bytes, count: bool) -> tuple[float, int, bytes, bool, int, int, bool] | None:
+        """(timestamp, raw can_id, payload, is_fd, fd flags, dlc, echo) of a datagram this bus takes;
+        None for one it ignores (counted with ``count``, as the frames of our socket and tap are)."""
         size = len(data)
         stats = self.stats if count else UnixCanStats()
         if size == _CLASSIC_SIZE:
@@ -873,8 +933,6 @@ class UnixCanBus(can.BusABC):
             self.stats.rx_lost += lost
             log.warning("unixcan %s: %d frame(s) lost, our receive queue was full", self.channel, lost)
         can_id, n, fdflags, _res0, len8 = _HDR.unpack_from(data)
-        ext = bool(can_id & CAN_EFF_FLAG)
-        rtr = bool(can_id & CAN_RTR_FLAG)
         if is_fd:
             n = _FD_PAD[min(n, 64)]
             dlc = n
@@ -882,6 +940,15 @@ class UnixCanBus(can.BusABC):
             n = min(n, 8)
             dlc = len8 if n == 8 and 8 < len8 <= 15 else n
             fdflags = 0
+        return ts, can_id, data[8 : 8 + n], is_fd, fdflags, dlc, bool(flags & _F_ECHO)
+
+    def _unpack(self, data: bytes, count: bool = True) -> can.Message | None:
+        fields = self._parse(data, count)
+        if fields is None:
+            return None
+        ts, can_id, payload, is_fd, fdflags, dlc, echo = fields
+        ext = bool(can_id & CAN_EFF_FLAG)
+        rtr = bool(can_id & CAN_RTR_FLAG)
         return can.Message(
             timestamp=ts,
             arbitration_id=can_id & (CAN_EFF_MASK if ext else CAN_SFF_MASK),
@@ -892,9 +959,9 @@ class UnixCanBus(can.BusABC):
             bitrate_switch=bool(fdflags & CANFD_BRS),
             error_state_indicator=bool(fdflags & CANFD_ESI),
             dlc=dlc,
-            data=None if rtr else data[8 : 8 + n],
+            data=None if rtr else payload,
             channel=self.channel,
-            is_rx=not flags & _F_ECHO,
+            is_rx=not echo,
         )
 
     def fileno(self) -> int:

@@ -746,6 +746,9 @@ class BusMonitor:
 
     def _run(self) -> None:
         try:
+            if hasattr(self.bus, "recv_record"):
+                self._run_tap()
+                return
             while not self._stop.is_set():
                 msg = self.bus.recv(timeout=0.1)
                 if msg is not None:
@@ -758,6 +761,16 @@ class BusMonitor:
                 self.frames += 1
         except Exception as exc:  # the log is a side product: never take the run down
             self.error = f"{type(exc).__name__}: {exc}"
+
+    def _run_tap(self) -> None:
+        """A unixcan tap: the wire record in batches, formatted without a can.Message per frame."""
+        from hil.log.candump import write_frames
+
+        read, channel = self.bus.recv_record, self.bus.channel  # type: ignore[attr-defined]
+        while not self._stop.is_set():
+            self.frames += write_frames(self.writer, read(0.1), channel)
+        while frames := read(0):  # what is still in the record once the nodes have finished
+            self.frames += write_frames(self.writer, frames, channel)
 
     @property
     def lost(self) -> int | None:

@@ -374,7 +374,7 @@ def test_a_killed_node_leaves_no_spill_file_and_its_spilled_rows_are_kept(tmp_pa
     # the rows on disk at the kill, not the window in memory (half a window to a whole one, after a
     # spill), as far as the drive got (it stopped on its own: controller silent)
     periods = read_json(folder / "plant.json")["periods"]
-    assert SPILL_WINDOW <= n and periods - SPILL_WINDOW - 2 <= n <= periods - SPILL_WINDOW // 2 + 2, (n, periods)
+    assert n >= SPILL_WINDOW and periods - SPILL_WINDOW - 2 <= n <= periods - SPILL_WINDOW // 2 + 2, (n, periods)
     assert got.keys() == want.keys()
     for col in got:
         assert got[col].tobytes() == want[col][:n].tobytes(), col
