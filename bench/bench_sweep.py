@@ -11,6 +11,11 @@ A run-step is one control period of one point. Rows, all in this run:
   throughput over the floor's is the engine's own loss;
 - local pool and Dask LocalCluster (loopback) with 1 and N workers.
 
+``x 1 core`` divides by the in-process row's wall-clock throughput, ``x 1c cpu`` by one core's
+throughput computed from that row's CPU per point (points x periods per CPU-second): on a shared
+machine the in-process row is crowded as often as the engine rows, and ``x 1c cpu`` is the ratio only
+the engine row's own wall clock can spoil (a quiet machine gives both the same).
+
 Engines are started and warmed (imports done) before their clock runs: their start is its own
 column (``start s``), and the throughput is measured on running workers, best of ``--repeat``.
 ``--setup`` says how the workers are set up before their first task, one set of rows each (comma list):
@@ -274,21 +279,24 @@ def main() -> None:
         f"{args.batch}; {n_workers} workers; load average {'/'.join(f'{x:.2f}' for x in os.getloadavg())} "
         f"on {os.cpu_count()} cores"
     )
-    head = ("path", "points", "start s", "wall s", "run-steps/s", "x scalar", "x 1 core", "x floor", "load")
+    head = ("path", "points", "start s", "wall s", "run-steps/s", "x scalar", "x 1 core", "x 1c cpu", "x floor", "load")
     print(f"{head[0]:<46}{head[1]:>7}{head[2]:>8}{head[3]:>8}{head[4]:>12}" + "".join(f"{h:>9}" for h in head[5:]))
     scalar = 0.0
     baseline: dict[str, float] = {}  # setup -> one core's rate
     floor: dict[str, float] = {}  # setup -> the floor's rate
+    core_cpu_s: dict[str, float] = {}  # setup -> one core's CPU seconds per point (the in-process row)
     accounts: list[tuple[str, Measured, int, str]] = []
 
     def line(name: str, n: int, wall: float, start: float | None = None, mode: str = "", workers: int = 0) -> float:
         rate = n * cycles / wall
         x_scalar = f"{rate / scalar:>9.1f}" if scalar else f"{'':>9}"
         x_core = f"{rate / baseline[mode]:>9.2f}" if mode in baseline else f"{'':>9}"
+        # one core's throughput from its CPU per point, not its wall: the neighbours cannot flatter this one
+        x_cpu = f"{rate * core_cpu_s[mode] / cycles:>9.2f}" if mode in core_cpu_s else f"{'':>9}"
         x_floor = f"{rate / floor[mode]:>9.2f}" if mode in floor and workers == n_workers else f"{'':>9}"
         started = f"{start:>8.2f}" if start is not None else f"{'':>8}"
         load = f"{os.getloadavg()[0]:>9.2f}"
-        print(f"{name:<46}{n:>7}{started}{wall:>8.2f}{rate:>12.3g}{x_scalar}{x_core}{x_floor}{load}", flush=True)
+        print(f"{name:<46}{n:>7}{started}{wall:>8.2f}{rate:>12.3g}{x_scalar}{x_core}{x_cpu}{x_floor}{load}", flush=True)
         return rate
 
     run_offline(scenarios[0])  # warm-up: imports, codec compilation, first allocations
@@ -332,6 +340,8 @@ def main() -> None:
             runs = [measure(engine, tasks, engine.workers) for _ in range(max(args.repeat, 1))]
             best = min(runs, key=lambda m: m.wall)
             startup = engine.startup_s
+        if kind == "local" and workers == 1:
+            core_cpu_s[mode] = best.cpu / len(points)
         rate = line(name, len(points), best.wall, startup, mode, workers)
         if kind == "local" and workers == 1:
             baseline[mode] = rate
