@@ -13,9 +13,23 @@ Start-up (ODrive's documented torque-control sequence, checked at every step):
 Per period: RTR Get_Encoder_Estimates (on the drive, the poll opens the period) and RTR for the applied
 torque — Get_Torques.Torque_Target in 0.6 (the torque setpoint after the drive's limits), Get_Iq.Iq_Setpoint
 × ``torque_constant`` in 0.5. The period's feedback is complete once an estimate and a torque answer
-arrived after the period was opened (in realtime the axis's cyclic estimate may be the first). So
-anti-windup gets the torque the drive applied; ``saturated`` is derived by comparing it with the last
-command (CAN Simple has no such flag).
+arrived after the period was opened. So anti-windup gets the torque the drive applied; ``saturated`` is
+derived by comparing it with the last command (CAN Simple has no such flag).
+
+In realtime an answer may come after its period's deadline, and CAN Simple answers carry no period
+number. The axis answers every RTR, in order, so the torque answers are matched to the polls by order:
+one torque RTR per period, the count of those unanswered kept across periods (``pending``). A period is
+complete on the torque answer to its own poll, with the latest estimate before it (the answer to the
+same poll, or a cyclic estimate sent after it: newer still). A torque answer to an earlier period's poll
+is stale (``stale_frames``, with the estimate that came with it), never taken for the open period's; so
+is one with no poll left to answer (a duplicate). A poll whose answer never comes (a lost frame) would
+make every later answer look one poll old: when polls of earlier periods are still unanswered at
+``resync_periods`` period starts in a row (5 ms, at least 3) while the axis answers, the oldest are given
+up (``lost_answers``), as the MIT master does. A round trip longer than a period cannot be
+told from a lost answer: it is counted there too, and a period then takes an answer less than a period
+old. Before a period opens the loop hands the master what has already arrived (``answers_in_order``,
+:meth:`close_period`), so a duplicate is stale rather than taken for the next period's. Lockstep waits
+for each period's answers and is unchanged.
 
 CAN Simple reports the axis state and errors only in the Heartbeat, so a fault reaches the controller
 within a heartbeat period (100 ms by default) of wall time — in lockstep that may be many periods; the
@@ -31,6 +45,7 @@ from __future__ import annotations
 
 import math
 import struct
+from collections import deque
 from collections.abc import Sequence
 
 from hil.wire.frames import DriveState
@@ -59,6 +74,9 @@ from hil.wire.profiles.odrive_wire import (
 
 _FROM_DRIVE = (Cmd.HEARTBEAT, Cmd.GET_ENCODER_ESTIMATES, Cmd.GET_IQ, Cmd.GET_TORQUES, Cmd.GET_ERROR)
 _F32 = struct.Struct("<f")
+# realtime: a poll unanswered for RESYNC_S (at least RESYNC_MIN_PERIODS periods) is given up as lost
+RESYNC_S = 0.005
+RESYNC_MIN_PERIODS = 3
 
 
 def f32(x: float) -> float:
@@ -68,6 +86,7 @@ def f32(x: float) -> float:
 
 class OdriveMaster(MasterSide):
     clocking = Clocking.POLL
+    answers_in_order = True  # realtime: the loop hands over what arrived before a period opens
 
     def __init__(self, generation: str, profile: ProfileSettings) -> None:
         self.gen = GENERATIONS[generation]
@@ -78,6 +97,13 @@ class OdriveMaster(MasterSide):
         self.realtime = profile.mode == "realtime"
         self.last_estimate: float | None = None
         self.stale_frames = 0
+        self.lost_answers = 0  # realtime: polls given up (their answers lost, or later than resync_periods)
+        per_resync = RESYNC_S / profile.period if profile.period > 0 else 0.0
+        self.resync_periods = max(RESYNC_MIN_PERIODS, math.ceil(per_resync - 1e-9))
+        self.pending: deque[int] = deque()  # realtime: the period of each torque RTR not yet answered
+        self.answers_in_period = 0  # realtime: torque answers since the open period opened
+        self.carry_run = 0  # period starts in a row with earlier polls unanswered, the axis answering
+        self.carry_least = 0  # ... and the fewest such polls at any of them
         self.phase = "wait-heartbeat"  # -> "enabling" -> "running" -> "stopped"
         self.started_at: float | None = None
         self.enable_at: float | None = None
@@ -156,6 +182,8 @@ class OdriveMaster(MasterSide):
         if cmd == Cmd.HEARTBEAT:
             self._on_heartbeat(values, now)
             return None
+        if self.realtime:
+            return self._on_answer_realtime(cmd, values, now)
         if self.open_cycle is None:
             self.stale_frames += 1
             return None
@@ -170,6 +198,29 @@ class OdriveMaster(MasterSide):
         if self.have_estimate and self.have_torque:
             return self._feedback()
         return None
+
+    def _on_answer_realtime(self, cmd: int, values: tuple, now: float) -> Feedback | None:
+        """Realtime: the torque answer says which poll it answers (by order); see the module doc."""
+        if cmd == Cmd.GET_ENCODER_ESTIMATES:
+            if self.have_estimate and self.s.encoder_rate_ms == 0:
+                self.stale_frames += 1  # polled only: a second estimate before a torque answer is a duplicate
+            self.position_turns, self.velocity_turns = float(values[0]), float(values[1])
+            self.have_estimate = True
+            self.last_estimate = now
+            return None
+        if cmd != self.torque_cmd:
+            return None
+        self.answers_in_period += 1
+        poll = self.pending.popleft() if self.pending else None
+        with_estimate, self.have_estimate = self.have_estimate, False
+        if poll is None or poll != self.open_cycle or not with_estimate:
+            # an earlier period's answer, or one more than was asked for: stale, with its estimate
+            self.stale_frames += 1 + int(with_estimate)
+            return None
+        torque = float(values[0])
+        self.applied = torque * self.s.torque_constant if cmd == Cmd.GET_IQ else torque
+        self.have_torque = True
+        return self._feedback()
 
     def _on_heartbeat(self, values: tuple, now: float) -> None:
         self.last_heartbeat = now
@@ -268,11 +319,37 @@ class OdriveMaster(MasterSide):
 
     # -- per period ----------------------------------------------------------------------------------
     def open_period(self, cycle: int) -> Sequence[Frame]:
+        if self.realtime:
+            self._give_up_lost()
+            self.answers_in_period = 0
+            self.pending.append(cycle)
+            self.open_cycle = cycle
+            return (self._rtr(Cmd.GET_ENCODER_ESTIMATES), self._rtr(self.torque_cmd))
         if self.open_cycle is not None:
             self.stale_frames += int(self.have_estimate) + int(self.have_torque)
         self.open_cycle = cycle
         self.have_estimate = self.have_torque = False
         return (self._rtr(Cmd.GET_ENCODER_ESTIMATES), self._rtr(self.torque_cmd))
+
+    def close_period(self) -> None:
+        self.open_cycle = None  # an answer to it from now on is stale (the loop hands over what arrived)
+
+    def _give_up_lost(self) -> None:
+        """Polls of earlier periods still unanswered as a period opens are late or lost: no answer says
+        which. Late ones drain the count when their answers come; a lost one holds it up while the axis
+        answers later polls. After ``resync_periods`` such period starts in a row the fewest polls held
+        are given up (the oldest: the axis answers in order). As the MIT master does."""
+        carried = len(self.pending)
+        if not (carried and self.answers_in_period):
+            self.carry_run = 0
+            return
+        self.carry_least = carried if self.carry_run == 0 else min(self.carry_least, carried)
+        self.carry_run += 1
+        if self.carry_run >= self.resync_periods:
+            for _ in range(self.carry_least):
+                self.pending.popleft()
+            self.lost_answers += self.carry_least
+            self.carry_run = 0
 
     def command(self, cycle: int, torque: float) -> Sequence[Frame]:
         if not math.isfinite(torque):
