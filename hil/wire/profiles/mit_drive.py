@@ -18,6 +18,15 @@ Timing ("command → reply"): a poll (enter-motor-mode while in motor mode) open
 (``PlantPort.open_period``; in lockstep one control period of physics with the held command) and its
 reply is that period's feedback. A command's reply carries the latest sample. The emulator's run ends
 (``done``) when the master leaves motor mode after the first period.
+
+Lockstep, a repeated poll: the master sends each period's command with the next period's poll, and when
+a period's reply does not come (the poll or the reply was lost) it sends the poll again. A real motor has
+no periods; the emulated one must not run a period of physics twice (the run would no longer be the
+offline run, and the master's count would be one reply ahead). MIT frames carry no period number, so a
+poll with no command since the last poll is taken as a repeat: answered with the same sample, the plant
+not moved. What this cannot tell apart: a lost *command* frame (the next poll then looks like a repeat,
+and the plant's periods lag the master's by one from there on, like a realtime skipped period). Realtime
+is unchanged: the wall clock moves the plant, each poll samples it.
 """
 
 from __future__ import annotations
@@ -60,6 +69,7 @@ class MitDrive(DriveSide):
         self.motor_mode = False
         self.zero_offset = 0.0  # rad: where "set zero" put the reported zero
         self.polls = 0
+        self.commanded = False  # a command arrived since the last poll (lockstep: tells a repeated poll)
         self.last: DriveSample | None = None
         self.temperature = 25
         self.done = False
@@ -80,6 +90,9 @@ class MitDrive(DriveSide):
         if data == ENTER_MOTOR_MODE:
             if self.motor_mode:  # ignored by the firmware in motor mode: the rig's period poll
                 expected = plant.expected_period()
+                if expected is not None and plant.started and not self.commanded and self.last is not None:
+                    return (self._reply(self.last, plant),)  # lockstep: a repeated poll (see the module doc)
+                self.commanded = False
                 k = self.polls if expected is None else expected
                 plant.open_period(k)
                 self.polls += 1
@@ -114,6 +127,7 @@ class MitDrive(DriveSide):
                 if self.motor_mode:
                     stage.enable()
             if self.motor_mode:
+                self.commanded = True
                 last = self._latest(plant)
                 p, v = self._position(last), self._velocity(last)
                 torque = cmd.kp * (cmd.p_des - p) + cmd.kd * (cmd.v_des - v) + cmd.t_ff

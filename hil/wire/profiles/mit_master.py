@@ -23,10 +23,17 @@ only timing tells a lost reply from a late one: a count held up at every period 
 those periods means a lost reply, and the oldest requests are given up (``lost_answers``); late replies
 drain the count within a few periods instead. A round trip that stays longer than a period looks the
 same: each reply comes during the next period, and once the count is given up that period takes it
-(a sample less than a period old; on a bus that loses nothing, ``lost_answers`` says so). Each command is clamped to
-``torque_ceiling`` (the controller's own limit) and ±t_max, and quantised to 12 bits as the wire carries
-it. The reply's torque is what the drive applied (12-bit); ``saturated`` is derived against the
-quantised command.
+(a sample less than a period old; on a bus that loses nothing, ``lost_answers`` says so).
+
+In lockstep the loop waits for each period's reply and, none within its ``RETRY_S`` (0.2 s), opens the
+period again: the poll is sent again. After that long nothing sent before is still to be answered (the
+request or its reply was lost), so the count starts afresh (the unanswered requests are counted in
+``lost_answers``). The emulated motor answers the repeated poll with the same sample, without moving
+the plant (see ``mit_drive``).
+
+Each command is clamped to ``torque_ceiling`` (the controller's own limit) and ±t_max, and quantised
+to 12 bits as the wire carries it. The reply's torque is what the drive applied (12-bit); ``saturated``
+is derived against the quantised command.
 
 Safety: an error byte raises DriveFault; no reply within ``reply_timeout`` raises DriveSilent (the loop's
 liveness timeout covers a motor that answers nothing at all); :meth:`stop` sends zero torque, then "exit
@@ -204,6 +211,12 @@ class MitMaster(MasterSide):
     def open_period(self, cycle: int) -> Sequence[Frame]:
         if self.realtime:
             self._give_up_lost()
+        elif cycle == self.open_cycle:
+            # lockstep, the period opened again (the loop's retry after RETRY_S without its reply): a
+            # request or its reply was lost, and nothing sent before is still to be answered. Count
+            # afresh, or the count stays one too high and every later period needs a retry too.
+            self.lost_answers += len(self.pending)
+            self.pending.clear()
         self.open_cycle = cycle
         self.replies_in_period = 0
         return (self._send(ENTER_MOTOR_MODE, cycle),)
