@@ -163,7 +163,9 @@ def test_every_frame_addressed_to_the_axis_feeds_the_watchdog_and_others_do_not(
     ex = make(gen, timeout=0.05)
     ex.start()
     d, plant = ex.drive, ex.plant
-    for _k in range(20):  # only polls, no torque command: still fed (do_command feeds first)
+    for k in range(20):  # only polls, no torque command: still fed (do_command feeds first)
+        # lockstep: a poll with no torque command since the last is a repeat, no period of its own
+        plant.open_period(k)
         d.on_frame(Frame(frame_id(0, Cmd.GET_ENCODER_ESTIMATES), b"", is_remote_frame=True, dlc=8), plant, 0.0)
     assert plant.stage.fault is None and plant.period == 19
     other = Frame(frame_id(1, Cmd.SET_INPUT_TORQUE), struct.pack("<ff", 0.1, 0.0))

@@ -27,6 +27,13 @@ offline run. Lockstep emulates an axis configured for polling (encoder rate 0; h
 the liveness clock); realtime also sends the cyclic estimates at ``encoder_rate_ms`` on the wall clock.
 The emulator's run ends (``done``) when the master requests IDLE after the first period.
 
+Lockstep, a repeated poll: when a period's answers do not come (a poll or an answer was lost) the
+master polls again (the loop's retry). CAN Simple frames carry no period number; the master sends each
+period's Set_Input_Torque with the next period's polls, so a poll with no Set_Input_Torque since the last
+poll is a repeat: answered with the same sample, without a second period of physics (which would leave
+the run no longer the offline run). What this cannot tell apart: a lost Set_Input_Torque (the next poll
+then looks like a repeat, and the plant's periods lag the master's by one from there on).
+
 Units: the scenario's position unit per turn is the profile setting ``units_per_turn`` (default 2π: rad);
 torque is passed 1:1 (Nm, or N on a linear axis).
 """
@@ -93,6 +100,7 @@ class OdriveDrive(DriveSide):
         self.input_mode: int = InputMode.PASSTHROUGH
         self.input_torque = 0.0
         self.polls = 0
+        self.commanded = False  # Set_Input_Torque since the last poll (lockstep: tells a repeated poll)
         self.last_sample: DriveSample | None = None
         self._seen_fault: str | None = None
         # cyclic messages: rate [s] (0 = off) and when each was last sent
@@ -143,6 +151,7 @@ class OdriveDrive(DriveSide):
                 if not math.isfinite(torque):
                     raise FrameError(f"Set_Input_Torque.Input_Torque = {torque!r} is not a finite number")
                 self.input_torque = float(torque)
+                self.commanded = True
                 self._apply(plant)
             elif cmd == Cmd.CLEAR_ERRORS:
                 if self.gen.name == "0.6" and len(frame.data) > 1:
@@ -229,6 +238,9 @@ class OdriveDrive(DriveSide):
     def _answer(self, cmd: Cmd, plant: PlantPort) -> Sequence[Frame]:
         if cmd == Cmd.GET_ENCODER_ESTIMATES:
             expected = plant.expected_period()  # lockstep: exactly 0, 1, 2, ...; realtime: None
+            if expected is not None and plant.started and not self.commanded and self.last_sample is not None:
+                return (self._encoder_frame(self.last_sample),)  # lockstep: a repeated poll (module doc)
+            self.commanded = False
             k = self.polls if expected is None else expected
             plant.open_period(k)
             sample = plant.sample(k)
