@@ -59,10 +59,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from pathlib import Path
+from typing import Any
 
 from hil.run.batch import run_batch
 from hil.run.offline import run_offline
 from hil.run.sweep.engine import (
+    TUNED,
     BatchOutcome,
     BatchTiming,
     Engine,
@@ -204,6 +206,31 @@ def _floor_child(conn: Connection, tasks: Sequence[Task], setup: WorkerSetup) ->
     conn.send((timings, _cpu_self() - cpu0))
 
 
+def _one_batch_child(conn: Connection, scenarios: list[Any], repeat: int) -> None:
+    warm_worker(TUNED)
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        run_batch(scenarios).metrics()
+        best = min(best, time.perf_counter() - t0)
+    conn.send(best)
+
+
+def one_batch_tuned(scenarios: list[Any], repeat: int = 3) -> float:
+    """Wall of one batch of prebuilt scenarios as a sweep's worker steps it after its first batch: in a
+    forked process with the engines' setup (freed memory kept, BLAS on one thread), best of ``repeat``.
+    A child, because this process's malloc settings cannot be put back for the ``defaults`` rows."""
+    release_freed_memory()
+    ctx = multiprocessing.get_context("fork")
+    mine, theirs = ctx.Pipe()
+    proc = ctx.Process(target=_one_batch_child, args=(theirs, scenarios, repeat), daemon=True)
+    proc.start()
+    try:
+        return float(mine.recv())
+    finally:
+        proc.join(timeout=30)
+
+
 def machine_floor(tasks: Sequence[Task], n: int, setup: WorkerSetup) -> Measured:
     """The in-process task loop in n forked processes at once, tasks dealt out evenly, no engine."""
     release_freed_memory()  # as LocalPool does before it forks
@@ -308,6 +335,7 @@ def main() -> None:
     t0 = time.perf_counter()
     run_batch(scenarios).metrics()
     line("batched, one batch (1 core)", len(scenarios), time.perf_counter() - t0)
+    line("batched, one batch, worker setup (1 core)", len(scenarios), one_batch_tuned(scenarios))
 
     # in SETUPS' order: this process's malloc settings cannot be put back once changed, and the forked rows
     # inherit them. Dask's rows last: its client threads stay, and forking after them is unsafe.
