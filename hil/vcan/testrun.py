@@ -45,7 +45,8 @@ made, else in a user-mode Linux guest.
   PYTEST ARGS           go to pytest in both tiers (e.g. -x, -k NAME, tests/unit); a -m EXPR is
                         combined with the tier's marker; `python -m pytest --help` for pytest's own
 
-As root on Debian/Ubuntu the vcan tier's system packages are installed first when missing
+As root on Debian/Ubuntu the vcan tier's system packages are installed first (before the host tier,
+whose tests of the guest tool need them) when missing
 (user-mode-linux can-utils kmod iproute2, gcc on CPUs with AMX); as a normal user the command to
 install them is printed. Exit status: non-zero when a tier failed, collected no tests, or could
 not run (always under CI=true; otherwise unless --allow-no-vcan)."""
@@ -230,15 +231,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     opts, args = parse_args(sys.argv[1:] if argv is None else argv)
     results: list[TierResult] = []
     with tempfile.TemporaryDirectory(prefix="canhil-testrun-") as tmp:
+        # before the host tier too: its tests of the user-mode Linux tool need the guest's packages
+        # (under CI they fail without them), so a clean machine installs them first, not halfway
+        if opts.tier in ("all", "host", "vcan") and not vcan.native_socketcan_available():
+            from hil.vcan import syspkgs
+
+            syspkgs.ensure()  # as root: installs them; else prints the one command and why
         if opts.tier in ("all", "lint"):
             results.append(run_lint_step())
         if opts.tier in ("all", "host"):
             results.append(run_host_tier(opts, args, Path(tmp)))
         if opts.tier in ("all", "vcan"):
-            if not vcan.native_socketcan_available():
-                from hil.vcan import syspkgs
-
-                syspkgs.ensure()  # as root: installs them; else prints the one command and why
             results.append(run_vcan_tier(opts, args, Path(tmp)))
     _banner("canhil test summary")
     failed = False
