@@ -58,6 +58,7 @@ from hil.wire.profile import (
     MasterSide,
     ProfileSettings,
 )
+from hil.wire.profiles.answer_order import give_up_lost
 from hil.wire.profiles.mit_drive import mit_settings
 from hil.wire.profiles.mit_wire import (
     ENTER_MOTOR_MODE,
@@ -210,7 +211,7 @@ class MitMaster(MasterSide):
 
     def open_period(self, cycle: int) -> Sequence[Frame]:
         if self.realtime:
-            self._give_up_lost()
+            give_up_lost(self, self.replies_in_period)
         elif cycle == self.open_cycle:
             # lockstep, the period opened again (the loop's retry after RETRY_S without its reply): a
             # request or its reply was lost, and nothing sent before is still to be answered. Count
@@ -220,23 +221,6 @@ class MitMaster(MasterSide):
         self.open_cycle = cycle
         self.replies_in_period = 0
         return (self._send(ENTER_MOTOR_MODE, cycle),)
-
-    def _give_up_lost(self) -> None:
-        """Requests of earlier periods still unanswered as a period opens are late or lost: no reply says
-        which. Late ones drain the count when their replies come; a lost one holds it up while the
-        motor answers later requests. After ``resync_periods`` such period starts in a row the fewest
-        requests held are given up (the oldest: the motor answers in order)."""
-        carried = len(self.pending)
-        if not (carried and self.replies_in_period):
-            self.carry_run = 0
-            return
-        self.carry_least = carried if self.carry_run == 0 else min(self.carry_least, carried)
-        self.carry_run += 1
-        if self.carry_run >= self.resync_periods:
-            for _ in range(self.carry_least):
-                self.pending.popleft()
-            self.lost_answers += self.carry_least
-            self.carry_run = 0
 
     def command(self, cycle: int, torque: float) -> Sequence[Frame]:
         if not math.isfinite(torque):

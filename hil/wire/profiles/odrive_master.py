@@ -59,6 +59,7 @@ from hil.wire.profile import (
     MasterSide,
     ProfileSettings,
 )
+from hil.wire.profiles.answer_order import give_up_lost
 from hil.wire.profiles.odrive_drive import odrive_settings
 from hil.wire.profiles.odrive_wire import (
     GENERATIONS,
@@ -320,7 +321,7 @@ class OdriveMaster(MasterSide):
     # -- per period ----------------------------------------------------------------------------------
     def open_period(self, cycle: int) -> Sequence[Frame]:
         if self.realtime:
-            self._give_up_lost()
+            give_up_lost(self, self.answers_in_period)
             self.answers_in_period = 0
             self.pending.append(cycle)
             self.open_cycle = cycle
@@ -333,23 +334,6 @@ class OdriveMaster(MasterSide):
 
     def close_period(self) -> None:
         self.open_cycle = None  # an answer to it from now on is stale (the loop hands over what arrived)
-
-    def _give_up_lost(self) -> None:
-        """Polls of earlier periods still unanswered as a period opens are late or lost: no answer says
-        which. Late ones drain the count when their answers come; a lost one holds it up while the axis
-        answers later polls. After ``resync_periods`` such period starts in a row the fewest polls held
-        are given up (the oldest: the axis answers in order). As the MIT master does."""
-        carried = len(self.pending)
-        if not (carried and self.answers_in_period):
-            self.carry_run = 0
-            return
-        self.carry_least = carried if self.carry_run == 0 else min(self.carry_least, carried)
-        self.carry_run += 1
-        if self.carry_run >= self.resync_periods:
-            for _ in range(self.carry_least):
-                self.pending.popleft()
-            self.lost_answers += self.carry_least
-            self.carry_run = 0
 
     def command(self, cycle: int, torque: float) -> Sequence[Frame]:
         if not math.isfinite(torque):
