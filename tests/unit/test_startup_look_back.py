@@ -9,14 +9,11 @@ waits (it never had to), and it refuses exactly what a listening one refuses."""
 from __future__ import annotations
 
 import os
-import shutil
-import tempfile
-from collections.abc import Iterator
 
 import can
 import pytest
 
-from hil.bus import arbiter, unixcan
+from hil.bus import arbiter
 from hil.bus.unixcan import UnixCanBus
 from hil.process.loop import STARTUP_POLL, BusLink, LockstepClock, MasterLoop
 from hil.wire.frames import Mode
@@ -24,22 +21,6 @@ from hil.wire.profile import BusBusy, Frame, ProfileSettings
 from hil.wire.profiles.canhil import CanhilCodec, CanhilMaster, NodeState
 
 CODEC = CanhilCodec()
-
-
-@pytest.fixture
-def root(monkeypatch: pytest.MonkeyPatch) -> Iterator[str]:
-    path = tempfile.mkdtemp(prefix="lb")  # short: AF_UNIX paths must stay under 108 bytes
-    monkeypatch.setenv(unixcan.ENV_DIR, path)
-    yield path
-    shutil.rmtree(path, ignore_errors=True)
-
-
-@pytest.fixture
-def buses(root: str) -> Iterator[list[UnixCanBus]]:
-    opened: list[UnixCanBus] = []
-    yield opened
-    for bus in opened:
-        bus.shutdown()
 
 
 def make(buses: list[UnixCanBus], **kw: object) -> UnixCanBus:
